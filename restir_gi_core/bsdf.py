@@ -1,0 +1,108 @@
+"""Surface scattering: a Lambertian lobe plus an optional GGX specular lobe, per material.
+
+All directions are in the local shading frame (+Z = shading normal, already flipped to the side of
+wo, so surfaces are two-sided as in Cycles).  The specular lobe is single-scattering GGX with
+height-correlated Smith masking and a Schlick Fresnel from the material's F0 tint; it is multiplied
+by a 0/1 lobe mask, so a material without a specular lobe gives exactly the Lambert result whether or
+not the glossy stage runs (the effects-plan parity test relies on that).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import sampling as s
+from .geometry import luminance
+
+
+@dataclass
+class MaterialTable:
+    """Materials as arrays indexed by material id."""
+    diffuse: np.ndarray    # (M, 3) float32
+    specular: np.ndarray   # (M, 3) float32 F0 tint
+    has_spec: np.ndarray   # (M,) float32 0/1 lobe mask
+    alpha: np.ndarray      # (M,) float32 GGX alpha
+    emission: np.ndarray   # (M, 3) float32 radiance
+    p_spec: np.ndarray     # (M,) float32 probability of sampling the specular lobe
+
+    @classmethod
+    def from_materials(cls, materials) -> "MaterialTable":
+        if not materials:
+            z = np.zeros((1, 3), np.float32)
+            return cls(z, z, np.zeros(1, np.float32), np.ones(1, np.float32), z, np.zeros(1, np.float32))
+        dif = np.array([m.diffuse for m in materials], np.float32).reshape(-1, 3)
+        spe = np.array([m.specular for m in materials], np.float32).reshape(-1, 3)
+        has = (spe.max(axis=1) > 0).astype(np.float32)
+        alpha = s.ggx_alpha(np.array([m.roughness for m in materials], np.float32))
+        emi = np.array([m.emission for m in materials], np.float32).reshape(-1, 3)
+        # Lobe selection in proportion to albedo (Fresnel at normal incidence stands in for the
+        # specular albedo); a sampling choice only, the estimator stays unbiased for any value.
+        wd = luminance(dif)
+        ws = luminance(spe) * has
+        tot = wd + ws
+        p_spec = np.where(tot > 0, ws / np.where(tot > 0, tot, 1), 0).astype(np.float32)
+        return cls(dif, spe, has, alpha.astype(np.float32), emi, p_spec)
+
+    @property
+    def any_glossy(self) -> bool:
+        return bool(self.has_spec.any())
+
+
+def _fresnel_schlick(f0: np.ndarray, cos_d: np.ndarray) -> np.ndarray:
+    m = np.clip(1 - cos_d, 0, 1)
+    m5 = (m * m) * (m * m) * m
+    return f0 + (1 - f0) * m5[:, None]
+
+
+def _spec_eval(mt: MaterialTable, mat, wo, wi):
+    alpha = mt.alpha[mat]
+    h = wo + wi
+    hl = np.linalg.norm(h, axis=1)
+    h = h / np.where(hl > 0, hl, 1)[:, None]
+    cos_o = wo[:, 2]
+    cos_i = wi[:, 2]
+    ok = (cos_o > 0) & (cos_i > 0) & (hl > 0)
+    d = s.ggx_d(h[:, 2], alpha)
+    g2 = s.ggx_g2(cos_o, cos_i, alpha)
+    f = _fresnel_schlick(mt.specular[mat], np.sum(wo * h, axis=1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        val = (d * g2 / (4 * cos_o * cos_i))
+    val = np.where(ok & np.isfinite(val), val, 0).astype(np.float32)
+    fs = f * (val * mt.has_spec[mat])[:, None]
+    pdf = s.ggx_reflect_pdf(wo, wi, alpha).astype(np.float32)
+    return fs, pdf
+
+
+def evaluate(mt: MaterialTable, mat: np.ndarray, wo: np.ndarray, wi: np.ndarray, glossy: bool = True):
+    """BSDF value f (N, 3) and the sampling pdf of wi (solid angle, N) for local wo, wi."""
+    cos_i = wi[:, 2]
+    above = (cos_i > 0) & (wo[:, 2] > 0)
+    fd = mt.diffuse[mat] * np.float32(s.INV_PI) * above[:, None]
+    pdf_d = s.cosine_hemisphere_pdf(cos_i).astype(np.float32) * above
+    if not glossy:
+        return fd.astype(np.float32), pdf_d.astype(np.float32)
+    ps = mt.p_spec[mat]
+    fs, pdf_s = _spec_eval(mt, mat, wo, wi)
+    f = fd + fs * above[:, None]
+    pdf = (1 - ps) * pdf_d + ps * pdf_s * above
+    return f.astype(np.float32), pdf.astype(np.float32)
+
+
+def sample(mt: MaterialTable, mat: np.ndarray, wo: np.ndarray, u: np.ndarray, glossy: bool = True):
+    """Sample wi from the lobe mixture. u: (N, 3) uniforms (lobe choice, 2D direction).
+
+    Returns (wi local, f, pdf); rows with pdf 0 are dead paths.
+    """
+    wi = s.cosine_hemisphere(u[:, 1], u[:, 2]).astype(np.float32)
+    if glossy:
+        pick_spec = u[:, 0] < mt.p_spec[mat]
+        if pick_spec.any():
+            k = np.flatnonzero(pick_spec)
+            wo_k = wo[k]
+            m = s.ggx_sample_vndf(wo_k, mt.alpha[mat[k]], u[k, 1], u[k, 2])
+            wi[k] = s.reflect(wo_k, m).astype(np.float32)
+    f, pdf = evaluate(mt, mat, wo, wi, glossy)
+    bad = ~(pdf > 0) | (wi[:, 2] <= 0)
+    pdf = np.where(bad, 0, pdf).astype(np.float32)
+    return wi, f, pdf

@@ -1,0 +1,88 @@
+"""Camera rays identical to Blender's camera model.
+
+The image plane follows Blender's ``BKE_camera_params_compute_viewplane`` (the same maths Cycles uses in
+``blender/camera.cpp``): the fitted sensor dimension (AUTO = the larger image side) maps to lens /
+sensor (perspective) or ortho_scale (orthographic), shift is in units of that fitted dimension, and the
+clip range is planar (measured along the view axis), as in Cycles' camera kernels.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .scene import Camera
+
+
+@dataclass
+class CameraRays:
+    origin: np.ndarray     # (N, 3) float32
+    dir: np.ndarray        # (N, 3) float32 unit
+    tmax: np.ndarray       # (N,) float32 (clip end, along the ray)
+    z_per_t: np.ndarray    # (N,) float32 view-axis depth per unit ray length (for the Depth pass)
+
+
+def view_plane(cam: Camera, width: int, height: int, pixel_aspect: float = 1.0):
+    """(xmin, xmax, ymin, ymax) of the image on the plane z = -1 (perspective) or in world units (ortho)."""
+    xasp, yasp = 1.0, float(pixel_aspect)
+    ycor = yasp / xasp
+    fit = cam.sensor_fit
+    if fit == "AUTO":
+        fit = "HORIZONTAL" if xasp * width >= yasp * height else "VERTICAL"
+        sensor = cam.sensor_width
+    else:
+        sensor = cam.sensor_width if fit == "HORIZONTAL" else cam.sensor_height
+    pixsize = cam.ortho_scale if cam.type == "ORTHO" else sensor / cam.lens
+    viewfac = width if fit == "HORIZONTAL" else ycor * height
+    pixsize /= viewfac
+    xmin, xmax = -0.5 * width, 0.5 * width
+    ymin, ymax = -0.5 * ycor * height, 0.5 * ycor * height
+    dx, dy = cam.shift_x * viewfac, cam.shift_y * viewfac
+    return ((xmin + dx) * pixsize, (xmax + dx) * pixsize, (ymin + dy) * pixsize, (ymax + dy) * pixsize)
+
+
+def generate_rays(cam: Camera, width: int, height: int, jitter: np.ndarray | None,
+                  pixel_aspect: float = 1.0) -> CameraRays:
+    """One ray per pixel, row-major with row 0 at the top of the image.
+
+    jitter: (H*W, 2) uniforms inside each pixel (box filter of width 1), or None for pixel centres.
+    """
+    xmin, xmax, ymin, ymax = view_plane(cam, width, height, pixel_aspect)
+    jj, ii = np.meshgrid(np.arange(height, dtype=np.float64), np.arange(width, dtype=np.float64), indexing="ij")
+    ii = ii.ravel()
+    jj = jj.ravel()
+    if jitter is None:
+        jx = jy = 0.5
+    else:
+        jx, jy = jitter[:, 0].astype(np.float64), jitter[:, 1].astype(np.float64)
+    x = xmin + (ii + jx) / width * (xmax - xmin)
+    y = ymax - (jj + jy) / height * (ymax - ymin)
+    m = cam.matrix
+    rot = m[:3, :3]
+    # Remove scale from the camera matrix (Blender ignores camera object scale for the view).
+    scale = np.linalg.norm(rot, axis=0)
+    rot = rot / np.where(scale > 0, scale, 1)
+    pos = m[:3, 3]
+    forward = -rot[:, 2]
+    n = len(x)
+    if cam.type == "ORTHO":
+        local_o = np.stack([x, y, np.full(n, -cam.clip_start)], axis=1)
+        origin = local_o @ rot.T + pos
+        d = np.broadcast_to(forward, (n, 3)).copy()
+        tmax = np.full(n, max(cam.clip_end - cam.clip_start, 0.0))
+        z_per_t = np.ones(n)
+        zoff = cam.clip_start
+    else:
+        local_d = np.stack([x, y, -np.ones(n)], axis=1)
+        inv_len = 1.0 / np.linalg.norm(local_d, axis=1)
+        local_d *= inv_len[:, None]
+        d = local_d @ rot.T
+        cos = inv_len                    # cos of the angle to the view axis (local_d.z = -1 before norm)
+        origin = pos + d * (cam.clip_start / cos)[:, None]
+        tmax = (cam.clip_end - cam.clip_start) / cos
+        z_per_t = cos
+        zoff = cam.clip_start
+    rays = CameraRays(origin.astype(np.float32), d.astype(np.float32), tmax.astype(np.float32),
+                      z_per_t.astype(np.float32))
+    rays.z_offset = zoff
+    return rays

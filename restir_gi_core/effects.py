@@ -1,0 +1,48 @@
+"""The effects plan: which stages a scene calls for (the analogue of Cycles' kernel features).
+
+Cycles ORs feature bits from the shaders, objects, lights and integrator settings a scene actually
+uses and compiles only those kernels (testing reference §5.1); pbrt-v4's wavefront integrator runs
+only the queues for material types present.  We do the same for numpy stages: the plan is derived from
+the exported scene, the integrator consults it, and it is reported (stats.json ``effects``, Blender's
+stats line).  ``EffectsPlan.everything()`` turns every stage on; that must not change the image, which
+``tests/test_effects.py`` checks, because each stage draws its own random streams (``rng.py``) and a
+stage with nothing to do contributes exactly zero.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+
+@dataclass(frozen=True)
+class EffectsPlan:
+    analytic_lights: bool = False    # NEE towards point / spot / sun / area lights
+    emitter_sampling: bool = False   # NEE towards emissive triangles (needs emissive meshes)
+    world_lighting: bool = False     # environment emission (hit and NEE); needs an emitting world
+    glossy: bool = False             # GGX lobe evaluation and sampling
+    indirect: bool = False           # bounces beyond direct lighting (max_bounces > 0)
+    russian_roulette: bool = False   # only useful once paths are long enough (max_bounces >= 3)
+
+    @property
+    def next_event(self) -> bool:
+        return self.analytic_lights or self.emitter_sampling or self.world_lighting
+
+    def names(self) -> list[str]:
+        return [f.name for f in fields(self) if getattr(self, f.name)]
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def everything(cls) -> "EffectsPlan":
+        return cls(**{f.name: True for f in fields(cls)})
+
+    @classmethod
+    def for_scene(cls, lights, geom, materials_table, world, max_bounces: int) -> "EffectsPlan":
+        has_emitters = bool(geom.count) and bool(
+            (materials_table.emission[geom.material].max(axis=1) > 0).any())
+        has_lights = any(max(l.strength) > 0 for l in lights)
+        # Glossy only if a material that some triangle uses has a specular lobe.
+        glossy = bool(geom.count) and bool(materials_table.has_spec[geom.material].any())
+        return cls(analytic_lights=has_lights, emitter_sampling=has_emitters,
+                   world_lighting=world.emits, glossy=glossy, indirect=max_bounces > 0,
+                   russian_roulette=max_bounces >= 3)

@@ -1,0 +1,47 @@
+"""Per-pixel accumulation of samples into Blender's passes (float64 sums, top row first)."""
+from __future__ import annotations
+
+import numpy as np
+
+BACKGROUND_DEPTH = 1e10  # what Cycles writes into the Depth pass where nothing was hit
+
+
+class Film:
+    def __init__(self, width: int, height: int):
+        self.width, self.height = width, height
+        n = width * height
+        self.radiance = np.zeros((n, 3), np.float64)
+        self.radiance_sq = np.zeros(n, np.float64)   # luminance^2 sum, for per-pixel variance
+        self.alpha = np.zeros(n, np.float64)
+        self.normal = np.zeros((n, 3), np.float64)
+        self.depth = np.full(n, np.inf, np.float64)
+        self.samples = 0
+
+    def add(self, radiance, alpha, depth, normal):
+        r = np.where(np.isfinite(radiance), radiance, 0.0)
+        self.radiance += r
+        lum = 0.2126 * r[:, 0] + 0.7152 * r[:, 1] + 0.0722 * r[:, 2]
+        self.radiance_sq += lum * lum
+        self.alpha += alpha
+        self.normal += normal
+        self.depth = np.minimum(self.depth, depth)
+        self.samples += 1
+
+    def _img(self, a, c):
+        return a.reshape(self.height, self.width, c).astype(np.float32)
+
+    def passes(self) -> dict:
+        """{'Combined': (H, W, 4), 'Depth': (H, W, 1), 'Normal': (H, W, 3)}; row 0 is the image top."""
+        k = max(self.samples, 1)
+        comb = np.concatenate([self.radiance / k, (self.alpha / k)[:, None]], axis=1)
+        depth = np.where(np.isfinite(self.depth), self.depth, BACKGROUND_DEPTH)
+        return {"Combined": self._img(comb, 4), "Depth": self._img(depth, 1), "Normal": self._img(self.normal / k, 3)}
+
+    def luminance_variance(self) -> np.ndarray:
+        """Per-pixel variance of the mean luminance estimate, (H, W); needs >= 2 samples."""
+        k = self.samples
+        if k < 2:
+            return np.zeros((self.height, self.width), np.float32)
+        lum = (0.2126 * self.radiance[:, 0] + 0.7152 * self.radiance[:, 1] + 0.0722 * self.radiance[:, 2]) / k
+        var = np.maximum(self.radiance_sq / k - lum * lum, 0) * k / (k - 1) / k
+        return var.reshape(self.height, self.width).astype(np.float32)

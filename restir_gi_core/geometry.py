@@ -1,0 +1,111 @@
+"""Small vectorised vector maths on (N, 3) arrays, plus the robust ray-origin offset.
+
+embreex fixes ``tnear = 0`` and takes float32 rays, so every spawned ray must start strictly on the
+correct side of the surface it leaves.  We use pbrt-v4's conservative error bound for a point
+re-evaluated from barycentrics (pbrt-v4 ``shapes.h`` / ``ray.h`` ``OffsetRayOrigin``; see the
+testing reference, section 2.1): the error box is ``gamma(7) * (|b0 p0| + |b1 p1| + |b2 p2|)``, the
+origin moves by ``dot(|n|, err)`` along the geometric normal towards the side the ray leaves on, and
+each coordinate is then rounded one ulp further away.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+F32_EPS = np.float32(np.finfo(np.float32).eps * 0.5)  # pbrt's MachineEpsilon for float32
+
+
+def gamma(n: int) -> np.float32:
+    """pbrt's gamma(n) = n eps / (1 - n eps): bound on the relative error of n float32 operations."""
+    return np.float32(n * F32_EPS / (1.0 - n * F32_EPS))
+
+
+def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise dot product of (N, 3) arrays (explicit sum: faster than einsum for 3 components)."""
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+                     a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
+
+
+def length(a: np.ndarray) -> np.ndarray:
+    return np.sqrt(dot(a, a))
+
+
+def safe_normalize(a: np.ndarray) -> np.ndarray:
+    """Normalise rows; zero-length or non-finite rows become (0, 0, 1) instead of NaN."""
+    n = length(a)
+    good = np.isfinite(n) & (n > 0)
+    out = np.empty_like(a)
+    out[good] = a[good] / n[good, None]
+    out[~good] = (0.0, 0.0, 1.0)
+    return out
+
+
+def safe_div(num: np.ndarray, den: np.ndarray) -> np.ndarray:
+    """num / den with 0 wherever den is 0 or the result is not finite."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        out = np.where(den != 0, num / np.where(den != 0, den, 1), 0)
+    return np.where(np.isfinite(out), out, 0).astype(np.result_type(num, den), copy=False)
+
+
+def orthonormal_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Tangent frame (t, b) for unit normals n (Duff et al. 2017, branchless; as in pbrt-v4)."""
+    sign = np.where(n[:, 2] >= 0, 1.0, -1.0).astype(n.dtype)
+    a = -1.0 / (sign + n[:, 2])
+    b = n[:, 0] * n[:, 1] * a
+    t = np.stack([1.0 + sign * n[:, 0] * n[:, 0] * a, sign * b, -sign * n[:, 0]], axis=1)
+    bt = np.stack([b, sign + n[:, 1] * n[:, 1] * a, -n[:, 1]], axis=1)
+    return t.astype(n.dtype, copy=False), bt.astype(n.dtype, copy=False)
+
+
+def to_world(local: np.ndarray, t: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.ndarray:
+    return local[:, 0:1] * t + local[:, 1:2] * b + local[:, 2:3] * n
+
+
+def to_local(v: np.ndarray, t: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.ndarray:
+    return np.stack([dot(v, t), dot(v, b), dot(v, n)], axis=1)
+
+
+def point_error_bound(b0, b1, b2, p0, p1, p2) -> np.ndarray:
+    """Conservative absolute error of p = b0 p0 + b1 p1 + b2 p2 in float32 (pbrt-v4 Triangle)."""
+    return gamma(7) * (np.abs(b0[:, None] * p0) + np.abs(b1[:, None] * p1) + np.abs(b2[:, None] * p2))
+
+
+def offset_ray_origin(p: np.ndarray, p_error: np.ndarray, ng: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Move p off its surface towards the side of direction w (pbrt-v4 ``OffsetRayOrigin``).
+
+    p, p_error, ng (unit geometric normal), w: float32 (N, 3). Returns float32 origins.
+    """
+    d = dot(np.abs(ng), p_error)
+    offset = d[:, None] * ng
+    flip = dot(w, ng) < 0
+    offset[flip] = -offset[flip]
+    po = (p + offset).astype(np.float32)
+    # Round away from p so the rounding of the addition cannot put the origin back on the surface.
+    up = offset > 0
+    down = offset < 0
+    po = np.where(up, np.nextafter(po, np.float32(np.inf)), po)
+    po = np.where(down, np.nextafter(po, np.float32(-np.inf)), po)
+    return po.astype(np.float32, copy=False)
+
+
+def luminance(rgb: np.ndarray) -> np.ndarray:
+    """Rec.709 luminance, Blender's default scene-linear space."""
+    return 0.2126 * rgb[..., 0] + 0.7152 * rgb[..., 1] + 0.0722 * rgb[..., 2]
+
+
+def transform_points(m: np.ndarray, p: np.ndarray) -> np.ndarray:
+    return p @ m[:3, :3].T + m[:3, 3]
+
+
+def transform_normals(m: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Normals transform by the inverse transpose; a singular matrix falls back to the plain matrix."""
+    a = m[:3, :3]
+    try:
+        nm = np.linalg.inv(a).T
+    except np.linalg.LinAlgError:
+        nm = a
+    return n @ nm.T

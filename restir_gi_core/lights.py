@@ -1,0 +1,376 @@
+"""Light sources in Cycles' units, sampled for next-event estimation and hit by BSDF rays for MIS.
+
+Unit conversions (Cycles 5.0 ``scene/light.cpp`` and ``kernel/light/*.h``; lights reference §3.4),
+with P = colour * energy * 2^exposure:
+
+* point / spot, radius 0: intensity I = P / (4 pi) W/sr (irradiance I cos / d^2);
+* point / spot, radius r > 0: a sphere of radiance L = P / (4 pi^2 r^2) (the same irradiance far away);
+* spot: times smoothstep((cos a - cos(size/2)) / ((1 - cos(size/2)) * blend)); power is not
+  renormalised into the cone;
+* sun: irradiance E = strength W/m^2 from a disk of half-angle angle/2: L = E / (pi sin^2(angle/2));
+* area: one-sided Lambertian L = P / (pi A), A = |u| |v| size_x size_y (x pi/4 for disk and ellipse),
+  times Cycles' soft-box spread attenuation when spread < 180 degrees;
+* ``normalize = False``: the area-like factor is 1 instead of 1/area (Cycles 5.0).
+* emissive triangles: radiance = Emission Color * Strength, two-sided; sampled by area x luminance.
+* world: uniform radiance, sampled uniformly over the sphere.
+
+Lights are chosen for NEE with probability proportional to a power estimate (a sampling choice, not
+a bias).  Every pdf returned is in solid angle at the shading point and includes that choice.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import geometry as g
+from . import sampling as s
+from .geometry import luminance
+from .scene import Light
+
+DELTA_HALF_ANGLE = 1e-6  # a sun below this half-angle is a delta light (as Cycles treats angle 0)
+
+
+def smoothstep01(x):
+    x = np.clip(x, 0, 1)
+    return x * x * (3 - 2 * x)
+
+
+@dataclass
+class LightSample:
+    wi: np.ndarray        # (N, 3) float32 unit direction towards the light
+    dist: np.ndarray      # (N,) float32 distance to the sampled point (inf for sun / world)
+    Le: np.ndarray        # (N, 3) float32 radiance arriving along -wi (already attenuated)
+    pdf: np.ndarray       # (N,) float32 solid-angle pdf incl. light choice; 0 = no sample
+    delta: np.ndarray     # (N,) bool: no MIS possible (point lights, sharp sun)
+    light: np.ndarray     # (N,) int32 chosen light entry (-1 none)
+
+
+class _AnalyticLight:
+    """Precomputed frame and radiance of one Blender light."""
+
+    def __init__(self, light: Light, scene_radius: float):
+        m = light.matrix
+        self.src = light
+        self.type = light.type
+        self.pos = m[:3, 3].astype(np.float64)
+        ax_u = m[:3, 0].astype(np.float64)
+        ax_v = m[:3, 1].astype(np.float64)
+        ax_z = m[:3, 2].astype(np.float64)
+        self.axis = -ax_z / max(np.linalg.norm(ax_z), 1e-30)   # emission direction (local -Z)
+        P = np.array(light.strength, np.float64)
+        self.visible_camera = bool(light.visible_camera)
+        if self.type in ("POINT", "SPOT"):
+            self.radius = max(float(light.radius), 0.0)
+            if self.radius > 0:
+                area = 4 * np.pi * self.radius ** 2
+                self.radiance = P / (np.pi * (area if light.normalize else 1.0))
+            else:
+                self.intensity = P / (np.pi * (4.0 if light.normalize else 1.0))
+            self.cos_half_spot = np.cos(0.5 * light.spot_size)
+            self.spot_blend = float(light.spot_blend)
+            self.power = luminance(P)
+        elif self.type == "SUN":
+            self.half = 0.5 * float(light.angle)
+            self.cos_half = np.cos(self.half)
+            if self.half > DELTA_HALF_ANGLE:
+                area = np.pi * np.sin(self.half) ** 2
+                self.radiance = P / (area if light.normalize else 1.0)
+            else:
+                self.irradiance = P
+            self.power = luminance(P) * np.pi * scene_radius ** 2
+        else:  # AREA
+            ellipse = light.shape in ("DISK", "ELLIPSE")
+            sy = light.size if light.shape in ("SQUARE", "DISK") else light.size_y
+            self.ellipse = ellipse
+            self.u = ax_u * light.size      # full extents along the light's local axes
+            self.v = ax_v * sy
+            self.n = -np.cross(ax_u, ax_v)
+            nl = np.linalg.norm(self.n)
+            self.n = self.n / nl if nl > 0 else self.axis
+            self.area = np.linalg.norm(self.u) * np.linalg.norm(self.v) * (np.pi / 4 if ellipse else 1.0)
+            norm = (1.0 / self.area) if (light.normalize and self.area > 0) else (1.0 if self.area > 0 else 0.0)
+            self.radiance = P * norm / np.pi
+            self.spread = float(light.spread)
+            self.tan_half_spread = np.tan(0.5 * self.spread) if self.spread < np.pi - 1e-6 else np.inf
+            self.spread_norm = _spread_normalisation(self.spread)
+            self.power = luminance(P) if self.area > 0 else 0.0
+
+    # -- helpers ---------------------------------------------------------------------------
+    def spot_mask(self, from_light: np.ndarray) -> np.ndarray:
+        """Spot cone attenuation for unit directions from the light towards the lit points."""
+        if self.type != "SPOT":
+            return np.ones(len(from_light))
+        cos_a = from_light @ self.axis
+        c = self.cos_half_spot
+        if self.spot_blend <= 0:
+            return (cos_a > c).astype(np.float64)
+        return smoothstep01((cos_a - c) / ((1 - c) * self.spot_blend))
+
+    def spread_attenuation(self, cos_l: np.ndarray) -> np.ndarray:
+        """Cycles' soft-box spread (kernel/light/area.h), normalised to keep the light's power."""
+        if not np.isfinite(self.tan_half_spread):
+            return np.ones_like(cos_l)
+        sin_l = np.sqrt(np.maximum(0, 1 - cos_l * cos_l))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tan_l = np.where(cos_l > 0, sin_l / np.where(cos_l > 0, cos_l, 1), np.inf)
+        return np.maximum(self.tan_half_spread - tan_l, 0) * self.spread_norm
+
+
+def _spread_normalisation(spread: float) -> float:
+    """k such that k * max(tan(h) - tan(theta), 0) has the cosine-weighted integral of a Lambertian (pi)."""
+    if spread >= np.pi - 1e-6:
+        return 1.0
+    h = 0.5 * spread
+    if h <= 0:
+        return 0.0
+    integral = 2 * np.pi * (np.tan(h) * np.sin(h) ** 2 / 2 - (h / 2 - np.sin(2 * h) / 4))
+    return np.pi / integral if integral > 0 else 0.0
+
+
+class LightSet:
+    """Everything that emits: analytic lights, emissive triangles, the world.
+
+    ``use_lights`` / ``use_emitters`` / ``use_world`` come from the effects plan; an unused group is
+    simply absent, and with every group absent NEE returns empty samples.
+    """
+
+    def __init__(self, lights, geom, materials_table, world_color, scene_radius: float,
+                 use_lights=True, use_emitters=True, use_world=True):
+        self.analytic = [_AnalyticLight(l, scene_radius) for l in lights] if use_lights else []
+        self.analytic = [l for l in self.analytic if l.power > 0]
+        self.geom = geom
+        self.mt = materials_table
+        self.world = np.asarray(world_color, np.float32) if use_world and max(world_color) > 0 else None
+        weights = [l.power for l in self.analytic]
+        # Emissive triangles, chosen within the group by area x luminance (degenerate ones are
+        # already gone from the flat geometry, so no area is zero here).
+        self.emitter_tris = np.zeros(0, np.int64)
+        self.emitter_group = -1
+        if use_emitters and geom.count:
+            em_lum = luminance(materials_table.emission[geom.material].astype(np.float64))
+            w = geom.area * em_lum
+            tri = np.flatnonzero(w > 0)
+            if len(tri):
+                self.emitter_tris = tri
+                pm = w[tri] / w[tri].sum()
+                self.emitter_cdf = np.cumsum(pm)
+                self.emitter_cdf[-1] = 1.0
+                self.emitter_pmf_full = np.zeros(geom.count)
+                self.emitter_pmf_full[tri] = pm
+                self.emitter_group = len(weights)
+                weights.append(np.pi * w[tri].sum())
+        self.world_entry = -1
+        if self.world is not None:
+            self.world_entry = len(weights)
+            weights.append(luminance(self.world.astype(np.float64)) * 4 * np.pi ** 2 * scene_radius ** 2)
+        weights = np.array(weights, np.float64)
+        self.count = len(weights)
+        if self.count:
+            weights = np.where(np.isfinite(weights) & (weights > 0), weights, 0)
+            if weights.sum() <= 0:
+                weights = np.ones(self.count)
+            self.pmf = weights / weights.sum()
+            self.cdf = np.cumsum(self.pmf)
+            self.cdf[-1] = 1.0
+        else:
+            self.pmf = np.zeros(0)
+
+    @property
+    def empty(self) -> bool:
+        return self.count == 0
+
+    # -- next-event estimation ---------------------------------------------------------------
+    def sample(self, p: np.ndarray, u: np.ndarray) -> LightSample:
+        """One light sample per shading point p (N, 3); u: (N, 3) uniforms."""
+        n = len(p)
+        wi = np.zeros((n, 3), np.float32)
+        wi[:, 2] = 1
+        dist = np.zeros(n, np.float32)
+        Le = np.zeros((n, 3), np.float32)
+        pdf = np.zeros(n, np.float32)
+        delta = np.zeros(n, bool)
+        choice = np.full(n, -1, np.int32)
+        if self.empty or n == 0:
+            return LightSample(wi, dist, Le, pdf, delta, choice)
+        # Choose the entry, then rescale u[:, 0] so it can be reused within the entry.
+        k = np.minimum(np.searchsorted(self.cdf, u[:, 0], side="right"), self.count - 1)
+        lo = np.where(k > 0, self.cdf[np.maximum(k - 1, 0)], 0.0)
+        u0 = np.clip((u[:, 0] - lo) / np.maximum(self.pmf[k], 1e-300), 0, 1 - 1e-7).astype(np.float32)
+        choice[:] = k
+        p64 = p.astype(np.float64)
+        for e in np.unique(k):
+            idx = np.flatnonzero(k == e)
+            if e == self.emitter_group:
+                r = self._sample_emitters(p64[idx], u0[idx], u[idx, 1], u[idx, 2])
+            elif e == self.world_entry:
+                r = self._sample_world(u[idx, 1], u[idx, 2])
+            else:
+                r = self._sample_analytic(self.analytic[e], p64[idx], u[idx, 1], u[idx, 2])
+            w_i, d_i, L_i, pdf_i, delta_i = r
+            wi[idx] = w_i
+            dist[idx] = d_i
+            Le[idx] = L_i
+            pdf[idx] = pdf_i * self.pmf[e]
+            delta[idx] = delta_i
+        bad = ~np.isfinite(pdf) | ~np.isfinite(Le).all(axis=1) | ~np.isfinite(wi).all(axis=1)
+        pdf[bad] = 0
+        Le[bad] = 0
+        return LightSample(wi, dist, Le, pdf, delta, choice)
+
+    def _sample_world(self, u1, u2):
+        n = len(u1)
+        wi = s.uniform_sphere(u1, u2).astype(np.float32)
+        return (wi, np.full(n, np.inf, np.float32), np.broadcast_to(self.world, (n, 3)),
+                np.full(n, 1 / (4 * np.pi), np.float32), np.zeros(n, bool))
+
+    def _sample_emitters(self, p, u0, u1, u2):
+        n = len(p)
+        j = np.minimum(np.searchsorted(self.emitter_cdf, u0, side="right"), len(self.emitter_tris) - 1)
+        tri = self.emitter_tris[j]
+        b1, b2 = s.uniform_triangle(u1.astype(np.float64), u2.astype(np.float64))
+        geo = self.geom
+        q = ((1 - b1 - b2)[:, None] * geo.v0[tri] + b1[:, None] * geo.v1[tri] + b2[:, None] * geo.v2[tri])
+        d = q - p
+        d2 = np.sum(d * d, axis=1)
+        dl = np.sqrt(d2)
+        wi = d / np.where(dl > 0, dl, 1)[:, None]
+        cos_l = np.abs(np.sum(wi * geo.ng[tri], axis=1))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            pdf = self.emitter_pmf_full[tri] * d2 / (geo.area[tri] * cos_l)
+        ok = (dl > 0) & (cos_l > 1e-7) & np.isfinite(pdf)
+        Le = self.mt.emission[geo.material[tri]] * ok[:, None]
+        return wi.astype(np.float32), dl.astype(np.float32), Le, np.where(ok, pdf, 0), np.zeros(n, bool)
+
+    def _sample_analytic(self, L: _AnalyticLight, p, u1, u2):
+        n = len(p)
+        if L.type == "SUN":
+            if L.half > DELTA_HALF_ANGLE:
+                local = s.uniform_cone(u1.astype(np.float64), u2.astype(np.float64), L.cos_half)
+                ax = np.broadcast_to(-L.axis, (n, 3)).copy()
+                t, b = g.orthonormal_basis(ax)
+                wi = g.to_world(local, t, b, ax)
+                pdf = np.full(n, s.uniform_cone_pdf(np.array(L.cos_half)))
+                Le = np.broadcast_to(L.radiance, (n, 3))
+                return wi.astype(np.float32), np.full(n, np.inf, np.float32), Le, pdf, np.zeros(n, bool)
+            wi = np.broadcast_to(-L.axis, (n, 3)).astype(np.float32)
+            return (wi, np.full(n, np.inf, np.float32), np.broadcast_to(L.irradiance, (n, 3)),
+                    np.ones(n), np.ones(n, bool))
+        if L.type in ("POINT", "SPOT"):
+            d = L.pos - p
+            d2 = np.sum(d * d, axis=1)
+            dl = np.sqrt(d2)
+            to_light = d / np.where(dl > 0, dl, 1)[:, None]
+            mask = L.spot_mask(-to_light)
+            if L.radius <= 0:
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    Le = L.intensity[None, :] * (mask / d2)[:, None]
+                ok = dl > 0
+                return (to_light.astype(np.float32), dl.astype(np.float32), np.where(ok[:, None], Le, 0),
+                        ok.astype(np.float64), np.ones(n, bool))
+            # Sphere: sample the cone it subtends; shading points inside the sphere get nothing.
+            sin2 = np.minimum(L.radius ** 2 / np.maximum(d2, 1e-300), 1.0)
+            cos_max = np.sqrt(np.maximum(0, 1 - sin2))
+            outside = d2 > L.radius ** 2 * (1 + 1e-6)
+            local = s.uniform_cone(u1.astype(np.float64), u2.astype(np.float64), cos_max)
+            t, b = g.orthonormal_basis(to_light)
+            wi = g.to_world(local, t, b, to_light)
+            # Distance to the sphere along wi (near root).
+            bq = np.sum(wi * d, axis=1)
+            disc = np.maximum(bq * bq - (d2 - L.radius ** 2), 0)
+            tnear = bq - np.sqrt(disc)
+            pdf = s.uniform_cone_pdf(cos_max)
+            ok = outside & (pdf > 0) & np.isfinite(pdf)
+            Le = L.radiance[None, :] * (mask * ok)[:, None]
+            return wi.astype(np.float32), tnear.astype(np.float32), Le, np.where(ok, pdf, 0), np.zeros(n, bool)
+        # AREA: uniform over the rectangle / ellipse.
+        if L.ellipse:
+            x, y = s.concentric_disk(u1.astype(np.float64), u2.astype(np.float64))
+            x, y = 0.5 * x, 0.5 * y
+        else:
+            x, y = u1.astype(np.float64) - 0.5, u2.astype(np.float64) - 0.5
+        q = L.pos + x[:, None] * L.u + y[:, None] * L.v
+        d = q - p
+        d2 = np.sum(d * d, axis=1)
+        dl = np.sqrt(d2)
+        wi = d / np.where(dl > 0, dl, 1)[:, None]
+        cos_l = -(wi @ L.n)                      # > 0 when p is in front of the light
+        with np.errstate(divide="ignore", invalid="ignore"):
+            pdf = d2 / (L.area * cos_l)
+        ok = (cos_l > 1e-7) & (dl > 0) & np.isfinite(pdf)
+        att = L.spread_attenuation(np.where(ok, cos_l, 1.0))
+        Le = L.radiance[None, :] * (att * ok)[:, None]
+        return wi.astype(np.float32), dl.astype(np.float32), Le, np.where(ok, pdf, 0), np.zeros(n, bool)
+
+    # -- lights hit by BSDF-sampled (or camera) rays -------------------------------------------
+    def emitted_analytic(self, o: np.ndarray, d: np.ndarray, t_hit: np.ndarray, camera: bool):
+        """Radiance of analytic lights crossed before t_hit, with each light's NEE pdf for MIS.
+
+        Returns a list of (rows, Le (k, 3), light_pdf (k,)).  Camera rays see only lights whose
+        object has Ray Visibility > Camera on (off by default in Blender).
+        """
+        out = []
+        o64 = o.astype(np.float64)
+        d64 = d.astype(np.float64)
+        for e, L in enumerate(self.analytic):
+            if camera and not L.visible_camera:
+                continue
+            if L.type in ("POINT", "SPOT") and L.radius > 0:
+                oc = o64 - L.pos
+                b = np.sum(oc * d64, axis=1)
+                c = np.sum(oc * oc, axis=1) - L.radius ** 2
+                disc = b * b - c
+                hit = (disc > 0) & (c > 0)
+                t = -b - np.sqrt(np.maximum(disc, 0))
+                hit &= (t > 0) & (t < t_hit)
+                rows = np.flatnonzero(hit)
+                if len(rows) == 0:
+                    continue
+                d2 = c[rows] + L.radius ** 2
+                cos_max = np.sqrt(np.maximum(0, 1 - L.radius ** 2 / d2))
+                to_l = -oc[rows] / np.sqrt(d2)[:, None]
+                Le = L.radiance[None, :] * L.spot_mask(-to_l)[:, None]
+                out.append((rows, Le, s.uniform_cone_pdf(cos_max) * self.pmf[e]))
+            elif L.type == "AREA":
+                den = d64 @ L.n
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    t = ((L.pos - o64) @ L.n) / den
+                front = den < 0
+                hit = front & (t > 0) & (t < t_hit) & np.isfinite(t)
+                rows = np.flatnonzero(hit)
+                if len(rows) == 0:
+                    continue
+                q = o64[rows] + t[rows, None] * d64[rows] - L.pos
+                uu = L.u / np.dot(L.u, L.u)
+                vv = L.v / np.dot(L.v, L.v)
+                x = q @ uu
+                y = q @ vv
+                inside = (x * x + y * y <= 0.25) if L.ellipse else ((np.abs(x) <= 0.5) & (np.abs(y) <= 0.5))
+                rows = rows[inside]
+                if len(rows) == 0:
+                    continue
+                cos_l = -den[rows]
+                tt = t[rows]
+                Le = L.radiance[None, :] * L.spread_attenuation(cos_l)[:, None]
+                out.append((rows, Le, tt * tt / (L.area * cos_l) * self.pmf[e]))
+            elif L.type == "SUN" and L.half > DELTA_HALF_ANGLE:
+                rows = np.flatnonzero(~np.isfinite(t_hit) & ((d64 @ -L.axis) >= L.cos_half))
+                if len(rows) == 0:
+                    continue
+                Le = np.broadcast_to(L.radiance, (len(rows), 3))
+                out.append((rows, Le, np.full(len(rows), s.uniform_cone_pdf(np.array(L.cos_half)) * self.pmf[e])))
+        return out
+
+    def emitter_pdf(self, tri: np.ndarray, p_from: np.ndarray, p_hit: np.ndarray, ng_hit: np.ndarray):
+        """NEE pdf (solid angle, incl. choice) of reaching emissive triangle tri at p_hit from p_from."""
+        if self.emitter_group < 0:
+            return np.zeros(len(tri))
+        d = p_hit.astype(np.float64) - p_from.astype(np.float64)
+        d2 = np.sum(d * d, axis=1)
+        cos_l = np.abs(np.sum(d * ng_hit, axis=1)) / np.sqrt(np.maximum(d2, 1e-300))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            pdf = self.pmf[self.emitter_group] * self.emitter_pmf_full[tri] * d2 / (self.geom.area[tri] * cos_l)
+        return np.where(np.isfinite(pdf), pdf, 0)
+
+    def world_pdf(self) -> float:
+        return self.pmf[self.world_entry] / (4 * np.pi) if self.world_entry >= 0 else 0.0

@@ -1,0 +1,172 @@
+"""Unidirectional path tracer: NEE + MIS (power heuristic) at every vertex, Russian roulette.
+
+Wavefront style: each bounce is one vectorised stage over all live paths.  Bounce counting follows
+Cycles' ``max_bounces``: with N bounces, next-event estimation runs at surface vertices x_0..x_N and
+BSDF-sampled rays from those vertices still collect emission at the surface they hit (so
+``max_bounces = 0`` is direct lighting only).  The result of this module is also the "reuse off"
+baseline that ReSTIR GI must reproduce.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import bsdf
+from . import geometry as g
+from .tracer import RAY_TMAX, SHADOW_EPSILON, Surface
+
+RR_START_BOUNCE = 3  # Russian roulette from the 4th surface on, as in Cycles' default min bounces
+
+
+def power_heuristic(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Veach's power heuristic a^2 / (a^2 + b^2) with the convention w = 1 when b = 0."""
+    a = np.asarray(a, np.float64)
+    b = np.asarray(b, np.float64)
+    a2 = a * a
+    den = a2 + b * b
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w = np.where(den > 0, a2 / np.where(den > 0, den, 1), 1.0)
+    return np.where(np.isfinite(w), w, 0.0)
+
+
+@dataclass
+class SampleResult:
+    radiance: np.ndarray   # (N, 3) float64
+    alpha: np.ndarray      # (N,) float32
+    depth: np.ndarray      # (N,) float32 (inf on miss)
+    normal: np.ndarray     # (N, 3) float32
+    nonfinite: int
+
+
+def shading_frame(surf: Surface, wo: np.ndarray):
+    """Flip normals to the side of wo (two-sided surfaces) and build the local frame around ns."""
+    ng = surf.ng.copy()
+    back = g.dot(ng, wo) < 0
+    ng[back] = -ng[back]
+    ns = surf.ns.copy()
+    ns_back = g.dot(ns, ng) < 0
+    ns[ns_back] = -ns[ns_back]
+    t, b = g.orthonormal_basis(ns)
+    return ng, ns, t, b
+
+
+class Accumulator:
+    """Adds per-path contributions into per-pixel float64 radiance, zeroing and counting non-finite ones."""
+
+    def __init__(self, n: int):
+        self.L = np.zeros((n, 3), np.float64)
+        self.nonfinite = 0
+
+    def add(self, pix: np.ndarray, contrib: np.ndarray):
+        c = np.asarray(contrib, np.float64)
+        bad = ~np.isfinite(c).all(axis=1)
+        if bad.any():
+            self.nonfinite += int(bad.sum())
+            c = np.where(bad[:, None], 0.0, c)
+        # pix holds each live path's pixel once per call, so plain fancy-index add is safe.
+        self.L[pix] += c
+
+
+def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator, pix):
+    """Light sampling at surface points with MIS against the BSDF; returns nothing (adds to acc)."""
+    lights = ctx.lights
+    ls = lights.sample(surf.p, u)
+    wi_l = g.to_local(ls.wi, t, b, ns)
+    f, bpdf = bsdf.evaluate(ctx.mt, surf.material, wo_l, wi_l, ctx.plan.glossy)
+    cos_i = np.maximum(wi_l[:, 2], 0)
+    valid = (ls.pdf > 0) & (g.dot(ls.wi, ng) > 0) & (cos_i > 0)
+    w = np.where(ls.delta, 1.0, power_heuristic(ls.pdf, bpdf))
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        scale = np.where(valid, cos_i * w / np.where(valid, ls.pdf, 1), 0)
+    contrib = beta * f * ls.Le * scale[:, None].astype(np.float32)
+    live = np.flatnonzero(contrib.max(axis=1) > 0)
+    if len(live) == 0:
+        return
+    wi = ls.wi[live]
+    o = surf.spawn_rows(live, wi)
+    dist = ls.dist[live]
+    tmax = np.where(np.isfinite(dist), dist * (1 - SHADOW_EPSILON), RAY_TMAX).astype(np.float32)
+    blocked = ctx.tracer.occluded(o, wi, tmax)
+    keep = live[~blocked]
+    acc.add(pix[keep], contrib[keep])
+
+
+def trace_paths(ctx, rays, rng, first_bounce: int = 0, beta=None, pix=None, prev_pdf=None, prev_p=None,
+                acc: Accumulator | None = None, want_aovs: bool = True) -> SampleResult:
+    """Trace one path per ray and return per-ray radiance (and first-hit AOVs)."""
+    n = len(rays.origin)
+    o, d = rays.origin, rays.dir
+    tmax = rays.tmax
+    acc = acc or Accumulator(n)
+    pix = np.arange(n) if pix is None else pix
+    beta = np.ones((n, 3), np.float32) if beta is None else beta
+    alpha = np.ones(n, np.float32)
+    depth_aov = np.full(n, np.inf, np.float32)
+    normal_aov = np.zeros((n, 3), np.float32)
+    plan = ctx.plan
+    max_b = ctx.settings.max_bounces
+    lights = ctx.lights
+    for depth in range(first_bounce, max_b + 2):
+        camera = depth == 0
+        hits = ctx.tracer.intersect(o, d, tmax)
+        if plan.analytic_lights and lights.analytic:
+            for rows, Le, lpdf in lights.emitted_analytic(o, d, hits.t, camera):
+                w = np.ones(len(rows)) if camera else power_heuristic(prev_pdf[rows], lpdf)
+                acc.add(pix[rows], beta[rows] * Le * w[:, None])
+        miss = np.flatnonzero(~hits.hit)
+        if len(miss):
+            if camera and ctx.settings.film_transparent:
+                alpha[miss] = 0
+            elif plan.world_lighting and lights.world is not None:
+                w = np.ones(len(miss)) if camera else power_heuristic(prev_pdf[miss], lights.world_pdf())
+                acc.add(pix[miss], beta[miss] * lights.world[None, :] * w[:, None])
+        idx = np.flatnonzero(hits.hit)
+        if len(idx) == 0:
+            break
+        surf = ctx.tracer.surface(hits, idx)
+        wo = -d[idx]
+        ng, ns, t, b = shading_frame(surf, wo)
+        if camera and want_aovs:
+            depth_aov[idx] = rays.z_offset + hits.t[idx] * rays.z_per_t[idx]
+            normal_aov[idx] = ns
+        em = ctx.mt.emission[surf.material]
+        erows = np.flatnonzero(em.max(axis=1) > 0)
+        if len(erows):
+            if camera:
+                w = np.ones(len(erows))
+            else:
+                lpdf = lights.emitter_pdf(surf.tri[erows], prev_p[idx[erows]], surf.p[erows], surf.ng[erows]) \
+                    if plan.emitter_sampling else np.zeros(len(erows))
+                w = power_heuristic(prev_pdf[idx[erows]], lpdf)
+            acc.add(pix[idx[erows]], beta[idx[erows]] * em[erows] * w[:, None])
+        if depth == max_b + 1:
+            break
+        # Continue the live paths from their surface hits.
+        pix, beta = pix[idx], beta[idx]
+        wo_l = g.to_local(wo, t, b, ns)
+        m = len(idx)
+        if plan.next_event and not lights.empty:
+            next_event(ctx, surf, ng, ns, t, b, wo_l, beta, rng.uniform("light_sample", depth, (m, 3)), acc, pix)
+        wi_l, f, pdf = bsdf.sample(ctx.mt, surf.material, wo_l, rng.uniform("bsdf", depth, (m, 3)), plan.glossy)
+        wi = g.to_world(wi_l, t, b, ns).astype(np.float32)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            w = np.where(pdf > 0, wi_l[:, 2] / np.where(pdf > 0, pdf, 1), 0).astype(np.float32)
+            beta = beta * f * w[:, None]
+        beta = np.where(np.isfinite(beta), beta, 0).astype(np.float32)
+        alive = (pdf > 0) & (beta.max(axis=1) > 0) & (g.dot(wi, ng) > 0)
+        if plan.russian_roulette and depth >= RR_START_BOUNCE:
+            q = np.minimum(1.0, beta.max(axis=1)).astype(np.float32)
+            alive &= rng.uniform("russian_roulette", depth, m) < q
+            beta = beta / np.where(q > 0, q, 1)[:, None]
+        keep = np.flatnonzero(alive)
+        if len(keep) == 0:
+            break
+        o = surf.spawn_rows(keep, wi[keep])
+        d = wi[keep]
+        tmax = np.full(len(keep), RAY_TMAX, np.float32)
+        pix, beta = pix[keep], beta[keep]
+        prev_pdf = pdf[keep].astype(np.float64)
+        prev_p = surf.p[keep]
+        # prev_p is indexed by the next iteration's hit rows, which index the kept paths.
+    return SampleResult(acc.L, alpha, depth_aov, normal_aov, acc.nonfinite)

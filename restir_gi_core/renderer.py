@@ -1,0 +1,129 @@
+"""One frame, end to end: Scene -> flat geometry + BVH -> effects plan -> samples -> film -> passes.
+
+This is the entry point the add-on's engine calls (``addon/engine.py``) and the tests use.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import numpy as np
+
+from . import bsdf
+from .camera import generate_rays
+from .effects import EffectsPlan
+from .film import Film
+from .lights import LightSet
+from .path_tracer import trace_paths
+from .rng import SampleRng, frame_seed
+from .scene import Scene
+from .settings import RenderSettings
+from .tracer import Tracer
+
+
+class RenderError(Exception):
+    """A problem with the scene or settings that the user can fix; the message says how."""
+
+
+@dataclass
+class StageTimer:
+    seconds: dict = field(default_factory=dict)
+
+    def add(self, name: str, dt: float):
+        self.seconds[name] = self.seconds.get(name, 0.0) + dt
+
+
+@dataclass
+class FrameResult:
+    passes: dict
+    stats: dict
+    film: Film
+    cancelled: bool = False
+
+
+class RenderContext:
+    """What the integrators read: geometry, tracer, materials, lights, plan, settings."""
+
+    def __init__(self, scene: Scene, settings: RenderSettings, timer: StageTimer):
+        t0 = time.perf_counter()
+        self.settings = settings
+        self.geom = scene.flatten()
+        self.mt = bsdf.MaterialTable.from_materials(self.geom.materials)
+        timer.add("flatten", time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        self.tracer = Tracer(self.geom, threads=settings.threads or None)
+        timer.add("bvh_build", time.perf_counter() - t0)
+        auto = EffectsPlan.for_scene(scene.lights, self.geom, self.mt, scene.world, settings.max_bounces)
+        self.auto_plan = auto
+        self.plan = EffectsPlan.everything() if settings.force_all_effects else auto
+        self.lights = LightSet(scene.lights, self.geom, self.mt, scene.world.color, self.scene_radius(scene),
+                               use_lights=self.plan.analytic_lights, use_emitters=self.plan.emitter_sampling,
+                               use_world=self.plan.world_lighting)
+
+    def scene_radius(self, scene: Scene) -> float:
+        pts = [self.geom.v0, self.geom.v1, self.geom.v2] if self.geom.count else []
+        pts = [p.astype(np.float64) for p in pts] + [np.array([l.matrix[:3, 3] for l in scene.lights]).reshape(-1, 3)]
+        allp = np.concatenate(pts) if pts else np.zeros((1, 3))
+        if len(allp) == 0:
+            return 1.0
+        r = 0.5 * float(np.linalg.norm(allp.max(axis=0) - allp.min(axis=0)))
+        return r if np.isfinite(r) and r > 0 else 1.0
+
+    def close(self):
+        self.tracer.close()
+
+
+def render_frame(scene: Scene, settings: RenderSettings,
+                 on_sample: Optional[Callable[[int, Film], None]] = None,
+                 should_cancel: Optional[Callable[[], bool]] = None) -> FrameResult:
+    """Render one frame. on_sample(k, film) runs after every sample (progress, partial results);
+    should_cancel() is polled between samples: a cancelled frame keeps the samples done so far."""
+    settings.validate()
+    if scene.camera is None:
+        raise RenderError("the scene has no camera: add one or set Scene > Camera")
+    if settings.integrator == "restir":
+        raise RenderError("the ReSTIR GI integrator is not available yet: use the path tracer (pt)")
+    timer = StageTimer()
+    t_start = time.perf_counter()
+    ctx = RenderContext(scene, settings, timer)
+    film = Film(settings.width, settings.height)
+    seed = frame_seed(settings.seed, scene.frame, settings.animated_seed)
+    n = settings.width * settings.height
+    nonfinite = 0
+    cancelled = False
+    try:
+        for k in range(settings.samples):
+            if should_cancel is not None and should_cancel():
+                cancelled = True
+                break
+            rng = SampleRng(seed, k)
+            t0 = time.perf_counter()
+            rays = generate_rays(scene.camera, settings.width, settings.height,
+                                 rng.uniform("pixel_jitter", 0, (n, 2)), settings.pixel_aspect)
+            timer.add("camera_rays", time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            res = trace_paths(ctx, rays, rng)
+            timer.add("path_tracing", time.perf_counter() - t0)
+            nonfinite += res.nonfinite
+            film.add(res.radiance, res.alpha, res.depth, res.normal)
+            if on_sample is not None:
+                on_sample(k + 1, film)
+    finally:
+        ctx.close()
+    seconds = time.perf_counter() - t_start
+    stats = {
+        "frame": int(scene.frame),
+        "seconds": seconds,
+        "stages": {k: round(v, 6) for k, v in timer.seconds.items()},
+        "rays": int(ctx.tracer.rays_traced),
+        "rays_per_second": ctx.tracer.rays_traced / max(timer.seconds.get("path_tracing", 0.0), 1e-9),
+        "nonfinite": int(nonfinite),
+        "effects": ctx.plan.names(),
+        "samples": film.samples,
+        "triangles": int(ctx.geom.count),
+        "dropped_triangles": int(ctx.geom.dropped),
+        "warnings": list(scene.warnings) + ([f"{ctx.geom.dropped} degenerate triangles skipped"]
+                                            if ctx.geom.dropped else []),
+    }
+    return FrameResult(film.passes(), stats, film, cancelled)

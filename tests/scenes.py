@@ -1,0 +1,127 @@
+"""Scene builders for tests (Mitsuba-style): small analytic scenes made in code, no bpy."""
+from __future__ import annotations
+
+import numpy as np
+
+from restir_gi_core import Camera, Instance, Light, Material, Mesh, Scene, World
+
+
+def look_at(eye, target, up=(0, 0, 1)) -> np.ndarray:
+    """Blender-style camera matrix: the camera looks down its local -Z, +Y up."""
+    eye = np.asarray(eye, float)
+    f = np.asarray(target, float) - eye
+    f /= np.linalg.norm(f)
+    r = np.cross(f, up)
+    if np.linalg.norm(r) < 1e-9:
+        r = np.cross(f, (0, 1, 0))
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = r, u, -f, eye
+    return m
+
+
+def translate(x, y, z) -> np.ndarray:
+    m = np.eye(4)
+    m[:3, 3] = (x, y, z)
+    return m
+
+
+def icosphere(subdivisions: int = 3):
+    """Unit icosphere: (positions, triangles) with outward winding."""
+    t = (1 + 5 ** 0.5) / 2
+    v = np.array([[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t], [0, -1, -t],
+                  [0, 1, -t], [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]], float)
+    f = [[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4], [11, 10, 2],
+         [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5],
+         [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]]
+    verts = list(v / np.linalg.norm(v, axis=1, keepdims=True))
+    faces = f
+    for _ in range(subdivisions):
+        cache = {}
+
+        def mid(a, b):
+            key = (min(a, b), max(a, b))
+            if key not in cache:
+                p = verts[a] + verts[b]
+                verts.append(p / np.linalg.norm(p))
+                cache[key] = len(verts) - 1
+            return cache[key]
+        nf = []
+        for a, b, c in faces:
+            ab, bc, ca = mid(a, b), mid(b, c), mid(c, a)
+            nf += [[a, ab, ca], [b, bc, ab], [c, ca, bc], [ab, bc, ca]]
+        faces = nf
+    return np.array(verts, np.float32), np.array(faces, np.int32)
+
+
+def sphere_mesh(subdivisions=3, smooth=True, inward=False) -> Mesh:
+    p, f = icosphere(subdivisions)
+    if inward:
+        f = f[:, ::-1].copy()
+    cn = p[f] * (-1 if inward else 1) if smooth else None
+    return Mesh(p, f, corner_normals=cn)
+
+
+def quad_mesh(size=1.0) -> Mesh:
+    h = size / 2
+    p = np.array([[-h, -h, 0], [h, -h, 0], [h, h, 0], [-h, h, 0]], np.float32)
+    return Mesh(p, np.array([[0, 1, 2], [0, 2, 3]], np.int32))
+
+
+def furnace_sphere(albedo=0.5, emission=0.0, point_intensity=None, subdivisions=4) -> Scene:
+    """pbrt-v4's closed-sphere furnace: camera at the centre of an inward unit sphere."""
+    mat = Material("furnace", diffuse=(albedo,) * 3, emission=(emission,) * 3)
+    sc = Scene(meshes={"sphere": sphere_mesh(subdivisions, inward=True)},
+               instances=[Instance("sphere", np.eye(4), [0], "sphere")], materials=[mat])
+    sc.camera = Camera(matrix=look_at((0, 0, 0), (1, 0.2, 0.1)), lens=20, clip_start=0.01)
+    if point_intensity is not None:
+        # Cycles point light: intensity I = P / (4 pi)  =>  P = 4 pi I.
+        sc.lights.append(Light("POINT", (4 * np.pi * point_intensity,) * 3, np.eye(4)))
+    return sc
+
+
+def box_mesh(lo, hi, inward=True) -> Mesh:
+    """Axis-aligned box as 12 triangles (normals inward when inward=True)."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    c = np.array([[lo[0], lo[1], lo[2]], [hi[0], lo[1], lo[2]], [hi[0], hi[1], lo[2]], [lo[0], hi[1], lo[2]],
+                  [lo[0], lo[1], hi[2]], [hi[0], lo[1], hi[2]], [hi[0], hi[1], hi[2]], [lo[0], hi[1], hi[2]]],
+                 np.float32)
+    quads = [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [2, 3, 7, 6], [1, 2, 6, 5], [0, 4, 7, 3]]
+    tris = []
+    for a, b, cc, d in quads:
+        tris += [[a, b, cc], [a, cc, d]]
+    t = np.array(tris, np.int32)
+    if not inward:
+        t = t[:, ::-1].copy()
+    return Mesh(c, t)
+
+
+def cornell_box(light="area") -> Scene:
+    """A small diffuse Cornell-style box (2 x 2 x 2, open front) lit by an area light or an emissive quad."""
+    white = Material("white", diffuse=(0.73, 0.73, 0.73))
+    red = Material("red", diffuse=(0.65, 0.05, 0.05))
+    green = Material("green", diffuse=(0.12, 0.45, 0.15))
+    lamp = Material("lamp", diffuse=(0, 0, 0), emission=(12, 12, 12))
+    def q(p):
+        return Mesh(np.array(p, np.float32), np.array([[0, 1, 2], [0, 2, 3]], np.int32))
+    meshes = {
+        "floor": q([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]]),
+        "ceiling": q([[-1, -1, 2], [-1, 1, 2], [1, 1, 2], [1, -1, 2]]),
+        "back": q([[-1, 1, 0], [1, 1, 0], [1, 1, 2], [-1, 1, 2]]),
+        "left": q([[-1, -1, 0], [-1, 1, 0], [-1, 1, 2], [-1, -1, 2]]),
+        "right": q([[1, -1, 0], [1, -1, 2], [1, 1, 2], [1, 1, 0]]),
+        "block": box_mesh((-0.6, -0.1, 0), (0.0, 0.5, 1.2), inward=False),
+    }
+    mats = [white, red, green, lamp]
+    inst = [Instance("floor", np.eye(4), [0]), Instance("ceiling", np.eye(4), [0]), Instance("back", np.eye(4), [0]),
+            Instance("left", np.eye(4), [1]), Instance("right", np.eye(4), [2]), Instance("block", np.eye(4), [0])]
+    sc = Scene(meshes=meshes, instances=inst, materials=mats)
+    if light == "area":
+        m = translate(0, 0, 1.98)  # area light faces down (local -Z)
+        sc.lights.append(Light("AREA", (40, 40, 40), m, shape="SQUARE", size=0.6))
+    else:
+        meshes["lamp"] = q([[-0.3, -0.3, 1.98], [-0.3, 0.3, 1.98], [0.3, 0.3, 1.98], [0.3, -0.3, 1.98]])
+        inst.append(Instance("lamp", np.eye(4), [3]))
+    sc.camera = Camera(matrix=look_at((0, -3.9, 1.0), (0, 0, 1.0)), lens=35)
+    return sc
