@@ -70,8 +70,15 @@ def to_local(v: np.ndarray, t: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.n
 
 
 def point_error_bound(b0, b1, b2, p0, p1, p2) -> np.ndarray:
-    """Conservative absolute error of p = b0 p0 + b1 p1 + b2 p2 in float32 (pbrt-v4 Triangle)."""
-    return gamma(7) * (np.abs(b0[:, None] * p0) + np.abs(b1[:, None] * p1) + np.abs(b2[:, None] * p2))
+    """Conservative absolute error of p = b0 p0 + b1 p1 + b2 p2 in float32 (pbrt-v4 Triangle).
+
+    pbrt's bound is per axis; we take its largest component for every axis.  An axis-aligned
+    triangle at z = 0 has an exact z (per-axis bound 0), yet Embree's own t for a ray starting on
+    its plane rounds with the magnitude of all coordinates, and with tnear fixed at 0 a hit at
+    t = 0 counts: the isotropic bound keeps such origins strictly off the plane.
+    """
+    e = gamma(7) * (np.abs(b0[:, None] * p0) + np.abs(b1[:, None] * p1) + np.abs(b2[:, None] * p2))
+    return np.broadcast_to(e.max(axis=1, keepdims=True), e.shape)
 
 
 def offset_ray_origin(p: np.ndarray, p_error: np.ndarray, ng: np.ndarray, w: np.ndarray) -> np.ndarray:

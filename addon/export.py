@@ -1,0 +1,154 @@
+"""Evaluated depsgraph -> ``core.Scene`` (meshes, instances, materials, lights, world, camera).
+
+Fast paths from the Blender reference (§3.1-3.2): iterate ``depsgraph.object_instances`` once, copy
+each instance's matrix on the spot, read meshes with ``foreach_get`` on the attribute API, and key
+geometry by the evaluated data pointer (never by object name: Geometry Nodes instances all carry the
+instancer's name).  Modifiers are already applied in the evaluated mesh.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ._core import core
+from .materials import convert_material, convert_world, light_strength
+
+GEOMETRY_TYPES = {"MESH", "CURVE", "SURFACE", "FONT", "META"}
+
+
+class ExportCancelled(Exception):
+    pass
+
+
+def mesh_to_core(me) -> "core.Mesh":
+    """Read an evaluated bpy Mesh into a core Mesh with foreach_get (no per-element Python)."""
+    nv = len(me.vertices)
+    pos = np.empty(nv * 3, np.float32)
+    if nv:
+        me.attributes["position"].data.foreach_get("vector", pos)
+    tris_loops = np.empty(len(me.loop_triangles) * 3, np.int32)
+    me.loop_triangles.foreach_get("loops", tris_loops)
+    nl = len(me.loops)
+    corner_vert = np.empty(nl, np.int32)
+    attr = me.attributes.get(".corner_vert")
+    if attr is not None:
+        attr.data.foreach_get("value", corner_vert)
+    else:
+        me.loops.foreach_get("vertex_index", corner_vert)
+    tris = corner_vert[tris_loops].reshape(-1, 3)
+    nt = len(tris)
+    tri_poly = np.empty(nt, np.int32)
+    me.loop_triangle_polygons.foreach_get("value", tri_poly)
+    mat_attr = me.attributes.get("material_index")
+    if mat_attr is not None and mat_attr.domain == "FACE" and len(me.polygons):
+        per_poly = np.empty(len(me.polygons), np.int32)
+        mat_attr.data.foreach_get("value", per_poly)
+        mat_index = per_poly[tri_poly]
+    else:
+        mat_index = np.zeros(nt, np.int32)
+    domain = getattr(me, "normals_domain", "CORNER")
+    corner_normals = None
+    if domain == "POINT" and nv:
+        vn = np.empty(nv * 3, np.float32)
+        me.vertex_normals.foreach_get("vector", vn)
+        corner_normals = vn.reshape(-1, 3)[tris]
+    elif domain == "CORNER" and nl:
+        cn = np.empty(nl * 3, np.float32)
+        me.corner_normals.foreach_get("vector", cn)
+        corner_normals = cn.reshape(-1, 3)[tris_loops.reshape(-1, 3)]
+    uvs = None
+    if me.uv_layers.active is not None and nl:
+        uv = np.empty(nl * 2, np.float32)
+        me.uv_layers.active.uv.foreach_get("vector", uv)
+        uvs = uv.reshape(-1, 2)[tris_loops.reshape(-1, 3)]
+    return core.Mesh(pos.reshape(-1, 3), tris, corner_normals=corner_normals, uvs=uvs, material_index=mat_index)
+
+
+def camera_to_core(cam_ob) -> "core.Camera":
+    cd = cam_ob.data
+    if cd.type not in ("PERSP", "ORTHO"):
+        raise core.RenderError(f"camera '{cam_ob.name}': {cd.type} cameras are not supported "
+                               "(use Perspective or Orthographic)")
+    return core.Camera(matrix=np.array(cam_ob.matrix_world), type=cd.type, lens=cd.lens,
+                       sensor_width=cd.sensor_width, sensor_height=cd.sensor_height, sensor_fit=cd.sensor_fit,
+                       shift_x=cd.shift_x, shift_y=cd.shift_y, ortho_scale=cd.ortho_scale,
+                       clip_start=cd.clip_start, clip_end=cd.clip_end)
+
+
+def light_to_core(ob, matrix) -> tuple:
+    ld = ob.data
+    warnings = []
+    if getattr(ld, "use_temperature", False):
+        warnings.append(f"light '{ob.name}': blackbody temperature is not supported (its colour is used)")
+    kw = dict(normalize=getattr(ld, "normalize", True), visible_camera=bool(ob.visible_camera), name=ob.name)
+    strength = light_strength(ld)
+    if ld.type in ("POINT", "SPOT"):
+        kw["radius"] = ld.shadow_soft_size
+        if ld.type == "SPOT":
+            kw.update(spot_size=ld.spot_size, spot_blend=ld.spot_blend)
+    elif ld.type == "SUN":
+        kw["angle"] = ld.angle
+    elif ld.type == "AREA":
+        kw.update(shape=ld.shape, size=ld.size, size_y=ld.size_y, spread=getattr(ld, "spread", np.pi))
+    return core.Light(ld.type, strength, np.array(matrix), **kw), warnings
+
+
+def export_scene(depsgraph, camera_override=None, progress=None, should_cancel=None) -> "core.Scene":
+    """Build a core Scene from an evaluated depsgraph. Raises ExportCancelled if should_cancel() says so."""
+    scene = depsgraph.scene
+    out = core.Scene(frame=scene.frame_current)
+    warnings = []
+    mat_ids = {}          # bpy material pointer (0 = none) -> index in out.materials
+    mesh_keys = {}        # evaluated data pointer -> mesh key
+
+    def material_id(mat):
+        key = mat.as_pointer() if mat is not None else 0
+        if key not in mat_ids:
+            m, w = convert_material(mat)
+            warnings.extend(w)
+            mat_ids[key] = len(out.materials)
+            out.materials.append(m)
+        return mat_ids[key]
+
+    n = 0
+    for inst in depsgraph.object_instances:
+        n += 1
+        if should_cancel is not None and n % 256 == 0 and should_cancel():
+            raise ExportCancelled()
+        ob = inst.object
+        if ob.type == "LIGHT":
+            light, w = light_to_core(ob, inst.matrix_world)
+            out.lights.append(light)
+            warnings.extend(w)
+            continue
+        if ob.type not in GEOMETRY_TYPES:
+            continue
+        matrix = np.array(inst.matrix_world)
+        if ob.type == "MESH":
+            data = ob.data
+            key = data.as_pointer()
+            if key not in mesh_keys:
+                mesh_keys[key] = f"mesh{len(mesh_keys)}:{data.name}"
+                out.meshes[mesh_keys[key]] = mesh_to_core(data)
+        else:
+            key = ("converted", ob.as_pointer(), ob.data.as_pointer() if ob.data else 0)
+            if key not in mesh_keys:
+                me = ob.to_mesh()
+                try:
+                    mesh_keys[key] = f"mesh{len(mesh_keys)}:{ob.name}"
+                    out.meshes[mesh_keys[key]] = mesh_to_core(me) if me is not None else core.Mesh(np.zeros((0, 3)), np.zeros((0, 3)))
+                finally:
+                    ob.to_mesh_clear()
+        slots = [material_id(s.material) for s in ob.material_slots] or [material_id(None)]
+        out.instances.append(core.Instance(mesh_keys[key], matrix, slots, name=ob.name,
+                                           persistent_id=tuple(inst.persistent_id)))
+        if progress is not None and n % 256 == 0:
+            progress(f"Exporting: {n} objects")
+
+    cam = camera_override or scene.camera
+    if cam is not None:
+        out.camera = camera_to_core(cam.evaluated_get(depsgraph))
+    world, w = convert_world(scene.world)
+    out.world = world
+    warnings.extend(w)
+    out.warnings = warnings
+    return out

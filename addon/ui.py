@@ -1,0 +1,123 @@
+"""Render-properties panels (``RESTIR_GI_RENDER_PT_*``) and reuse of Blender's stock panels."""
+import bpy
+
+ENGINE = "RESTIR_GI"
+# Stock panels that do not apply to this engine (as Cycles excludes them in its ui.get_panels()).
+EXCLUDE_PANELS = {"VIEWLAYER_PT_filter", "VIEWLAYER_PT_layer_passes", "RENDER_PT_simplify",
+                  "RENDER_PT_freestyle", "MATERIAL_PT_preview"}
+
+
+class RestirGIButtonsPanel:
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "render"
+    COMPAT_ENGINES = {ENGINE}
+
+    @classmethod
+    def poll(cls, context):
+        return context.engine in cls.COMPAT_ENGINES
+
+
+class RESTIR_GI_RENDER_PT_sampling(RestirGIButtonsPanel, bpy.types.Panel):
+    bl_label = "Sampling"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        props = context.scene.restir_gi
+        layout.prop(props, "integrator")
+        layout.prop(props, "samples")
+        row = layout.row(align=True)
+        row.prop(props, "seed")
+        row.prop(props, "use_animated_seed", text="", icon="TIME")
+
+
+class RESTIR_GI_RENDER_PT_light_paths(RestirGIButtonsPanel, bpy.types.Panel):
+    bl_label = "Light Paths"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        props = context.scene.restir_gi
+        layout.prop(props, "max_bounces")
+
+
+class RESTIR_GI_RENDER_PT_debug(RestirGIButtonsPanel, bpy.types.Panel):
+    bl_label = "Debug"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.prop(context.scene.restir_gi, "force_all_effects")
+
+
+def draw_node_surface(layout, id_data, output_type):
+    """Show the node tree feeding the output's Surface input, as Cycles' surface panels do."""
+    ntree = getattr(id_data, "node_tree", None)
+    if ntree is None:
+        layout.label(text="No node tree: the viewport colour is used")
+        return
+    out = ntree.get_output_node("CYCLES") or ntree.get_output_node("ALL")
+    if out is None:
+        layout.label(text="No output node")
+        return
+    layout.template_node_view(ntree, out, out.inputs["Surface"])
+
+
+class RESTIR_GI_MATERIAL_PT_surface(bpy.types.Panel):
+    bl_label = "Surface"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "material"
+    COMPAT_ENGINES = {ENGINE}
+
+    @classmethod
+    def poll(cls, context):
+        return context.engine in cls.COMPAT_ENGINES and context.material is not None
+
+    def draw(self, context):
+        draw_node_surface(self.layout, context.material, "material")
+
+
+class RESTIR_GI_WORLD_PT_surface(bpy.types.Panel):
+    bl_label = "Surface"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "world"
+    COMPAT_ENGINES = {ENGINE}
+
+    @classmethod
+    def poll(cls, context):
+        return context.engine in cls.COMPAT_ENGINES and context.world is not None
+
+    def draw(self, context):
+        world = context.world
+        if getattr(world, "node_tree", None) is None:
+            self.layout.prop(world, "color")
+        else:
+            draw_node_surface(self.layout, world, "world")
+
+
+classes = (RESTIR_GI_RENDER_PT_sampling, RESTIR_GI_RENDER_PT_light_paths, RESTIR_GI_RENDER_PT_debug,
+           RESTIR_GI_MATERIAL_PT_surface, RESTIR_GI_WORLD_PT_surface)
+
+
+def stock_panels():
+    """Blender panels tagged for BLENDER_RENDER that we reuse (the RenderEngine API example's recipe)."""
+    for panel in bpy.types.Panel.__subclasses__():
+        engines = getattr(panel, "COMPAT_ENGINES", None)
+        if engines is not None and "BLENDER_RENDER" in engines and panel.__name__ not in EXCLUDE_PANELS:
+            yield panel
+
+
+def register():
+    for panel in stock_panels():
+        panel.COMPAT_ENGINES.add(ENGINE)
+
+
+def unregister():
+    for panel in stock_panels():
+        panel.COMPAT_ENGINES.discard(ENGINE)
