@@ -19,6 +19,7 @@ from .properties import to_render_settings
 
 # Per-frame statistics of renders in this session, read by the batch renderer for stats.json.
 FRAME_STATS: list = []
+LAST_ERRORS: list = []   # messages of failed frames, for the batch renderer
 REFRESH_SECONDS = 1.0
 
 
@@ -111,5 +112,6 @@ class RestirGIRenderEngine(bpy.types.RenderEngine):
                               f"effects: {', '.join(stats['effects']) or 'none'}")
 
     def _fail(self, message: str):
+        LAST_ERRORS.append(message)
         self.report({"ERROR"}, f"ReSTIR GI: {message}")
         self.error_set(f"ReSTIR GI: {message}")

@@ -44,6 +44,9 @@ class LightSample:
     pdf: np.ndarray       # (N,) float32 solid-angle pdf incl. light choice; 0 = no sample
     delta: np.ndarray     # (N,) bool: no MIS possible (point lights, sharp sun)
     light: np.ndarray     # (N,) int32 chosen light entry (-1 none)
+    tri: np.ndarray       # (N,) int32 emissive triangle sampled (-1: not a surface in the BVH)
+    point: np.ndarray     # (N, 3) float32 sampled point on that triangle
+    point_error: np.ndarray  # (N, 3) float32 its error bound (for the shadow ray's far-end offset)
 
 
 class _AnalyticLight:
@@ -191,8 +194,11 @@ class LightSet:
         pdf = np.zeros(n, np.float32)
         delta = np.zeros(n, bool)
         choice = np.full(n, -1, np.int32)
+        tri = np.full(n, -1, np.int32)
+        point = np.zeros((n, 3), np.float32)
+        perr = np.zeros((n, 3), np.float32)
         if self.empty or n == 0:
-            return LightSample(wi, dist, Le, pdf, delta, choice)
+            return LightSample(wi, dist, Le, pdf, delta, choice, tri, point, perr)
         # Choose the entry, then rescale u[:, 0] so it can be reused within the entry.
         k = np.minimum(np.searchsorted(self.cdf, u[:, 0], side="right"), self.count - 1)
         lo = np.where(k > 0, self.cdf[np.maximum(k - 1, 0)], 0.0)
@@ -202,7 +208,8 @@ class LightSet:
         for e in np.unique(k):
             idx = np.flatnonzero(k == e)
             if e == self.emitter_group:
-                r = self._sample_emitters(p64[idx], u0[idx], u[idx, 1], u[idx, 2])
+                r, (t_i, q_i, qe_i) = self._sample_emitters(p64[idx], u0[idx], u[idx, 1], u[idx, 2])
+                tri[idx], point[idx], perr[idx] = t_i, q_i, qe_i
             elif e == self.world_entry:
                 r = self._sample_world(u[idx, 1], u[idx, 2])
             else:
@@ -216,7 +223,7 @@ class LightSet:
         bad = ~np.isfinite(pdf) | ~np.isfinite(Le).all(axis=1) | ~np.isfinite(wi).all(axis=1)
         pdf[bad] = 0
         Le[bad] = 0
-        return LightSample(wi, dist, Le, pdf, delta, choice)
+        return LightSample(wi, dist, Le, pdf, delta, choice, tri, point, perr)
 
     def _sample_world(self, u1, u2):
         n = len(u1)
@@ -228,9 +235,13 @@ class LightSet:
         n = len(p)
         j = np.minimum(np.searchsorted(self.emitter_cdf, u0, side="right"), len(self.emitter_tris) - 1)
         tri = self.emitter_tris[j]
-        b1, b2 = s.uniform_triangle(u1.astype(np.float64), u2.astype(np.float64))
+        b1, b2 = s.uniform_triangle(u1, u2)
         geo = self.geom
-        q = ((1 - b1 - b2)[:, None] * geo.v0[tri] + b1[:, None] * geo.v1[tri] + b2[:, None] * geo.v2[tri])
+        b0 = (np.float32(1) - b1 - b2).astype(np.float32)
+        p0, p1, p2 = geo.v0[tri], geo.v1[tri], geo.v2[tri]
+        q32 = (b0[:, None] * p0 + b1[:, None] * p1 + b2[:, None] * p2).astype(np.float32)
+        q_err = g.point_error_bound(b0, b1, b2, p0, p1, p2).astype(np.float32)
+        q = q32.astype(np.float64)
         d = q - p
         d2 = np.sum(d * d, axis=1)
         dl = np.sqrt(d2)
@@ -240,7 +251,8 @@ class LightSet:
             pdf = self.emitter_pmf_full[tri] * d2 / (geo.area[tri] * cos_l)
         ok = (dl > 0) & (cos_l > 1e-7) & np.isfinite(pdf)
         Le = self.mt.emission[geo.material[tri]] * ok[:, None]
-        return wi.astype(np.float32), dl.astype(np.float32), Le, np.where(ok, pdf, 0), np.zeros(n, bool)
+        return ((wi.astype(np.float32), dl.astype(np.float32), Le, np.where(ok, pdf, 0), np.zeros(n, bool)),
+                (tri.astype(np.int32), q32, q_err))
 
     def _sample_analytic(self, L: _AnalyticLight, p, u1, u2):
         n = len(p)

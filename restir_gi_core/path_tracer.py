@@ -87,6 +87,18 @@ def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator
     o = surf.spawn_rows(live, wi)
     dist = ls.dist[live]
     tmax = np.where(np.isfinite(dist), dist * (1 - SHADOW_EPSILON), RAY_TMAX).astype(np.float32)
+    on_surface = np.flatnonzero(ls.tri[live] >= 0)
+    if len(on_surface):
+        # pbrt-v4 SpawnRayTo: a point on an emissive triangle is offset too, towards the shading
+        # point, and the segment runs between the two offset ends.
+        rows = live[on_surface]
+        q = g.offset_ray_origin(ls.point[rows], ls.point_error[rows], ctx.geom.ng[ls.tri[rows]],
+                                (o[on_surface] - ls.point[rows]).astype(np.float32))
+        seg = (q.astype(np.float64) - o[on_surface].astype(np.float64))
+        seg_len = np.sqrt(np.sum(seg * seg, axis=1))
+        wi = wi.copy()
+        wi[on_surface] = (seg / np.where(seg_len > 0, seg_len, 1)[:, None]).astype(np.float32)
+        tmax[on_surface] = (seg_len * (1 - SHADOW_EPSILON)).astype(np.float32)
     blocked = ctx.tracer.occluded(o, wi, tmax)
     keep = live[~blocked]
     acc.add(pix[keep], contrib[keep])

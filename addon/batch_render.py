@@ -1,0 +1,83 @@
+"""``build.py render`` runs this inside the project's bpy: open a .blend, apply the command-line
+settings, render the frames with ``bpy.ops.render.render(animation=True)`` (what ``blender -b -a``
+runs) through this add-on, and write one multilayer EXR per frame plus ``stats.json``.
+
+Usage: python -m addon.batch_render '<json job>'  (build.py writes the job; see build.py render -h).
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+
+def main(job: dict) -> int:
+    import bpy
+    import addon
+    from addon import engine
+    from addon.properties import to_render_settings
+
+    addon.register()
+    try:
+        bpy.ops.wm.open_mainfile(filepath=job["scene"])
+    except RuntimeError as e:
+        print(f"error: cannot open {job['scene']}: {str(e).strip()}", file=sys.stderr)
+        return 2
+    sc = bpy.context.scene
+    if sc.camera is None:
+        print(f"error: {os.path.basename(job['scene'])} has no camera: add one and set it as the scene camera",
+              file=sys.stderr)
+        return 2
+    r = sc.render
+    r.engine = "RESTIR_GI"
+    if "frames" in job:
+        sc.frame_start, sc.frame_end = job["frames"]
+    if "resolution" in job:
+        r.resolution_x, r.resolution_y = job["resolution"]
+        r.resolution_percentage = 100
+    props = sc.restir_gi
+    if "samples" in job:
+        props.samples = job["samples"]
+    if "seed" in job:
+        props.seed = job["seed"]
+    if "bounces" in job:
+        props.max_bounces = job["bounces"]
+    if "integrator" in job:
+        props.integrator = job["integrator"].upper()
+    out = job["out"]
+    os.makedirs(out, exist_ok=True)
+    r.image_settings.media_type = "MULTI_LAYER_IMAGE"
+    r.image_settings.file_format = "OPEN_EXR_MULTILAYER"
+    r.image_settings.color_depth = "32"
+    r.filepath = os.path.join(out, "frame_")
+    r.use_file_extension = True
+    w = r.resolution_x * r.resolution_percentage // 100
+    h = r.resolution_y * r.resolution_percentage // 100
+    settings = to_render_settings(props, w, h).as_dict()
+    settings.update(scene=job["scene"], frame_start=sc.frame_start, frame_end=sc.frame_end)
+    engine.FRAME_STATS.clear()
+    engine.LAST_ERRORS.clear()
+    try:
+        bpy.ops.render.render(animation=True)
+    except RuntimeError as e:
+        print(f"error: {str(e).strip()}", file=sys.stderr)
+        return 1
+    stats = {"settings": settings, "frames": [
+        {k: f[k] for k in ("frame", "seconds", "export_seconds", "stages", "rays", "rays_per_second",
+                           "nonfinite", "effects", "samples", "cancelled", "warnings")}
+        for f in engine.FRAME_STATS]}
+    with open(os.path.join(out, "stats.json"), "w") as f:
+        json.dump(stats, f, indent=1)
+    expected = sc.frame_end - sc.frame_start + 1
+    if engine.LAST_ERRORS or len(engine.FRAME_STATS) != expected:
+        msg = engine.LAST_ERRORS[-1] if engine.LAST_ERRORS else f"only {len(engine.FRAME_STATS)} of {expected} frames rendered"
+        print(f"error: {msg}", file=sys.stderr)
+        return 1
+    total = sum(f["seconds"] for f in engine.FRAME_STATS)
+    print(f"rendered {expected} frame(s) into {out} in {total:.2f} s render time "
+          f"({total / expected:.2f} s per frame); stats in stats.json")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(json.loads(sys.argv[1])))

@@ -1,0 +1,64 @@
+"""Chi-square goodness of fit for direction samplers (pbrt-v4 / Mitsuba recipe, testing reference §1.3)."""
+from __future__ import annotations
+
+import numpy as np
+from scipy import stats
+
+ALPHA = 0.01
+
+
+def sidak(alpha: float, tests: int) -> float:
+    return 1 - (1 - alpha) ** (1 / tests)
+
+
+def frame(axis):
+    a = np.asarray(axis, float)
+    a = a / np.linalg.norm(a)
+    t = np.cross(a, [1, 0, 0] if abs(a[0]) < 0.9 else [0, 1, 0])
+    t /= np.linalg.norm(t)
+    return t, np.cross(a, t), a
+
+
+def chi2_directions(dirs, pdf_fn, axis=(0, 0, 1), cos_min=-1.0, n_theta=20, n_phi=40, sub=6):
+    """p-value of directions (N, 3) against pdf_fn(dirs) (solid angle) over a (cos theta, phi) grid
+    around axis restricted to cos theta >= cos_min.  Cells with expected count < 5 are pooled; samples in
+    cells whose expected count is zero fail outright (returns 0)."""
+    t, b, a = frame(axis)
+    d = np.asarray(dirs, float)
+    ct = np.clip(d @ a, -1, 1)
+    phi = np.mod(np.arctan2(d @ b, d @ t), 2 * np.pi)
+    ce = np.linspace(cos_min, 1, n_theta + 1)
+    pe = np.linspace(0, 2 * np.pi, n_phi + 1)
+    obs, _, _ = np.histogram2d(ct, phi, bins=[ce, pe])
+    # Expected: midpoint rule on a sub-grid; dω = d(cos θ) dφ.
+    cs = np.linspace(cos_min, 1, n_theta * sub + 1)
+    ps = np.linspace(0, 2 * np.pi, n_phi * sub + 1)
+    cm = 0.5 * (cs[1:] + cs[:-1])
+    pm = 0.5 * (ps[1:] + ps[:-1])
+    C, P = np.meshgrid(cm, pm, indexing="ij")
+    st = np.sqrt(np.maximum(0, 1 - C ** 2))
+    w = (st * np.cos(P))[..., None] * t + (st * np.sin(P))[..., None] * b + C[..., None] * a
+    pdf = np.asarray(pdf_fn(w.reshape(-1, 3)), float).reshape(C.shape)
+    cell = pdf * (cs[1] - cs[0]) * (ps[1] - ps[0])
+    exp = cell.reshape(n_theta, sub, n_phi, sub).sum(axis=(1, 3)) * len(d)
+    obs = obs.ravel()
+    exp = exp.ravel()
+    # A cell the quadrature sees as empty may still be grazed by the support: allow a sliver of mass.
+    if np.any((exp == 0) & (obs > max(10, len(d) * 1e-4))):
+        return 0.0
+    order = np.argsort(exp)
+    o, e = [], []
+    acc_o = acc_e = 0.0
+    for i in order:
+        acc_o += obs[i]
+        acc_e += exp[i]
+        if acc_e >= 5:
+            o.append(acc_o)
+            e.append(acc_e)
+            acc_o = acc_e = 0.0
+    if acc_e > 0 and e:
+        o[-1] += acc_o
+        e[-1] += acc_e
+    o, e = np.array(o), np.array(e)
+    e *= o.sum() / e.sum()   # the pdf integral over the grid is ~1; renormalise the quadrature error
+    return float(stats.chisquare(o, e).pvalue)

@@ -1,0 +1,177 @@
+"""Chi-square goodness of fit of every sampling routine against its pdf (alpha = 0.01, Sidak-corrected)."""
+import numpy as np
+import pytest
+
+from restir_gi_core import Light, Material, Mesh, Instance, Scene, sampling as s
+from restir_gi_core.bsdf import MaterialTable
+from restir_gi_core.lights import LightSet
+from stats_helpers import ALPHA, chi2_directions, sidak
+
+N = 200_000
+TESTS = 16
+LEVEL = sidak(ALPHA, TESTS)
+
+
+def rng(seed):
+    return np.random.default_rng(seed)
+
+
+def test_cosine_hemisphere():
+    u = rng(1).random((2, N))
+    d = s.cosine_hemisphere(u[0], u[1])
+    p = chi2_directions(d, lambda w: s.cosine_hemisphere_pdf(w[:, 2]), cos_min=0.0)
+    assert p > LEVEL
+
+
+def test_uniform_sphere():
+    u = rng(2).random((2, N))
+    p = chi2_directions(s.uniform_sphere(u[0], u[1]), lambda w: np.full(len(w), 1 / (4 * np.pi)))
+    assert p > LEVEL
+
+
+def test_uniform_cone():
+    u = rng(3).random((2, N))
+    cm = np.cos(0.4)
+    p = chi2_directions(s.uniform_cone(u[0], u[1], cm), lambda w: np.where(w[:, 2] >= cm, s.uniform_cone_pdf(np.array(cm)), 0),
+                        cos_min=cm)
+    assert p > LEVEL
+
+
+@pytest.mark.parametrize("roughness,theta_o", [(0.3, 0.2), (0.6, 1.0), (1.0, 0.5)])
+def test_ggx_vndf_reflection(roughness, theta_o):
+    u = rng(4).random((2, N)).astype(np.float32)
+    wo = np.tile(np.array([np.sin(theta_o), 0, np.cos(theta_o)], np.float32), (N, 1))
+    alpha = np.full(N, s.ggx_alpha(roughness), np.float32)
+    m = s.ggx_sample_vndf(wo, alpha, u[0], u[1])
+    wi = s.reflect(wo, m)
+    keep = wi[:, 2] > 0   # directions below the surface carry pdf mass that the estimator drops
+    frac = keep.mean()
+
+    def pdf(w):
+        k = len(w)
+        return s.ggx_reflect_pdf(np.tile(wo[:1], (k, 1)).astype(float), w, np.full(k, alpha[0], float)) / frac
+    assert chi2_directions(wi[keep], pdf, cos_min=0.0, n_theta=30, n_phi=40) > LEVEL
+
+
+def test_ggx_pdf_integrates_to_the_mass_above_the_surface():
+    # The pdf integrates, over the upper hemisphere, to the fraction of VNDF samples whose reflection
+    # stays above the surface (the rest are dropped by the estimator).
+    g = np.linspace(0, 1, 401)
+    C, P = np.meshgrid(0.5 * (g[1:] + g[:-1]), np.linspace(0, 2 * np.pi, 801)[:-1] + np.pi / 800, indexing="ij")
+    st = np.sqrt(1 - C ** 2)
+    w = np.stack([st * np.cos(P), st * np.sin(P), C], -1).reshape(-1, 3)
+    wo = np.tile([np.sin(0.5), 0, np.cos(0.5)], (len(w), 1))
+    pdf = s.ggx_reflect_pdf(wo, w, np.full(len(w), 0.36))
+    integral = pdf.sum() * (1 / 400) * (2 * np.pi / 800)
+    u = rng(13).random((2, N)).astype(np.float32)
+    wo32 = np.tile(np.array([np.sin(0.5), 0, np.cos(0.5)], np.float32), (N, 1))
+    wi = s.reflect(wo32, s.ggx_sample_vndf(wo32, np.full(N, 0.36, np.float32), u[0], u[1]))
+    above = float((wi[:, 2] > 0).mean())
+    assert integral <= 1.0 + 1e-3
+    assert abs(integral - above) < 0.005
+
+
+def test_uniform_triangle_is_uniform():
+    u = rng(5).random((2, N))
+    b1, b2 = s.uniform_triangle(u[0], u[1])
+    assert np.all((b1 >= 0) & (b2 >= 0) & (b1 + b2 <= 1 + 1e-12))
+    # Uniform on the triangle: counts in a 10 x 10 grid of the unit square's lower half are ∝ area.
+    h, _, _ = np.histogram2d(b1, b2, bins=10, range=[[0, 1], [0, 1]])
+    i, j = np.meshgrid(np.arange(10), np.arange(10), indexing="ij")
+    full = (i + j) <= 8
+    diag = (i + j) == 9
+    exp = np.where(full, 1.0, np.where(diag, 0.5, 0.0)) / 50 * N
+    from scipy import stats
+    m = exp > 0
+    assert stats.chisquare(h[m], exp[m] * h[m].sum() / exp[m].sum()).pvalue > LEVEL
+    assert h[~m].sum() == 0
+
+
+def _light_chi2(light, p, axis, cos_min, seed):
+    ls = LightSet([light], _empty_geom(), MaterialTable.from_materials([]), (0, 0, 0), 10.0)
+    pts = np.tile(np.asarray(p, np.float32), (N, 1))
+    smp = ls.sample(pts, rng(seed).random((N, 3)).astype(np.float32))
+    assert np.all(smp.pdf > 0)
+
+    def pdf(w):
+        o = np.tile(np.asarray(p, np.float32), (len(w), 1))
+        out = np.zeros(len(w))
+        for rows, _Le, lpdf in ls.emitted_analytic(o, w.astype(np.float32), np.full(len(w), np.inf), camera=False):
+            out[rows] = lpdf
+        return out
+    return chi2_directions(smp.wi, pdf, axis=axis, cos_min=cos_min, n_theta=12, n_phi=24, sub=10)
+
+
+def _empty_geom():
+    return Scene().flatten()
+
+
+def test_area_light_square_sampling():
+    m = np.eye(4)
+    m[:3, 3] = (0.3, -0.2, 2.0)
+    L = Light("AREA", (10, 10, 10), m, shape="RECTANGLE", size=1.0, size_y=0.6)
+    assert _light_chi2(L, (0, 0, 0), (0.3, -0.2, 2.0), 0.9, 6) > LEVEL
+
+
+def test_area_light_disk_sampling():
+    m = np.eye(4)
+    m[:3, 3] = (0, 0, 1.5)
+    L = Light("AREA", (10, 10, 10), m, shape="DISK", size=1.2)
+    assert _light_chi2(L, (0, 0, 0), (0, 0, 1), 0.85, 7) > LEVEL
+
+
+def test_sphere_light_sampling():
+    m = np.eye(4)
+    m[:3, 3] = (1, 1, 1)
+    L = Light("POINT", (10, 10, 10), m, radius=0.5)
+    c = np.sqrt(1 - 0.25 / 3)
+    assert _light_chi2(L, (0, 0, 0), (1, 1, 1), c - 1e-3, 8) > LEVEL
+
+
+def test_sun_disk_sampling():
+    L = Light("SUN", (3, 3, 3), np.eye(4), angle=0.3)    # shines along -Z: wi = +Z
+    assert _light_chi2(L, (0, 0, 0), (0, 0, 1), np.cos(0.15) - 1e-4, 9) > LEVEL
+
+
+def test_emissive_triangle_sampling():
+    """Emitter NEE directions vs the pdf the BSDF-hit MIS weight uses (traced against the mesh)."""
+    from restir_gi_core.tracer import Tracer
+    from restir_gi_core.path_tracer import power_heuristic  # noqa: F401  (same module the integrator uses)
+    p = np.array([[-0.5, -0.5, 1], [0.6, -0.4, 1.3], [0.2, 0.7, 1], [-0.6, 0.5, 1.2]], np.float32)
+    mesh = Mesh(p, np.array([[0, 1, 2], [0, 2, 3]], np.int32))
+    sc = Scene(meshes={"m": mesh}, instances=[Instance("m", np.eye(4), [0])],
+               materials=[Material("e", diffuse=(0, 0, 0), emission=(2, 1, 1))])
+    geom = sc.flatten()
+    mt = MaterialTable.from_materials(geom.materials)
+    ls = LightSet([], geom, mt, (0, 0, 0), 10.0)
+    tr = Tracer(geom, threads=1)
+    o = np.zeros((N, 3), np.float32)
+    smp = ls.sample(o, rng(10).random((N, 3)).astype(np.float32))
+    assert np.all(smp.pdf > 0)
+
+    def pdf(w):
+        w = w.astype(np.float32)
+        h = tr.intersect(np.zeros_like(w), w)
+        out = np.zeros(len(w))
+        k = np.flatnonzero(h.hit)
+        if len(k):
+            surf = tr.surface(h, k)
+            out[k] = ls.emitter_pdf(surf.tri, np.zeros((len(k), 3), np.float32), surf.p, surf.ng)
+        return out
+    assert chi2_directions(smp.wi, pdf, axis=(0, 0, 1), cos_min=0.55, n_theta=12, n_phi=24, sub=16) > LEVEL
+    tr.close()
+
+
+def test_world_sampling_is_uniform_sphere():
+    ls = LightSet([], _empty_geom(), MaterialTable.from_materials([]), (0.5, 0.5, 0.5), 1.0)
+    smp = ls.sample(np.zeros((N, 3), np.float32), rng(11).random((N, 3)).astype(np.float32))
+    assert np.allclose(smp.pdf, ls.world_pdf())
+    assert chi2_directions(smp.wi, lambda w: np.full(len(w), 1 / (4 * np.pi))) > LEVEL
+
+
+def test_chi2_detects_a_wrong_pdf():
+    """Negative control: the test must reject a sampler whose pdf is not the one claimed."""
+    u = rng(12).random((2, N))
+    d = s.cosine_hemisphere(u[0], u[1])
+    p = chi2_directions(d, lambda w: np.full(len(w), 1 / (2 * np.pi)), cos_min=0.0)  # claims uniform
+    assert p < 1e-6

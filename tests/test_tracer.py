@@ -1,0 +1,123 @@
+"""Ray-origin robustness: zero self-hits for geometry 1e-3..1e3 in size up to 1e5 from the origin
+(pbrt-v4 ``Triangle.Reintersect`` style; testing reference §2.1), plus embreex query semantics."""
+import numpy as np
+import pytest
+
+from restir_gi_core import Instance, Mesh, Scene, Material, sampling
+from restir_gi_core import geometry as g
+from restir_gi_core.tracer import Tracer
+from scenes import icosphere
+
+RAYS = 20_000
+
+
+def random_rotation(rng):
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    a, b, c, d = q
+    return np.array([[a*a+b*b-c*c-d*d, 2*(b*c-a*d), 2*(b*d+a*c)], [2*(b*c+a*d), a*a-b*b+c*c-d*d, 2*(c*d-a*b)],
+                     [2*(b*d-a*c), 2*(c*d+a*b), a*a-b*b-c*c+d*d]])
+
+
+def build(mesh_positions, triangles, center, size, rot):
+    p = (mesh_positions * size) @ rot.T + center
+    m = Mesh(p.astype(np.float32), triangles)
+    sc = Scene(meshes={"m": m}, instances=[Instance("m", np.eye(4), [0])], materials=[Material()])
+    geom = sc.flatten()
+    return geom, Tracer(geom)
+
+
+def self_hits(geom, tracer, rng, center, size):
+    """Primary rays hit the surface; spawned rays leave into the hemisphere of the side they came from."""
+    # Primary ray origins at a distance of several sizes, aimed at random points of random triangles.
+    tri = rng.integers(0, geom.count, RAYS)
+    b1, b2 = sampling.uniform_triangle(rng.random(RAYS), rng.random(RAYS))
+    target = ((1 - b1 - b2)[:, None] * geom.v0[tri] + b1[:, None] * geom.v1[tri] + b2[:, None] * geom.v2[tri])
+    o = target + rng.normal(size=(RAYS, 3)) * 3 * size
+    d = g.safe_normalize((target - o).astype(np.float64)).astype(np.float32)
+    h = tracer.intersect(o.astype(np.float32), d)
+    k = np.flatnonzero(h.hit)
+    if len(k) < RAYS // 10:
+        return 0, len(k)
+    surf = tracer.surface(h, k)
+    ng = surf.ng.copy()
+    back = g.dot(ng, -d[k]) < 0
+    ng[back] = -ng[back]
+    t, b = g.orthonormal_basis(ng)
+    local = sampling.cosine_hemisphere(rng.random(len(k)).astype(np.float32), rng.random(len(k)).astype(np.float32))
+    # Include grazing directions: mix in rays almost tangent to the surface.
+    local[::4, 2] = 1e-4
+    local[::4] /= np.linalg.norm(local[::4], axis=1, keepdims=True)
+    w = g.to_world(local.astype(np.float32), t, b, ng).astype(np.float32)
+    origin = surf.spawn(w)
+    h2 = tracer.intersect(origin, w)
+    same = h2.hit & (h2.tri == surf.tri)
+    # A convex or planar surface can never be hit again after leaving it outward.
+    return int(same.sum()), len(k)
+
+
+@pytest.mark.parametrize("center", [(0, 0, 0), (1e3, 1e3, 1e3), (1e5, -1e5, 3e4), (1e5, 0, 0)])
+@pytest.mark.parametrize("size", [1e-3, 1.0, 1e3])
+@pytest.mark.parametrize("shape", ["quad", "axis_quad", "sphere"])
+def test_no_self_hits(center, size, shape):
+    rng = np.random.default_rng(hash((center, size, shape)) & 0xFFFF)
+    if shape == "sphere":
+        p, f = icosphere(2)
+        rot = random_rotation(rng)
+    else:
+        p = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], float)
+        f = np.array([[0, 1, 2], [0, 2, 3]])
+        rot = np.eye(3) if shape == "axis_quad" else random_rotation(rng)
+    geom, tracer = build(p, f, np.array(center, float), size, rot)
+    if geom.count == 0:
+        pytest.skip("geometry collapses to zero area in float32 at this position")
+    try:
+        hits, n = self_hits(geom, tracer, rng, np.array(center, float), size)
+    finally:
+        tracer.close()
+    # A ray leaving a planar triangle can only hit that same triangle again through float error.
+    assert hits == 0, f"{hits} self-hits out of {n} spawned rays"
+
+
+def test_offset_is_needed():
+    """Negative control: without the offset, spawned rays do hit their own triangle."""
+    rng = np.random.default_rng(1)
+    p = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], float)
+    geom, tracer = build(p, np.array([[0, 1, 2], [0, 2, 3]]), np.array([1e3, 1e3, 1e3]), 1e3, random_rotation(rng))
+    o = np.tile(np.array([1e3, 1e3, 1e3], np.float32), (RAYS, 1))
+    d = -g.safe_normalize(rng.normal(size=(RAYS, 3)))
+    h = tracer.intersect((o - d * 2e3).astype(np.float32), d.astype(np.float32))
+    k = np.flatnonzero(h.hit)
+    surf = tracer.surface(h, k)
+    w = -d[k].astype(np.float32)        # straight back where they came from
+    h2 = tracer.intersect(surf.p, w)   # raw hit point, no offset
+    tracer.close()
+    assert (h2.hit & (h2.tri == surf.tri)).sum() > 0.05 * len(k)
+
+
+def test_occlusion_semantics():
+    p = np.array([[-1, -1, 1], [1, -1, 1], [0, 1, 1]], np.float32)
+    sc = Scene(meshes={"m": Mesh(p, [[0, 1, 2]])}, instances=[Instance("m", np.eye(4), [0])], materials=[Material()])
+    tr = Tracer(sc.flatten(), threads=1)
+    o = np.zeros((3, 3), np.float32)
+    d = np.array([[0, 0, 1], [0, 0, 1], [0, 0, -1]], np.float32)
+    tmax = np.array([2.0, 0.5, 2.0], np.float32)
+    keep = tmax.copy()
+    assert tr.occluded(o, d, tmax).tolist() == [True, False, False]
+    assert np.array_equal(tmax, keep), "embreex overwrites dists in place: the tracer must pass a copy"
+    h = tr.intersect(o, d)
+    assert h.tri.tolist() == [0, 0, -1] and h.t[0] == pytest.approx(1.0)
+    tr.close()
+
+
+def test_two_threads_give_the_same_hits():
+    p, f = icosphere(3)
+    sc = Scene(meshes={"m": Mesh(p, f)}, instances=[Instance("m", np.eye(4), [0])], materials=[Material()])
+    geom = sc.flatten()
+    rng = np.random.default_rng(3)
+    o = (rng.normal(size=(50_000, 3)) * 0.1).astype(np.float32)
+    d = g.safe_normalize(rng.normal(size=(50_000, 3))).astype(np.float32)
+    a, b = Tracer(geom, threads=1), Tracer(geom, threads=2)
+    ha, hb = a.intersect(o, d), b.intersect(o, d)
+    a.close(), b.close()
+    assert np.array_equal(ha.tri, hb.tri) and np.array_equal(ha.t, hb.t)
