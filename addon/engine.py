@@ -57,7 +57,7 @@ class RestirGIRenderEngine(bpy.types.RenderEngine):
         try:
             self.update_stats("", "Exporting scene")
             cs = export_scene(depsgraph, camera_override=self.camera_override,
-                              progress=lambda m: self.update_stats("", m), should_cancel=self.test_break)
+                              progress=lambda m: self.update_stats("", m), should_cancel=self.should_cancel)
         except ExportCancelled:
             return
         except core.RenderError as e:
@@ -90,7 +90,7 @@ class RestirGIRenderEngine(bpy.types.RenderEngine):
                 last[0] = now
 
         try:
-            fr = core.render_frame(cs, settings, on_sample=on_sample, should_cancel=self.test_break)
+            fr = core.render_frame(cs, settings, on_sample=on_sample, should_cancel=self.should_cancel)
         except core.RenderError as e:
             self.end_result(result, cancel=True)
             self._fail(str(e))
@@ -110,6 +110,10 @@ class RestirGIRenderEngine(bpy.types.RenderEngine):
             self.report({"WARNING"}, f"{stats['nonfinite']} non-finite samples were zeroed")
         self.update_stats("", f"Frame {cs.frame} | {fr.film.samples} samples | {stats['seconds']:.2f} s | "
                               f"effects: {', '.join(stats['effects']) or 'none'}")
+
+    def should_cancel(self) -> bool:
+        """Blender's Esc / cancel button (one place, so tests can simulate it)."""
+        return self.test_break()
 
     def _fail(self, message: str):
         LAST_ERRORS.append(message)

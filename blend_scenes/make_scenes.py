@@ -7,6 +7,7 @@ Every scene uses only Diffuse BSDF and Emission materials, so Cycles can serve a
 * sun_room.blend     - a closed room lit only by a sun through a window: indirect light dominates.
 * animation.blend    - the sun room with a moving box and a moving camera, frames 1-8, plus a small
                        emissive panel (mesh light); the default scene of ``build.py render``.
+* light_types.blend  - point, spot, disk, rectangle and sun lights on a floor and a wall.
 """
 import math
 import os
@@ -189,7 +190,36 @@ def animation():
     return sc
 
 
-SCENES = {"cornell_box": cornell_box, "sun_room": sun_room, "animation": animation}
+def add_light(sc, name, kind, energy, location, rotation_deg=(0, 0, 0), **props):
+    ld = bpy.data.lights.new(name, kind)
+    ld.energy = energy
+    for k, v in props.items():
+        setattr(ld, k, v)
+    ob = bpy.data.objects.new(name, ld)
+    ob.location = location
+    ob.rotation_euler = tuple(math.radians(a) for a in rotation_deg)
+    sc.collection.objects.link(ob)
+    return ob
+
+
+def light_types():
+    """A floor and a back wall lit by one light of each kind: checks our light units against Cycles."""
+    sc = reset()
+    white = diffuse("White", (0.8, 0.8, 0.8))
+    quad("Floor", (-4, -3, 0), (4, -3, 0), (4, 3, 0), (-4, 3, 0), white)
+    quad("Wall", (-4, 3, 0), (4, 3, 0), (4, 3, 3), (-4, 3, 3), white)
+    add_light(sc, "Point", "POINT", 60.0, (-2.5, 0.5, 1.2), shadow_soft_size=0.0)
+    add_light(sc, "Spot", "SPOT", 300.0, (-0.5, 0.5, 2.2), (20, 0, 0), spot_size=math.radians(50),
+              spot_blend=0.4, shadow_soft_size=0.0)
+    add_light(sc, "Disk", "AREA", 80.0, (1.5, 1.0, 1.5), (-30, 0, 0), shape="DISK", size=0.6)
+    add_light(sc, "Rect", "AREA", 60.0, (3.0, -1.0, 1.0), (0, 40, 0), shape="RECTANGLE", size=0.8, size_y=0.3)
+    add_light(sc, "Sun", "SUN", 0.05, (0, 0, 5), (40, 0, 30), angle=math.radians(3))
+    camera((0, -6.5, 2.2), (75, 0, 0), lens=28)
+    set_render(sc, 320, 180, 16, 2)
+    return sc
+
+
+SCENES = {"cornell_box": cornell_box, "sun_room": sun_room, "animation": animation, "light_types": light_types}
 
 
 def main(names=None):

@@ -14,8 +14,8 @@ with P = colour * energy * 2^exposure:
 * emissive triangles: radiance = Emission Color * Strength, two-sided; sampled by area x luminance.
 * world: uniform radiance, sampled uniformly over the sphere.
 
-Lights are chosen for NEE with probability proportional to a power estimate (a sampling choice, not
-a bias).  Every pdf returned is in solid angle at the shading point and includes that choice.
+Lights are chosen for NEE with probability half proportional to a power estimate, half uniform (a
+sampling choice, not a bias).  Every pdf returned is in solid angle at the shading point and includes that choice.
 """
 from __future__ import annotations
 
@@ -173,7 +173,9 @@ class LightSet:
             weights = np.where(np.isfinite(weights) & (weights > 0), weights, 0)
             if weights.sum() <= 0:
                 weights = np.ones(self.count)
-            self.pmf = weights / weights.sum()
+            # Defensive mixture: half by power, half uniform, so a dim light near the shading point is
+            # not starved by a strong one far away (power alone knows nothing of distance).
+            self.pmf = 0.5 * weights / weights.sum() + 0.5 / self.count
             self.cdf = np.cumsum(self.pmf)
             self.cdf[-1] = 1.0
         else:

@@ -1,0 +1,235 @@
+"""The add-on inside bpy: registration, rendering every bundled scene through bpy.ops.render.render,
+export (camera, instancing, modifiers, materials, world), bad input and cancelling."""
+import math
+import os
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+import blender_harness as bh  # noqa: E402
+
+SCENES = sorted(f[:-6] for f in os.listdir(bh.SCENES_DIR) if f.endswith(".blend"))
+
+
+@pytest.fixture
+def empty_scene():
+    bh.ensure_addon()
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    sc = bpy.context.scene
+    sc.render.engine = "RESTIR_GI"
+    sc.render.resolution_x, sc.render.resolution_y, sc.render.resolution_percentage = 24, 16, 100
+    sc.restir_gi.samples = 2
+    return sc
+
+
+def add_camera(sc, location=(0, -5, 1), rotation=(math.radians(90), 0, 0)):
+    cam = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    cam.location, cam.rotation_euler = location, rotation
+    sc.collection.objects.link(cam)
+    sc.camera = cam
+    return cam
+
+
+def add_mesh(sc, name, verts, faces, material=None, location=(0, 0, 0)):
+    me = bpy.data.meshes.new(name)
+    me.from_pydata(verts, [], faces)
+    ob = bpy.data.objects.new(name, me)
+    ob.location = location
+    if material is not None:
+        me.materials.append(material)
+    sc.collection.objects.link(ob)
+    return ob
+
+
+def test_register_unregister():
+    addon = bh.ensure_addon()
+    addon.unregister()
+    assert not hasattr(bpy.types.Scene, "restir_gi")
+    engines = lambda: bpy.types.RenderSettings.bl_rna.properties["engine"].enum_items.keys()  # noqa: E731
+    assert not addon.engine.RestirGIRenderEngine.is_registered and "RESTIR_GI" not in engines()
+    addon.register()
+    assert hasattr(bpy.types.Scene, "restir_gi") and addon.engine.RestirGIRenderEngine.is_registered
+    assert "RESTIR_GI" in bpy.types.RENDER_PT_format.COMPAT_ENGINES
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_every_bundled_scene_renders(name):
+    sc = bh.open_scene(name)
+    sc.render.resolution_x, sc.render.resolution_y = 32, 18
+    sc.restir_gi.samples = 2
+    passes = bh.render_still(sc)
+    assert set(passes) >= {"Combined", "Depth", "Normal"}
+    assert passes["Combined"].shape == (18, 32, 4) and passes["Depth"].shape == (18, 32, 1)
+    assert all(np.isfinite(p).all() for p in passes.values())
+    assert passes["Combined"][..., :3].mean() > 0
+
+
+def test_camera_matches_blenders_view_frame(empty_scene):
+    """Our image plane equals Blender's own Camera.view_frame for every fit, shift and ortho."""
+    from restir_gi_core.camera import view_plane
+    from addon.export import camera_to_core
+    sc = empty_scene
+    cam = add_camera(sc)
+    cases = [dict(sensor_fit="AUTO"), dict(sensor_fit="HORIZONTAL", shift_x=0.2),
+             dict(sensor_fit="VERTICAL", shift_y=-0.1, lens=35), dict(type="ORTHO", ortho_scale=3.0, shift_x=0.1)]
+    for res in ((320, 180), (180, 320)):
+        sc.render.resolution_x, sc.render.resolution_y = res
+        for case in cases:
+            for k, v in {"type": "PERSP", "shift_x": 0.0, "shift_y": 0.0, "lens": 50.0, **case}.items():
+                setattr(cam.data, k, v)
+            frame = np.array([tuple(v) for v in cam.data.view_frame(scene=sc)])   # TR, BR, BL, TL
+            if cam.data.type == "PERSP":
+                frame = frame[:, :2] / -frame[:, 2:3]
+            else:
+                frame = frame[:, :2]
+            xmin, xmax, ymin, ymax = view_plane(camera_to_core(cam), *res)
+            assert np.allclose(frame, [[xmax, ymax], [xmax, ymin], [xmin, ymin], [xmin, ymax]], atol=1e-6), case
+
+
+def test_instances_share_geometry_and_modifiers_are_applied(empty_scene):
+    from addon.export import export_scene
+    sc = empty_scene
+    add_camera(sc)
+    ob = add_mesh(sc, "Quad", [(-1, 0, 0), (1, 0, 0), (1, 0, 1), (-1, 0, 1)], [(0, 1, 2, 3)])
+    twin = bpy.data.objects.new("Twin", ob.data)       # linked duplicate: same mesh data
+    twin.location = (3, 0, 0)
+    sc.collection.objects.link(twin)
+    sub = add_mesh(sc, "Sub", [(-1, 1, 0), (1, 1, 0), (1, 1, 1), (-1, 1, 1)], [(0, 1, 2, 3)])
+    sub.modifiers.new("Subsurf", "SUBSURF").levels = 2
+    cs = export_scene(bpy.context.evaluated_depsgraph_get())
+    quads = [i for i in cs.instances if i.name in ("Quad", "Twin")]
+    assert len(quads) == 2 and quads[0].mesh == quads[1].mesh
+    sub_inst = [i for i in cs.instances if i.name == "Sub"][0]
+    assert len(cs.meshes[sub_inst.mesh].triangles) == 32
+    assert np.allclose(quads[1].matrix[:3, 3], (3, 0, 0))
+
+
+def node_material(name, build):
+    m = bpy.data.materials.new(name)
+    m.use_nodes = True
+    nt = m.node_tree
+    nt.nodes.clear()
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    nt.links.new(build(nt), out.inputs["Surface"])
+    return m
+
+
+def test_material_conversion():
+    from addon.materials import convert_material
+    bh.ensure_addon()
+
+    def principled(nt):
+        n = nt.nodes.new("ShaderNodeBsdfPrincipled")
+        n.inputs["Base Color"].default_value = (1.0, 0.5, 0.25, 1)
+        n.inputs["Metallic"].default_value = 1.0
+        n.inputs["Roughness"].default_value = 0.3
+        return n.outputs[0]
+    m, w = convert_material(node_material("Metal", principled))
+    assert m.specular == pytest.approx((1.0, 0.5, 0.25)) and m.diffuse == pytest.approx((0, 0, 0)) and not w
+    assert m.roughness == pytest.approx(0.3)
+
+    def mix(nt):
+        d = nt.nodes.new("ShaderNodeBsdfDiffuse")
+        d.inputs["Color"].default_value = (0.8, 0.8, 0.8, 1)
+        e = nt.nodes.new("ShaderNodeEmission")
+        e.inputs["Strength"].default_value = 4.0
+        mx = nt.nodes.new("ShaderNodeMixShader")
+        mx.inputs["Fac"].default_value = 0.25
+        nt.links.new(d.outputs[0], mx.inputs[1])
+        nt.links.new(e.outputs[0], mx.inputs[2])
+        return mx.outputs[0]
+    m, _ = convert_material(node_material("Mix", mix))
+    assert m.diffuse == pytest.approx((0.6,) * 3) and m.emission == pytest.approx((1.0,) * 3)
+
+    def toon(nt):
+        n = nt.nodes.new("ShaderNodeBsdfToon")
+        n.inputs["Color"].default_value = (0.2, 0.4, 0.6, 1)
+        return n.outputs[0]
+    m, w = convert_material(node_material("Toon", toon))
+    assert m.diffuse == pytest.approx((0.2, 0.4, 0.6)) and len(w) == 1 and "not supported" in w[0]
+
+    def textured(nt):
+        d = nt.nodes.new("ShaderNodeBsdfDiffuse")
+        nt.links.new(nt.nodes.new("ShaderNodeTexChecker").outputs[0], d.inputs["Color"])
+        return d.outputs[0]
+    m, w = convert_material(node_material("Tex", textured))
+    assert len(w) == 1 and "linked" in w[0]
+
+    plain = bpy.data.materials.new("Plain")
+    plain.use_nodes = False
+    plain.diffuse_color = (0.1, 0.2, 0.3, 1)
+    m, _ = convert_material(plain)
+    if plain.node_tree is None:
+        assert m.diffuse == pytest.approx((0.1, 0.2, 0.3))
+    m, _ = convert_material(None)
+    assert m.diffuse == pytest.approx((0.8, 0.8, 0.8))
+
+
+def test_world_conversion():
+    from addon.materials import convert_world
+    bh.ensure_addon()
+    assert convert_world(None)[0].color == (0, 0, 0)
+    w = bpy.data.worlds.new("W")
+    w.use_nodes = True
+    bg = w.node_tree.nodes["Background"]
+    bg.inputs["Color"].default_value = (0.5, 0.25, 1.0, 1)
+    bg.inputs["Strength"].default_value = 2.0
+    assert convert_world(w)[0].color == pytest.approx((1.0, 0.5, 2.0))
+
+
+def test_light_units_exported(empty_scene):
+    from addon.export import export_scene
+    sc = empty_scene
+    add_camera(sc)
+    ld = bpy.data.lights.new("L", "POINT")
+    ld.energy, ld.color, ld.exposure = 10.0, (1.0, 0.5, 0.0), 1.0
+    sc.collection.objects.link(bpy.data.objects.new("L", ld))
+    cs = export_scene(bpy.context.evaluated_depsgraph_get())
+    assert cs.lights[0].strength == pytest.approx((20.0, 10.0, 0.0))
+    assert cs.lights[0].visible_camera is False
+
+
+def test_no_camera_is_a_clear_error(empty_scene):
+    add_mesh(empty_scene, "Quad", [(-1, 0, 0), (1, 0, 0), (1, 0, 1)], [(0, 1, 2)])
+    with pytest.raises(RuntimeError, match="(?i)camera"):
+        bpy.ops.render.render(write_still=False)
+
+
+def test_empty_scene_gives_a_valid_black_image(empty_scene):
+    add_camera(empty_scene)
+    empty_scene.world = None
+    p = bh.render_still(empty_scene)
+    assert np.all(p["Combined"][..., :3] == 0) and np.all(p["Depth"] == 1e10)
+
+
+def test_nan_and_zero_area_faces_render(empty_scene):
+    from addon import engine
+    sc = empty_scene
+    add_camera(sc)
+    lamp = bpy.data.lights.new("Sun", "SUN")
+    sc.collection.objects.link(bpy.data.objects.new("Sun", lamp))
+    add_mesh(sc, "Bad", [(-1, 0, 0), (1, 0, 0), (1, 0, 1), (-1, 0, 1), (0, 0, 0), (float("nan"), 0, 0)],
+             [(0, 1, 2, 3), (0, 0, 4), (4, 5, 1)])
+    engine.FRAME_STATS.clear()
+    p = bh.render_still(sc)
+    assert all(np.isfinite(v).all() for v in p.values()) and p["Combined"][..., :3].max() > 0
+    assert engine.FRAME_STATS[-1]["dropped_triangles"] >= 2
+
+
+def test_cancel_keeps_a_valid_partial_image(empty_scene, monkeypatch):
+    from addon import engine
+    sc = empty_scene
+    add_camera(sc)
+    add_mesh(sc, "Quad", [(-3, 0, -3), (3, 0, -3), (3, 0, 3), (-3, 0, 3)], [(0, 1, 2, 3)])
+    sc.collection.objects.link(bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN")))
+    sc.restir_gi.samples = 50
+    calls = []
+    monkeypatch.setattr(engine.RestirGIRenderEngine, "should_cancel",
+                        lambda self: (calls.append(1), len(calls) > 4)[1])
+    engine.FRAME_STATS.clear()
+    p = bh.render_still(sc)
+    st = engine.FRAME_STATS[-1]
+    assert st["cancelled"] and 0 < st["samples"] < 50
+    assert np.isfinite(p["Combined"]).all() and p["Combined"][..., :3].mean() > 0

@@ -1,0 +1,55 @@
+"""The front door: ``python3 build.py render`` end to end, and its errors for bad input."""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def build(*args, timeout=600):
+    return subprocess.run([sys.executable, os.path.join(ROOT, "build.py"), *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_render_writes_exrs_and_stats(tmp_path):
+    r = build("render", "--frames", "2-3", "--resolution", "32x18", "--samples", "2", "--seed", "4",
+              "--bounces", "2", "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    assert sorted(f for f in os.listdir(tmp_path) if f.endswith(".exr")) == ["frame_0002.exr", "frame_0003.exr"]
+    with open(tmp_path / "stats.json") as f:
+        stats = json.load(f)
+    assert stats["settings"]["samples"] == 2 and stats["settings"]["max_bounces"] == 2
+    assert stats["settings"]["width"] == 32 and stats["settings"]["seed"] == 4
+    frames = stats["frames"]
+    assert [f["frame"] for f in frames] == [2, 3]
+    for f in frames:
+        assert f["seconds"] > 0 and f["export_seconds"] >= 0 and f["rays"] > 0 and f["nonfinite"] == 0
+        assert "path_tracing" in f["stages"] and "emitter_sampling" in f["effects"]
+    import blender_harness as bh
+    img = bh.read_exr(str(tmp_path / "frame_0002.exr"))
+    assert img["Combined"].shape == (18, 32, 4)
+
+
+@pytest.mark.parametrize("args,message", [
+    (["render", "missing.blend"], "not found"),
+    (["render", "--frames", "5-2"], "before the start"),
+    (["render", "--frames", "x"], "A-B"),
+    (["render", "--resolution", "0x10"], "between 1 and"),
+    (["render", "--resolution", "big"], "WxH"),
+    (["render", "--samples", "0"], "at least 1"),
+])
+def test_bad_input_is_one_clear_line(args, message):
+    r = build(*args, timeout=60)
+    assert r.returncode != 0
+    assert message in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_restir_integrator_fails_clearly_until_it_lands(tmp_path):
+    r = build("render", "--integrator", "restir", "--frames", "1-1", "--resolution", "8x8", "--out", str(tmp_path))
+    if r.returncode == 0:
+        pytest.skip("the ReSTIR GI integrator is available")
+    assert "ReSTIR GI" in r.stderr and "Traceback" not in r.stderr
