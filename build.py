@@ -220,8 +220,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="build.py", description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="command", required=True)
     sub.add_parser("setup", help="create or update .venv").set_defaults(fn=cmd_setup)
-    t = sub.add_parser("test", help="run the test suite")
-    t.add_argument("pytest_args", nargs=argparse.REMAINDER, help="extra arguments for pytest")
+    t = sub.add_parser("test", help="run the test suite (extra arguments go to pytest)")
     t.set_defaults(fn=cmd_test)
     r = sub.add_parser("render", help="render a .blend through the add-on")
     r.add_argument("scene", nargs="?", help="a .blend file (default: blend_scenes/animation.blend)")
@@ -235,7 +234,10 @@ def main(argv=None) -> int:
     r.set_defaults(fn=cmd_render)
     sub.add_parser("package", help="build the extension zips into dist/").set_defaults(fn=cmd_package)
     sub.add_parser("scenes", help="regenerate blend_scenes/*.blend").set_defaults(fn=cmd_scenes)
-    args = ap.parse_args(argv)
+    args, extra = ap.parse_known_args(argv)
+    if extra and args.command != "test":
+        ap.error(f"unrecognized arguments: {' '.join(extra)}")
+    args.pytest_args = extra
     return args.fn(args)
 
 
