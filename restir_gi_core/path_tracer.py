@@ -14,6 +14,7 @@ import numpy as np
 
 from . import bsdf
 from . import geometry as g
+from . import rng as rng_mod
 from .tracer import RAY_TMAX, SHADOW_EPSILON, Surface
 
 RR_START_BOUNCE = 3  # Russian roulette from the 4th surface on, as in Cycles' default min bounces
@@ -104,15 +105,22 @@ def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator
     acc.add(pix[keep], contrib[keep])
 
 
-def trace_paths(ctx, rays, rng, first_bounce: int = 0, beta=None, pix=None, prev_pdf=None, prev_p=None,
-                acc: Accumulator | None = None, want_aovs: bool = True) -> SampleResult:
-    """Trace one path per ray and return per-ray radiance (and first-hit AOVs)."""
+def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=None, prev_pdf=None,
+                prev_p=None, skip_first_emission: bool = False, want_aovs: bool = True) -> SampleResult:
+    """Trace one path per ray and return per-ray radiance (and first-hit AOVs).
+
+    keys: one random key per ray (rng.path_keys).  A path suffix starts with first_bounce > 0:
+    the rays then leave surface vertex x_{first_bounce - 1}, first_hits may hold their already-traced
+    hits, prev_pdf / prev_p the BSDF pdf and position at that vertex (for MIS at emitter hits), and
+    skip_first_emission drops the emission of the first surface reached (ReSTIR GI counts it as direct
+    light of x_v instead).
+    """
     n = len(rays.origin)
     o, d = rays.origin, rays.dir
     tmax = rays.tmax
-    acc = acc or Accumulator(n)
-    pix = np.arange(n) if pix is None else pix
-    beta = np.ones((n, 3), np.float32) if beta is None else beta
+    acc = Accumulator(n)
+    pix = np.arange(n)
+    beta = np.ones((n, 3), np.float32)
     alpha = np.ones(n, np.float32)
     depth_aov = np.full(n, np.inf, np.float32)
     normal_aov = np.zeros((n, 3), np.float32)
@@ -121,8 +129,11 @@ def trace_paths(ctx, rays, rng, first_bounce: int = 0, beta=None, pix=None, prev
     lights = ctx.lights
     for depth in range(first_bounce, max_b + 2):
         camera = depth == 0
-        hits = ctx.tracer.intersect(o, d, tmax)
-        if plan.analytic_lights and lights.analytic:
+        first = depth == first_bounce
+        hits = first_hits if (first and first_hits is not None) else ctx.tracer.intersect(o, d, tmax)
+        if first and skip_first_emission:
+            pass
+        elif plan.analytic_lights and lights.analytic:
             for rows, Le, lpdf in lights.emitted_analytic(o, d, hits.t, camera):
                 w = np.ones(len(rows)) if camera else power_heuristic(prev_pdf[rows], lpdf)
                 acc.add(pix[rows], beta[rows] * Le * w[:, None])
@@ -130,7 +141,7 @@ def trace_paths(ctx, rays, rng, first_bounce: int = 0, beta=None, pix=None, prev
         if len(miss):
             if camera and ctx.settings.film_transparent:
                 alpha[miss] = 0
-            elif plan.world_lighting and lights.world is not None:
+            elif plan.world_lighting and lights.world is not None and not (first and skip_first_emission):
                 w = np.ones(len(miss)) if camera else power_heuristic(prev_pdf[miss], lights.world_pdf())
                 acc.add(pix[miss], beta[miss] * lights.world[None, :] * w[:, None])
         idx = np.flatnonzero(hits.hit)
@@ -144,7 +155,7 @@ def trace_paths(ctx, rays, rng, first_bounce: int = 0, beta=None, pix=None, prev
             normal_aov[idx] = ns
         em = ctx.mt.emission[surf.material]
         erows = np.flatnonzero(em.max(axis=1) > 0)
-        if len(erows):
+        if len(erows) and not (first and skip_first_emission):
             if camera:
                 w = np.ones(len(erows))
             else:
@@ -155,12 +166,11 @@ def trace_paths(ctx, rays, rng, first_bounce: int = 0, beta=None, pix=None, prev
         if depth == max_b + 1:
             break
         # Continue the live paths from their surface hits.
-        pix, beta = pix[idx], beta[idx]
+        pix, beta, keys = pix[idx], beta[idx], keys[idx]
         wo_l = g.to_local(wo, t, b, ns)
-        m = len(idx)
         if plan.next_event and not lights.empty:
-            next_event(ctx, surf, ng, ns, t, b, wo_l, beta, rng.uniform("light_sample", depth, (m, 3)), acc, pix)
-        wi_l, f, pdf = bsdf.sample(ctx.mt, surf.material, wo_l, rng.uniform("bsdf", depth, (m, 3)), plan.glossy)
+            next_event(ctx, surf, ng, ns, t, b, wo_l, beta, rng_mod.uniform(keys, "light_sample", depth, 3), acc, pix)
+        wi_l, f, pdf = bsdf.sample(ctx.mt, surf.material, wo_l, rng_mod.uniform(keys, "bsdf", depth, 3), plan.glossy)
         wi = g.to_world(wi_l, t, b, ns).astype(np.float32)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             w = np.where(pdf > 0, wi_l[:, 2] / np.where(pdf > 0, pdf, 1), 0).astype(np.float32)
@@ -169,7 +179,7 @@ def trace_paths(ctx, rays, rng, first_bounce: int = 0, beta=None, pix=None, prev
         alive = (pdf > 0) & (beta.max(axis=1) > 0) & (g.dot(wi, ng) > 0)
         if plan.russian_roulette and depth >= RR_START_BOUNCE:
             q = np.minimum(1.0, beta.max(axis=1)).astype(np.float32)
-            alive &= rng.uniform("russian_roulette", depth, m) < q
+            alive &= rng_mod.uniform(keys, "russian_roulette", depth, 1)[:, 0] < q
             beta = beta / np.where(q > 0, q, 1)[:, None]
         keep = np.flatnonzero(alive)
         if len(keep) == 0:
@@ -177,7 +187,7 @@ def trace_paths(ctx, rays, rng, first_bounce: int = 0, beta=None, pix=None, prev
         o = surf.spawn_rows(keep, wi[keep])
         d = wi[keep]
         tmax = np.full(len(keep), RAY_TMAX, np.float32)
-        pix, beta = pix[keep], beta[keep]
+        pix, beta, keys = pix[keep], beta[keep], keys[keep]
         prev_pdf = pdf[keep].astype(np.float64)
         prev_p = surf.p[keep]
         # prev_p is indexed by the next iteration's hit rows, which index the kept paths.

@@ -16,7 +16,7 @@ from .effects import EffectsPlan
 from .film import Film
 from .lights import LightSet
 from .path_tracer import trace_paths
-from .rng import SampleRng, frame_seed
+from . import rng as rng_mod
 from .scene import Scene
 from .settings import RenderSettings
 from .tracer import Tracer
@@ -88,7 +88,7 @@ def render_frame(scene: Scene, settings: RenderSettings,
     t_start = time.perf_counter()
     ctx = RenderContext(scene, settings, timer)
     film = Film(settings.width, settings.height)
-    seed = frame_seed(settings.seed, scene.frame, settings.animated_seed)
+    seed = rng_mod.frame_seed(settings.seed, scene.frame, settings.animated_seed)
     n = settings.width * settings.height
     nonfinite = 0
     cancelled = False
@@ -97,13 +97,13 @@ def render_frame(scene: Scene, settings: RenderSettings,
             if should_cancel is not None and should_cancel():
                 cancelled = True
                 break
-            rng = SampleRng(seed, k)
+            keys = rng_mod.path_keys(seed, k, n)
             t0 = time.perf_counter()
             rays = generate_rays(scene.camera, settings.width, settings.height,
-                                 rng.uniform("pixel_jitter", 0, (n, 2)), settings.pixel_aspect)
+                                 rng_mod.uniform(keys, "pixel_jitter", 0, 2), settings.pixel_aspect)
             timer.add("camera_rays", time.perf_counter() - t0)
             t0 = time.perf_counter()
-            res = trace_paths(ctx, rays, rng)
+            res = trace_paths(ctx, rays, keys)
             timer.add("path_tracing", time.perf_counter() - t0)
             nonfinite += res.nonfinite
             film.add(res.radiance, res.alpha, res.depth, res.normal)

@@ -1,35 +1,57 @@
-"""Deterministic random streams keyed by (seed, frame, sample, bounce, purpose).
+"""Counter-based random numbers: every uniform is a hash of (path key, bounce, purpose, dimension).
 
-Every stage draws from its own stream, so a stage that is switched off (the effects plan) does not
-shift the random numbers of any other stage: forcing every effect on reproduces the image exactly.
+Why counter-based: (1) a stage that the effects plan switches off cannot shift the numbers of any
+other stage, so forcing every effect on reproduces the image exactly; (2) the numbers of a path do
+not depend on which other paths are still alive (compaction); (3) ReSTIR GI can replay a path suffix
+with the random numbers it was created with (a deterministic shift, as ReSTIR PT's stored seeds),
+which keeps refreshing L_o on moving geometry unbiased.  The mixer is SplitMix64's finaliser.
 """
 from __future__ import annotations
 
 import numpy as np
 
 PURPOSES = {name: i for i, name in enumerate((
-    "pixel_jitter", "bsdf", "light_select", "light_sample", "russian_roulette", "restir_initial",
-    "restir_temporal", "restir_spatial", "restir_select", "misc"))}
+    "pixel_jitter", "bsdf", "light_sample", "russian_roulette", "restir_select", "restir_neighbours",
+    "restir_age", "misc"))}
+
+_C1 = np.uint64(0xBF58476D1CE4E5B9)
+_C2 = np.uint64(0x94D049BB133111EB)
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+
+
+def mix64(x: np.ndarray) -> np.ndarray:
+    """SplitMix64 finaliser on uint64 arrays (wrapping arithmetic)."""
+    with np.errstate(over="ignore"):
+        x = x ^ (x >> np.uint64(30))
+        x = x * _C1
+        x = x ^ (x >> np.uint64(27))
+        x = x * _C2
+        return x ^ (x >> np.uint64(31))
 
 
 def frame_seed(seed: int, frame: int, animated: bool) -> int:
     """Cycles' use_animated_seed: a different pattern every frame, derived from (seed, frame)."""
-    if not animated:
-        return int(seed) & 0xFFFFFFFF
-    return int(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, int(frame) & 0xFFFFFFFF]).generate_state(1)[0])
+    s = np.uint64(int(seed) & 0xFFFFFFFF)
+    if animated:
+        with np.errstate(over="ignore"):
+            s = mix64(np.array([s * _GOLDEN + np.uint64(int(frame) & 0xFFFFFFFF)], np.uint64))[0]
+    return int(s)
 
 
-class SampleRng:
-    """The random streams of one sample (one path per pixel) of one frame."""
+def path_keys(seed: int, sample: int, n: int) -> np.ndarray:
+    """One 64-bit key per path: hash(seed, sample, pixel)."""
+    with np.errstate(over="ignore"):
+        base = mix64(np.array([np.uint64(seed) ^ (np.uint64(sample) * _GOLDEN)], np.uint64))[0]
+        return mix64(base + np.arange(n, dtype=np.uint64) * _GOLDEN)
 
-    def __init__(self, seed: int, sample: int):
-        self.seed = int(seed) & 0xFFFFFFFF
-        self.sample = int(sample)
 
-    def stream(self, purpose: str, bounce: int = 0) -> np.random.Generator:
-        key = [self.seed, self.sample & 0xFFFFFFFF, int(bounce), PURPOSES[purpose]]
-        return np.random.Generator(np.random.PCG64(np.random.SeedSequence(key)))
-
-    def uniform(self, purpose: str, bounce: int, shape) -> np.ndarray:
-        """float32 uniforms in [0, 1)."""
-        return self.stream(purpose, bounce).random(shape, dtype=np.float32)
+def uniform(keys: np.ndarray, purpose: str, bounce: int, dims: int) -> np.ndarray:
+    """(len(keys), dims) float32 uniforms in [0, 1) for these path keys."""
+    tag = (np.uint64(PURPOSES[purpose]) << np.uint64(56)) ^ (np.uint64(bounce & 0xFFFF) << np.uint64(40))
+    out = np.empty((len(keys), dims), np.float32)
+    with np.errstate(over="ignore"):
+        k = mix64(keys ^ tag)
+        for d in range(dims):
+            x = mix64(k + np.uint64(d + 1) * _GOLDEN)
+            out[:, d] = (x >> np.uint64(40)).astype(np.float32) * np.float32(1.0 / (1 << 24))
+    return out
