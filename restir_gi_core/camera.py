@@ -86,3 +86,24 @@ def generate_rays(cam: Camera, width: int, height: int, jitter: np.ndarray | Non
                       z_per_t.astype(np.float32))
     rays.z_offset = zoff
     return rays
+
+
+def project(cam: Camera, width: int, height: int, points: np.ndarray, pixel_aspect: float = 1.0):
+    """World points -> (column, row) in pixels (float, row 0 at the top) and view-axis depth.
+
+    The inverse of generate_rays; used to reproject visible points into the previous frame.
+    """
+    xmin, xmax, ymin, ymax = view_plane(cam, width, height, pixel_aspect)
+    rot = cam.matrix[:3, :3]
+    scale = np.linalg.norm(rot, axis=0)
+    rot = rot / np.where(scale > 0, scale, 1)
+    pc = (np.asarray(points, np.float64) - cam.matrix[:3, 3]) @ rot
+    depth = -pc[:, 2]
+    if cam.type == "ORTHO":
+        x, y = pc[:, 0], pc[:, 1]
+    else:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x, y = pc[:, 0] / depth, pc[:, 1] / depth
+    col = (x - xmin) / (xmax - xmin) * width
+    row = (ymax - y) / (ymax - ymin) * height
+    return col, row, depth

@@ -21,6 +21,8 @@ class EffectsPlan:
     glossy: bool = False             # GGX lobe evaluation and sampling
     indirect: bool = False           # bounces beyond direct lighting (max_bounces > 0)
     russian_roulette: bool = False   # only useful once paths are long enough (max_bounces >= 3)
+    temporal_reuse: bool = False     # ReSTIR GI with a usable previous frame (animations)
+    spatial_reuse: bool = False      # ReSTIR GI with spatial passes and neighbours
 
     @property
     def next_event(self) -> bool:
@@ -37,7 +39,8 @@ class EffectsPlan:
         return cls(**{f.name: True for f in fields(cls)})
 
     @classmethod
-    def for_scene(cls, lights, geom, materials_table, world, max_bounces: int) -> "EffectsPlan":
+    def for_scene(cls, lights, geom, materials_table, world, max_bounces: int, restir: bool = False,
+                  temporal: bool = False, spatial: bool = False) -> "EffectsPlan":
         has_emitters = bool(geom.count) and bool(
             (materials_table.emission[geom.material].max(axis=1) > 0).any())
         has_lights = any(max(l.strength) > 0 for l in lights)
@@ -45,4 +48,5 @@ class EffectsPlan:
         glossy = bool(geom.count) and bool(materials_table.has_spec[geom.material].any())
         return cls(analytic_lights=has_lights, emitter_sampling=has_emitters,
                    world_lighting=world.emits, glossy=glossy, indirect=max_bounces > 0,
-                   russian_roulette=max_bounces >= 3)
+                   russian_roulette=max_bounces >= 3, temporal_reuse=restir and temporal and max_bounces > 0,
+                   spatial_reuse=restir and spatial and max_bounces > 0)

@@ -16,6 +16,7 @@ class Film:
         self.normal = np.zeros((n, 3), np.float64)
         self.depth = np.full(n, np.inf, np.float64)
         self.samples = 0
+        self.extra = {}   # extra per-pixel passes (n,) or (n, c), already averaged
 
     def add(self, radiance, alpha, depth, normal):
         r = np.where(np.isfinite(radiance), radiance, 0.0)
@@ -35,7 +36,11 @@ class Film:
         k = max(self.samples, 1)
         comb = np.concatenate([self.radiance / k, (self.alpha / k)[:, None]], axis=1)
         depth = np.where(np.isfinite(self.depth), self.depth, BACKGROUND_DEPTH)
-        return {"Combined": self._img(comb, 4), "Depth": self._img(depth, 1), "Normal": self._img(self.normal / k, 3)}
+        out = {"Combined": self._img(comb, 4), "Depth": self._img(depth, 1), "Normal": self._img(self.normal / k, 3)}
+        for name, a in self.extra.items():
+            a = np.asarray(a)
+            out[name] = self._img(a, 1 if a.ndim == 1 else a.shape[1])
+        return out
 
     def luminance_variance(self) -> np.ndarray:
         """Per-pixel variance of the mean luminance estimate, (H, W); needs >= 2 samples."""

@@ -106,14 +106,16 @@ def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator
 
 
 def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=None, prev_pdf=None,
-                prev_p=None, skip_first_emission: bool = False, want_aovs: bool = True) -> SampleResult:
+                prev_p=None, skip_first_emission: bool = False, want_aovs: bool = True,
+                max_bounces: int | None = None, record: dict | None = None) -> SampleResult:
     """Trace one path per ray and return per-ray radiance (and first-hit AOVs).
 
     keys: one random key per ray (rng.path_keys).  A path suffix starts with first_bounce > 0:
     the rays then leave surface vertex x_{first_bounce - 1}, first_hits may hold their already-traced
     hits, prev_pdf / prev_p the BSDF pdf and position at that vertex (for MIS at emitter hits), and
     skip_first_emission drops the emission of the first surface reached (ReSTIR GI counts it as direct
-    light of x_v instead).
+    light of x_v instead).  max_bounces overrides the setting; record (a dict) receives the first
+    vertex's hits and the continuing rays (ReSTIR GI's initial candidates come from there).
     """
     n = len(rays.origin)
     o, d = rays.origin, rays.dir
@@ -125,7 +127,7 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
     depth_aov = np.full(n, np.inf, np.float32)
     normal_aov = np.zeros((n, 3), np.float32)
     plan = ctx.plan
-    max_b = ctx.settings.max_bounces
+    max_b = ctx.settings.max_bounces if max_bounces is None else max_bounces
     lights = ctx.lights
     for depth in range(first_bounce, max_b + 2):
         camera = depth == 0
@@ -145,6 +147,10 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
                 w = np.ones(len(miss)) if camera else power_heuristic(prev_pdf[miss], lights.world_pdf())
                 acc.add(pix[miss], beta[miss] * lights.world[None, :] * w[:, None])
         idx = np.flatnonzero(hits.hit)
+        if record is not None and first:
+            record["hits"] = hits
+        if record is not None and depth == first_bounce + 1:
+            record["next_hits"] = hits
         if len(idx) == 0:
             break
         surf = ctx.tracer.surface(hits, idx)
@@ -182,6 +188,9 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
             alive &= rng_mod.uniform(keys, "russian_roulette", depth, 1)[:, 0] < q
             beta = beta / np.where(q > 0, q, 1)[:, None]
         keep = np.flatnonzero(alive)
+        if record is not None and first:
+            record.update(rows=pix[keep], origin=surf.spawn_rows(keep, wi[keep]), dir=wi[keep],
+                          pdf=pdf[keep].astype(np.float64), vertex=surf.p[keep])
         if len(keep) == 0:
             break
         o = surf.spawn_rows(keep, wi[keep])

@@ -40,12 +40,13 @@ class FrameResult:
     stats: dict
     film: Film
     cancelled: bool = False
+    history: object = None   # ReSTIR GI state for the next frame (pass it back in)
 
 
 class RenderContext:
     """What the integrators read: geometry, tracer, materials, lights, plan, settings."""
 
-    def __init__(self, scene: Scene, settings: RenderSettings, timer: StageTimer):
+    def __init__(self, scene: Scene, settings: RenderSettings, timer: StageTimer, temporal_available: bool = False):
         t0 = time.perf_counter()
         self.settings = settings
         self.geom = scene.flatten()
@@ -54,7 +55,9 @@ class RenderContext:
         t0 = time.perf_counter()
         self.tracer = Tracer(self.geom, threads=settings.threads or None)
         timer.add("bvh_build", time.perf_counter() - t0)
-        auto = EffectsPlan.for_scene(scene.lights, self.geom, self.mt, scene.world, settings.max_bounces)
+        restir = settings.integrator == "restir"
+        auto = EffectsPlan.for_scene(scene.lights, self.geom, self.mt, scene.world, settings.max_bounces, restir,
+                                     temporal_available, settings.restir_spatial_passes > 0 and settings.restir_neighbours > 0)
         self.auto_plan = auto
         self.plan = EffectsPlan.everything() if settings.force_all_effects else auto
         self.lights = LightSet(scene.lights, self.geom, self.mt, scene.world.color, self.scene_radius(scene),
@@ -76,24 +79,33 @@ class RenderContext:
 
 def render_frame(scene: Scene, settings: RenderSettings,
                  on_sample: Optional[Callable[[int, Film], None]] = None,
-                 should_cancel: Optional[Callable[[], bool]] = None) -> FrameResult:
+                 should_cancel: Optional[Callable[[], bool]] = None, history=None) -> FrameResult:
     """Render one frame. on_sample(k, film) runs after every sample (progress, partial results);
-    should_cancel() is polled between samples: a cancelled frame keeps the samples done so far."""
+    should_cancel() is polled between samples: a cancelled frame keeps the samples done so far.
+    history: the previous frame's ``FrameResult.history`` (ReSTIR GI reuses it when it fits)."""
     settings.validate()
     if scene.camera is None:
         raise RenderError("the scene has no camera: add one or set Scene > Camera")
-    if settings.integrator == "restir":
-        raise RenderError("the ReSTIR GI integrator is not available yet: use the path tracer (pt)")
+    from .restir_gi import history_usable, render_chains
     timer = StageTimer()
     t_start = time.perf_counter()
-    ctx = RenderContext(scene, settings, timer)
+    restir = settings.integrator == "restir"
+    temporal = restir and history_usable(history, settings, scene.frame, getattr(scene.camera, "name", ""))
+    ctx = RenderContext(scene, settings, timer, temporal)
     film = Film(settings.width, settings.height)
     seed = rng_mod.frame_seed(settings.seed, scene.frame, settings.animated_seed)
     n = settings.width * settings.height
     nonfinite = 0
     cancelled = False
+    new_history = None
+    stats_extra = {}
     try:
-        for k in range(settings.samples):
+        if restir:
+            new_history, rstats, cancelled = render_chains(ctx, scene, settings, film, seed, history,
+                                                           on_sample, should_cancel, timer)
+            nonfinite += rstats.nonfinite
+            stats_extra = {"reused_temporal": rstats.reused_temporal, "reused_spatial": rstats.reused_spatial}
+        for k in range(0 if restir else settings.samples):
             if should_cancel is not None and should_cancel():
                 cancelled = True
                 break
@@ -110,14 +122,18 @@ def render_frame(scene: Scene, settings: RenderSettings,
             if on_sample is not None:
                 on_sample(k + 1, film)
     finally:
-        ctx.close()
+        if history is not None and history is not new_history:
+            history.close()       # the previous frame's tracer is no longer needed
+        if new_history is None:
+            ctx.close()           # the history keeps this frame's tracer alive otherwise
     seconds = time.perf_counter() - t_start
     stats = {
         "frame": int(scene.frame),
         "seconds": seconds,
         "stages": {k: round(v, 6) for k, v in timer.seconds.items()},
         "rays": int(ctx.tracer.rays_traced),
-        "rays_per_second": ctx.tracer.rays_traced / max(timer.seconds.get("path_tracing", 0.0), 1e-9),
+        "rays_per_second": ctx.tracer.rays_traced / max(sum(v for k, v in timer.seconds.items()
+                                                            if k not in ("flatten", "bvh_build")), 1e-9),
         "nonfinite": int(nonfinite),
         "effects": ctx.plan.names(),
         "samples": film.samples,
@@ -125,5 +141,6 @@ def render_frame(scene: Scene, settings: RenderSettings,
         "dropped_triangles": int(ctx.geom.dropped),
         "warnings": list(scene.warnings) + ([f"{ctx.geom.dropped} degenerate triangles skipped"]
                                             if ctx.geom.dropped else []),
+        **stats_extra,
     }
-    return FrameResult(film.passes(), stats, film, cancelled)
+    return FrameResult(film.passes(), stats, film, cancelled, new_history)

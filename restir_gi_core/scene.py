@@ -182,6 +182,19 @@ class FlatGeometry:
     primitive: np.ndarray         # (T,) int32 triangle index within its mesh
     materials: list
     dropped: int = 0
+    inst_tri_count: np.ndarray = None   # (I,) triangles each instance had before dropping
+    tri_lookup: np.ndarray = None       # (sum counts,) flat index of (instance, primitive), -1 if dropped
+
+    def flat_index(self, inst: np.ndarray, prim: np.ndarray) -> np.ndarray:
+        """Flat triangle of (instance, primitive) pairs; -1 where it does not exist (or was dropped)."""
+        inst = np.asarray(inst, np.int64)
+        prim = np.asarray(prim, np.int64)
+        out = np.full(len(inst), -1, np.int64)
+        ok = (inst >= 0) & (inst < len(self.inst_tri_count))
+        ok[ok] &= (prim[ok] >= 0) & (prim[ok] < self.inst_tri_count[inst[ok]])
+        off = np.concatenate([[0], np.cumsum(self.inst_tri_count)])
+        out[ok] = self.tri_lookup[off[inst[ok]] + prim[ok]]
+        return out
 
     @property
     def count(self) -> int:
@@ -227,10 +240,14 @@ class FlatGeometry:
             parts["mat"].append(mat)
             parts["inst"].append(np.full(len(tri), ii, np.int32))
             parts["prim"].append(np.arange(len(tri), dtype=np.int32))
+        counts = np.zeros(len(scene.instances), np.int64)
+        for ii, inst in enumerate(scene.instances):
+            counts[ii] = len(scene.meshes[inst.mesh].triangles)
         if not parts["v"]:
             e3 = np.zeros((0, 3), np.float32)
             return cls(e3, e3, e3, e3, np.zeros(0), np.zeros((0, 3, 3), np.float32), np.zeros(0, bool),
-                       np.zeros(0, np.int32), np.zeros(0, np.int32), np.zeros(0, np.int32), materials)
+                       np.zeros(0, np.int32), np.zeros(0, np.int32), np.zeros(0, np.int32), materials,
+                       0, counts, np.full(int(counts.sum()), -1, np.int64))
         tri = np.concatenate(parts["v"])
         cn = np.concatenate(parts["cn"])
         sm = np.concatenate(parts["sm"])
@@ -256,5 +273,8 @@ class FlatGeometry:
         with np.errstate(invalid="ignore", divide="ignore"):
             cn = np.where(sm[:, None, None], cn / np.where(cl > 0, cl, 1)[:, :, None], ng[:, None, :])
         cn = cn.astype(np.float32)
+        lookup = np.full(int(counts.sum()), -1, np.int64)
+        off = np.concatenate([[0], np.cumsum(counts)])
+        lookup[off[inst] + prim] = np.arange(len(inst))
         return cls(tri32[:, 0].copy(), tri32[:, 1].copy(), tri32[:, 2].copy(), ng, 0.5 * clen,
-                   np.ascontiguousarray(cn), sm, mat, inst, prim, materials, dropped)
+                   np.ascontiguousarray(cn), sm, mat, inst, prim, materials, dropped, counts, lookup)

@@ -4,6 +4,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 INTEGRATORS = ("pt", "restir")
+REFRESH_POLICIES = ("every_frame", "every_n", "never")
+TARGETS = ("brdf", "radiance")
 
 
 @dataclass
@@ -19,6 +21,17 @@ class RenderSettings:
     force_all_effects: bool = False
     film_transparent: bool = False
     pixel_aspect: float = 1.0
+    # ReSTIR GI (restir_gi.py); samples = independent reservoir chains per pixel
+    restir_temporal: bool = True         # reuse across the frames of an animation
+    restir_spatial_passes: int = 1
+    restir_neighbours: int = 5
+    restir_radius: float = 0.1           # initial spatial radius, fraction of the larger image side
+    restir_m_cap: int = 20               # temporal confidence cap
+    restir_max_age: int = 30             # frames a sample may live
+    restir_unbiased: bool = True         # pairwise MIS + visibility rays; False = 1/M, no rays
+    restir_refresh: str = "every_frame"  # L_o of reused samples: every_frame, every_n, never
+    restir_refresh_period: int = 6       # for every_n (the paper validates every 6th frame)
+    restir_target: str = "brdf"          # brdf: lum(L_o) max(eps, f cos); radiance: lum(L_o) (Eq. 10)
 
     def validate(self):
         if self.width < 1 or self.height < 1:
@@ -29,7 +42,20 @@ class RenderSettings:
             raise ValueError(f"max bounces must be 0 or more, got {self.max_bounces}")
         if self.integrator not in INTEGRATORS:
             raise ValueError(f"integrator must be one of {INTEGRATORS}, got {self.integrator!r}")
+        if self.restir_refresh not in REFRESH_POLICIES:
+            raise ValueError(f"refresh policy must be one of {REFRESH_POLICIES}, got {self.restir_refresh!r}")
+        if self.restir_target not in TARGETS:
+            raise ValueError(f"target must be one of {TARGETS}, got {self.restir_target!r}")
+        if self.restir_spatial_passes < 0 or self.restir_neighbours < 0 or self.restir_m_cap < 1:
+            raise ValueError("spatial passes and neighbours must be >= 0 and the M cap >= 1")
+        if self.restir_refresh_period < 1 or self.restir_max_age < 1:
+            raise ValueError("the refresh period and the age limit must be >= 1")
         return self
+
+    def history_key(self) -> tuple:
+        """Settings that must match for reservoirs of one frame to be reused on the next."""
+        return (self.width, self.height, self.samples, self.max_bounces, self.restir_unbiased, self.restir_target,
+                self.pixel_aspect)
 
     def as_dict(self) -> dict:
         return asdict(self)

@@ -1,0 +1,141 @@
+"""What ReSTIR GI resamples with: the target function, the reconnection Jacobian, visibility between
+a receiver and a sample point, and pairwise MIS weights with confidences (GRIS, restir reference §3.5).
+
+A *receiver* is the visible point x_v of a pixel in some frame (its G-buffer row); a shift moves a
+sample from one receiver to another by reconnecting to the same x_s.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import bsdf
+from . import geometry as g
+from .geometry import luminance
+from .tracer import SHADOW_EPSILON
+
+TARGET_FLOOR = 1e-3   # p_hat = (lum(L_o) + delta) * max(eps, lum(f cos)); eps and delta relative to scene units
+RADIANCE_FLOOR = 1e-6  # delta: keeps p_hat > 0 where the stored L_o estimate happens to be 0 (support)
+J_MIN, J_MAX = 0.1, 10.0   # reconnection Jacobians outside this range are rejected (both directions)
+
+
+@dataclass
+class Receivers:
+    """Visible points of a set of pixels: everything the target function needs."""
+    xv: np.ndarray       # (N, 3) float32
+    xv_err: np.ndarray   # (N, 3) float32 error bound of xv
+    ng: np.ndarray       # (N, 3) float32 geometric normal facing the camera
+    ns: np.ndarray       # (N, 3) float32 shading normal facing the camera
+    t: np.ndarray        # shading frame tangents
+    b: np.ndarray
+    wo_local: np.ndarray  # (N, 3) float32 direction to the camera in the shading frame
+    material: np.ndarray  # (N,) int32
+    valid: np.ndarray     # (N,) bool: the pixel sees a surface
+
+    def take(self, idx) -> "Receivers":
+        return Receivers(*(np.take(getattr(self, k), idx, axis=0) for k in
+                           ("xv", "xv_err", "ng", "ns", "t", "b", "wo_local", "material", "valid")))
+
+
+def connection(recv: Receivers, xs: np.ndarray):
+    """Unit direction x_v -> x_s, distance, and the cosine at the receiver (geometric side check)."""
+    d = xs - recv.xv.astype(np.float64)
+    dist = np.sqrt(np.sum(d * d, axis=1))
+    wi = d / np.where(dist > 0, dist, 1)[:, None]
+    return wi, dist
+
+
+def target(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, radiance_only: bool = False):
+    """p_hat of samples (xs, Lo) at receivers, without visibility; also returns f*cos (RGB) and wi.
+
+    Default (issue 3): p_hat = (lum(L_o) + delta) * max(eps, lum(f cos)); radiance_only gives the
+    paper's Eq. 10, p_hat = lum(L_o) + delta.  Zero outside the receiver's hemisphere and for invalid rows.
+    """
+    wi, dist = connection(recv, xs)
+    wi32 = wi.astype(np.float32)
+    wi_l = g.to_local(wi32, recv.t, recv.b, recv.ns)
+    f, _ = bsdf.evaluate(mt, recv.material, recv.wo_local, wi_l, glossy)
+    fcos = f.astype(np.float64) * np.maximum(wi_l[:, 2], 0)[:, None]
+    ok = recv.valid & (dist > 0) & (g.dot(wi32, recv.ng) > 0) & (wi_l[:, 2] > 0)
+    lum_L = np.maximum(luminance(Lo), 0) + RADIANCE_FLOOR
+    p = lum_L if radiance_only else lum_L * np.maximum(TARGET_FLOOR, luminance(fcos))
+    p = np.where(ok & np.isfinite(p), p, 0.0)
+    return p, fcos * ok[:, None], wi, dist
+
+
+def jacobian(xs_src, ns_src, xv_src, xs_dst, ns_dst, xv_dst, area_ratio=None) -> np.ndarray:
+    """|J| of the reconnection shift src -> dst (paper Eq. 11, restir reference §4.3):
+
+        J = (cos phi_dst / d_dst^2) / (cos phi_src / d_src^2)   [x (A_dst / A_src) if x_s moved]
+
+    phi is the angle at x_s between its geometric normal and the direction to the receiver.  It
+    multiplies the reused contribution weight (W_dst = W_src * J).  Grazing or degenerate -> 0.
+    """
+    def term(xs, ns, xv):
+        d = xv.astype(np.float64) - xs
+        d2 = np.sum(d * d, axis=1)
+        cos = np.abs(np.sum(d * ns, axis=1)) / np.sqrt(np.maximum(d2, 1e-300))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(d2 > 0, cos / d2, 0.0)
+    num = term(xs_dst, ns_dst, xv_dst)
+    den = term(xs_src, ns_src, xv_src)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        J = np.where(den > 0, num / np.where(den > 0, den, 1), 0.0)
+    if area_ratio is not None:
+        J = J * area_ratio
+    return np.where(np.isfinite(J) & (J > 0), J, 0.0)
+
+
+def jacobian_ok(J: np.ndarray) -> np.ndarray:
+    return (J >= J_MIN) & (J <= J_MAX)
+
+
+def visible(tracer, recv: Receivers, xs: np.ndarray, ns: np.ndarray) -> np.ndarray:
+    """Is x_s visible from x_v?  Both ends are offset by their error bounds (pbrt-v4 SpawnRayTo)."""
+    n = len(xs)
+    out = np.zeros(n, bool)
+    if n == 0:
+        return out
+    xs32 = xs.astype(np.float32)
+    d = (xs - recv.xv.astype(np.float64)).astype(np.float32)
+    o = g.offset_ray_origin(recv.xv, recv.xv_err, recv.ng, d)
+    err_s = np.broadcast_to(g.gamma(7) * np.abs(xs32).max(axis=1, keepdims=True), xs32.shape).astype(np.float32)
+    q = g.offset_ray_origin(xs32, err_s, ns.astype(np.float32), (o - xs32).astype(np.float32))
+    seg = q.astype(np.float64) - o.astype(np.float64)
+    L = np.sqrt(np.sum(seg * seg, axis=1))
+    ok = L > 0
+    dirs = (seg / np.where(ok, L, 1)[:, None]).astype(np.float32)
+    rows = np.flatnonzero(ok)
+    out[rows] = ~tracer.occluded(o[rows], dirs[rows], (L[rows] * (1 - SHADOW_EPSILON)).astype(np.float32))
+    return out
+
+
+def pairwise_mis(c_c: np.ndarray, c_i: np.ndarray, pc_at: np.ndarray, pi_at: np.ndarray, which: str):
+    """Pairwise MIS weights with confidences (GRIS / "A Gentle Introduction to ReSTIR" §5).
+
+    The canonical technique c (confidence c_c) is split into k equal shares, one paired with each
+    neighbour technique i (confidence c_i); pair i carries the share s_i = (c_i + c_c/k) / C of the
+    total C = c_c + sum c_i and splits it by a balance heuristic of c_i p_i and (c_c/k) p_c.  At any
+    point x the weights of all techniques sum to 1 wherever p_c(x) > 0 (tests/test_resampling.py).
+
+    c_c: (N,); c_i: (N, k); pc_at: p_c(x) (N,) or (N, k); pi_at: p_i(x) (N, k), every p in the
+    measure of the canonical domain.  which='canonical' returns m_c(x) (N,) for x = the canonical
+    sample (pc_at (N,), pi_at (N, k)); which='neighbour' returns m_i(x_i) (N, k) for x_i = neighbour
+    i's own sample (pc_at (N, k), pi_at (N, k)).
+    """
+    k = c_i.shape[1]
+    if k == 0:
+        return np.ones(len(c_c)) if which == "canonical" else np.zeros((len(c_c), 0))
+    C = c_c + c_i.sum(axis=1)
+    cc_k = (c_c / k)[:, None]
+    share = (c_i + cc_k) / np.where(C > 0, C, 1)[:, None]
+    pc = pc_at[:, None] if pc_at.ndim == 1 else pc_at
+    a = c_i * pi_at
+    b = cc_k * pc
+    den = a + b
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if which == "canonical":
+            m = np.where(den > 0, share * b / np.where(den > 0, den, 1), 0.0).sum(axis=1)
+            return np.where(C > 0, m, 1.0)
+        return np.where(den > 0, share * a / np.where(den > 0, den, 1), 0.0)

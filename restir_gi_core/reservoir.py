@@ -1,0 +1,111 @@
+"""GI reservoirs (structure of arrays) and the resampling primitives of RIS.
+
+A reservoir holds one sample, the reconnection vertex x_s with its outgoing radiance L_o, and the
+state of resampled importance sampling (paper Alg. 1, Eq. 7): w_sum, M (a float, the confidence)
+and the contribution weight W, which lives in the solid-angle measure of the pixel that holds the
+reservoir (restir reference §1.2).  x_s is also stored as (instance, primitive, barycentrics) so it
+can be re-posed on the next frame, and with the random key of its path suffix so L_o can be replayed.
+Weights are float64.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+
+@dataclass
+class Reservoirs:
+    xs: np.ndarray        # (N, 3) float64 sample point
+    ns: np.ndarray        # (N, 3) float64 unit geometric normal at x_s
+    Lo: np.ndarray        # (N, 3) float64 radiance leaving x_s towards the holder
+    s_inst: np.ndarray    # (N,) int32 instance of x_s (-1: no sample)
+    s_prim: np.ndarray    # (N,) int32 triangle of x_s within its mesh
+    s_b1: np.ndarray      # (N,) float32 barycentrics of x_s
+    s_b2: np.ndarray
+    s_key: np.ndarray     # (N,) uint64 random key of the suffix path from x_s
+    s_rough: np.ndarray   # (N,) bool: x_s rough enough for reconnection (Lambertian L_o)
+    wsum: np.ndarray      # (N,) float64
+    M: np.ndarray         # (N,) float64 confidence
+    W: np.ndarray         # (N,) float64 contribution weight
+    age: np.ndarray       # (N,) int32 frames since the sample was created
+
+    @classmethod
+    def empty(cls, n: int) -> "Reservoirs":
+        z3 = np.zeros((n, 3))
+        return cls(z3, z3.copy(), z3.copy(), np.full(n, -1, np.int32), np.full(n, -1, np.int32),
+                   np.zeros(n, np.float32), np.zeros(n, np.float32), np.zeros(n, np.uint64), np.zeros(n, bool),
+                   np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, np.int32))
+
+    def __len__(self):
+        return len(self.W)
+
+    @property
+    def has_sample(self) -> np.ndarray:
+        return (self.s_inst >= 0) & (self.W > 0)
+
+    def take(self, idx: np.ndarray) -> "Reservoirs":
+        return Reservoirs(**{f.name: np.take(getattr(self, f.name), idx, axis=0) for f in fields(self)})
+
+    def copy(self) -> "Reservoirs":
+        return Reservoirs(**{f.name: getattr(self, f.name).copy() for f in fields(self)})
+
+    def put(self, rows: np.ndarray, other: "Reservoirs", other_rows: np.ndarray | None = None):
+        """self[rows] = other[other_rows] (all fields)."""
+        for f in fields(self):
+            src = getattr(other, f.name)
+            getattr(self, f.name)[rows] = src if other_rows is None else src[other_rows]
+
+    def sample_fields(self):
+        return ("xs", "ns", "Lo", "s_inst", "s_prim", "s_b1", "s_b2", "s_key", "s_rough", "age")
+
+    def arrays(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def all_finite(self) -> bool:
+        return all(np.isfinite(a).all() for k, a in self.arrays().items() if a.dtype.kind == "f")
+
+
+def select_categorical(weights: np.ndarray, u: np.ndarray):
+    """Pick one column per row with probability weights / sum (one draw on the running sum).
+
+    weights: (N, K) >= 0; u: (N,) uniforms.  Returns (index (N,), wsum (N,)); rows with wsum = 0
+    return index 0 and must be treated as empty.
+    """
+    w = np.where(np.isfinite(weights) & (weights > 0), weights, 0.0)
+    c = np.cumsum(w, axis=1)
+    total = c[:, -1]
+    target = u * total
+    idx = (c <= target[:, None]).sum(axis=1)
+    idx = np.minimum(idx, w.shape[1] - 1)
+    # Never land on a zero-weight column because of rounding at the top of the range.
+    bad = w[np.arange(len(w)), idx] <= 0
+    if bad.any():
+        last_pos = w.shape[1] - 1 - np.argmax(w[:, ::-1] > 0, axis=1)
+        idx = np.where(bad, last_pos, idx)
+    return idx, total
+
+
+def select_streaming(weights: np.ndarray, u: np.ndarray):
+    """The same choice by streaming updates (Alg. 1 Update), one uniform per candidate: (N, K) u.
+
+    Kept for the test that streaming and categorical selection have the same distribution.
+    """
+    n, k = weights.shape
+    wsum = np.zeros(n)
+    idx = np.zeros(n, np.int64)
+    for j in range(k):
+        w = np.where(np.isfinite(weights[:, j]) & (weights[:, j] > 0), weights[:, j], 0.0)
+        wsum += w
+        with np.errstate(invalid="ignore", divide="ignore"):
+            take = u[:, j] * wsum < w
+        idx = np.where(take, j, idx)
+    return idx, wsum
+
+
+def contribution_weight(wsum: np.ndarray, p_hat_selected: np.ndarray, normaliser=None) -> np.ndarray:
+    """W = w_sum / (normaliser * p_hat(y)) (Eq. 7 with normaliser = M; MIS-weighted w_sum: 1)."""
+    den = p_hat_selected if normaliser is None else normaliser * p_hat_selected
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        W = np.where(den > 0, wsum / np.where(den > 0, den, 1), 0.0)
+    return np.where(np.isfinite(W) & (W > 0), W, 0.0)

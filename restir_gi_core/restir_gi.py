@@ -1,0 +1,254 @@
+"""ReSTIR GI (Ouyang et al. 2021) for one frame: initial candidates -> temporal reuse -> spatial reuse
+-> final shading, for each of ``samples`` independent reservoir chains per pixel.
+
+Split of the pixel estimate (so that "reuse off" is exactly the path tracer):
+* direct: emission seen by the camera, NEE at x_v, and emission found by x_v's BSDF ray (with MIS);
+* indirect: f(x_v) cos W L_o(x_s), the resampled reconnection to x_s, where L_o is the light
+  *reflected* at x_s by the path tracer's suffix (NEE + MIS up to the bounce limit).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import bsdf
+from . import geometry as g
+from . import rng as rng_mod
+from .camera import generate_rays
+from .gbuffer import GBuffer
+from .path_tracer import trace_paths
+from .reservoir import Reservoirs
+from .resampling import target, visible
+from .tracer import Hits
+
+ROUGH_ENOUGH = 0.5     # x_s roughness needed to reconnect (RTXDI minSecondaryRoughness): Lambertian L_o
+GLOSSY_BLEND = (0.2, 0.4)  # x_v roughness range over which ReSTIR fades in over the pixel's own sample
+
+
+@dataclass
+class ChainState:
+    """One reservoir chain's frame: its G-buffer and its temporal-pass reservoirs (the history)."""
+    gbuf: GBuffer
+    temporal: Reservoirs
+    radius: np.ndarray     # (N,) adaptive spatial radius in pixels
+
+
+@dataclass
+class FrameStats:
+    reused_temporal: int = 0
+    reused_spatial: int = 0
+    nonfinite: int = 0
+    stage_seconds: dict = field(default_factory=dict)
+
+
+def material_rough_enough(mt, mat: np.ndarray) -> np.ndarray:
+    return (mt.has_spec[mat] == 0) | (mt.alpha[mat] >= ROUGH_ENOUGH ** 2)
+
+
+def reuse_weight(mt, mat: np.ndarray) -> np.ndarray:
+    """How much of x_v's estimate comes from ReSTIR rather than its own path sample (RTXDI final MIS).
+
+    1 for rough and diffuse surfaces; fades to 0 for smooth specular lobes (mirrors stay path
+    traced).  A fixed function of the material, so the blend of two unbiased estimates is unbiased.
+    """
+    rough = np.sqrt(mt.alpha[mat])
+    lo, hi = GLOSSY_BLEND
+    s = np.clip((rough - lo) / (hi - lo), 0, 1)
+    spec = mt.p_spec[mat] * mt.has_spec[mat]
+    return 1 - spec * (1 - s)
+
+
+def initial_candidates(ctx, rays, keys, want_aovs=True):
+    """Direct light at x_v and one BSDF-sampled reconnection candidate per pixel (paper Alg. 2).
+
+    Returns (direct radiance (N, 3), aovs, G-buffer, initial reservoirs, own path-sample contribution).
+    """
+    n = len(rays.origin)
+    rec = {}
+    direct = trace_paths(ctx, rays, keys, max_bounces=0, record=rec, want_aovs=want_aovs)
+    gbuf = GBuffer.from_hits(ctx, rays, rec["hits"])
+    res = Reservoirs.empty(n)
+    res.M[gbuf.valid] = 1.0          # every visible pixel made one candidate, even a zero one
+    own = np.zeros((n, 3))
+    rows = rec.get("rows", np.zeros(0, np.int64))
+    if ctx.settings.max_bounces == 0 or len(rows) == 0 or "next_hits" not in rec:
+        return direct, gbuf, res, own
+    nh = rec["next_hits"]
+    hit = np.flatnonzero(nh.hit)
+    rows_h = rows[hit]
+    if len(hit) == 0:
+        return direct, gbuf, res, own
+    sub_rays = type(rays)(rec["origin"][hit], rec["dir"][hit], np.full(len(hit), np.float32(1e30)),
+                          np.ones(len(hit), np.float32))
+    sub_rays.z_offset = 0.0
+    first = Hits(nh.tri[hit], nh.t[hit], nh.u[hit], nh.v[hit])
+    suffix = trace_paths(ctx, sub_rays, keys[rows_h], first_bounce=1, first_hits=first, skip_first_emission=True,
+                         want_aovs=False, prev_pdf=rec["pdf"][hit], prev_p=rec["vertex"][hit])
+    surf = ctx.tracer.surface(first)
+    Lo = suffix.radiance
+    p, fcos, _wi, _d = target(ctx.mt, gbuf.recv.take(rows_h), surf.p.astype(np.float64), Lo, ctx.plan.glossy,
+                              ctx.settings.restir_target == "radiance")
+    pdf = rec["pdf"][hit]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        W = np.where((p > 0) & (pdf > 0), 1.0 / np.where(pdf > 0, pdf, 1), 0.0)   # W = w/(M p_hat) = 1/pdf
+        own[rows_h] = np.where((pdf > 0)[:, None], fcos * Lo / np.where(pdf > 0, pdf, 1)[:, None], 0.0)
+    res.xs[rows_h] = surf.p
+    res.ns[rows_h] = surf.ng
+    res.Lo[rows_h] = Lo
+    res.s_inst[rows_h] = ctx.geom.instance[surf.tri]
+    res.s_prim[rows_h] = ctx.geom.primitive[surf.tri]
+    res.s_b1[rows_h], res.s_b2[rows_h] = surf.b1, surf.b2
+    res.s_key[rows_h] = keys[rows_h]
+    res.s_rough[rows_h] = material_rough_enough(ctx.mt, surf.material)
+    res.W[rows_h] = W
+    res.wsum[rows_h] = np.where(W > 0, p * W, 0.0)
+    return direct, gbuf, res, own
+
+
+def shade(ctx, gbuf: GBuffer, res: Reservoirs, unbiased_visibility: bool = True) -> np.ndarray:
+    """f(x_v) cos W L_o with a final visibility ray (paper Eq. 8)."""
+    n = len(res)
+    out = np.zeros((n, 3))
+    rows = np.flatnonzero(res.has_sample & gbuf.valid)
+    if len(rows) == 0:
+        return out
+    recv = gbuf.recv.take(rows)
+    _p, fcos, _wi, _d = target(ctx.mt, recv, res.xs[rows], res.Lo[rows], ctx.plan.glossy)
+    vis = visible(ctx.tracer, recv, res.xs[rows], res.ns[rows])
+    out[rows] = fcos * res.Lo[rows] * (res.W[rows] * vis)[:, None]
+    return out
+
+
+def refresh_lo(ctx, gbuf: GBuffer, rows: np.ndarray, xs, tri, b1, b2, keys) -> np.ndarray:
+    """Replay the suffix path from the re-posed x_s with its stored random key (a deterministic shift)."""
+    recv = gbuf.recv.take(rows)
+    d = xs - recv.xv.astype(np.float64)
+    dist = np.sqrt(np.sum(d * d, axis=1))
+    dirs = (d / np.where(dist > 0, dist, 1)[:, None]).astype(np.float32)
+    rays = type("Rays", (), {})()
+    rays.origin, rays.dir = recv.xv, dirs
+    rays.tmax = np.full(len(rows), np.float32(1e30))
+    rays.z_per_t = np.ones(len(rows), np.float32)
+    rays.z_offset = 0.0
+    first = Hits(tri.astype(np.int32), dist.astype(np.float32), b1.astype(np.float32), b2.astype(np.float32))
+    return trace_paths(ctx, rays, keys, first_bounce=1, first_hits=first, skip_first_emission=True,
+                       want_aovs=False, prev_pdf=np.zeros(len(rows)), prev_p=recv.xv).radiance
+
+
+@dataclass
+class History:
+    """What one frame leaves for the next: reservoirs and G-buffers per chain, the geometry (and its
+    tracer, for visibility in the previous frame) and the camera."""
+    key: tuple
+    frame: int
+    camera: object
+    camera_name: str
+    geom: object
+    tracer: object
+    inst_keys: list
+    chains: list
+    scene_signature: bytes
+
+    def close(self):
+        if self.tracer is not None:
+            self.tracer.close()
+            self.tracer = None
+
+
+def scene_signature(geom, lights, world) -> bytes:
+    """Changes whenever geometry, materials or lights change (a static scene needs no L_o replay)."""
+    import hashlib
+    h = hashlib.sha1()
+    for a in (geom.v0, geom.v1, geom.v2, geom.material):
+        h.update(np.ascontiguousarray(a).tobytes())
+    for l in lights:
+        h.update(np.asarray(l.matrix).tobytes())
+        h.update(np.asarray(l.strength).tobytes())
+    h.update(np.asarray(world.color, float).tobytes())
+    return h.digest()
+
+
+def instance_keys(instances) -> list:
+    """Identity of each instance across frames: (name, persistent id, occurrence of that pair)."""
+    seen = {}
+    keys = []
+    for i in instances:
+        k = (i.name, tuple(i.persistent_id))
+        seen[k] = seen.get(k, -1) + 1
+        keys.append(k + (seen[k],))
+    return keys
+
+
+def history_usable(history, settings, frame, camera_name) -> bool:
+    return (history is not None and settings.restir_temporal and history.key == settings.history_key()
+            and history.frame == frame - 1 and history.camera_name == camera_name)
+
+
+def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, should_cancel=None, timer=None):
+    """All reservoir chains of one frame; returns (history for the next frame, FrameStats, cancelled)."""
+    import time
+    from .temporal_reuse import instance_maps, temporal_pass
+    from .spatial_reuse import spatial_pass
+    n = settings.width * settings.height
+    stats = FrameStats()
+    inst_keys = instance_keys(scene.instances)
+    cam_name = getattr(scene.camera, "name", "")
+    use_hist = history_usable(history, settings, scene.frame, cam_name)
+    sig = scene_signature(ctx.geom, scene.lights, scene.world)
+    refresh = False
+    if use_hist:
+        maps = instance_maps(history.inst_keys, inst_keys, history.geom, ctx.geom)
+        changed = sig != history.scene_signature
+        pol = settings.restir_refresh
+        refresh = changed and (pol == "every_frame" or (pol == "every_n" and scene.frame % settings.restir_refresh_period == 0))
+    chains = []
+    cancelled = False
+    m_pass = np.zeros(n)
+    reused = np.zeros(n)
+
+    def tick(name, t0):
+        if timer is not None:
+            timer.add(name, time.perf_counter() - t0)
+
+    for c in range(settings.samples):
+        if should_cancel is not None and should_cancel():
+            cancelled = True
+            break
+        keys = rng_mod.path_keys(seed, c, n)
+        t0 = time.perf_counter()
+        rays = generate_rays(scene.camera, settings.width, settings.height,
+                             rng_mod.uniform(keys, "pixel_jitter", 0, 2), settings.pixel_aspect)
+        direct, gbuf, res, own = initial_candidates(ctx, rays, keys)
+        tick("restir_initial", t0)
+        stats.nonfinite += direct.nonfinite
+        t0 = time.perf_counter()
+        if use_hist and c < len(history.chains) and ctx.plan.temporal_reuse:
+            u = rng_mod.uniform(keys, "restir_select", 0, 1)[:, 0].astype(np.float64)
+            res = temporal_pass(ctx, gbuf, res, history, history.chains[c], maps, u, refresh, stats)
+        tick("temporal_reuse", t0)
+        temporal = res
+        radius = (history.chains[c].radius.copy() if use_hist and c < len(history.chains)
+                  else np.full(n, max(3.0, settings.restir_radius * max(settings.width, settings.height))))
+        t0 = time.perf_counter()
+        if ctx.plan.spatial_reuse:
+            for k in range(settings.restir_spatial_passes):
+                res = spatial_pass(ctx, gbuf, res, radius, keys, k, stats)
+        tick("spatial_reuse", t0)
+        t0 = time.perf_counter()
+        indirect = shade(ctx, gbuf, res)
+        wr = reuse_weight(ctx.mt, gbuf.recv.material)[:, None] * gbuf.valid[:, None]
+        radiance = direct.radiance + wr * indirect + (1 - wr) * own
+        bad = ~np.isfinite(radiance).all(axis=1)
+        stats.nonfinite += int(bad.sum())
+        radiance[bad] = 0
+        film.add(radiance, direct.alpha, direct.depth, direct.normal)
+        m_pass += res.M
+        tick("shade", t0)
+        chains.append(ChainState(gbuf, temporal, radius))
+        if on_sample is not None:
+            on_sample(c + 1, film)
+    film.extra["M"] = m_pass / max(len(chains), 1)
+    new_hist = History(settings.history_key(), scene.frame, scene.camera, cam_name, ctx.geom, ctx.tracer,
+                       inst_keys, chains, sig) if chains and not cancelled else None
+    return new_hist, stats, cancelled

@@ -1,0 +1,103 @@
+"""Spatial reuse (paper Alg. 4, restir reference §4): k neighbours in an adaptive radius (start at a
+fraction of the image, halve when nothing is reused, at least 3 px), scale-free similarity tests, the
+reconnection Jacobian on each shift (rejected outside [1/10, 10] in both directions), and pairwise
+MIS with visibility in unbiased mode, 1/M without visibility rays in biased mode."""
+from __future__ import annotations
+
+import numpy as np
+
+from . import geometry as g
+from . import rng as rng_mod
+from .reservoir import Reservoirs
+from .resampling import jacobian, jacobian_ok, target, visible
+from .temporal_reuse import NORMAL_COS, REL_DEPTH, combine
+
+MIN_RADIUS = 3.0
+SPATIAL_M_CAP = 500.0  # the paper's spatial cap
+
+
+def spatial_pass(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_index: int, stats) -> Reservoirs:
+    s = ctx.settings
+    k = s.restir_neighbours
+    out = res.copy()
+    rows = np.flatnonzero(gbuf.valid)
+    if k == 0 or len(rows) == 0:
+        return out
+    W_, H_ = s.width, s.height
+    n = len(rows)
+    px, py = rows % W_, rows // W_
+    nb = np.full((n, k), -1, np.int64)
+    for j in range(k):
+        u = rng_mod.uniform(keys[rows], "restir_neighbours", pass_index * 64 + j, 2).astype(np.float64)
+        r = radius[rows] * np.sqrt(u[:, 0])
+        a = 2 * np.pi * u[:, 1]
+        qx = np.clip(np.rint(px + r * np.cos(a)), 0, W_ - 1).astype(np.int64)
+        qy = np.clip(np.rint(py + r * np.sin(a)), 0, H_ - 1).astype(np.int64)
+        q = qy * W_ + qx
+        nb[:, j] = np.where(q != rows, q, -1)
+    # Geometric similarity (depends on the G-buffer only, so it picks the MIS technique set).
+    nbc = np.maximum(nb, 0)
+    rq = rows[:, None]
+    sim = (nb >= 0) & gbuf.valid[nbc] & (gbuf.recv.material[nbc] == gbuf.recv.material[rq])
+    sim &= np.sum(gbuf.recv.ng[nbc] * gbuf.recv.ng[rq], axis=2) >= NORMAL_COS
+    dq, dn = gbuf.depth[rq], gbuf.depth[nbc]
+    sim &= np.abs(dn - dq) <= REL_DEPTH * np.maximum(dn, dq)
+    radiance_only = s.restir_target == "radiance"
+    glossy = ctx.plan.glossy
+    recv_q = gbuf.recv.take(rows)
+    C = res.take(rows)
+    p_c, _, _, _ = target(ctx.mt, recv_q, C.xs, C.Lo, glossy, radiance_only)
+    p_c *= C.has_sample
+    c_i = np.zeros((n, k))
+    p_q_yi = np.zeros((n, k))
+    W_i = np.zeros((n, k))
+    J_i = np.zeros((n, k))
+    p_i_own = np.zeros((n, k))
+    p_i_yc = np.zeros((n, k))
+    for j in range(k):
+        live = np.flatnonzero(sim[:, j])
+        if len(live) == 0:
+            continue
+        src = nb[live, j]
+        Rn = res.take(src)
+        rn = gbuf.recv.take(src)
+        rq = recv_q.take(live)
+        c_i[live, j] = Rn.M
+        # Neighbour's sample shifted to q.
+        J = jacobian(Rn.xs, Rn.ns, rn.xv, Rn.xs, Rn.ns, rq.xv)
+        okj = Rn.has_sample & Rn.s_rough & jacobian_ok(J)
+        p, _, _, _ = target(ctx.mt, rq, Rn.xs, Rn.Lo, glossy, radiance_only)
+        p *= okj
+        if s.restir_unbiased:
+            v = np.flatnonzero(p > 0)
+            p[v] *= visible(ctx.tracer, rq.take(v), Rn.xs[v], Rn.ns[v])
+        p_q_yi[live, j] = p
+        W_i[live, j] = Rn.W
+        J_i[live, j] = J * okj
+        po, _, _, _ = target(ctx.mt, rn, Rn.xs, Rn.Lo, glossy, radiance_only)
+        p_i_own[live, j] = po * Rn.has_sample
+        if s.restir_unbiased:
+            # Canonical sample shifted to the neighbour, for the canonical MIS weight.
+            Cl = C.take(live)
+            Jc = jacobian(Cl.xs, Cl.ns, rq.xv, Cl.xs, Cl.ns, rn.xv)
+            pc, _, _, _ = target(ctx.mt, rn, Cl.xs, Cl.Lo, glossy, radiance_only)
+            pc *= Cl.has_sample & Cl.s_rough & jacobian_ok(Jc)
+            v = np.flatnonzero(pc > 0)
+            pc[v] *= visible(ctx.tracer, rn.take(v), Cl.xs[v], Cl.ns[v])
+            p_i_yc[live, j] = pc * Jc
+    u = rng_mod.uniform(keys[rows], "restir_select", 16 + pass_index, 1)[:, 0].astype(np.float64)
+    choice, W, M, w = combine(C.M, p_c, C.W, c_i, p_q_yi, W_i, J_i, p_i_own, p_i_yc, u, s.restir_unbiased)
+    took = np.flatnonzero(choice >= 0)
+    stats.reused_spatial += len(took)
+    src = nb[took, choice[took]]
+    o = rows[took]
+    for name in res.sample_fields():
+        getattr(out, name)[o] = getattr(res, name)[src]
+    out.W[rows] = W
+    out.M[rows] = np.minimum(M, SPATIAL_M_CAP)
+    p_sel = np.concatenate([p_c[:, None], p_q_yi], axis=1)[np.arange(n), choice + 1]
+    out.wsum[rows] = W * p_sel
+    # Adaptive radius: halve where no neighbour could contribute, down to 3 px.
+    reused_any = (w[:, 1:] > 0).any(axis=1)
+    radius[rows] = np.where(reused_any, radius[rows], np.maximum(MIN_RADIUS, radius[rows] * 0.5))
+    return out

@@ -1,0 +1,173 @@
+"""Temporal reuse across animation frames (paper Alg. 3, restir reference §3).
+
+The previous frame's reservoir is found by exact motion: the current visible point's
+(instance, primitive, barycentrics) is evaluated on the previous frame's geometry and projected with
+the previous camera.  Disocclusion tests (normal, relative depth, material) are scale-free.  The
+stored sample point x_s is re-posed onto the current geometry the same way, its L_o optionally
+replayed, and the two candidates are combined with pairwise MIS (unbiased: visibility in each
+frame's own geometry) or 1/M (biased).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import geometry as g
+from .reservoir import Reservoirs, contribution_weight, select_categorical
+from .resampling import jacobian, jacobian_ok, pairwise_mis, target, visible
+
+NORMAL_COS = 0.9       # 25 degrees, the paper's threshold, on geometric normals
+REL_DEPTH = 0.1        # |d - d_prev| <= 0.1 max(d, d_prev) (RTXDI)
+
+
+def interpolate(geom, tri, b1, b2):
+    b1 = b1.astype(np.float64)
+    b2 = b2.astype(np.float64)
+    return ((1 - b1 - b2)[:, None] * geom.v0[tri] + b1[:, None] * geom.v1[tri] + b2[:, None] * geom.v2[tri])
+
+
+def instance_maps(prev_keys, cur_keys, prev_geom, cur_geom):
+    """cur instance -> prev instance and back, for instances present in both with the same topology."""
+    where = {k: i for i, k in enumerate(prev_keys)}
+    c2p = np.full(len(cur_keys), -1, np.int64)
+    p2c = np.full(len(prev_keys), -1, np.int64)
+    for ci, k in enumerate(cur_keys):
+        pi = where.get(k)
+        if pi is not None and prev_geom.inst_tri_count[pi] == cur_geom.inst_tri_count[ci]:
+            c2p[ci] = pi
+            p2c[pi] = ci
+    return c2p, p2c
+
+
+def combine(c_c, p_c, W_c, c_i, p_q_yi, W_i, J_i, p_i_own, p_i_yc, u, unbiased: bool):
+    """Resample the canonical candidate and k shifted candidates.
+
+    All arrays are per pixel; the *_i ones are (N, k).  p_q_yi: target at q of candidate i shifted
+    to q; p_i_own: candidate i's target in its own domain; p_i_yc: domain i's target of the canonical
+    sample shifted there, times that shift's Jacobian.  Returns (choice (N,) with -1 = canonical,
+    W (N,), M (N,), w (N, k+1)).
+    """
+    if unbiased:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            p_i_in_c = np.where(J_i > 0, p_i_own / np.where(J_i > 0, J_i, 1), 0.0)
+        m_c = pairwise_mis(c_c, c_i, p_c, p_i_yc, "canonical")
+        m_i = pairwise_mis(c_c, c_i, p_q_yi, p_i_in_c, "neighbour")
+        w = np.concatenate([(m_c * p_c * W_c)[:, None], m_i * p_q_yi * W_i * J_i], axis=1)
+    else:
+        w = np.concatenate([(c_c * p_c * W_c)[:, None], c_i * p_q_yi * W_i * J_i], axis=1)
+    w = np.where(np.isfinite(w) & (w > 0), w, 0.0)
+    idx, wsum = select_categorical(w, u)
+    p_sel = np.concatenate([p_c[:, None], p_q_yi], axis=1)[np.arange(len(idx)), idx]
+    M = c_c + c_i.sum(axis=1)
+    W = contribution_weight(wsum, p_sel, None if unbiased else M)
+    return idx - 1, W, M, w
+
+
+def hash_rows(rows: np.ndarray, hist_seed: int) -> np.ndarray:
+    """A fixed per-pixel phase in [0, 2^16) for staggering history restarts."""
+    from .rng import mix64
+    with np.errstate(over="ignore"):
+        return (mix64(rows.astype(np.uint64) ^ np.uint64(hist_seed * 0x9E3779B1 & 0xFFFFFFFF)) >> np.uint64(48)).astype(np.int64)
+
+
+def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refresh: bool, stats):
+    """Returns the temporal reservoirs of this frame (the canonical ones where nothing is reused)."""
+    from .restir_gi import refresh_lo
+    s = ctx.settings
+    frame = hist.frame + 1
+    out = canon.copy()
+    c2p, p2c = maps
+    pg = hist.geom
+    W_, H_ = s.width, s.height
+    rows = np.flatnonzero(gbuf.valid)
+    if len(rows) == 0 or pg.count == 0:
+        return out
+    pinst = c2p[gbuf.inst[rows]]
+    ptri = pg.flat_index(pinst, gbuf.prim[rows])
+    ok = ptri >= 0
+    rows, ptri = rows[ok], ptri[ok]
+    xv_prev = interpolate(pg, ptri, gbuf.b1[rows], gbuf.b2[rows])
+    col, row, dexp = _project(hist.camera, W_, H_, xv_prev, s.pixel_aspect)
+    inside = (col >= 0) & (col < W_) & (row >= 0) & (row < H_) & (dexp > 0)
+    rows, ptri, dexp = rows[inside], ptri[inside], dexp[inside]
+    pp = (np.floor(row[inside]).astype(np.int64) * W_ + np.floor(col[inside]).astype(np.int64))
+    pgb = chain_prev.gbuf
+    ok = pgb.valid[pp] & (pgb.recv.material[pp] == gbuf.recv.material[rows])
+    ok &= np.abs(g.dot(pg.ng[ptri], pgb.recv.ng[pp])) >= NORMAL_COS
+    dprev = pgb.depth[pp]
+    ok &= np.abs(dprev - dexp) <= REL_DEPTH * np.maximum(dprev, dexp)
+    rows, pp = rows[ok], pp[ok]
+    R = chain_prev.temporal.take(pp)
+    # The MIS technique set may depend on geometry only, never on the stored sample: a previous
+    # reservoir that cannot be shifted (empty, too glossy, its object gone, J rejected) still takes
+    # part with zero contribution.  The age limit is a per-pixel history restart on a fixed schedule
+    # (independent of the sample), so sample age stays <= restir_max_age without biasing the MIS.
+    restart = (hash_rows(rows, hist_seed=ctx.settings.seed) + frame) % s.restir_max_age == 0
+    keep = (R.M > 0) & ~restart
+    rows, pp, R = rows[keep], pp[keep], R.take(np.flatnonzero(keep))
+    if len(rows) == 0:
+        return out
+    cinst = np.where(R.s_inst >= 0, p2c[np.maximum(R.s_inst, 0)], -1)
+    ctri = ctx.geom.flat_index(cinst, R.s_prim)
+    ptri_s = pg.flat_index(R.s_inst, R.s_prim)
+    movable = R.has_sample & R.s_rough & (ctri >= 0) & (ptri_s >= 0)
+    ctri_safe = np.where(movable, ctri, 0)
+    xs_t = np.where(movable[:, None], interpolate(ctx.geom, ctri_safe, R.s_b1, R.s_b2), R.xs)
+    ns_t = np.where(movable[:, None], ctx.geom.ng[ctri_safe].astype(np.float64), R.ns)
+    area_ratio = np.where(movable, ctx.geom.area[ctri_safe] / np.maximum(pg.area[np.maximum(ptri_s, 0)], 1e-300), 1.0)
+    Lo = R.Lo.copy()
+    if refresh and movable.any():
+        mv = np.flatnonzero(movable)
+        Lo[mv] = refresh_lo(ctx, gbuf, rows[mv], xs_t[mv], ctri[mv], R.s_b1[mv], R.s_b2[mv], R.s_key[mv])
+    recv_q = gbuf.recv.take(rows)
+    recv_p = pgb.recv.take(pp)
+    radiance_only = s.restir_target == "radiance"
+    J_t = jacobian(R.xs, R.ns, recv_p.xv, xs_t, ns_t, recv_q.xv, area_ratio) * movable
+    shift_ok = jacobian_ok(J_t)
+    p_q_yt, _, _, _ = target(ctx.mt, recv_q, xs_t, Lo, ctx.plan.glossy, radiance_only)
+    p_q_yt *= shift_ok
+    if s.restir_unbiased:
+        live = np.flatnonzero(p_q_yt > 0)
+        p_q_yt[live] *= visible(ctx.tracer, recv_q.take(live), xs_t[live], ns_t[live])
+    p_t_own, _, _, _ = target(ctx.mt, recv_p, R.xs, Lo, ctx.plan.glossy, radiance_only)
+    p_t_own *= R.has_sample
+    # The canonical sample shifted into the previous frame's domain (for its MIS weight).
+    C = canon.take(rows)
+    p_t_yc = np.zeros(len(rows))
+    if s.restir_unbiased:
+        cp_inst = np.where(C.s_inst >= 0, c2p[np.maximum(C.s_inst, 0)], -1)
+        cp_tri = pg.flat_index(cp_inst, C.s_prim)
+        cc_tri = ctx.geom.flat_index(C.s_inst, C.s_prim)
+        have = np.flatnonzero(C.has_sample & C.s_rough & (cp_tri >= 0) & (cc_tri >= 0))
+        if len(have):
+            xs_cp = interpolate(pg, cp_tri[have], C.s_b1[have], C.s_b2[have])
+            ns_cp = pg.ng[cp_tri[have]].astype(np.float64)
+            ar = pg.area[cp_tri[have]] / np.maximum(ctx.geom.area[cc_tri[have]], 1e-300)
+            rp = recv_p.take(have)
+            J_c = jacobian(C.xs[have], C.ns[have], recv_q.xv[have], xs_cp, ns_cp, rp.xv, ar)
+            pt, _, _, _ = target(ctx.mt, rp, xs_cp, C.Lo[have], ctx.plan.glossy, radiance_only)
+            pt *= jacobian_ok(J_c) * J_c
+            live = np.flatnonzero(pt > 0)
+            if len(live):
+                pt[live] *= visible(hist.tracer, rp.take(live), xs_cp[live], ns_cp[live])
+            p_t_yc[have] = pt
+    p_c, _, _, _ = target(ctx.mt, recv_q, C.xs, C.Lo, ctx.plan.glossy, radiance_only)
+    p_c *= C.has_sample
+    c_t = np.minimum(R.M, s.restir_m_cap)
+    choice, W, M, _w = combine(C.M, p_c, C.W, c_t[:, None], p_q_yt[:, None], R.W[:, None], J_t[:, None],
+                               p_t_own[:, None], p_t_yc[:, None], u[rows], s.restir_unbiased)
+    took = np.flatnonzero(choice == 0)
+    stats.reused_temporal += len(took)
+    o = rows[took]
+    out.xs[o], out.ns[o], out.Lo[o] = xs_t[took], ns_t[took], Lo[took]
+    out.s_inst[o], out.s_prim[o] = cinst[took], R.s_prim[took]
+    out.s_b1[o], out.s_b2[o], out.s_key[o], out.s_rough[o] = R.s_b1[took], R.s_b2[took], R.s_key[took], R.s_rough[took]
+    out.age[o] = R.age[took] + 1
+    out.W[rows] = W
+    out.M[rows] = np.minimum(M, s.restir_m_cap)
+    out.wsum[rows] = W * np.concatenate([p_c[:, None], p_q_yt[:, None]], axis=1)[np.arange(len(rows)), choice + 1]
+    return out
+
+
+def _project(cam, w, h, pts, aspect):
+    from .camera import project
+    return project(cam, w, h, pts, aspect)
