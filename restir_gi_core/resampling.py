@@ -46,11 +46,13 @@ def connection(recv: Receivers, xs: np.ndarray):
     return wi, dist
 
 
-def target(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, radiance_only: bool = False):
+def target(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, radiance_only: bool = False,
+           ns: np.ndarray | None = None):
     """p_hat of samples (xs, Lo) at receivers, without visibility; also returns f*cos (RGB) and wi.
 
     Default (issue 3): p_hat = (lum(L_o) + delta) * max(eps, lum(f cos)); radiance_only gives the
-    paper's Eq. 10, p_hat = lum(L_o) + delta.  Zero outside the receiver's hemisphere and for invalid rows.
+    paper's Eq. 10, p_hat = lum(L_o) + delta.  Zero outside the receiver's hemisphere, for invalid
+    rows, and (given the sample's oriented normal ns) for receivers behind x_s: L_o belongs to one side.
     """
     wi, dist = connection(recv, xs)
     wi32 = wi.astype(np.float32)
@@ -58,6 +60,8 @@ def target(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, ra
     f, _ = bsdf.evaluate(mt, recv.material, recv.wo_local, wi_l, glossy)
     fcos = f.astype(np.float64) * np.maximum(wi_l[:, 2], 0)[:, None]
     ok = recv.valid & (dist > 0) & (g.dot(wi32, recv.ng) > 0) & (wi_l[:, 2] > 0)
+    if ns is not None:
+        ok &= np.sum(wi * ns, axis=1) < 0
     lum_L = np.maximum(luminance(Lo), 0) + RADIANCE_FLOOR
     p = lum_L if radiance_only else lum_L * np.maximum(TARGET_FLOOR, luminance(fcos))
     p = np.where(ok & np.isfinite(p), p, 0.0)
@@ -69,15 +73,16 @@ def jacobian(xs_src, ns_src, xv_src, xs_dst, ns_dst, xv_dst, area_ratio=None) ->
 
         J = (cos phi_dst / d_dst^2) / (cos phi_src / d_src^2)   [x (A_dst / A_src) if x_s moved]
 
-    phi is the angle at x_s between its geometric normal and the direction to the receiver.  It
-    multiplies the reused contribution weight (W_dst = W_src * J).  Grazing or degenerate -> 0.
+    phi is the angle at x_s between its oriented geometric normal and the direction to the receiver.
+    It multiplies the reused contribution weight (W_dst = W_src * J).  Grazing, back-facing (the
+    receiver behind x_s) or degenerate -> 0.
     """
     def term(xs, ns, xv):
         d = xv.astype(np.float64) - xs
         d2 = np.sum(d * d, axis=1)
-        cos = np.abs(np.sum(d * ns, axis=1)) / np.sqrt(np.maximum(d2, 1e-300))
+        cos = np.sum(d * ns, axis=1) / np.sqrt(np.maximum(d2, 1e-300))
         with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(d2 > 0, cos / d2, 0.0)
+            return np.where((d2 > 0) & (cos > 0), cos / d2, 0.0)
     num = term(xs_dst, ns_dst, xv_dst)
     den = term(xs_src, ns_src, xv_src)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -99,13 +104,15 @@ def visible(tracer, recv: Receivers, xs: np.ndarray, ns: np.ndarray) -> np.ndarr
         return out
     xs32 = xs.astype(np.float32)
     d = (xs - recv.xv.astype(np.float64)).astype(np.float32)
+    # A receiver behind the sample's side cannot see it (x_s is only offset towards its own side).
+    front = np.sum((recv.xv.astype(np.float64) - xs) * ns, axis=1) > 0
     o = g.offset_ray_origin(recv.xv, recv.xv_err, recv.ng, d)
     err_s = np.broadcast_to(g.gamma(7) * np.abs(xs32).max(axis=1, keepdims=True), xs32.shape).astype(np.float32)
     q = g.offset_ray_origin(xs32, err_s, ns.astype(np.float32), (o - xs32).astype(np.float32))
     seg = q.astype(np.float64) - o.astype(np.float64)
     L = np.sqrt(np.sum(seg * seg, axis=1))
-    ok = L > 0
-    dirs = (seg / np.where(ok, L, 1)[:, None]).astype(np.float32)
+    ok = (L > 0) & front
+    dirs = (seg / np.where(L > 0, L, 1)[:, None]).astype(np.float32)
     rows = np.flatnonzero(ok)
     out[rows] = ~tracer.occluded(o[rows], dirs[rows], (L[rows] * (1 - SHADOW_EPSILON)).astype(np.float32))
     return out

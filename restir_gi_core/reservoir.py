@@ -17,7 +17,7 @@ import numpy as np
 @dataclass
 class Reservoirs:
     xs: np.ndarray        # (N, 3) float64 sample point
-    ns: np.ndarray        # (N, 3) float64 unit geometric normal at x_s
+    ns: np.ndarray        # (N, 3) float64 unit geometric normal at x_s, facing the side it was seen from
     Lo: np.ndarray        # (N, 3) float64 radiance leaving x_s towards the holder
     s_inst: np.ndarray    # (N,) int32 instance of x_s (-1: no sample)
     s_prim: np.ndarray    # (N,) int32 triangle of x_s within its mesh
@@ -25,6 +25,7 @@ class Reservoirs:
     s_b2: np.ndarray
     s_key: np.ndarray     # (N,) uint64 random key of the suffix path from x_s
     s_rough: np.ndarray   # (N,) bool: x_s rough enough for reconnection (Lambertian L_o)
+    s_side: np.ndarray    # (N,) int8 +1/-1: the side of the triangle's normal L_o leaves from
     wsum: np.ndarray      # (N,) float64
     M: np.ndarray         # (N,) float64 confidence
     W: np.ndarray         # (N,) float64 contribution weight
@@ -35,7 +36,7 @@ class Reservoirs:
         z3 = np.zeros((n, 3))
         return cls(z3, z3.copy(), z3.copy(), np.full(n, -1, np.int32), np.full(n, -1, np.int32),
                    np.zeros(n, np.float32), np.zeros(n, np.float32), np.zeros(n, np.uint64), np.zeros(n, bool),
-                   np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, np.int32))
+                   np.ones(n, np.int8), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, np.int32))
 
     def __len__(self):
         return len(self.W)
@@ -57,7 +58,7 @@ class Reservoirs:
             getattr(self, f.name)[rows] = src if other_rows is None else src[other_rows]
 
     def sample_fields(self):
-        return ("xs", "ns", "Lo", "s_inst", "s_prim", "s_b1", "s_b2", "s_key", "s_rough", "age")
+        return ("xs", "ns", "Lo", "s_inst", "s_prim", "s_b1", "s_b2", "s_key", "s_rough", "s_side", "age")
 
     def arrays(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}

@@ -87,14 +87,18 @@ def initial_candidates(ctx, rays, keys, want_aovs=True):
                          want_aovs=False, prev_pdf=rec["pdf"][hit], prev_p=rec["vertex"][hit])
     surf = ctx.tracer.surface(first)
     Lo = suffix.radiance
+    # Orient n_s towards x_v: L_o is the radiance leaving that side.
+    side = np.where(g.dot(surf.ng, (rec["vertex"][hit] - surf.p).astype(np.float32)) >= 0, 1, -1).astype(np.int8)
+    ns = surf.ng.astype(np.float64) * side[:, None]
     p, fcos, _wi, _d = target(ctx.mt, gbuf.recv.take(rows_h), surf.p.astype(np.float64), Lo, ctx.plan.glossy,
-                              ctx.settings.restir_target == "radiance")
+                              ctx.settings.restir_target == "radiance", ns)
     pdf = rec["pdf"][hit]
     with np.errstate(divide="ignore", invalid="ignore"):
         W = np.where((p > 0) & (pdf > 0), 1.0 / np.where(pdf > 0, pdf, 1), 0.0)   # W = w/(M p_hat) = 1/pdf
         own[rows_h] = np.where((pdf > 0)[:, None], fcos * Lo / np.where(pdf > 0, pdf, 1)[:, None], 0.0)
     res.xs[rows_h] = surf.p
-    res.ns[rows_h] = surf.ng
+    res.ns[rows_h] = ns
+    res.s_side[rows_h] = side
     res.Lo[rows_h] = Lo
     res.s_inst[rows_h] = ctx.geom.instance[surf.tri]
     res.s_prim[rows_h] = ctx.geom.primitive[surf.tri]
@@ -114,7 +118,7 @@ def shade(ctx, gbuf: GBuffer, res: Reservoirs, unbiased_visibility: bool = True)
     if len(rows) == 0:
         return out
     recv = gbuf.recv.take(rows)
-    _p, fcos, _wi, _d = target(ctx.mt, recv, res.xs[rows], res.Lo[rows], ctx.plan.glossy)
+    _p, fcos, _wi, _d = target(ctx.mt, recv, res.xs[rows], res.Lo[rows], ctx.plan.glossy, ns=res.ns[rows])
     vis = visible(ctx.tracer, recv, res.xs[rows], res.ns[rows])
     out[rows] = fcos * res.Lo[rows] * (res.W[rows] * vis)[:, None]
     return out
@@ -149,6 +153,7 @@ class History:
     inst_keys: list
     chains: list
     scene_signature: bytes
+    stale: bool = False   # the scene changed since the stored L_o were last replayed
 
     def close(self):
         if self.tracer is not None:
@@ -199,9 +204,11 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
     refresh = False
     if use_hist:
         maps = instance_maps(history.inst_keys, inst_keys, history.geom, ctx.geom)
-        changed = sig != history.scene_signature
+        stale = history.stale or sig != history.scene_signature
         pol = settings.restir_refresh
-        refresh = changed and (pol == "every_frame" or (pol == "every_n" and scene.frame % settings.restir_refresh_period == 0))
+        refresh = stale and (pol == "every_frame" or (pol == "every_n" and scene.frame % settings.restir_refresh_period == 0))
+    else:
+        stale = False
     chains = []
     cancelled = False
     m_pass = np.zeros(n)
@@ -250,5 +257,5 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
             on_sample(c + 1, film)
     film.extra["M"] = m_pass / max(len(chains), 1)
     new_hist = History(settings.history_key(), scene.frame, scene.camera, cam_name, ctx.geom, ctx.tracer,
-                       inst_keys, chains, sig) if chains and not cancelled else None
+                       inst_keys, chains, sig, stale and not refresh) if chains and not cancelled else None
     return new_hist, stats, cancelled

@@ -46,7 +46,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_inde
     glossy = ctx.plan.glossy
     recv_q = gbuf.recv.take(rows)
     C = res.take(rows)
-    p_c, _, _, _ = target(ctx.mt, recv_q, C.xs, C.Lo, glossy, radiance_only)
+    p_c, _, _, _ = target(ctx.mt, recv_q, C.xs, C.Lo, glossy, radiance_only, C.ns)
     p_c *= C.has_sample
     c_i = np.zeros((n, k))
     p_q_yi = np.zeros((n, k))
@@ -66,7 +66,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_inde
         # Neighbour's sample shifted to q.
         J = jacobian(Rn.xs, Rn.ns, rn.xv, Rn.xs, Rn.ns, rq.xv)
         okj = Rn.has_sample & Rn.s_rough & jacobian_ok(J)
-        p, _, _, _ = target(ctx.mt, rq, Rn.xs, Rn.Lo, glossy, radiance_only)
+        p, _, _, _ = target(ctx.mt, rq, Rn.xs, Rn.Lo, glossy, radiance_only, Rn.ns)
         p *= okj
         if s.restir_unbiased:
             v = np.flatnonzero(p > 0)
@@ -74,13 +74,13 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_inde
         p_q_yi[live, j] = p
         W_i[live, j] = Rn.W
         J_i[live, j] = J * okj
-        po, _, _, _ = target(ctx.mt, rn, Rn.xs, Rn.Lo, glossy, radiance_only)
+        po, _, _, _ = target(ctx.mt, rn, Rn.xs, Rn.Lo, glossy, radiance_only, Rn.ns)
         p_i_own[live, j] = po * Rn.has_sample
         if s.restir_unbiased:
             # Canonical sample shifted to the neighbour, for the canonical MIS weight.
             Cl = C.take(live)
             Jc = jacobian(Cl.xs, Cl.ns, rq.xv, Cl.xs, Cl.ns, rn.xv)
-            pc, _, _, _ = target(ctx.mt, rn, Cl.xs, Cl.Lo, glossy, radiance_only)
+            pc, _, _, _ = target(ctx.mt, rn, Cl.xs, Cl.Lo, glossy, radiance_only, Cl.ns)
             pc *= Cl.has_sample & Cl.s_rough & jacobian_ok(Jc)
             v = np.flatnonzero(pc > 0)
             pc[v] *= visible(ctx.tracer, rn.take(v), Cl.xs[v], Cl.ns[v])

@@ -112,7 +112,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     movable = R.has_sample & R.s_rough & (ctri >= 0) & (ptri_s >= 0)
     ctri_safe = np.where(movable, ctri, 0)
     xs_t = np.where(movable[:, None], interpolate(ctx.geom, ctri_safe, R.s_b1, R.s_b2), R.xs)
-    ns_t = np.where(movable[:, None], ctx.geom.ng[ctri_safe].astype(np.float64), R.ns)
+    ns_t = np.where(movable[:, None], ctx.geom.ng[ctri_safe].astype(np.float64) * R.s_side[:, None], R.ns)
     area_ratio = np.where(movable, ctx.geom.area[ctri_safe] / np.maximum(pg.area[np.maximum(ptri_s, 0)], 1e-300), 1.0)
     Lo = R.Lo.copy()
     if refresh and movable.any():
@@ -123,12 +123,12 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     radiance_only = s.restir_target == "radiance"
     J_t = jacobian(R.xs, R.ns, recv_p.xv, xs_t, ns_t, recv_q.xv, area_ratio) * movable
     shift_ok = jacobian_ok(J_t)
-    p_q_yt, _, _, _ = target(ctx.mt, recv_q, xs_t, Lo, ctx.plan.glossy, radiance_only)
+    p_q_yt, _, _, _ = target(ctx.mt, recv_q, xs_t, Lo, ctx.plan.glossy, radiance_only, ns_t)
     p_q_yt *= shift_ok
     if s.restir_unbiased:
         live = np.flatnonzero(p_q_yt > 0)
         p_q_yt[live] *= visible(ctx.tracer, recv_q.take(live), xs_t[live], ns_t[live])
-    p_t_own, _, _, _ = target(ctx.mt, recv_p, R.xs, Lo, ctx.plan.glossy, radiance_only)
+    p_t_own, _, _, _ = target(ctx.mt, recv_p, R.xs, Lo, ctx.plan.glossy, radiance_only, R.ns)
     p_t_own *= R.has_sample
     # The canonical sample shifted into the previous frame's domain (for its MIS weight).
     C = canon.take(rows)
@@ -140,17 +140,17 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
         have = np.flatnonzero(C.has_sample & C.s_rough & (cp_tri >= 0) & (cc_tri >= 0))
         if len(have):
             xs_cp = interpolate(pg, cp_tri[have], C.s_b1[have], C.s_b2[have])
-            ns_cp = pg.ng[cp_tri[have]].astype(np.float64)
+            ns_cp = pg.ng[cp_tri[have]].astype(np.float64) * C.s_side[have, None]
             ar = pg.area[cp_tri[have]] / np.maximum(ctx.geom.area[cc_tri[have]], 1e-300)
             rp = recv_p.take(have)
             J_c = jacobian(C.xs[have], C.ns[have], recv_q.xv[have], xs_cp, ns_cp, rp.xv, ar)
-            pt, _, _, _ = target(ctx.mt, rp, xs_cp, C.Lo[have], ctx.plan.glossy, radiance_only)
+            pt, _, _, _ = target(ctx.mt, rp, xs_cp, C.Lo[have], ctx.plan.glossy, radiance_only, ns_cp)
             pt *= jacobian_ok(J_c) * J_c
             live = np.flatnonzero(pt > 0)
             if len(live):
                 pt[live] *= visible(hist.tracer, rp.take(live), xs_cp[live], ns_cp[live])
             p_t_yc[have] = pt
-    p_c, _, _, _ = target(ctx.mt, recv_q, C.xs, C.Lo, ctx.plan.glossy, radiance_only)
+    p_c, _, _, _ = target(ctx.mt, recv_q, C.xs, C.Lo, ctx.plan.glossy, radiance_only, C.ns)
     p_c *= C.has_sample
     c_t = np.minimum(R.M, s.restir_m_cap)
     choice, W, M, _w = combine(C.M, p_c, C.W, c_t[:, None], p_q_yt[:, None], R.W[:, None], J_t[:, None],
@@ -161,6 +161,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     out.xs[o], out.ns[o], out.Lo[o] = xs_t[took], ns_t[took], Lo[took]
     out.s_inst[o], out.s_prim[o] = cinst[took], R.s_prim[took]
     out.s_b1[o], out.s_b2[o], out.s_key[o], out.s_rough[o] = R.s_b1[took], R.s_b2[took], R.s_key[took], R.s_rough[took]
+    out.s_side[o] = R.s_side[took]
     out.age[o] = R.age[took] + 1
     out.W[rows] = W
     out.M[rows] = np.minimum(M, s.restir_m_cap)

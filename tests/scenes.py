@@ -125,3 +125,36 @@ def cornell_box(light="area") -> Scene:
         inst.append(Instance("lamp", np.eye(4), [3]))
     sc.camera = Camera(matrix=look_at((0, -3.9, 1.0), (0, 0, 1.0)), lens=35)
     return sc
+
+
+def thin_wall() -> Scene:
+    """A floor split by a thin, tall, long wall at x = 0; a point light on the +x side only.
+    An orthographic camera looks straight down, so the wall is edge-on and the image shows the lit
+    (+x, right) and the dark (-x, left) floor side by side: the left half must stay exactly black."""
+    floor = Mesh(np.array([[-50, -50, 0], [50, -50, 0], [50, 50, 0], [-50, 50, 0]], np.float32), [[0, 1, 2], [0, 2, 3]])
+    wall = Mesh(np.array([[0, -500, 0], [0, 500, 0], [0, 500, 100], [0, -500, 100]], np.float32), [[0, 1, 2], [0, 2, 3]])
+    # A lit shelf on the bright side whose underside faces the dark side's floor too: only the
+    # wall (visibility) keeps its light out of the dark side.
+    shelf = Mesh(np.array([[0.05, -50, 3], [0.05, 50, 3], [50, 50, 3], [50, -50, 3]], np.float32), [[0, 1, 2], [0, 2, 3]])
+    sc = Scene(meshes={"floor": floor, "wall": wall, "shelf": shelf},
+               instances=[Instance("floor", np.eye(4), [0], "floor"), Instance("wall", np.eye(4), [0], "wall"),
+                          Instance("shelf", np.eye(4), [0], "shelf")],
+               materials=[Material("white", diffuse=(0.8, 0.8, 0.8))])
+    sc.lights.append(Light("POINT", (300, 300, 300), translate(1.0, 0, 1.0)))
+    cam = np.eye(4)
+    cam[:3, 3] = (0.01, 0, 2.0)     # looks down -Z, below the shelf
+    sc.camera = Camera(matrix=cam, type="ORTHO", ortho_scale=4.0, clip_start=0.01, clip_end=100)
+    return sc
+
+
+def moving_block_box(frame: int) -> Scene:
+    """The Cornell box with its block sliding along x, one step per frame (rigid motion)."""
+    sc = cornell_box("area")
+    for inst in sc.instances:
+        if inst.mesh == "block":
+            inst.name = "block"
+            inst.matrix = translate(0.08 * (frame - 1), 0, 0)
+        else:
+            inst.name = inst.mesh
+    sc.frame = frame
+    return sc

@@ -1,0 +1,191 @@
+"""ReSTIR GI end to end: reuse off equals the path tracer, unbiasedness against path-traced references
+(t-tests over independent seeds, never over consecutive frames), furnace, thin wall, moving objects,
+lights switching off, determinism, long-run stability, effects parity."""
+import numpy as np
+import pytest
+from scipy import stats
+
+from restir_gi_core import RenderSettings, render_frame
+from restir_gi_core.effects import EffectsPlan
+from scenes import cornell_box, furnace_sphere, moving_block_box, thin_wall
+
+ALPHA = 0.01
+
+
+def restir(w=16, h=16, **kw):
+    base = dict(samples=1, max_bounces=2, integrator="restir")
+    base.update(kw)
+    return RenderSettings(w, h, **base)
+
+
+def animate(builder, settings, frames, start=1):
+    """Render consecutive frames carrying the history; returns the list of FrameResults."""
+    out, hist = [], None
+    for f in range(start, start + frames):
+        sc = builder(f)
+        sc.frame = f
+        r = render_frame(sc, settings, history=hist)
+        hist = r.history
+        out.append(r)
+    return out
+
+
+def img(r):
+    return r.passes["Combined"][..., :3].astype(np.float64)
+
+
+def test_reuse_off_equals_the_path_tracer():
+    s = restir(24, 24, samples=3, restir_temporal=False, restir_spatial_passes=0, seed=5)
+    a = render_frame(cornell_box("area"), s)
+    b = render_frame(cornell_box("area"), RenderSettings(24, 24, samples=3, max_bounces=2, seed=5))
+    assert np.allclose(img(a), img(b), rtol=1e-4, atol=1e-6)
+    assert a.stats["effects"] == [e for e in b.stats["effects"]]
+
+
+def test_reuse_off_equals_the_path_tracer_with_emitters_and_world():
+    sc = lambda: cornell_box("mesh")  # noqa: E731
+    s = restir(16, 16, samples=2, restir_temporal=False, restir_spatial_passes=0, seed=2)
+    a, b = render_frame(sc(), s), render_frame(sc(), RenderSettings(16, 16, samples=2, max_bounces=2, seed=2))
+    assert np.allclose(img(a), img(b), rtol=1e-4, atol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def cornell_reference():
+    r = render_frame(cornell_box("area"), RenderSettings(16, 16, samples=2048, max_bounces=2, seed=1000))
+    return img(r)
+
+
+@pytest.mark.parametrize("spatial", [0, 1])
+def test_frame_averaged_restir_converges_to_the_path_tracer(cornell_reference, spatial):
+    """K independent seeds x F frames of a static scene: the per-seed frame average's image mean
+    matches the path-traced reference (one-sample t-test over the seeds)."""
+    K, F = 6, 8
+    means = []
+    for k in range(K):
+        res = animate(lambda f: cornell_box("area"), restir(seed=100 + k, restir_spatial_passes=spatial), F)
+        assert res[-1].stats["reused_temporal"] > 0
+        means.append(np.mean([img(r).mean() for r in res]))
+    ref = cornell_reference.mean()
+    t = stats.ttest_1samp(np.array(means) / ref - 1, 0.0)
+    assert t.pvalue > ALPHA, (np.mean(means) / ref - 1, t.pvalue)
+
+
+def test_biased_mode_bias_is_measured(cornell_reference):
+    """The 1/M mode without visibility rays is biased; the figure is reported, not hidden: it must be
+    small (< 5 %) and this test prints it."""
+    rel = [np.mean([img(r).mean() for r in animate(lambda f: cornell_box("area"),
+                                                    restir(seed=200 + k, restir_unbiased=False), 8)])
+           / cornell_reference.mean() - 1 for k in range(6)]
+    bias, se = np.mean(rel), np.std(rel, ddof=1) / np.sqrt(len(rel))
+    print(f"biased mode: relative bias of the image mean {bias:+.4f} +- {se:.4f}")
+    assert abs(bias) < 0.05
+
+
+def test_furnace_holds_with_reuse():
+    res = animate(lambda f: furnace_sphere(albedo=0.5, emission=0.5, subdivisions=3),
+                  restir(10, 10, samples=4, max_bounces=3, seed=3), 6)
+    expected = 0.5 * sum(0.5 ** k for k in range(5))
+    for r in res:
+        assert abs(img(r).mean() - expected) < 0.025
+    assert res[-1].stats["reused_temporal"] > 0 and res[-1].stats["reused_spatial"] > 0
+
+
+def test_no_light_leaks_through_a_thin_wall():
+    res = animate(lambda f: thin_wall(), restir(32, 32, samples=2, seed=4, restir_neighbours=8, restir_radius=0.5), 4)
+    for r in res:
+        im = img(r)
+        assert im[:, :15].max() == 0.0          # the dark side (x < 0)
+        assert im[:, 17:].mean() > 0.01         # the lit side
+    assert res[-1].stats["reused_spatial"] > 0
+
+
+def test_thin_wall_test_can_fail(monkeypatch):
+    """Negative control: without visibility (resampling and final), reused samples leak through the wall."""
+    import restir_gi_core.restir_gi as rg
+    import restir_gi_core.spatial_reuse as sp
+    always = lambda tracer, recv, xs, ns: np.ones(len(xs), bool)  # noqa: E731
+    monkeypatch.setattr(rg, "visible", always)
+    monkeypatch.setattr(sp, "visible", always)
+    res = animate(lambda f: thin_wall(), restir(32, 32, samples=2, seed=4, restir_neighbours=8, restir_radius=0.5), 2)
+    assert img(res[-1])[:, :15].max() > 0.0
+
+
+def test_moving_object_matches_the_path_tracer_on_each_frame():
+    K, F = 5, 5
+    refs = [img(render_frame(moving_block_box(f), RenderSettings(16, 16, samples=1024, max_bounces=2, seed=50 + f))).mean()
+            for f in range(1, F + 1)]
+    rel = []
+    for k in range(K):
+        res = animate(moving_block_box, restir(seed=300 + k), F)
+        assert res[-1].stats["reused_temporal"] > 0
+        rel.append(np.mean([img(r).mean() / ref - 1 for r, ref in zip(res, refs)]))
+    assert stats.ttest_1samp(rel, 0.0).pvalue > ALPHA, np.mean(rel)
+
+
+def _light_off(frame, off_at=4):
+    sc = cornell_box("area")
+    if frame >= off_at:
+        sc.lights[0].strength = (0.0, 0.0, 0.0)
+    sc.lights.append(__import__("restir_gi_core").Light("POINT", (5.0, 5.0, 5.0), sc.lights[0].matrix.copy()))
+    if frame >= off_at:
+        sc.lights[1].strength = (0.0, 0.0, 0.0)
+    sc.lights[1].matrix[:3, 3] = (0.5, -0.5, 1.0)
+    return sc
+
+
+@pytest.mark.parametrize("policy,dark_from_frame", [("every_frame", 4), ("every_n", 6)])
+def test_a_light_switched_off_stops_contributing(policy, dark_from_frame):
+    """Lights off from frame 4: with refresh every frame the image is black at once; replaying every
+    3rd frame it is black from frame 6, the first refresh after the change, and stays black."""
+    res = animate(_light_off, restir(16, 16, seed=8, restir_refresh=policy, restir_refresh_period=3), 8)
+    assert img(res[2]).mean() > 0
+    dark_from = dark_from_frame - 1
+    for r in res[dark_from:]:
+        assert img(r).max() == 0.0
+
+
+def test_without_refresh_a_switched_off_light_lingers():
+    """Negative control (the paper's behaviour): stale L_o keeps shining after the light is off."""
+    res = animate(_light_off, restir(16, 16, seed=8, restir_refresh="never"), 6)
+    assert img(res[4]).max() > 0.0
+
+
+def test_determinism():
+    a = animate(lambda f: cornell_box("area"), restir(seed=11), 3)
+    b = animate(lambda f: cornell_box("area"), restir(seed=11), 3)
+    for x, y in zip(a, b):
+        assert np.array_equal(x.passes["Combined"], y.passes["Combined"])
+
+
+def test_history_resets_on_non_consecutive_frames_and_settings():
+    res = animate(lambda f: cornell_box("area"), restir(seed=12), 2)
+    sc = cornell_box("area")
+    sc.frame = 5                                   # not frame 3: no temporal reuse
+    r = render_frame(sc, restir(seed=12), history=res[-1].history)
+    assert r.stats["reused_temporal"] == 0 and "temporal_reuse" not in r.stats["effects"]
+    sc.frame = 3
+    r = render_frame(sc, restir(seed=12, max_bounces=3), history=res[-1].history)
+    assert r.stats["reused_temporal"] == 0
+
+
+def test_long_static_run_stays_within_caps_and_finite():
+    s = restir(8, 8, seed=13, restir_m_cap=20, restir_max_age=30)
+    hist = None
+    for f in range(1, 501):
+        sc = cornell_box("area")
+        sc.frame = f
+        r = render_frame(sc, s, history=hist)
+        hist = r.history
+        for ch in hist.chains:
+            t = ch.temporal
+            assert t.M.max() <= 20 and t.age.max() <= 30 and t.all_finite() and np.all(t.W >= 0)
+        assert np.isfinite(r.passes["Combined"]).all()
+    assert r.stats["reused_temporal"] > 0
+
+
+def test_forcing_every_effect_on_gives_the_same_restir_image():
+    s = restir(16, 16, samples=2, seed=14)
+    a = render_frame(cornell_box("area"), s)
+    b = render_frame(cornell_box("area"), RenderSettings(**{**s.as_dict(), "force_all_effects": True}))
+    assert b.stats["effects"] == EffectsPlan.everything().names()
+    assert np.array_equal(a.passes["Combined"], b.passes["Combined"])
