@@ -17,6 +17,7 @@ def random_config(n=1000):
     ns = unit(rng.normal(size=(n, 3)))
     a = xs + unit(rng.normal(size=(n, 3))) * rng.uniform(0.5, 3, (n, 1))
     b = xs + unit(rng.normal(size=(n, 3))) * rng.uniform(0.5, 3, (n, 1))
+    ns = np.where((np.sum((a - xs) * ns, axis=1) < 0)[:, None], -ns, ns)   # oriented towards a
     return xs, ns, a, b
 
 
@@ -25,8 +26,10 @@ def test_identity_and_inverse():
     assert np.all(jacobian(xs, ns, a, xs, ns, a) == 1.0)
     jab = jacobian(xs, ns, a, xs, ns, b)
     jba = jacobian(xs, ns, b, xs, ns, a)
-    ok = jab > 0
-    assert ok.mean() > 0.99 and np.allclose(jab[ok] * jba[ok], 1.0, rtol=1e-12)
+    front_b = np.sum((b - xs) * ns, axis=1) > 0
+    assert np.all(jab[~front_b] == 0) and np.all(jba[~front_b] == 0)      # b behind x_s: no shift
+    ok = front_b
+    assert ok.mean() > 0.3 and np.allclose(jab[ok] * jba[ok], 1.0, rtol=1e-12)
 
 
 def test_matches_finite_difference_solid_angle_ratio():
@@ -49,12 +52,12 @@ def test_matches_finite_difference_solid_angle_ratio():
 
 
 def test_grazing_and_degenerate_give_zero_not_nan():
-    xs = np.zeros((3, 3))
-    ns = np.tile([0, 0, 1.0], (3, 1))
-    src = np.array([[0, 0, 1.0], [0, 0, 1.0], [0, 0, 0]])       # last: receiver on the sample
-    dst = np.array([[1.0, 0, 0], [0, 0, 1e-300], [0, 0, 1.0]])   # grazing, ~coincident, fine
+    xs = np.zeros((4, 3))
+    ns = np.tile([0, 0, 1.0], (4, 1))
+    src = np.array([[0, 0, 1.0], [0, 0, 1.0], [0, 0, 0], [0, 0, 1.0]])       # 3rd: receiver on the sample
+    dst = np.array([[1.0, 0, 0], [0, 0, 1e-300], [0, 0, 1.0], [0, 0, -1.0]])  # grazing, ~coincident, fine, behind
     J = jacobian(xs, ns, src, xs, ns, dst)
-    assert np.all(np.isfinite(J)) and J[0] == 0 and J[2] == 0
+    assert np.all(np.isfinite(J)) and J[0] == 0 and J[2] == 0 and J[3] == 0
 
 
 def test_pairwise_mis_is_a_partition_of_unity():
