@@ -125,6 +125,24 @@ def render_job(args) -> dict:
             job[name] = v
     if args.integrator is not None:
         job["integrator"] = args.integrator
+    restir = {}
+    if args.temporal is not None:
+        restir["use_temporal"] = args.temporal
+    for flag, prop, lo in (("spatial_passes", "spatial_passes", 0), ("neighbours", "neighbours", 0),
+                           ("m_cap", "m_cap", 1), ("warmup", "warmup_frames", 0), ("refresh_period", "refresh_period", 1)):
+        v = getattr(args, flag)
+        if v is not None:
+            if v < lo:
+                raise UsageError(f"--{flag.replace('_', '-')} must be {lo} or more (got {v})")
+            restir[prop] = v
+    if args.biased:
+        restir["unbiased"] = False
+    if args.refresh is not None:
+        restir["refresh"] = args.refresh.upper()
+    if args.history_dir is not None:
+        restir["history_dir"] = os.path.abspath(args.history_dir)
+    if restir:
+        job["restir"] = restir
     return job
 
 
@@ -230,6 +248,17 @@ def main(argv=None) -> int:
     r.add_argument("--seed", type=int)
     r.add_argument("--bounces", type=int, help="max bounces")
     r.add_argument("--integrator", choices=("pt", "restir"))
+    g = r.add_argument_group("ReSTIR GI (with --integrator restir)")
+    g.add_argument("--temporal", dest="temporal", action="store_true", default=None, help="temporal reuse on (default)")
+    g.add_argument("--no-temporal", dest="temporal", action="store_false", help="temporal reuse off")
+    g.add_argument("--spatial-passes", type=int)
+    g.add_argument("--neighbours", type=int)
+    g.add_argument("--m-cap", type=int, help="temporal confidence cap (default 20)")
+    g.add_argument("--biased", action="store_true", help="1/M normalisation without visibility rays")
+    g.add_argument("--refresh", choices=("every_frame", "every_n", "never"))
+    g.add_argument("--refresh-period", type=int)
+    g.add_argument("--warmup", type=int, help="frames rendered before the first one to build history")
+    g.add_argument("--history-dir", help="keep reservoir history on disk here (resume interrupted renders)")
     r.add_argument("--out", default=os.path.join(ROOT, "out"), help="output directory (default: out/)")
     r.set_defaults(fn=cmd_render)
     sub.add_parser("package", help="build the extension zips into dist/").set_defaults(fn=cmd_package)

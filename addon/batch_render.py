@@ -44,6 +44,8 @@ def main(job: dict) -> int:
         props.max_bounces = job["bounces"]
     if "integrator" in job:
         props.integrator = job["integrator"].upper()
+    for name, value in job.get("restir", {}).items():
+        setattr(props, name, value)
     out = job["out"]
     os.makedirs(out, exist_ok=True)
     r.image_settings.media_type = "MULTI_LAYER_IMAGE"
@@ -60,11 +62,12 @@ def main(job: dict) -> int:
     try:
         bpy.ops.render.render(animation=True)
     except RuntimeError as e:
-        print(f"error: {str(e).strip()}", file=sys.stderr)
+        print(f"error: {str(e).strip().removeprefix('Error: ')}", file=sys.stderr)
         return 1
     stats = {"settings": settings, "frames": [
         {k: f[k] for k in ("frame", "seconds", "export_seconds", "stages", "rays", "rays_per_second",
-                           "nonfinite", "effects", "samples", "cancelled", "warnings")}
+                           "nonfinite", "effects", "samples", "cancelled", "warnings", "reused_temporal",
+                           "reused_spatial") if k in f}
         for f in engine.FRAME_STATS]}
     with open(os.path.join(out, "stats.json"), "w") as f:
         json.dump(stats, f, indent=1)

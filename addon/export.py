@@ -71,7 +71,7 @@ def camera_to_core(cam_ob) -> "core.Camera":
     return core.Camera(matrix=np.array(cam_ob.matrix_world), type=cd.type, lens=cd.lens,
                        sensor_width=cd.sensor_width, sensor_height=cd.sensor_height, sensor_fit=cd.sensor_fit,
                        shift_x=cd.shift_x, shift_y=cd.shift_y, ortho_scale=cd.ortho_scale,
-                       clip_start=cd.clip_start, clip_end=cd.clip_end)
+                       clip_start=cd.clip_start, clip_end=cd.clip_end, name=cam_ob.name)
 
 
 def light_to_core(ob, matrix) -> tuple:

@@ -1,6 +1,6 @@
 """Settings stored in the .blend: ``scene.restir_gi`` (a PropertyGroup, Cycles-style)."""
 import bpy
-from bpy.props import BoolProperty, EnumProperty, IntProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
 # Explicit item numbers so the enum can be reordered later without breaking saved files.
 INTEGRATOR_ITEMS = (
@@ -19,6 +19,31 @@ class RestirGISceneSettings(bpy.types.PropertyGroup):
     max_bounces: IntProperty(name="Max Bounces", description="Total maximum number of bounces",
                              default=4, min=0, max=1024)
     integrator: EnumProperty(name="Integrator", items=INTEGRATOR_ITEMS, default="PT")
+    # ReSTIR GI
+    use_temporal: BoolProperty(name="Temporal Reuse", default=True,
+                               description="Reuse reservoirs from the previous frame of an animation")
+    spatial_passes: IntProperty(name="Spatial Passes", default=1, min=0, max=8,
+                                description="Spatial resampling passes per frame")
+    neighbours: IntProperty(name="Neighbours", default=5, min=0, max=32,
+                            description="Neighbouring pixels resampled per spatial pass")
+    m_cap: IntProperty(name="History Cap", default=20, min=1, max=1000,
+                       description="Confidence (M) cap of the temporal history")
+    max_age: IntProperty(name="Max Sample Age", default=30, min=1, max=1000,
+                         description="Frames after which a pixel's history restarts")
+    unbiased: BoolProperty(name="Unbiased", default=True,
+                           description="Pairwise MIS with visibility rays; off: faster 1/M normalisation, slightly biased")
+    refresh: EnumProperty(name="Refresh", default="EVERY_FRAME", items=(
+        ("EVERY_FRAME", "Every Frame", "Replay the radiance of reused samples whenever the scene changed", 0),
+        ("EVERY_N", "Every N Frames", "Replay every N frames (the paper validates every 6th)", 1),
+        ("NEVER", "Never", "Keep stored radiance (the paper's behaviour; lags when lights change)", 2)))
+    refresh_period: IntProperty(name="Refresh Period", default=6, min=1, max=100)
+    target: EnumProperty(name="Target", default="BRDF", items=(
+        ("BRDF", "Radiance x BSDF", "lum(L_o) max(eps, f cos): best for each pixel", 0),
+        ("RADIANCE", "Radiance", "lum(L_o), the paper's Eq. 10: reuses better across different normals", 1)))
+    warmup_frames: IntProperty(name="Warm-up Frames", default=0, min=0, max=100,
+                               description="Render this many preceding frames without output first, to build history")
+    history_dir: StringProperty(name="History Cache", subtype="DIR_PATH", default="",
+                                description="Folder to keep reservoir history in between runs (empty: memory only)")
     force_all_effects: BoolProperty(
         name="Force All Effects",
         description="Run every stage even if the scene does not need it (debugging; the image stays the same)",
@@ -34,11 +59,16 @@ class RestirGISceneSettings(bpy.types.PropertyGroup):
 
 
 def to_render_settings(props, width, height, film_transparent=False):
+    """The core's RenderSettings from scene.restir_gi (the only place the two are mapped)."""
     from ._core import core
     return core.RenderSettings(width=width, height=height, samples=props.samples, seed=props.seed,
                                animated_seed=props.use_animated_seed, max_bounces=props.max_bounces,
                                integrator=props.integrator.lower(), force_all_effects=props.force_all_effects,
-                               film_transparent=film_transparent)
+                               film_transparent=film_transparent, restir_temporal=props.use_temporal,
+                               restir_spatial_passes=props.spatial_passes, restir_neighbours=props.neighbours,
+                               restir_m_cap=props.m_cap, restir_max_age=props.max_age, restir_unbiased=props.unbiased,
+                               restir_refresh=props.refresh.lower(), restir_refresh_period=props.refresh_period,
+                               restir_target=props.target.lower())
 
 
 classes = (RestirGISceneSettings,)

@@ -33,6 +33,38 @@ class RESTIR_GI_RENDER_PT_sampling(RestirGIButtonsPanel, bpy.types.Panel):
         row.prop(props, "use_animated_seed", text="", icon="TIME")
 
 
+class RESTIR_GI_RENDER_PT_restir(RestirGIButtonsPanel, bpy.types.Panel):
+    bl_label = "ReSTIR GI"
+    bl_parent_id = "RESTIR_GI_RENDER_PT_sampling"
+
+    @classmethod
+    def poll(cls, context):
+        return super().poll(context) and context.scene.restir_gi.integrator == "RESTIR"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = False
+        p = context.scene.restir_gi
+        col = layout.column(heading="Reuse")
+        col.prop(p, "use_temporal")
+        sub = col.column()
+        sub.active = p.use_temporal
+        sub.prop(p, "m_cap")
+        sub.prop(p, "max_age")
+        sub.prop(p, "refresh")
+        if p.refresh == "EVERY_N":
+            sub.prop(p, "refresh_period")
+        col = layout.column()
+        col.prop(p, "spatial_passes")
+        col.prop(p, "neighbours")
+        col = layout.column()
+        col.prop(p, "unbiased")
+        col.prop(p, "target")
+        col.prop(p, "warmup_frames")
+        col.prop(p, "history_dir")
+
+
 class RESTIR_GI_RENDER_PT_light_paths(RestirGIButtonsPanel, bpy.types.Panel):
     bl_label = "Light Paths"
 
@@ -101,7 +133,7 @@ class RESTIR_GI_WORLD_PT_surface(bpy.types.Panel):
             draw_node_surface(self.layout, world, "world")
 
 
-classes = (RESTIR_GI_RENDER_PT_sampling, RESTIR_GI_RENDER_PT_light_paths, RESTIR_GI_RENDER_PT_debug,
+classes = (RESTIR_GI_RENDER_PT_sampling, RESTIR_GI_RENDER_PT_restir, RESTIR_GI_RENDER_PT_light_paths, RESTIR_GI_RENDER_PT_debug,
            RESTIR_GI_MATERIAL_PT_surface, RESTIR_GI_WORLD_PT_surface)
 
 

@@ -7,6 +7,7 @@ Import hierarchy (lower never imports higher; nothing here imports bpy):
 from .scene import Camera, Instance, Light, Material, Mesh, Scene, World
 from .settings import RenderSettings
 from .renderer import FrameResult, RenderError, render_frame
+from . import restir_gi  # noqa: F401  (history checks used by the add-on)
 
 __all__ = ["Camera", "Instance", "Light", "Material", "Mesh", "Scene", "World", "RenderSettings",
            "FrameResult", "RenderError", "render_frame"]

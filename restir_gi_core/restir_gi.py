@@ -213,6 +213,9 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
     cancelled = False
     m_pass = np.zeros(n)
     reused = np.zeros(n)
+    diff_direct = np.zeros((n, 3))
+    diff_indirect = np.zeros((n, 3))
+    diff_color = np.zeros((n, 3))
 
     def tick(name, t0):
         if timer is not None:
@@ -227,6 +230,7 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
         rays = generate_rays(scene.camera, settings.width, settings.height,
                              rng_mod.uniform(keys, "pixel_jitter", 0, 2), settings.pixel_aspect)
         direct, gbuf, res, own = initial_candidates(ctx, rays, keys)
+        initial_keys = res.s_key.copy()
         tick("restir_initial", t0)
         stats.nonfinite += direct.nonfinite
         t0 = time.perf_counter()
@@ -251,11 +255,22 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
         radiance[bad] = 0
         film.add(radiance, direct.alpha, direct.depth, direct.normal)
         m_pass += res.M
+        reused += res.has_sample & (res.s_key != initial_keys)
+        # Cycles-style light passes: light divided by the diffuse colour (Combined = (Dir + Ind) * Col + emission).
+        col = ctx.mt.diffuse[gbuf.recv.material].astype(np.float64) * gbuf.valid[:, None]
+        emitted = ctx.mt.emission[gbuf.recv.material].astype(np.float64) * gbuf.valid[:, None]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = np.where(col > 0, 1 / np.where(col > 0, col, 1), 0)
+        diff_direct += np.maximum(direct.radiance - emitted, 0) * inv * gbuf.valid[:, None]
+        diff_indirect += (wr * indirect + (1 - wr) * own) * inv
+        diff_color += col
         tick("shade", t0)
         chains.append(ChainState(gbuf, temporal, radius))
         if on_sample is not None:
             on_sample(c + 1, film)
-    film.extra["M"] = m_pass / max(len(chains), 1)
+    k = max(len(chains), 1)
+    film.extra.update({"ReSTIR M": m_pass / k, "ReSTIR Reused": reused / k, "Diffuse Direct": diff_direct / k,
+                       "Diffuse Indirect": diff_indirect / k, "Diffuse Color": diff_color / k})
     new_hist = History(settings.history_key(), scene.frame, scene.camera, cam_name, ctx.geom, ctx.tracer,
                        inst_keys, chains, sig, stale and not refresh) if chains and not cancelled else None
     return new_hist, stats, cancelled

@@ -143,6 +143,7 @@ class Camera:
     ortho_scale: float = 6.0
     clip_start: float = 0.1
     clip_end: float = 1000.0
+    name: str = ""                # the camera object (a change of camera is a cut: history resets)
 
     def __post_init__(self):
         self.matrix = np.asarray(self.matrix, np.float64).reshape(4, 4)

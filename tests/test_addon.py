@@ -233,3 +233,63 @@ def test_cancel_keeps_a_valid_partial_image(empty_scene, monkeypatch):
     st = engine.FRAME_STATS[-1]
     assert st["cancelled"] and 0 < st["samples"] < 50
     assert np.isfinite(p["Combined"]).all() and p["Combined"][..., :3].mean() > 0
+
+
+def _restir_animation(frames=(1, 3), **props):
+    from addon import engine
+    sc = bh.open_scene("animation")
+    sc.render.resolution_x, sc.render.resolution_y = 32, 18
+    p = sc.restir_gi
+    p.integrator, p.samples = "RESTIR", 1
+    for k, v in props.items():
+        setattr(p, k, v)
+    sc.frame_start, sc.frame_end = frames
+    engine.FRAME_STATS.clear()
+    engine.HISTORY.clear()
+    return sc, engine
+
+
+@pytest.mark.parametrize("persistent", [False, True])
+def test_restir_history_carries_across_animation_frames(tmp_path, persistent):
+    sc, engine = _restir_animation()
+    sc.render.use_persistent_data = persistent
+    bh.configure_output(sc, str(tmp_path / "f_"))
+    bpy.ops.render.render(animation=True)
+    reused = [f["reused_temporal"] for f in engine.FRAME_STATS]
+    assert reused[0] == 0 and reused[1] > 0 and reused[2] > 0
+    passes = bh.read_exr(str(tmp_path / "f_0003.exr"))
+    assert {"Diffuse Direct", "Diffuse Indirect", "Diffuse Color", "ReSTIR M", "ReSTIR Reused"} <= set(passes)
+    assert passes["ReSTIR M"].max() > 1 and all(np.isfinite(v).all() for v in passes.values())
+
+
+def test_restir_history_resumes_from_disk(tmp_path):
+    sc, engine = _restir_animation(frames=(1, 2), history_dir=str(tmp_path / "cache"))
+    bh.configure_output(sc, str(tmp_path / "f_"))
+    bpy.ops.render.render(animation=True)
+    engine.HISTORY.clear()                 # as if Blender had been restarted
+    engine.FRAME_STATS.clear()
+    sc.frame_start = sc.frame_end = 3
+    bpy.ops.render.render(animation=True)
+    assert engine.FRAME_STATS[-1]["reused_temporal"] > 0
+    engine.HISTORY.clear()
+    engine.FRAME_STATS.clear()
+    sc.frame_start = sc.frame_end = 6      # not the frame after the saved one: no reuse
+    bpy.ops.render.render(animation=True)
+    assert engine.FRAME_STATS[-1]["reused_temporal"] == 0
+
+
+def test_warm_up_frames_build_history_for_a_single_frame(tmp_path):
+    sc, engine = _restir_animation(frames=(5, 5), warmup_frames=2)
+    bh.configure_output(sc, str(tmp_path / "f_"))
+    bpy.ops.render.render(animation=True)
+    assert len(engine.FRAME_STATS) == 1 and engine.FRAME_STATS[0]["frame"] == 5
+    assert engine.FRAME_STATS[0]["reused_temporal"] > 0
+
+
+def test_restir_settings_map_to_the_core():
+    from addon.properties import to_render_settings
+    sc, _ = _restir_animation(spatial_passes=3, neighbours=7, m_cap=12, unbiased=False, refresh="EVERY_N",
+                              refresh_period=4, target="RADIANCE", use_temporal=False)
+    s = to_render_settings(sc.restir_gi, 10, 10).validate()
+    assert (s.restir_spatial_passes, s.restir_neighbours, s.restir_m_cap, s.restir_unbiased) == (3, 7, 12, False)
+    assert (s.restir_refresh, s.restir_refresh_period, s.restir_target, s.restir_temporal) == ("every_n", 4, "radiance", False)

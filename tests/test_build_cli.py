@@ -40,6 +40,7 @@ def test_render_writes_exrs_and_stats(tmp_path):
     (["render", "--resolution", "0x10"], "between 1 and"),
     (["render", "--resolution", "big"], "WxH"),
     (["render", "--samples", "0"], "at least 1"),
+    (["render", "--neighbours", "-1"], "0 or more"),
 ])
 def test_bad_input_is_one_clear_line(args, message):
     r = build(*args, timeout=60)
@@ -48,8 +49,14 @@ def test_bad_input_is_one_clear_line(args, message):
     assert len(r.stderr.strip().splitlines()) == 1
 
 
-def test_restir_integrator_fails_clearly_until_it_lands(tmp_path):
-    r = build("render", "--integrator", "restir", "--frames", "1-1", "--resolution", "8x8", "--out", str(tmp_path))
-    if r.returncode == 0:
-        pytest.skip("the ReSTIR GI integrator is available")
-    assert "ReSTIR GI" in r.stderr and "Traceback" not in r.stderr
+def test_restir_render_reuses_across_frames(tmp_path):
+    r = build("render", "--integrator", "restir", "--frames", "1-3", "--resolution", "32x18", "--samples", "1",
+              "--spatial-passes", "1", "--neighbours", "4", "--m-cap", "10", "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    with open(tmp_path / "stats.json") as f:
+        stats = json.load(f)
+    assert stats["settings"]["integrator"] == "restir" and stats["settings"]["restir_m_cap"] == 10
+    frames = stats["frames"]
+    assert frames[0]["reused_temporal"] == 0 and frames[2]["reused_temporal"] > 0
+    assert "temporal_reuse" in frames[2]["effects"] and "temporal_reuse" not in frames[0]["effects"]
+    assert "restir_initial" in frames[2]["stages"] and "spatial_reuse" in frames[2]["stages"]
