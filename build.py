@@ -6,6 +6,7 @@
     python3 build.py render     render a .blend through the add-on (default: the bundled animation)
     python3 build.py package    build the Blender extension zips into dist/
     python3 build.py scenes     regenerate blend_scenes/*.blend
+    python3 build.py benchmark  ReSTIR GI speed per stage, and equal-time error against path tracing
 
 Run any command with -h for its options.
 """
@@ -129,7 +130,8 @@ def render_job(args) -> dict:
     if args.temporal is not None:
         restir["use_temporal"] = args.temporal
     for flag, prop, lo in (("spatial_passes", "spatial_passes", 0), ("neighbours", "neighbours", 0),
-                           ("m_cap", "m_cap", 1), ("warmup", "warmup_frames", 0), ("refresh_period", "refresh_period", 1)):
+                           ("m_cap", "m_cap", 1), ("warmup", "warmup_frames", 0), ("refresh_period", "refresh_period", 1),
+                           ("direct_samples", "direct_samples", 1)):
         v = getattr(args, flag)
         if v is not None:
             if v < lo:
@@ -227,6 +229,13 @@ def cmd_package(_args) -> int:
     return rc
 
 
+def cmd_benchmark(args) -> int:
+    rc = cmd_setup()
+    if rc:
+        return rc
+    return run([venv_python(), "-m", "addon.benchmark", *args.pytest_args])
+
+
 def cmd_scenes(_args) -> int:
     rc = cmd_setup()
     if rc:
@@ -255,6 +264,7 @@ def main(argv=None) -> int:
     g.add_argument("--neighbours", type=int)
     g.add_argument("--m-cap", type=int, help="temporal confidence cap (default 20)")
     g.add_argument("--biased", action="store_true", help="1/M normalisation without visibility rays")
+    g.add_argument("--direct-samples", type=int, help="light samples for direct light at x_v (default 4)")
     g.add_argument("--refresh", choices=("every_frame", "every_n", "never"))
     g.add_argument("--refresh-period", type=int)
     g.add_argument("--warmup", type=int, help="frames rendered before the first one to build history")
@@ -263,8 +273,10 @@ def main(argv=None) -> int:
     r.set_defaults(fn=cmd_render)
     sub.add_parser("package", help="build the extension zips into dist/").set_defaults(fn=cmd_package)
     sub.add_parser("scenes", help="regenerate blend_scenes/*.blend").set_defaults(fn=cmd_scenes)
+    sub.add_parser("benchmark", help="ReSTIR GI frame time per stage and equal-time relMSE vs path tracing "
+                                     "(options: build.py benchmark --help)", add_help=False).set_defaults(fn=cmd_benchmark)
     args, extra = ap.parse_known_args(argv)
-    if extra and args.command != "test":
+    if extra and args.command not in ("test", "benchmark"):
         ap.error(f"unrecognized arguments: {' '.join(extra)}")
     args.pytest_args = extra
     return args.fn(args)

@@ -40,6 +40,9 @@ class RestirGISceneSettings(bpy.types.PropertyGroup):
     target: EnumProperty(name="Target", default="BRDF", items=(
         ("BRDF", "Radiance x BSDF", "lum(L_o) max(eps, f cos): best for each pixel", 0),
         ("RADIANCE", "Radiance", "lum(L_o), the paper's Eq. 10: reuses better across different normals", 1)))
+    direct_samples: IntProperty(name="Direct Light Samples", default=4, min=1, max=64,
+                                description="Light samples for direct light at the visible point (ReSTIR GI "
+                                            "resamples indirect light; direct light is sampled per pixel)")
     warmup_frames: IntProperty(name="Warm-up Frames", default=0, min=0, max=100,
                                description="Render this many preceding frames without output first, to build history")
     history_dir: StringProperty(name="History Cache", subtype="DIR_PATH", default="",
@@ -68,7 +71,7 @@ def to_render_settings(props, width, height, film_transparent=False):
                                restir_spatial_passes=props.spatial_passes, restir_neighbours=props.neighbours,
                                restir_m_cap=props.m_cap, restir_max_age=props.max_age, restir_unbiased=props.unbiased,
                                restir_refresh=props.refresh.lower(), restir_refresh_period=props.refresh_period,
-                               restir_target=props.target.lower())
+                               restir_target=props.target.lower(), restir_direct_samples=props.direct_samples)
 
 
 classes = (RestirGISceneSettings,)

@@ -59,6 +59,7 @@ class RESTIR_GI_RENDER_PT_restir(RestirGIButtonsPanel, bpy.types.Panel):
         col.prop(p, "spatial_passes")
         col.prop(p, "neighbours")
         col = layout.column()
+        col.prop(p, "direct_samples")
         col.prop(p, "unbiased")
         col.prop(p, "target")
         col.prop(p, "warmup_frames")

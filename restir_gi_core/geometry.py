@@ -24,6 +24,11 @@ def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
 
 
+def row_max(a: np.ndarray) -> np.ndarray:
+    """Largest of three columns, without numpy's slow reduction over a length-3 axis."""
+    return np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2])
+
+
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
                      a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
@@ -78,7 +83,7 @@ def point_error_bound(b0, b1, b2, p0, p1, p2) -> np.ndarray:
     t = 0 counts: the isotropic bound keeps such origins strictly off the plane.
     """
     e = gamma(7) * (np.abs(b0[:, None] * p0) + np.abs(b1[:, None] * p1) + np.abs(b2[:, None] * p2))
-    return np.broadcast_to(e.max(axis=1, keepdims=True), e.shape)
+    return np.broadcast_to(row_max(e)[:, None], e.shape)
 
 
 def offset_ray_origin(p: np.ndarray, p_error: np.ndarray, ng: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -86,17 +91,15 @@ def offset_ray_origin(p: np.ndarray, p_error: np.ndarray, ng: np.ndarray, w: np.
 
     p, p_error, ng (unit geometric normal), w: float32 (N, 3). Returns float32 origins.
     """
-    d = dot(np.abs(ng), p_error)
+    an = np.abs(ng)
+    d = an[:, 0] * p_error[:, 0] + an[:, 1] * p_error[:, 1] + an[:, 2] * p_error[:, 2]
+    d = np.where(dot(w, ng) < 0, -d, d)
     offset = d[:, None] * ng
-    flip = dot(w, ng) < 0
-    offset[flip] = -offset[flip]
     po = (p + offset).astype(np.float32)
-    # Round away from p so the rounding of the addition cannot put the origin back on the surface.
-    up = offset > 0
-    down = offset < 0
-    po = np.where(up, np.nextafter(po, np.float32(np.inf)), po)
-    po = np.where(down, np.nextafter(po, np.float32(-np.inf)), po)
-    return po.astype(np.float32, copy=False)
+    # Round away from p so the rounding of the addition cannot put the origin back on the surface
+    # (one nextafter towards +-inf where the offset is non-zero, none where it is zero).
+    toward = np.where(offset > 0, np.float32(np.inf), np.where(offset < 0, np.float32(-np.inf), po))
+    return np.nextafter(po, toward.astype(np.float32)).astype(np.float32, copy=False)
 
 
 def luminance(rgb: np.ndarray) -> np.ndarray:

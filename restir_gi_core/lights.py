@@ -245,10 +245,10 @@ class LightSet:
         q_err = g.point_error_bound(b0, b1, b2, p0, p1, p2).astype(np.float32)
         q = q32.astype(np.float64)
         d = q - p
-        d2 = np.sum(d * d, axis=1)
+        d2 = g.dot(d, d)
         dl = np.sqrt(d2)
         wi = d / np.where(dl > 0, dl, 1)[:, None]
-        cos_l = np.abs(np.sum(wi * geo.ng[tri], axis=1))
+        cos_l = np.abs(g.dot(wi, geo.ng[tri]))
         with np.errstate(divide="ignore", invalid="ignore"):
             pdf = self.emitter_pmf_full[tri] * d2 / (geo.area[tri] * cos_l)
         ok = (dl > 0) & (cos_l > 1e-7) & np.isfinite(pdf)
@@ -272,7 +272,7 @@ class LightSet:
                     np.ones(n), np.ones(n, bool))
         if L.type in ("POINT", "SPOT"):
             d = L.pos - p
-            d2 = np.sum(d * d, axis=1)
+            d2 = g.dot(d, d)
             dl = np.sqrt(d2)
             to_light = d / np.where(dl > 0, dl, 1)[:, None]
             mask = L.spot_mask(-to_light)
@@ -290,7 +290,7 @@ class LightSet:
             t, b = g.orthonormal_basis(to_light)
             wi = g.to_world(local, t, b, to_light)
             # Distance to the sphere along wi (near root).
-            bq = np.sum(wi * d, axis=1)
+            bq = g.dot(wi, d)
             disc = np.maximum(bq * bq - (d2 - L.radius ** 2), 0)
             tnear = bq - np.sqrt(disc)
             pdf = s.uniform_cone_pdf(cos_max)
@@ -305,7 +305,7 @@ class LightSet:
             x, y = u1.astype(np.float64) - 0.5, u2.astype(np.float64) - 0.5
         q = L.pos + x[:, None] * L.u + y[:, None] * L.v
         d = q - p
-        d2 = np.sum(d * d, axis=1)
+        d2 = g.dot(d, d)
         dl = np.sqrt(d2)
         wi = d / np.where(dl > 0, dl, 1)[:, None]
         cos_l = -(wi @ L.n)                      # > 0 when p is in front of the light
@@ -331,8 +331,8 @@ class LightSet:
                 continue
             if L.type in ("POINT", "SPOT") and L.radius > 0:
                 oc = o64 - L.pos
-                b = np.sum(oc * d64, axis=1)
-                c = np.sum(oc * oc, axis=1) - L.radius ** 2
+                b = g.dot(oc, d64)
+                c = g.dot(oc, oc) - L.radius ** 2
                 disc = b * b - c
                 hit = (disc > 0) & (c > 0)
                 t = -b - np.sqrt(np.maximum(disc, 0))
@@ -380,8 +380,8 @@ class LightSet:
         if self.emitter_group < 0:
             return np.zeros(len(tri))
         d = p_hit.astype(np.float64) - p_from.astype(np.float64)
-        d2 = np.sum(d * d, axis=1)
-        cos_l = np.abs(np.sum(d * ng_hit, axis=1)) / np.sqrt(np.maximum(d2, 1e-300))
+        d2 = g.dot(d, d)
+        cos_l = np.abs(g.dot(d, ng_hit)) / np.sqrt(np.maximum(d2, 1e-300))
         with np.errstate(divide="ignore", invalid="ignore"):
             pdf = self.pmf[self.emitter_group] * self.emitter_pmf_full[tri] * d2 / (self.geom.area[tri] * cos_l)
         return np.where(np.isfinite(pdf), pdf, 0)

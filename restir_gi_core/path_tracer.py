@@ -69,19 +69,20 @@ class Accumulator:
         self.L[pix] += c
 
 
-def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator, pix):
-    """Light sampling at surface points with MIS against the BSDF; returns nothing (adds to acc)."""
+def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator, pix, count: int = 1):
+    """One of `count` light samples at surface points, with MIS against the BSDF (the light technique
+    has `count` samples: Veach's power heuristic with sample counts); adds to acc."""
     lights = ctx.lights
     ls = lights.sample(surf.p, u)
     wi_l = g.to_local(ls.wi, t, b, ns)
     f, bpdf = bsdf.evaluate(ctx.mt, surf.material, wo_l, wi_l, ctx.plan.glossy)
     cos_i = np.maximum(wi_l[:, 2], 0)
     valid = (ls.pdf > 0) & (g.dot(ls.wi, ng) > 0) & (cos_i > 0)
-    w = np.where(ls.delta, 1.0, power_heuristic(ls.pdf, bpdf))
+    w = np.where(ls.delta, 1.0, power_heuristic(count * ls.pdf.astype(np.float64), bpdf))
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        scale = np.where(valid, cos_i * w / np.where(valid, ls.pdf, 1), 0)
+        scale = np.where(valid, cos_i * w / np.where(valid, count * ls.pdf, 1), 0)
     contrib = beta * f * ls.Le * scale[:, None].astype(np.float32)
-    live = np.flatnonzero(contrib.max(axis=1) > 0)
+    live = np.flatnonzero(g.row_max(contrib) > 0)
     if len(live) == 0:
         return
     wi = ls.wi[live]
@@ -96,7 +97,7 @@ def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator
         q = g.offset_ray_origin(ls.point[rows], ls.point_error[rows], ctx.geom.ng[ls.tri[rows]],
                                 (o[on_surface] - ls.point[rows]).astype(np.float32))
         seg = (q.astype(np.float64) - o[on_surface].astype(np.float64))
-        seg_len = np.sqrt(np.sum(seg * seg, axis=1))
+        seg_len = np.sqrt(g.dot(seg, seg))
         wi = wi.copy()
         wi[on_surface] = (seg / np.where(seg_len > 0, seg_len, 1)[:, None]).astype(np.float32)
         tmax[on_surface] = (seg_len * (1 - SHADOW_EPSILON)).astype(np.float32)
@@ -107,7 +108,7 @@ def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator
 
 def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=None, prev_pdf=None,
                 prev_p=None, skip_first_emission: bool = False, want_aovs: bool = True,
-                max_bounces: int | None = None, record: dict | None = None) -> SampleResult:
+                max_bounces: int | None = None, record: dict | None = None, first_nee: int = 1) -> SampleResult:
     """Trace one path per ray and return per-ray radiance (and first-hit AOVs).
 
     keys: one random key per ray (rng.path_keys).  A path suffix starts with first_bounce > 0:
@@ -116,6 +117,8 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
     skip_first_emission drops the emission of the first surface reached (ReSTIR GI counts it as direct
     light of x_v instead).  max_bounces overrides the setting; record (a dict) receives the first
     vertex's hits and the continuing rays (ReSTIR GI's initial candidates come from there).
+    first_nee: light samples at the first vertex (ReSTIR GI's "direct light samples"); the MIS
+    weights of light hits from that vertex count them.
     """
     n = len(rays.origin)
     o, d = rays.origin, rays.dir
@@ -132,19 +135,21 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
     for depth in range(first_bounce, max_b + 2):
         camera = depth == 0
         first = depth == first_bounce
+        # Light samples taken at the vertex these rays left (for the MIS weight of light hits).
+        n_prev = first_nee if depth == first_bounce + 1 else 1
         hits = first_hits if (first and first_hits is not None) else ctx.tracer.intersect(o, d, tmax)
         if first and skip_first_emission:
             pass
         elif plan.analytic_lights and lights.analytic:
             for rows, Le, lpdf in lights.emitted_analytic(o, d, hits.t, camera):
-                w = np.ones(len(rows)) if camera else power_heuristic(prev_pdf[rows], lpdf)
+                w = np.ones(len(rows)) if camera else power_heuristic(prev_pdf[rows], n_prev * lpdf)
                 acc.add(pix[rows], beta[rows] * Le * w[:, None])
         miss = np.flatnonzero(~hits.hit)
         if len(miss):
             if camera and ctx.settings.film_transparent:
                 alpha[miss] = 0
             elif plan.world_lighting and lights.world is not None and not (first and skip_first_emission):
-                w = np.ones(len(miss)) if camera else power_heuristic(prev_pdf[miss], lights.world_pdf())
+                w = np.ones(len(miss)) if camera else power_heuristic(prev_pdf[miss], n_prev * lights.world_pdf())
                 acc.add(pix[miss], beta[miss] * lights.world[None, :] * w[:, None])
         idx = np.flatnonzero(hits.hit)
         if record is not None and first:
@@ -160,14 +165,14 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
             depth_aov[idx] = rays.z_offset + hits.t[idx] * rays.z_per_t[idx]
             normal_aov[idx] = ns
         em = ctx.mt.emission[surf.material]
-        erows = np.flatnonzero(em.max(axis=1) > 0)
+        erows = np.flatnonzero(g.row_max(em) > 0)
         if len(erows) and not (first and skip_first_emission):
             if camera:
                 w = np.ones(len(erows))
             else:
                 lpdf = lights.emitter_pdf(surf.tri[erows], prev_p[idx[erows]], surf.p[erows], surf.ng[erows]) \
                     if plan.emitter_sampling else np.zeros(len(erows))
-                w = power_heuristic(prev_pdf[idx[erows]], lpdf)
+                w = power_heuristic(prev_pdf[idx[erows]], n_prev * lpdf)
             acc.add(pix[idx[erows]], beta[idx[erows]] * em[erows] * w[:, None])
         if depth == max_b + 1:
             break
@@ -175,16 +180,20 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
         pix, beta, keys = pix[idx], beta[idx], keys[idx]
         wo_l = g.to_local(wo, t, b, ns)
         if plan.next_event and not lights.empty:
-            next_event(ctx, surf, ng, ns, t, b, wo_l, beta, rng_mod.uniform(keys, "light_sample", depth, 3), acc, pix)
+            n_nee = first_nee if first else 1
+            for j in range(n_nee):
+                # Extra samples use their own streams (bounce index offset), the first one the usual.
+                u = rng_mod.uniform(keys, "light_sample", depth + 1000 * j, 3)
+                next_event(ctx, surf, ng, ns, t, b, wo_l, beta, u, acc, pix, n_nee)
         wi_l, f, pdf = bsdf.sample(ctx.mt, surf.material, wo_l, rng_mod.uniform(keys, "bsdf", depth, 3), plan.glossy)
         wi = g.to_world(wi_l, t, b, ns).astype(np.float32)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             w = np.where(pdf > 0, wi_l[:, 2] / np.where(pdf > 0, pdf, 1), 0).astype(np.float32)
             beta = beta * f * w[:, None]
         beta = np.where(np.isfinite(beta), beta, 0).astype(np.float32)
-        alive = (pdf > 0) & (beta.max(axis=1) > 0) & (g.dot(wi, ng) > 0)
+        alive = (pdf > 0) & (g.row_max(beta) > 0) & (g.dot(wi, ng) > 0)
         if plan.russian_roulette and depth >= RR_START_BOUNCE:
-            q = np.minimum(1.0, beta.max(axis=1)).astype(np.float32)
+            q = np.minimum(1.0, g.row_max(beta)).astype(np.float32)
             alive &= rng_mod.uniform(keys, "russian_roulette", depth, 1)[:, 0] < q
             beta = beta / np.where(q > 0, q, 1)[:, None]
         keep = np.flatnonzero(alive)

@@ -41,7 +41,7 @@ class Receivers:
 def connection(recv: Receivers, xs: np.ndarray):
     """Unit direction x_v -> x_s, distance, and the cosine at the receiver (geometric side check)."""
     d = xs - recv.xv.astype(np.float64)
-    dist = np.sqrt(np.sum(d * d, axis=1))
+    dist = np.sqrt(g.dot(d, d))
     wi = d / np.where(dist > 0, dist, 1)[:, None]
     return wi, dist
 
@@ -61,7 +61,7 @@ def target(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, ra
     fcos = f.astype(np.float64) * np.maximum(wi_l[:, 2], 0)[:, None]
     ok = recv.valid & (dist > 0) & (g.dot(wi32, recv.ng) > 0) & (wi_l[:, 2] > 0)
     if ns is not None:
-        ok &= np.sum(wi * ns, axis=1) < 0
+        ok &= g.dot(wi, ns) < 0
     lum_L = np.maximum(luminance(Lo), 0) + RADIANCE_FLOOR
     p = lum_L if radiance_only else lum_L * np.maximum(TARGET_FLOOR, luminance(fcos))
     p = np.where(ok & np.isfinite(p), p, 0.0)
@@ -79,8 +79,8 @@ def jacobian(xs_src, ns_src, xv_src, xs_dst, ns_dst, xv_dst, area_ratio=None) ->
     """
     def term(xs, ns, xv):
         d = xv.astype(np.float64) - xs
-        d2 = np.sum(d * d, axis=1)
-        cos = np.sum(d * ns, axis=1) / np.sqrt(np.maximum(d2, 1e-300))
+        d2 = g.dot(d, d)
+        cos = g.dot(d, ns) / np.sqrt(np.maximum(d2, 1e-300))
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where((d2 > 0) & (cos > 0), cos / d2, 0.0)
     num = term(xs_dst, ns_dst, xv_dst)
@@ -105,12 +105,12 @@ def visible(tracer, recv: Receivers, xs: np.ndarray, ns: np.ndarray) -> np.ndarr
     xs32 = xs.astype(np.float32)
     d = (xs - recv.xv.astype(np.float64)).astype(np.float32)
     # A receiver behind the sample's side cannot see it (x_s is only offset towards its own side).
-    front = np.sum((recv.xv.astype(np.float64) - xs) * ns, axis=1) > 0
+    front = g.dot((recv.xv.astype(np.float64) - xs), ns) > 0
     o = g.offset_ray_origin(recv.xv, recv.xv_err, recv.ng, d)
     err_s = np.broadcast_to(g.gamma(7) * np.abs(xs32).max(axis=1, keepdims=True), xs32.shape).astype(np.float32)
     q = g.offset_ray_origin(xs32, err_s, ns.astype(np.float32), (o - xs32).astype(np.float32))
     seg = q.astype(np.float64) - o.astype(np.float64)
-    L = np.sqrt(np.sum(seg * seg, axis=1))
+    L = np.sqrt(g.dot(seg, seg))
     ok = (L > 0) & front
     dirs = (seg / np.where(L > 0, L, 1)[:, None]).astype(np.float32)
     rows = np.flatnonzero(ok)

@@ -66,7 +66,8 @@ def initial_candidates(ctx, rays, keys, want_aovs=True):
     """
     n = len(rays.origin)
     rec = {}
-    direct = trace_paths(ctx, rays, keys, max_bounces=0, record=rec, want_aovs=want_aovs)
+    direct = trace_paths(ctx, rays, keys, max_bounces=0, record=rec, want_aovs=want_aovs,
+                         first_nee=ctx.settings.restir_direct_samples)
     gbuf = GBuffer.from_hits(ctx, rays, rec["hits"])
     res = Reservoirs.empty(n)
     res.M[gbuf.valid] = 1.0          # every visible pixel made one candidate, even a zero one
@@ -128,7 +129,7 @@ def refresh_lo(ctx, gbuf: GBuffer, rows: np.ndarray, xs, tri, b1, b2, keys) -> n
     """Replay the suffix path from the re-posed x_s with its stored random key (a deterministic shift)."""
     recv = gbuf.recv.take(rows)
     d = xs - recv.xv.astype(np.float64)
-    dist = np.sqrt(np.sum(d * d, axis=1))
+    dist = np.sqrt(g.dot(d, d))
     dirs = (d / np.where(dist > 0, dist, 1)[:, None]).astype(np.float32)
     rays = type("Rays", (), {})()
     rays.origin, rays.dir = recv.xv, dirs

@@ -32,6 +32,7 @@ class RenderSettings:
     restir_refresh: str = "every_frame"  # L_o of reused samples: every_frame, every_n, never
     restir_refresh_period: int = 6       # for every_n (the paper validates every 6th frame)
     restir_target: str = "brdf"          # brdf: lum(L_o) max(eps, f cos); radiance: lum(L_o) (Eq. 10)
+    restir_direct_samples: int = 4       # light samples for direct light at x_v (ReSTIR GI resamples indirect only)
 
     def validate(self):
         if self.width < 1 or self.height < 1:
@@ -48,8 +49,8 @@ class RenderSettings:
             raise ValueError(f"target must be one of {TARGETS}, got {self.restir_target!r}")
         if self.restir_spatial_passes < 0 or self.restir_neighbours < 0 or self.restir_m_cap < 1:
             raise ValueError("spatial passes and neighbours must be >= 0 and the M cap >= 1")
-        if self.restir_refresh_period < 1 or self.restir_max_age < 1:
-            raise ValueError("the refresh period and the age limit must be >= 1")
+        if self.restir_refresh_period < 1 or self.restir_max_age < 1 or self.restir_direct_samples < 1:
+            raise ValueError("the refresh period, the age limit and the direct light samples must be >= 1")
         return self
 
     def history_key(self) -> tuple:

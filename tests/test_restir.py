@@ -35,7 +35,7 @@ def img(r):
 
 
 def test_reuse_off_equals_the_path_tracer():
-    s = restir(24, 24, samples=3, restir_temporal=False, restir_spatial_passes=0, seed=5)
+    s = restir(24, 24, samples=3, restir_temporal=False, restir_spatial_passes=0, seed=5, restir_direct_samples=1)
     a = render_frame(cornell_box("area"), s)
     b = render_frame(cornell_box("area"), RenderSettings(24, 24, samples=3, max_bounces=2, seed=5))
     assert np.allclose(img(a), img(b), rtol=1e-4, atol=1e-6)
@@ -44,7 +44,7 @@ def test_reuse_off_equals_the_path_tracer():
 
 def test_reuse_off_equals_the_path_tracer_with_emitters_and_world():
     sc = lambda: cornell_box("mesh")  # noqa: E731
-    s = restir(16, 16, samples=2, restir_temporal=False, restir_spatial_passes=0, seed=2)
+    s = restir(16, 16, samples=2, restir_temporal=False, restir_spatial_passes=0, seed=2, restir_direct_samples=1)
     a, b = render_frame(sc(), s), render_frame(sc(), RenderSettings(16, 16, samples=2, max_bounces=2, seed=2))
     assert np.allclose(img(a), img(b), rtol=1e-4, atol=1e-6)
 
@@ -55,14 +55,15 @@ def cornell_reference():
     return img(r)
 
 
-@pytest.mark.parametrize("spatial", [0, 1])
-def test_frame_averaged_restir_converges_to_the_path_tracer(cornell_reference, spatial):
+@pytest.mark.parametrize("spatial,direct", [(0, 1), (1, 1), (1, 4)])
+def test_frame_averaged_restir_converges_to_the_path_tracer(cornell_reference, spatial, direct):
     """K independent seeds x F frames of a static scene: the per-seed frame average's image mean
     matches the path-traced reference (one-sample t-test over the seeds)."""
     K, F = 6, 8
     means = []
     for k in range(K):
-        res = animate(lambda f: cornell_box("area"), restir(seed=100 + k, restir_spatial_passes=spatial), F)
+        res = animate(lambda f: cornell_box("area"), restir(seed=100 + k, restir_spatial_passes=spatial,
+                                                            restir_direct_samples=direct), F)
         assert res[-1].stats["reused_temporal"] > 0
         means.append(np.mean([img(r).mean() for r in res]))
     ref = cornell_reference.mean()

@@ -1,0 +1,139 @@
+"""``python3 build.py benchmark``: ReSTIR GI frame time per stage, and an equal-time comparison
+with the path tracer, on the bundled indirect-lit animation (blend_scenes/animation.blend).
+
+* speed:      640x360, 1 chain, temporal + 1 spatial pass of 5 neighbours, unbiased; frames 1..F;
+              median frame time and median seconds per stage over frames 2..F (frame 1 has no history).
+* equal-time: at a smaller resolution, ReSTIR GI renders frames 1..F; on frame F its render time T
+              and relMSE against a high-spp path-traced reference of frame F are compared with the
+              path tracer's at the number of samples that takes the same time, for several seeds.
+Render time excludes export and BVH build (reported separately), as in stats.json.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def export_frames(path, frames):
+    import bpy
+    import addon
+    from addon.export import export_scene
+    if not hasattr(bpy.types.Scene, "restir_gi"):
+        addon.register()
+    bpy.ops.wm.open_mainfile(filepath=path)
+    sc = bpy.context.scene
+    out = []
+    for f in frames:
+        sc.frame_set(f)
+        cs = export_scene(bpy.context.evaluated_depsgraph_get())
+        cs.frame = f
+        out.append(cs)
+    return out
+
+
+def rel_mse(img, ref):
+    return float(np.mean((img[..., :3] - ref[..., :3]) ** 2) / np.mean(ref[..., :3] ** 2))
+
+
+def speed(scenes, width, height, repeats):
+    from restir_gi_core import RenderSettings, render_frame
+    s = RenderSettings(width, height, samples=1, max_bounces=4, integrator="restir", restir_spatial_passes=1,
+                       restir_neighbours=5, restir_unbiased=True)
+    frame_times, stages = [], {}
+    for rep in range(repeats):
+        hist = None
+        for i, sc in enumerate(scenes):
+            r = render_frame(sc, s, history=hist)
+            hist = r.history
+            if i == 0:
+                continue
+            build = r.stats["stages"].get("bvh_build", 0) + r.stats["stages"].get("flatten", 0)
+            frame_times.append(r.stats["seconds"] - build)
+            for k, v in r.stats["stages"].items():
+                stages.setdefault(k, []).append(v)
+            print(f"  repeat {rep + 1} frame {sc.frame}: {frame_times[-1]:.3f} s, {r.stats['rays']} rays", flush=True)
+    return {"resolution": f"{width}x{height}", "frames": len(scenes), "repeats": repeats,
+            "median_frame_seconds": statistics.median(frame_times),
+            "median_stage_seconds": {k: statistics.median(v) for k, v in stages.items()},
+            "settings": s.as_dict()}
+
+
+def equal_time(scenes, width, height, seeds, ref_spp, direct_samples=4):
+    from restir_gi_core import RenderSettings, render_frame
+    last = scenes[-1]
+    t0 = time.perf_counter()
+    ref = render_frame(last, RenderSettings(width, height, samples=ref_spp, max_bounces=4, seed=12345)).passes["Combined"]
+    print(f"  reference: {ref_spp} spp in {time.perf_counter() - t0:.1f} s", flush=True)
+    # Path tracer cost per sample on this frame (median of a short run).
+    probe = render_frame(last, RenderSettings(width, height, samples=4, max_bounces=4, seed=1))
+    per_spp = (probe.stats["seconds"] - probe.stats["stages"].get("bvh_build", 0)) / 4
+    rows = []
+    for seed in range(seeds):
+        s = RenderSettings(width, height, samples=1, max_bounces=4, integrator="restir", seed=100 + seed,
+                           restir_direct_samples=direct_samples)
+        hist = None
+        for sc in scenes:
+            r = render_frame(sc, s, history=hist)
+            hist = r.history
+        t_restir = r.stats["seconds"] - r.stats["stages"].get("bvh_build", 0) - r.stats["stages"].get("flatten", 0)
+        e_restir = rel_mse(r.passes["Combined"], ref)
+        spp = max(1, int(round(t_restir / per_spp)))
+        p = render_frame(last, RenderSettings(width, height, samples=spp, max_bounces=4, seed=200 + seed))
+        t_pt = p.stats["seconds"] - p.stats["stages"].get("bvh_build", 0) - p.stats["stages"].get("flatten", 0)
+        e_pt = rel_mse(p.passes["Combined"], ref)
+        rows.append({"seed": seed, "restir_seconds": t_restir, "restir_relmse": e_restir, "pt_spp": spp,
+                     "pt_seconds": t_pt, "pt_relmse": e_pt})
+        print(f"  seed {seed}: ReSTIR GI {t_restir:.2f} s relMSE {e_restir:.4f} | PT {spp} spp {t_pt:.2f} s "
+              f"relMSE {e_pt:.4f}", flush=True)
+    return {"resolution": f"{width}x{height}", "frame": last.frame, "history_frames": len(scenes) - 1,
+            "restir_direct_samples": direct_samples,
+            "reference_spp": ref_spp, "runs": rows,
+            "median_restir_relmse": statistics.median(r["restir_relmse"] for r in rows),
+            "median_pt_relmse": statistics.median(r["pt_relmse"] for r in rows)}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="build.py benchmark")
+    ap.add_argument("--scene", default=os.path.join(ROOT, "blend_scenes", "animation.blend"))
+    ap.add_argument("--frames", type=int, default=6, help="frames rendered (the first builds history)")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--equal-time-resolution", default="160x90")
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--reference-spp", type=int, default=1024)
+    ap.add_argument("--direct-samples", type=int, default=4, help="ReSTIR GI direct light samples (equal time)")
+    ap.add_argument("--skip-speed", action="store_true")
+    ap.add_argument("--skip-equal-time", action="store_true")
+    ap.add_argument("--out", default=os.path.join(ROOT, "out", "benchmark.json"))
+    a = ap.parse_args(argv)
+    report = {"machine_cores": os.cpu_count()}
+    if not a.skip_speed:
+        print("speed (640x360, 1 chain, temporal + 1 spatial pass of 5 neighbours, unbiased):", flush=True)
+        report["speed"] = speed(export_frames(a.scene, range(1, a.frames + 1)), 640, 360, a.repeats)
+        sp = report["speed"]
+        print(f"median frame time {sp['median_frame_seconds']:.3f} s; median seconds per stage:")
+        for k, v in sorted(sp["median_stage_seconds"].items(), key=lambda kv: -kv[1]):
+            print(f"  {k:16s} {v:.3f}")
+    if not a.skip_equal_time:
+        w, h = (int(x) for x in a.equal_time_resolution.lower().split("x"))
+        print(f"equal time ({w}x{h}, frame {a.frames + 2} after {a.frames + 1} frames of history):", flush=True)
+        report["equal_time"] = equal_time(export_frames(a.scene, range(1, a.frames + 3)), w, h, a.seeds, a.reference_spp,
+                                         a.direct_samples)
+        et = report["equal_time"]
+        print(f"median relMSE: ReSTIR GI {et['median_restir_relmse']:.4f}, path tracing {et['median_pt_relmse']:.4f}")
+    os.makedirs(os.path.dirname(a.out), exist_ok=True)
+    with open(a.out, "w") as f:
+        json.dump(report, f, indent=1)
+    print("written", a.out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
