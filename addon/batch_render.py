@@ -48,7 +48,8 @@ def main(job: dict) -> int:
         setattr(props, name, value)
     out = job["out"]
     os.makedirs(out, exist_ok=True)
-    r.image_settings.media_type = "MULTI_LAYER_IMAGE"
+    if hasattr(r.image_settings, "media_type"):      # Blender 5.0 gates file_format on it; 4.2 has none
+        r.image_settings.media_type = "MULTI_LAYER_IMAGE"
     r.image_settings.file_format = "OPEN_EXR_MULTILAYER"
     r.image_settings.color_depth = "32"
     r.filepath = os.path.join(out, "frame_")

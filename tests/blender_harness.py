@@ -36,7 +36,8 @@ def open_scene(name_or_path: str):
 
 def configure_output(scene, path_prefix: str):
     r = scene.render
-    r.image_settings.media_type = "MULTI_LAYER_IMAGE"
+    if hasattr(r.image_settings, "media_type"):      # Blender 5.0 gates file_format on it; 4.2 has none
+        r.image_settings.media_type = "MULTI_LAYER_IMAGE"
     r.image_settings.file_format = "OPEN_EXR_MULTILAYER"
     r.image_settings.color_depth = "32"
     r.filepath = path_prefix

@@ -184,7 +184,11 @@ def test_light_units_exported(empty_scene):
     sc = empty_scene
     add_camera(sc)
     ld = bpy.data.lights.new("L", "POINT")
-    ld.energy, ld.color, ld.exposure = 10.0, (1.0, 0.5, 0.0), 1.0
+    ld.energy, ld.color = 10.0, (1.0, 0.5, 0.0)
+    if hasattr(ld, "exposure"):
+        ld.exposure = 1.0
+    else:                                   # older Blender: no exposure, the same strength by energy
+        ld.energy = 20.0
     sc.collection.objects.link(bpy.data.objects.new("L", ld))
     cs = export_scene(bpy.context.evaluated_depsgraph_get())
     assert cs.lights[0].strength == pytest.approx((20.0, 10.0, 0.0))
