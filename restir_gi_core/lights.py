@@ -222,7 +222,8 @@ class LightSet:
             Le[idx] = L_i
             pdf[idx] = pdf_i * self.pmf[e]
             delta[idx] = delta_i
-        bad = ~np.isfinite(pdf) | ~np.isfinite(Le).all(axis=1) | ~np.isfinite(wi).all(axis=1)
+        # A non-finite component anywhere in a row makes the row's sum non-finite: one pass each.
+        bad = ~np.isfinite(pdf) | ~np.isfinite(Le[:, 0] + Le[:, 1] + Le[:, 2]) | ~np.isfinite(wi[:, 0] + wi[:, 1] + wi[:, 2])
         pdf[bad] = 0
         Le[bad] = 0
         return LightSample(wi, dist, Le, pdf, delta, choice, tri, point, perr)
@@ -260,10 +261,11 @@ class LightSet:
         n = len(p)
         if L.type == "SUN":
             if L.half > DELTA_HALF_ANGLE:
-                local = s.uniform_cone(u1.astype(np.float64), u2.astype(np.float64), L.cos_half)
-                ax = np.broadcast_to(-L.axis, (n, 3)).copy()
+                # One frame for the constant sun axis (not one per row).
+                local = s.uniform_cone(u1, u2, np.float32(L.cos_half))
+                ax = -L.axis[None, :]
                 t, b = g.orthonormal_basis(ax)
-                wi = g.to_world(local, t, b, ax)
+                wi = local[:, 0:1] * t.astype(np.float32) + local[:, 1:2] * b.astype(np.float32) + local[:, 2:3] * ax.astype(np.float32)
                 pdf = np.full(n, s.uniform_cone_pdf(np.array(L.cos_half)))
                 Le = np.broadcast_to(L.radiance, (n, 3))
                 return wi.astype(np.float32), np.full(n, np.inf, np.float32), Le, pdf, np.zeros(n, bool)

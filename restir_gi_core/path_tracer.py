@@ -65,8 +65,11 @@ class Accumulator:
         if bad.any():
             self.nonfinite += int(bad.sum())
             c = np.where(bad[:, None], 0.0, c)
-        # pix holds each live path's pixel once per call, so plain fancy-index add is safe.
-        self.L[pix] += c
+        # pix may repeat (several light samples of one path in one call): accumulate with add.at then.
+        if len(pix) and np.unique(pix).size != len(pix):
+            np.add.at(self.L, pix, c)
+        else:
+            self.L[pix] += c
 
 
 def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator, pix, count: int = 1):
@@ -181,10 +184,17 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
         wo_l = g.to_local(wo, t, b, ns)
         if plan.next_event and not lights.empty:
             n_nee = first_nee if first else 1
-            for j in range(n_nee):
-                # Extra samples use their own streams (bounce index offset), the first one the usual.
-                u = rng_mod.uniform(keys, "light_sample", depth + 1000 * j, 3)
-                next_event(ctx, surf, ng, ns, t, b, wo_l, beta, u, acc, pix, n_nee)
+            if n_nee == 1:
+                next_event(ctx, surf, ng, ns, t, b, wo_l, beta, rng_mod.uniform(keys, "light_sample", depth, 3),
+                           acc, pix)
+            else:
+                # All light samples of the vertex in one batch; sample j draws from its own stream
+                # (bounce index offset), sample 0 from the usual one.
+                m = len(keys)
+                rep = np.tile(np.arange(m), n_nee)
+                u = np.concatenate([rng_mod.uniform(keys, "light_sample", depth + 1000 * j, 3) for j in range(n_nee)])
+                next_event(ctx, surf.take(rep), ng[rep], ns[rep], t[rep], b[rep], wo_l[rep], beta[rep], u, acc,
+                           pix[rep], n_nee)
         wi_l, f, pdf = bsdf.sample(ctx.mt, surf.material, wo_l, rng_mod.uniform(keys, "bsdf", depth, 3), plan.glossy)
         wi = g.to_world(wi_l, t, b, ns).astype(np.float32)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):

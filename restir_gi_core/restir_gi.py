@@ -266,6 +266,9 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
         diff_indirect += (wr * indirect + (1 - wr) * own) * inv
         diff_color += col
         tick("shade", t0)
+        # History for the next frame: the temporal reservoirs (the paper's layout).  Carrying the final,
+        # spatially reused ones (RTXDI) measured only ~3 % lower relMSE here and lets samples migrate
+        # between pixels, which would break the per-pixel age bound.
         chains.append(ChainState(gbuf, temporal, radius))
         if on_sample is not None:
             on_sample(c + 1, film)

@@ -150,6 +150,10 @@ class Surface:
             ns[si] = g.safe_normalize(n)
         return cls(tri, b1, b2, p, err, ng, ns, np.take(geom.material, tri))
 
+    def take(self, idx: np.ndarray) -> "Surface":
+        return Surface(*(np.take(getattr(self, k), idx, axis=0) for k in
+                         ("tri", "b1", "b2", "p", "p_error", "ng", "ns", "material")))
+
     def spawn(self, w: np.ndarray) -> np.ndarray:
         """Offset origins for rays leaving these points in directions w."""
         return g.offset_ray_origin(self.p, self.p_error, self.ng, w)
