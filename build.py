@@ -7,6 +7,7 @@
     python3 build.py package    build the Blender extension zips into dist/
     python3 build.py scenes     regenerate blend_scenes/*.blend
     python3 build.py benchmark  ReSTIR GI speed per stage, and equal-time error against path tracing
+    python3 build.py study      accuracy versus time for every method (plots, tables, CSV)
 
 Run any command with -h for its options.
 """
@@ -236,6 +237,13 @@ def cmd_benchmark(args) -> int:
     return run([venv_python(), "-m", "addon.benchmark", *args.pytest_args])
 
 
+def cmd_study(args) -> int:
+    rc = cmd_setup()
+    if rc:
+        return rc
+    return run([venv_python(), "-m", "addon.study", *args.pytest_args])
+
+
 def cmd_scenes(_args) -> int:
     rc = cmd_setup()
     if rc:
@@ -273,10 +281,12 @@ def main(argv=None) -> int:
     r.set_defaults(fn=cmd_render)
     sub.add_parser("package", help="build the extension zips into dist/").set_defaults(fn=cmd_package)
     sub.add_parser("scenes", help="regenerate blend_scenes/*.blend").set_defaults(fn=cmd_scenes)
+    sub.add_parser("study", help="accuracy versus time: plots and tables into docs/study/ "
+                                 "(options: build.py study --help)", add_help=False).set_defaults(fn=cmd_study)
     sub.add_parser("benchmark", help="ReSTIR GI frame time per stage and equal-time relMSE vs path tracing "
                                      "(options: build.py benchmark --help)", add_help=False).set_defaults(fn=cmd_benchmark)
     args, extra = ap.parse_known_args(argv)
-    if extra and args.command not in ("test", "benchmark"):
+    if extra and args.command not in ("test", "benchmark", "study"):
         ap.error(f"unrecognized arguments: {' '.join(extra)}")
     args.pytest_args = extra
     return args.fn(args)
