@@ -420,7 +420,12 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, default=None)
     ap.add_argument("--quick", action="store_true", help="small images, few budgets: a few minutes")
     ap.add_argument("--out", default=os.path.join(ROOT, "docs", "study"))
+    ap.add_argument("--report-only", action="store_true", help="rewrite the markdown report from DIR's outputs")
     a = ap.parse_args(argv)
+    if a.report_only:
+        write_report(a.out, os.path.join(ROOT, "docs", "accuracy_vs_time.md")
+                     if os.path.abspath(a.out) == os.path.join(ROOT, "docs", "study") else os.path.join(a.out, "accuracy_vs_time.md"))
+        return 0
     sys.path.insert(0, os.path.join(ROOT, "tests"))
     a.width, a.height = (int(v) for v in (a.resolution or ("48x27" if a.quick else "96x54")).lower().split("x"))
     f = a.frames or ("1-4" if a.quick else "1-8")
@@ -447,9 +452,61 @@ def main(argv=None):
     meta["stages"]["ReSTIR GI"] = {k: v for k, v in seq[-1].stats["stages"].items() if k not in ("flatten", "bvh_build")}
     pt = path_trace(sc_frames[-1], a.width, a.height, 4, 5, 4)
     meta["stages"]["Path tracing 4 spp"] = {k: v for k, v in pt.stats["stages"].items() if k not in ("flatten", "bvh_build")}
-    plots_and_tables(a.out, rows, frame_rows, meta, "python3 build.py study " + " ".join(argv if argv is not None else sys.argv[1:]))
-    print(f"study written to {a.out} in {time.perf_counter() - t0:.0f} s")
+    plots_and_tables(a.out, rows, frame_rows, meta, ("python3 build.py study " + " ".join(
+        argv if argv is not None else sys.argv[1:])).strip())
+    doc = (os.path.join(ROOT, "docs", "accuracy_vs_time.md") if os.path.abspath(a.out) == os.path.join(ROOT, "docs", "study")
+           else os.path.join(a.out, "accuracy_vs_time.md"))
+    write_report(a.out, doc)
+    print(f"study written to {a.out} ({doc}) in {time.perf_counter() - t0:.0f} s")
     return 0
+
+
+
+def write_report(out, doc_path):
+    """docs/accuracy_vs_time.md from the study's own outputs (so the doc is what the command produced)."""
+    with open(os.path.join(out, "study.json")) as f:
+        info = json.load(f)
+    with open(os.path.join(out, "equal_time.csv")) as f:
+        eq = list(csv.DictReader(f))
+    rel = os.path.relpath(out, os.path.dirname(doc_path))
+    L = ["# Accuracy versus time", "",
+         f"Produced by `{info['command']}` on a machine with {info['cores']} cores; every number and figure below",
+         f"comes from that run (raw numbers: [`{rel}/raw.csv`]({rel}/raw.csv), [`{rel}/per_frame.csv`]({rel}/per_frame.csv)).",
+         "Render time excludes export and BVH build; Cycles' time is its `time_limit` (which excludes synchronisation).",
+         "relMSE := mean((img − ref)²) / mean(ref²) over pixels and RGB; the reference is our path tracer at high spp.", "",
+         "## References (the correctness check)", "",
+         "| scene | our reference spp | its relative std error | Cycles reference spp | relMSE(ours, Cycles) |",
+         "|---|---|---|---|---|"]
+    for sc, r in info["references"].items():
+        L.append(f"| {sc} | {r['reference_spp']} | {r['reference_std_error']:.4f} | {r['cycles_reference_spp']} | "
+                 f"{r['relmse_reference_vs_cycles']:.5f} |")
+    L += ["", "## Error versus time", "", f"![error versus time]({rel}/error_vs_time.png)", "",
+          "Path tracing is a line over its spp budgets (95 % band over the seeds); each ReSTIR GI variant is one point: its",
+          "last frame after the history of the previous frames; the dashed line is slope −1 (an unbiased estimator's MSE × time",
+          "stays constant).", "", "## Equal-time table", ""]
+    with open(os.path.join(out, "equal_time.md")) as f:
+        L.append(f.read())
+    L += ["*PT time for equal relMSE* interpolates the path tracer's log-log error curve; *speed-up over PT* is that time",
+          "divided by the method's time (> 1: the method is more efficient than path tracing).", "", "## Reading guide", ""]
+    for sc in info["references"]:
+        r = next((row for row in eq if row["scene"] == sc and row["method"] == "ReSTIR GI"), None)
+        c = next((row for row in eq if row["scene"] == sc and row["method"].startswith("Cycles")), None)
+        if r:
+            L.append(f"- **{sc}**: {float(r['seconds']):.3f} s of ReSTIR GI (relMSE {float(r['relmse']):.4f}) equals "
+                     f"{float(r['pt_equal_error_seconds']):.3f} s of our path tracing: ReSTIR GI / PT efficiency "
+                     f"{float(r['speedup_over_pt']):.2f}×." + (
+                         f" Cycles in {float(c['seconds']):.3f} s reaches relMSE {float(c['relmse']):.4f} "
+                         f"(Cycles / PT {float(c['speedup_over_pt']):.1f}×; ReSTIR GI / Cycles "
+                         f"{float(r['speedup_over_pt']) / float(c['speedup_over_pt']):.3f}×)." if c else ""))
+    L += ["", "## Error per frame of the animation", "", f"![error per frame]({rel}/error_per_frame.png)", "",
+          "## Crops and FLIP maps", ""]
+    for sc in info["references"]:
+        L.append(f"![{sc}]({rel}/crops_{sc}.png)")
+    L += ["", "## Time per stage", "", f"![stage times]({rel}/stage_times.png)", "", "## Effects plan", ""]
+    with open(os.path.join(out, "effects.md")) as f:
+        L.append(f.read())
+    with open(doc_path, "w") as f:
+        f.write("\n".join(L) + "\n")
 
 
 if __name__ == "__main__":

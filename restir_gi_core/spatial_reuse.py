@@ -45,9 +45,16 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_inde
     radiance_only = s.restir_target == "radiance"
     glossy = ctx.plan.glossy
     recv_q = gbuf.recv.take(rows)
-    C = res.take(rows)
-    p_c, _, _, _ = target(ctx.mt, recv_q, C.xs, C.Lo, glossy, radiance_only, C.ns)
-    p_c *= C.has_sample
+    # Only the fields the shifts read are gathered (whole reservoirs would be 14 arrays each time).
+    has_all = res.has_sample
+    C_xs, C_ns, C_Lo = res.xs[rows], res.ns[rows], res.Lo[rows]
+    C_has = has_all[rows]
+    C_shiftable = C_has & res.s_rough[rows]
+    p_c, _, _, _ = target(ctx.mt, recv_q, C_xs, C_Lo, glossy, radiance_only, C_ns)
+    p_c *= C_has
+    # A neighbour's target of its own sample is its canonical target: look it up by pixel.
+    p_c_of_pixel = np.zeros(len(res))
+    p_c_of_pixel[rows] = p_c
     c_i = np.zeros((n, k))
     p_q_yi = np.zeros((n, k))
     W_i = np.zeros((n, k))
@@ -59,34 +66,34 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_inde
         if len(live) == 0:
             continue
         src = nb[live, j]
-        Rn = res.take(src)
+        n_xs, n_ns, n_Lo = res.xs[src], res.ns[src], res.Lo[src]
         rn = gbuf.recv.take(src)
         rq = recv_q.take(live)
-        c_i[live, j] = Rn.M
+        c_i[live, j] = res.M[src]
         # Neighbour's sample shifted to q.
-        J = jacobian(Rn.xs, Rn.ns, rn.xv, Rn.xs, Rn.ns, rq.xv)
-        okj = Rn.has_sample & Rn.s_rough & jacobian_ok(J)
-        p, _, _, _ = target(ctx.mt, rq, Rn.xs, Rn.Lo, glossy, radiance_only, Rn.ns)
+        J = jacobian(n_xs, n_ns, rn.xv, n_xs, n_ns, rq.xv)
+        okj = has_all[src] & res.s_rough[src] & jacobian_ok(J)
+        p, _, _, _ = target(ctx.mt, rq, n_xs, n_Lo, glossy, radiance_only, n_ns)
         p *= okj
         if s.restir_unbiased:
             v = np.flatnonzero(p > 0)
-            p[v] *= visible(ctx.tracer, rq.take(v), Rn.xs[v], Rn.ns[v])
+            p[v] *= visible(ctx.tracer, rq.take(v), n_xs[v], n_ns[v])
         p_q_yi[live, j] = p
-        W_i[live, j] = Rn.W
+        W_i[live, j] = res.W[src]
         J_i[live, j] = J * okj
-        po, _, _, _ = target(ctx.mt, rn, Rn.xs, Rn.Lo, glossy, radiance_only, Rn.ns)
-        p_i_own[live, j] = po * Rn.has_sample
+        p_i_own[live, j] = p_c_of_pixel[src]
         if s.restir_unbiased:
             # Canonical sample shifted to the neighbour, for the canonical MIS weight.
-            Cl = C.take(live)
-            Jc = jacobian(Cl.xs, Cl.ns, rq.xv, Cl.xs, Cl.ns, rn.xv)
-            pc, _, _, _ = target(ctx.mt, rn, Cl.xs, Cl.Lo, glossy, radiance_only, Cl.ns)
-            pc *= Cl.has_sample & Cl.s_rough & jacobian_ok(Jc)
+            c_xs, c_ns = C_xs[live], C_ns[live]
+            Jc = jacobian(c_xs, c_ns, rq.xv, c_xs, c_ns, rn.xv)
+            pc, _, _, _ = target(ctx.mt, rn, c_xs, C_Lo[live], glossy, radiance_only, c_ns)
+            pc *= C_shiftable[live] & jacobian_ok(Jc)
             v = np.flatnonzero(pc > 0)
-            pc[v] *= visible(ctx.tracer, rn.take(v), Cl.xs[v], Cl.ns[v])
+            pc[v] *= visible(ctx.tracer, rn.take(v), c_xs[v], c_ns[v])
             p_i_yc[live, j] = pc * Jc
     u = rng_mod.uniform(keys[rows], "restir_select", 16 + pass_index, 1)[:, 0].astype(np.float64)
-    choice, W, M, w = combine(C.M, p_c, C.W, c_i, p_q_yi, W_i, J_i, p_i_own, p_i_yc, u, s.restir_unbiased)
+    choice, W, M, w = combine(res.M[rows], p_c, res.W[rows], c_i, p_q_yi, W_i, J_i, p_i_own, p_i_yc, u,
+                              s.restir_unbiased)
     took = np.flatnonzero(choice >= 0)
     stats.reused_spatial += len(took)
     src = nb[took, choice[took]]
