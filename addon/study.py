@@ -83,6 +83,9 @@ class Progress:
 
 
 # -- scenes and renders -----------------------------------------------------------------------------
+EXPORT_SECONDS = {}   # scene file -> median export seconds per frame (reported apart from render time)
+
+
 def export_frames(path, frames):
     import bpy
     import addon
@@ -91,12 +94,15 @@ def export_frames(path, frames):
         addon.register()
     bpy.ops.wm.open_mainfile(filepath=path)
     sc = bpy.context.scene
-    out = []
+    out, secs = [], []
     for f in frames:
         sc.frame_set(f)
+        t0 = time.perf_counter()
         cs = export_scene(bpy.context.evaluated_depsgraph_get())
+        secs.append(time.perf_counter() - t0)
         cs.frame = f
         out.append(cs)
+    EXPORT_SECONDS[os.path.splitext(os.path.basename(path))[0]] = float(np.median(secs))
     return out
 
 
@@ -120,27 +126,45 @@ def restir_sequence(frames, w, h, seed, bounces, **kw):
     return out
 
 
-def reference(cache_dir, name, scene, w, h, bounces, min_spp, rmse_floor=None):
-    """Our high-spp path-traced reference, cached with its variance; returns (image, spp, std error)."""
+def reference(cache_dir, name, scene, w, h, bounces, min_spp):
+    """Our high-spp path-traced reference, cached with its per-pixel variance; returns (image, spp,
+    relative RMS standard error).  Asking for more spp than the cache holds renders only the extra
+    samples (another seed) and merges them, so raising the gate never repeats work."""
     from restir_gi_core import RenderSettings, render_frame
     os.makedirs(cache_dir, exist_ok=True)
     tag = f"{name}_{w}x{h}_b{bounces}_f{scene.frame}"
     meta_p = os.path.join(cache_dir, tag + ".json")
+    spp, mean, m2 = 0, None, None          # running mean image and sum of squared luminance deviations
     if os.path.exists(meta_p):
         with open(meta_p) as f:
             meta = json.load(f)
-        if meta["spp"] >= min_spp:
-            return read_exr_rgb(os.path.join(cache_dir, tag + ".exr")), meta["spp"], meta["std_error"]
-    r = render_frame(scene, RenderSettings(w, h, samples=min_spp, max_bounces=bounces, seed=424242))
-    img = r.passes["Combined"][..., :3]
-    var = r.film.luminance_variance()        # variance of the mean, per pixel
-    std_error = float(np.sqrt(np.mean(var)) / np.sqrt(np.mean(img ** 2)))   # relative RMS standard error
-    write_exr(os.path.join(cache_dir, tag + ".exr"), img)
-    write_exr(os.path.join(cache_dir, tag + "_variance.exr"), var)
+        spp = meta["spp"]
+        mean = read_exr_rgb(os.path.join(cache_dir, tag + ".exr"))
+        var_of_mean = read_exr_rgb(os.path.join(cache_dir, tag + "_variance.exr")).reshape(h, w)
+        m2 = var_of_mean * spp * (spp - 1)
+        if spp >= min_spp:
+            return mean, spp, meta["std_error"]
+    extra = min_spp - spp
+    r = render_frame(scene, RenderSettings(w, h, samples=extra, max_bounces=bounces, seed=424242 + spp))
+    img = r.passes["Combined"][..., :3].astype(np.float64)
+    var_b = r.film.luminance_variance().astype(np.float64) * extra * (extra - 1)   # sum of squares of the batch
+    if mean is None:
+        mean, m2 = img, var_b
+    else:   # Chan et al.'s parallel merge of two (mean, M2) batches, on luminance for the variance
+        lum = lambda x: 0.2126 * x[..., 0] + 0.7152 * x[..., 1] + 0.0722 * x[..., 2]  # noqa: E731
+        delta = lum(img) - lum(mean)
+        m2 = m2 + var_b + delta ** 2 * spp * extra / (spp + extra)
+        mean = (mean * spp + img * extra) / (spp + extra)
+    spp += extra
+    var_of_mean = m2 / (spp * (spp - 1))
+    lum_mean = 0.2126 * mean[..., 0] + 0.7152 * mean[..., 1] + 0.0722 * mean[..., 2]
+    std_error = float(np.sqrt(np.mean(var_of_mean)) / np.sqrt(np.mean(lum_mean ** 2)))
+    write_exr(os.path.join(cache_dir, tag + ".exr"), mean)
+    write_exr(os.path.join(cache_dir, tag + "_variance.exr"), var_of_mean)
     with open(meta_p, "w") as f:
-        json.dump({"scene": name, "spp": min_spp, "seed": 424242, "std_error": std_error, "width": w, "height": h,
-                   "bounces": bounces, "frame": scene.frame, "seconds": r.stats["seconds"]}, f, indent=1)
-    return img, min_spp, std_error
+        json.dump({"scene": name, "spp": spp, "seed": 424242, "std_error": std_error, "width": w, "height": h,
+                   "bounces": bounces, "frame": scene.frame}, f, indent=1)
+    return mean, spp, std_error
 
 
 def cycles_render(blend, frame, w, h, bounces, samples=None, time_limit=0.0, seed=0):
@@ -178,7 +202,7 @@ def study_scene(name, a, out, rows, frame_rows, progress):
     frames = export_frames(blend, range(f0, f1 + 1))
     last = frames[-1]
     # Path tracing budgets.
-    pt_spp = [1, 2, 4, 8] if a.quick else [1, 2, 4, 8, 16, 32, 64]
+    pt_spp = [1, 2, 4, 8] if a.quick else [1, 2, 4, 8, 16, 32]
     results = {}            # label -> list over seeds of (image, seconds)
 
     def add(label, budget, seed, img, seconds, extra=None):
@@ -206,7 +230,9 @@ def study_scene(name, a, out, rows, frame_rows, progress):
     ref, spp_used, se = reference(os.path.join(out, "cache"), name, last, w, h, bounces, ref_spp)
     errs = [rel_mse(img, ref) for v in results.values() for img, _, _ in v]
     while se > 0.1 * math.sqrt(min(errs)) and spp_used < 64 * ref_spp:
-        ref, spp_used, se = reference(os.path.join(out, "cache"), name, last, w, h, bounces, spp_used * 4)
+        need = int(spp_used * (se / (0.1 * math.sqrt(min(errs)))) ** 2 * 1.1) + 1   # SE ~ 1/sqrt(spp)
+        ref, spp_used, se = reference(os.path.join(out, "cache"), name, last, w, h, bounces,
+                                      min(max(need, spp_used * 2), 64 * ref_spp))
         errs = [rel_mse(img, ref) for v in results.values() for img, _, _ in v]
     progress.step(f"{name}: reference {spp_used} spp")
     # Cycles: a high-spp reference (correctness check) and equal-time runs.
@@ -226,6 +252,7 @@ def study_scene(name, a, out, rows, frame_rows, progress):
     for (label, budget), runs in results.items():
         imgs = np.stack([r[0] for r in runs])
         secs = np.array([r[1] for r in runs])
+        bvh = [r[2].get("stages", {}).get("bvh_build", 0.0) + r[2].get("stages", {}).get("flatten", 0.0) for r in runs]
         e = np.array([rel_mse(i, ref) for i in imgs])
         epp = np.array([rel_mse_per_pixel(i, ref) for i in imgs])
         fl = np.array([flip_mean(i, ref)[0] for i in imgs])
@@ -238,7 +265,8 @@ def study_scene(name, a, out, rows, frame_rows, progress):
         row = {"scene": name, "method": label, "budget": budget, "seconds": float(np.median(secs)),
                "relmse": float(np.mean(e)), "relmse_ci95": float(tcrit * e.std(ddof=1) / math.sqrt(len(e))) if len(e) > 1 else 0.0,
                "relmse_per_pixel": float(np.mean(epp)), "flip": float(np.mean(fl)), "bias2": bias2, "variance": var,
-               "efficiency": float(1 / (np.mean(e) * np.median(secs))), "seeds": len(e)}
+               "efficiency": float(1 / (np.mean(e) * np.median(secs))), "seeds": len(e),
+               "bvh_seconds": float(np.median(bvh)), "export_seconds": EXPORT_SECONDS.get(name, 0.0)}
         summary.append(row)
         rows.append(row)
     for k, seq in per_frame.items():
@@ -256,8 +284,10 @@ def study_scene(name, a, out, rows, frame_rows, progress):
                            "relmse": rel_mse(r.passes["Combined"], fref), "seconds": render_seconds(r.stats)})
     progress.step(f"{name}: per-frame errors")
     crops(out, name, ref, results, last.frame)
+    bvh = float(np.median([r["bvh_seconds"] for r in summary]))
     return summary, {"reference_spp": spp_used, "reference_std_error": se, "cycles_reference_spp": a.cycles_reference_spp,
-                     "relmse_reference_vs_cycles": check, "cycles_reference_seconds": cyc_ref_t}
+                     "relmse_reference_vs_cycles": check, "cycles_reference_seconds": cyc_ref_t,
+                     "export_seconds": EXPORT_SECONDS.get(name, 0.0), "bvh_seconds": bvh}
 
 
 def _pt_seconds_per_spp(results):
@@ -427,7 +457,7 @@ def main(argv=None):
                      if os.path.abspath(a.out) == os.path.join(ROOT, "docs", "study") else os.path.join(a.out, "accuracy_vs_time.md"))
         return 0
     sys.path.insert(0, os.path.join(ROOT, "tests"))
-    a.width, a.height = (int(v) for v in (a.resolution or ("48x27" if a.quick else "96x54")).lower().split("x"))
+    a.width, a.height = (int(v) for v in (a.resolution or ("48x27" if a.quick else "64x36")).lower().split("x"))
     f = a.frames or ("1-4" if a.quick else "1-8")
     a.frames = tuple(int(v) for v in f.split("-")) if "-" in f else (int(f), int(f))
     a.seeds = a.seeds or (3 if a.quick else 5)
@@ -436,7 +466,7 @@ def main(argv=None):
     a.cycles_reference_spp = 1024 if a.quick else 4096
     names = [os.path.splitext(os.path.basename(s))[0] for s in a.scenes] or (["cornell_box", "animation"] if a.quick else list(SCENES))
     os.makedirs(a.out, exist_ok=True)
-    per_scene = len(([1, 2, 4, 8] if a.quick else [1, 2, 4, 8, 16, 32, 64])) * a.seeds + len(methods(a.quick)) * a.seeds + a.seeds + 2
+    per_scene = len(([1, 2, 4, 8] if a.quick else [1, 2, 4, 8, 16, 32])) * a.seeds + len(methods(a.quick)) * a.seeds + a.seeds + 2
     progress = Progress(per_scene * len(names))
     rows, frame_rows, meta = [], [], {"references": {}, "stages": {}, "effects": []}
     t0 = time.perf_counter()
@@ -472,7 +502,10 @@ def write_report(out, doc_path):
     L = ["# Accuracy versus time", "",
          f"Produced by `{info['command']}` on a machine with {info['cores']} cores; every number and figure below",
          f"comes from that run (raw numbers: [`{rel}/raw.csv`]({rel}/raw.csv), [`{rel}/per_frame.csv`]({rel}/per_frame.csv)).",
-         "Render time excludes export and BVH build; Cycles' time is its `time_limit` (which excludes synchronisation).",
+         "Render time excludes export and BVH build, which are listed apart (per frame, medians):"
+         + "".join(f" {sc}: export {r.get('export_seconds', 0):.4f} s, BVH {r.get('bvh_seconds', 0):.4f} s;"
+                   for sc, r in info["references"].items())
+         + " Cycles' time is its `time_limit` (which excludes synchronisation).",
          "relMSE := mean((img − ref)²) / mean(ref²) over pixels and RGB; the reference is our path tracer at high spp.", "",
          "## References (the correctness check)", "",
          "| scene | our reference spp | its relative std error | Cycles reference spp | relMSE(ours, Cycles) |",

@@ -158,3 +158,29 @@ def moving_block_box(frame: int) -> Scene:
             inst.name = inst.mesh
     sc.frame = frame
     return sc
+
+
+def glossy_box() -> Scene:
+    """The Cornell box with a rough-metal block and a glossy (dielectric, roughness 0.3) floor."""
+    sc = cornell_box("area")
+    sc.materials.append(Material("metal", diffuse=(0, 0, 0), specular=(0.9, 0.7, 0.4), roughness=0.6))
+    sc.materials.append(Material("glossy floor", diffuse=(0.6, 0.6, 0.6), specular=(0.04, 0.04, 0.04), roughness=0.3))
+    for inst in sc.instances:
+        if inst.mesh == "block":
+            inst.materials = [len(sc.materials) - 2]
+        if inst.mesh == "floor":
+            inst.materials = [len(sc.materials) - 1]
+    return sc
+
+
+def deforming_block_box(frame: int) -> Scene:
+    """The Cornell box whose block *mesh* stretches upwards each frame (same topology, no transform)."""
+    sc = cornell_box("area")
+    block = sc.meshes["block"]
+    p = block.positions.copy()
+    p[:, 2] *= 1.0 + 0.1 * (frame - 1)
+    sc.meshes["block"] = Mesh(p, block.triangles)
+    for inst in sc.instances:
+        inst.name = inst.mesh
+    sc.frame = frame
+    return sc

@@ -298,3 +298,20 @@ def test_restir_settings_map_to_the_core():
     assert (s.restir_spatial_passes, s.restir_neighbours, s.restir_m_cap, s.restir_unbiased) == (3, 7, 12, False)
     assert (s.restir_refresh, s.restir_refresh_period, s.restir_target, s.restir_temporal) == ("every_n", 4, "radiance", False)
     assert s.restir_direct_samples == 3
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_every_bundled_scene_renders_with_restir(name, tmp_path):
+    from addon import engine
+    sc = bh.open_scene(name)
+    sc.render.resolution_x, sc.render.resolution_y = 32, 18
+    sc.restir_gi.integrator, sc.restir_gi.samples = "RESTIR", 1
+    sc.frame_end = sc.frame_start + 1
+    engine.FRAME_STATS.clear()
+    engine.HISTORY.clear()
+    bh.configure_output(sc, str(tmp_path / "f_"))
+    bpy.ops.render.render(animation=True)
+    assert len(engine.FRAME_STATS) == 2 and engine.FRAME_STATS[1]["reused_temporal"] > 0
+    for f in os.listdir(tmp_path):
+        p = bh.read_exr(str(tmp_path / f))
+        assert all(np.isfinite(v).all() for v in p.values()) and p["Combined"][..., :3].mean() > 0

@@ -190,3 +190,36 @@ def test_forcing_every_effect_on_gives_the_same_restir_image():
     b = render_frame(cornell_box("area"), RenderSettings(**{**s.as_dict(), "force_all_effects": True}))
     assert b.stats["effects"] == EffectsPlan.everything().names()
     assert np.array_equal(a.passes["Combined"], b.passes["Combined"])
+
+
+def _per_frame_unbiased(builder, frames, seeds, ref_spp=1024, **kw):
+    refs = [img(render_frame(builder(f), RenderSettings(16, 16, samples=ref_spp, max_bounces=2, seed=70 + f))).mean()
+            for f in range(1, frames + 1)]
+    rel = []
+    for k in range(seeds):
+        res = animate(builder, restir(seed=600 + k, **kw), frames)
+        rel.append(np.mean([img(r).mean() / ref - 1 for r, ref in zip(res, refs)]))
+    return rel, res
+
+
+def test_glossy_scene_stays_unbiased():
+    """Reconnection only onto rough x_s and the fade to the pixel's own sample on glossy x_v keep it unbiased."""
+    rel, res = _per_frame_unbiased(lambda f: __import__("scenes").glossy_box(), 4, 5)
+    assert "glossy" in res[-1].stats["effects"]
+    assert stats.ttest_1samp(rel, 0.0).pvalue > ALPHA, np.mean(rel)
+
+
+def test_deforming_mesh_matches_the_path_tracer():
+    from scenes import deforming_block_box
+    rel, res = _per_frame_unbiased(deforming_block_box, 4, 5)
+    assert res[-1].stats["reused_temporal"] > 0
+    assert stats.ttest_1samp(rel, 0.0).pvalue > ALPHA, np.mean(rel)
+
+
+def test_camera_cut_resets_history():
+    res = animate(lambda f: cornell_box("area"), restir(seed=21), 2)
+    sc = cornell_box("area")
+    sc.frame = 3
+    sc.camera.name = "another camera"     # a cut: the scene switched cameras (timeline markers)
+    r = render_frame(sc, restir(seed=21), history=res[-1].history)
+    assert r.stats["reused_temporal"] == 0
