@@ -123,9 +123,9 @@ def render_frame(scene: Scene, settings: RenderSettings,
                 on_sample(k + 1, film)
     finally:
         if history is not None and history is not new_history:
-            history.close()       # the previous frame's tracer is no longer needed
+            history.close()       # the previous frame's context and tracer are no longer needed
         if new_history is None:
-            ctx.close()           # the history keeps this frame's tracer alive otherwise
+            ctx.close()           # the history keeps this frame's context alive otherwise
     seconds = time.perf_counter() - t_start
     stats = {
         "frame": int(scene.frame),

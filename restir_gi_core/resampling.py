@@ -15,8 +15,16 @@ from . import geometry as g
 from .geometry import luminance
 from .tracer import SHADOW_EPSILON
 
-TARGET_FLOOR = 1e-3   # p_hat = (lum(L_o) + delta) * max(eps, lum(f cos)); eps and delta relative to scene units
-RADIANCE_FLOOR = 1e-6  # delta: keeps p_hat > 0 where the stored L_o estimate happens to be 0 (support)
+# p_hat = (lum(L_o) + delta) * max(eps, lum(f cos)).  eps = 0: a floor on f cos keeps p_hat up at grazing
+# angles where the BSDF's sampling pdf (~ cos) goes to 0, so p_hat / pdf -- and W -- is unbounded there;
+# with confidence-weighted MIS such a sample, reused, lit a pixel at 400x the scene's level (measured in
+# the study's 4-chain animation run).  Without the floor p_hat / pdf = (lum(L_o) + delta) * albedo is
+# bounded, and nothing is lost: the integrand f cos L_o is 0 wherever f cos is.
+TARGET_FLOOR = 0.0
+# delta = 0: support comes from the canonical (fresh) candidate, and the temporal MIS weight uses the previous
+# frame's own radiance (replayed there when the scene changed).  A positive delta let zero-radiance samples
+# win with W ~ sum(w) / delta, which exploded into fireflies once a replay gave them radiance (measured).
+RADIANCE_FLOOR = 0.0
 J_MIN, J_MAX = 0.1, 10.0   # reconnection Jacobians outside this range are rejected (both directions)
 
 

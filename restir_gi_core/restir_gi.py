@@ -125,20 +125,20 @@ def shade(ctx, gbuf: GBuffer, res: Reservoirs, unbiased_visibility: bool = True)
     return out
 
 
-def refresh_lo(ctx, gbuf: GBuffer, rows: np.ndarray, xs, tri, b1, b2, keys) -> np.ndarray:
-    """Replay the suffix path from the re-posed x_s with its stored random key (a deterministic shift)."""
-    recv = gbuf.recv.take(rows)
-    d = xs - recv.xv.astype(np.float64)
+def refresh_lo(ctx, xv: np.ndarray, xs, tri, b1, b2, keys) -> np.ndarray:
+    """Replay the suffix path from x_s (triangle `tri` of ctx's geometry) with its stored random key,
+    in ctx's scene: a deterministic shift of the sample.  xv: the receivers the rays arrive from."""
+    d = xs - xv.astype(np.float64)
     dist = np.sqrt(g.dot(d, d))
     dirs = (d / np.where(dist > 0, dist, 1)[:, None]).astype(np.float32)
     rays = type("Rays", (), {})()
-    rays.origin, rays.dir = recv.xv, dirs
-    rays.tmax = np.full(len(rows), np.float32(1e30))
-    rays.z_per_t = np.ones(len(rows), np.float32)
+    rays.origin, rays.dir = xv.astype(np.float32), dirs
+    rays.tmax = np.full(len(xs), np.float32(1e30))
+    rays.z_per_t = np.ones(len(xs), np.float32)
     rays.z_offset = 0.0
     first = Hits(tri.astype(np.int32), dist.astype(np.float32), b1.astype(np.float32), b2.astype(np.float32))
     return trace_paths(ctx, rays, keys, first_bounce=1, first_hits=first, skip_first_emission=True,
-                       want_aovs=False, prev_pdf=np.zeros(len(rows)), prev_p=recv.xv).radiance
+                       want_aovs=False, prev_pdf=np.zeros(len(xs)), prev_p=xv).radiance
 
 
 @dataclass
@@ -155,8 +155,12 @@ class History:
     chains: list
     scene_signature: bytes
     stale: bool = False   # the scene changed since the stored L_o were last replayed
+    context: object = None  # the previous frame's RenderContext (replays in the previous scene); None from disk
 
     def close(self):
+        if self.context is not None:
+            self.context.close()
+            self.context = None
         if self.tracer is not None:
             self.tracer.close()
             self.tracer = None
@@ -276,5 +280,5 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
     film.extra.update({"ReSTIR M": m_pass / k, "ReSTIR Reused": reused / k, "Diffuse Direct": diff_direct / k,
                        "Diffuse Indirect": diff_indirect / k, "Diffuse Color": diff_color / k})
     new_hist = History(settings.history_key(), scene.frame, scene.camera, cam_name, ctx.geom, ctx.tracer,
-                       inst_keys, chains, sig, stale and not refresh) if chains and not cancelled else None
+                       inst_keys, chains, sig, stale and not refresh, ctx) if chains and not cancelled else None
     return new_hist, stats, cancelled

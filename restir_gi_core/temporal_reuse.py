@@ -114,12 +114,15 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     xs_t = np.where(movable[:, None], interpolate(ctx.geom, ctri_safe, R.s_b1, R.s_b2), R.xs)
     ns_t = np.where(movable[:, None], ctx.geom.ng[ctri_safe].astype(np.float64) * R.s_side[:, None], R.ns)
     area_ratio = np.where(movable, ctx.geom.area[ctri_safe] / np.maximum(pg.area[np.maximum(ptri_s, 0)], 1e-300), 1.0)
+    recv_q = gbuf.recv.take(rows)
+    recv_p = pgb.recv.take(pp)
+    # Lo: the sample's radiance in this frame (replayed if the scene changed); Lo_prev: in the previous
+    # frame, which the previous domain's target must use (it is what that reservoir was resampled with).
+    Lo_prev = R.Lo
     Lo = R.Lo.copy()
     if refresh and movable.any():
         mv = np.flatnonzero(movable)
-        Lo[mv] = refresh_lo(ctx, gbuf, rows[mv], xs_t[mv], ctri[mv], R.s_b1[mv], R.s_b2[mv], R.s_key[mv])
-    recv_q = gbuf.recv.take(rows)
-    recv_p = pgb.recv.take(pp)
+        Lo[mv] = refresh_lo(ctx, recv_q.xv[mv], xs_t[mv], ctri[mv], R.s_b1[mv], R.s_b2[mv], R.s_key[mv])
     radiance_only = s.restir_target == "radiance"
     J_t = jacobian(R.xs, R.ns, recv_p.xv, xs_t, ns_t, recv_q.xv, area_ratio) * movable
     shift_ok = jacobian_ok(J_t)
@@ -128,7 +131,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     if s.restir_unbiased:
         live = np.flatnonzero(p_q_yt > 0)
         p_q_yt[live] *= visible(ctx.tracer, recv_q.take(live), xs_t[live], ns_t[live])
-    p_t_own, _, _, _ = target(ctx.mt, recv_p, R.xs, Lo, ctx.plan.glossy, radiance_only, R.ns)
+    p_t_own, _, _, _ = target(ctx.mt, recv_p, R.xs, Lo_prev, ctx.plan.glossy, radiance_only, R.ns)
     p_t_own *= R.has_sample
     # The canonical sample shifted into the previous frame's domain (for its MIS weight).
     C = canon.take(rows)
@@ -144,7 +147,13 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
             ar = pg.area[cp_tri[have]] / np.maximum(ctx.geom.area[cc_tri[have]], 1e-300)
             rp = recv_p.take(have)
             J_c = jacobian(C.xs[have], C.ns[have], recv_q.xv[have], xs_cp, ns_cp, rp.xv, ar)
-            pt, _, _, _ = target(ctx.mt, rp, xs_cp, C.Lo[have], ctx.plan.glossy, radiance_only, ns_cp)
+            # The canonical sample's radiance in the previous frame: replay its suffix in the previous
+            # scene when the scene changed (exact MIS, so no radiance floor is needed for support).
+            L_cp = C.Lo[have]
+            if refresh and hist.context is not None:
+                L_cp = refresh_lo(hist.context, rp.xv, xs_cp, cp_tri[have], C.s_b1[have], C.s_b2[have], C.s_key[have])
+            pt, _, _, _ = target(hist.context.mt if hist.context is not None else ctx.mt, rp, xs_cp, L_cp,
+                                 ctx.plan.glossy, radiance_only, ns_cp)
             pt *= jacobian_ok(J_c) * J_c
             live = np.flatnonzero(pt > 0)
             if len(live):
