@@ -135,3 +135,74 @@ def test_cancel_keeps_a_valid_partial_result():
                      should_cancel=lambda: (calls.append(1), len(calls) > 3)[1])
     assert r.cancelled and r.film.samples == 3 and finite(r)
     assert r.passes["Combined"][..., :3].mean() > 0
+
+
+RESTIR = dict(integrator="restir", restir_neighbours=4)
+
+
+def _frames(builder, settings, n=3):
+    hist, out = None, []
+    for f in range(1, n + 1):
+        sc = builder()
+        sc.frame = f
+        r = render_frame(sc, settings, history=hist)
+        hist = r.history
+        out.append(r)
+    return out
+
+
+def test_restir_hard_cases_stay_finite():
+    """The ReSTIR GI path on the same hard cases: degenerate/NaN triangles, an empty scene, a tiny very
+    bright emitter, a grazing camera, a point light on a surface."""
+    def degenerate():
+        sc = cornell_box("mesh")
+        p = np.array([[0, 0, 1], [0, 0, 1], [0.5, 0, 1], [1, 0, 1], [np.nan, 0, 1], [0.2, 0.1, 1.2]], np.float32)
+        sc.meshes["bad"] = Mesh(p, [[0, 1, 2], [0, 2, 3], [4, 1, 2], [1, 5, 4]])
+        sc.materials.append(Material("bad lamp", emission=(100, 100, 100)))
+        sc.instances.append(Instance("bad", np.eye(4), [len(sc.materials) - 1], "bad"))
+        return sc
+
+    def tiny():
+        sc = cornell_box("area")
+        sc.lights[0] = Light("AREA", (40, 40, 40), sc.lights[0].matrix, size=0.006)
+        return sc
+
+    def on_surface():
+        sc = cornell_box("area")
+        m = np.eye(4)
+        sc.lights.append(Light("POINT", (10, 10, 10), m))
+        sc.lights.append(Light("POINT", (10, 10, 10), m, radius=0.1))
+        return sc
+    for builder in (degenerate, lambda: Scene(camera=Camera()), tiny, on_surface):
+        for r in _frames(builder, RenderSettings(16, 16, samples=2, max_bounces=3, **RESTIR)):
+            assert finite(r) and r.stats["nonfinite"] == 0
+            if r.history is not None:
+                assert all(ch.temporal.all_finite() and np.all(ch.temporal.W >= 0) for ch in r.history.chains)
+
+
+@pytest.mark.parametrize("scale,offset", [(1e-3, 0.0), (1e3, 0.0), (10.0, 1e5)])
+def test_restir_furnace_at_any_scale(scale, offset):
+    """Reuse thresholds scale with the scene: the furnace holds at 1e-3 and 1e3 scale and far away."""
+    def build():
+        sc = furnace_sphere(albedo=0.5, emission=0.5, subdivisions=3)
+        m = np.eye(4) * scale
+        m[3, 3] = 1
+        m[:3, 3] = offset
+        sc.instances[0].matrix = m
+        sc.camera.matrix[:3, 3] = offset
+        sc.camera.clip_start = 0.01 * scale
+        return sc
+    res = _frames(build, RenderSettings(10, 10, samples=4, max_bounces=3, **RESTIR), 4)
+    expected = 0.5 * sum(0.5 ** k for k in range(5))
+    for r in res:
+        assert finite(r) and abs(r.passes["Combined"][..., :3].mean() - expected) < 0.025
+    assert res[-1].stats["reused_temporal"] > 0 and res[-1].stats["reused_spatial"] > 0
+
+
+def test_restir_tiny_emitter_keeps_energy():
+    base, tiny = cornell_box("area"), cornell_box("area")
+    tiny.lights[0] = Light("AREA", (40, 40, 40), base.lights[0].matrix, size=0.006)
+    s = RenderSettings(24, 24, samples=32, max_bounces=2, **RESTIR, restir_temporal=False)
+    ma = render_frame(base, s).passes["Combined"][..., :3].mean()
+    mb = render_frame(tiny, s).passes["Combined"][..., :3].mean()
+    assert abs(mb / ma - 1) < 0.05
