@@ -22,25 +22,7 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def export_frames(path, frames):
-    import bpy
-    import addon
-    from addon.export import export_scene
-    if not hasattr(bpy.types.Scene, "restir_gi"):
-        addon.register()
-    bpy.ops.wm.open_mainfile(filepath=path)
-    sc = bpy.context.scene
-    out = []
-    for f in frames:
-        sc.frame_set(f)
-        cs = export_scene(bpy.context.evaluated_depsgraph_get())
-        cs.frame = f
-        out.append(cs)
-    return out
-
-
-def rel_mse(img, ref):
-    return float(np.mean((img[..., :3] - ref[..., :3]) ** 2) / np.mean(ref[..., :3] ** 2))
+from addon.study import export_frames, rel_mse  # noqa: E402  (one implementation, shared)
 
 
 def speed(scenes, width, height, repeats):

@@ -422,24 +422,34 @@ def plots_and_tables(out, rows, frame_rows, meta, args_line):
     fig.savefig(os.path.join(out, "stage_times.png"), dpi=90)
     plt.close(fig)
     with open(os.path.join(out, "effects.md"), "w") as f:
-        f.write("| scene | effects of the plan | auto seconds | all effects forced on, seconds | same image |\n|---|---|---|---|---|\n")
+        f.write("| scene | effects of the plan | forced on | seconds with the plan | seconds forced | same image |\n"
+                "|---|---|---|---|---|---|\n")
         for row in meta.get("effects", []):
-            f.write(f"| {row['scene']} | {', '.join(row['effects'])} | {row['auto']:.3f} | {row['forced']:.3f} | {row['same']} |\n")
+            f.write(f"| {row['scene']} | {', '.join(row['effects'])} | {row['forced']} | {row['auto']:.3f} | "
+                    f"{row['forced_seconds']:.3f} | {row['same']} |\n")
     with open(os.path.join(out, "study.json"), "w") as f:
         json.dump({"command": args_line, "cores": os.cpu_count(), "references": meta.get("references", {})}, f, indent=1)
 
 
 def effects_table(name, a):
-    """Time with the scene's effects plan versus every effect forced on (same image)."""
+    """Cost of each effect the plan leaves out: time with it forced on (alone, then all together),
+    and whether the image stayed the same (it must: a stage with nothing to do adds exactly zero)."""
     from restir_gi_core import RenderSettings, render_frame
+    from restir_gi_core.effects import EffectsPlan
     blend = os.path.join(ROOT, "blend_scenes", name + ".blend")
     sc = export_frames(blend, [a.frames[0]])[0]
     s = RenderSettings(a.width, a.height, samples=4, max_bounces=4, seed=3)
     auto = render_frame(sc, s)
-    forced = render_frame(sc, RenderSettings(**{**s.as_dict(), "force_all_effects": True}))
-    return {"scene": name, "effects": auto.stats["effects"], "auto": render_seconds(auto.stats),
-            "forced": render_seconds(forced.stats),
-            "same": bool(np.array_equal(auto.passes["Combined"], forced.passes["Combined"]))}
+    base_t = render_seconds(auto.stats)
+    rows = []
+    absent = [n for n in EffectsPlan.everything().names() if n not in auto.stats["effects"]]
+    for n in absent + ["(all)"]:
+        kw = {"force_all_effects": True} if n == "(all)" else {"force_effects": (n,)}
+        r = render_frame(sc, RenderSettings(**{**s.as_dict(), **kw}))
+        rows.append({"scene": name, "effects": auto.stats["effects"], "forced": n, "auto": base_t,
+                     "forced_seconds": render_seconds(r.stats),
+                     "same": bool(np.array_equal(auto.passes["Combined"], r.passes["Combined"]))})
+    return rows
 
 
 def main(argv=None):
@@ -473,7 +483,7 @@ def main(argv=None):
     for name in names:
         summary, refs = study_scene(name, a, a.out, rows, frame_rows, progress)
         meta["references"][name] = refs
-        meta["effects"].append(effects_table(name, a))
+        meta["effects"].extend(effects_table(name, a))
     progress.close()
     # Stage breakdown from one ReSTIR GI and one PT run of the last scene.
     from restir_gi_core import RenderSettings, render_frame  # noqa: F401

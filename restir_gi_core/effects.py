@@ -34,6 +34,13 @@ class EffectsPlan:
     def as_dict(self) -> dict:
         return asdict(self)
 
+    def forcing(self, names) -> "EffectsPlan":
+        """This plan with the named effects forced on as well."""
+        unknown = set(names) - {f.name for f in fields(self)}
+        if unknown:
+            raise ValueError(f"unknown effects: {sorted(unknown)}")
+        return EffectsPlan(**{**self.as_dict(), **{n: True for n in names}})
+
     @classmethod
     def everything(cls) -> "EffectsPlan":
         return cls(**{f.name: True for f in fields(cls)})

@@ -19,6 +19,7 @@ class RenderSettings:
     integrator: str = "pt"
     threads: int = 0                # 0 = all cores (at most 2 help embreex here)
     force_all_effects: bool = False
+    force_effects: tuple = ()       # names of single effects to force on (the study's per-effect costs)
     film_transparent: bool = False
     pixel_aspect: float = 1.0
     # ReSTIR GI (restir_gi.py); samples = independent reservoir chains per pixel
