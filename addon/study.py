@@ -194,8 +194,15 @@ def methods(quick):
     return m
 
 
-def study_scene(name, a, out, rows, frame_rows, progress):
-    blend = os.path.join(ROOT, "blend_scenes", name + ".blend")
+def scene_path(name_or_path: str) -> str:
+    if name_or_path.endswith(".blend"):
+        return os.path.abspath(name_or_path)
+    return os.path.join(ROOT, "blend_scenes", name_or_path + ".blend")
+
+
+def study_scene(path, a, out, rows, frame_rows, progress):
+    blend = path
+    name = os.path.splitext(os.path.basename(path))[0]
     w, h = a.width, a.height
     bounces = 4
     f0, f1 = a.frames
@@ -236,14 +243,14 @@ def study_scene(name, a, out, rows, frame_rows, progress):
         errs = [rel_mse(img, ref) for v in results.values() for img, _, _ in v]
     progress.step(f"{name}: reference {spp_used} spp")
     # Cycles: a high-spp reference (correctness check) and equal-time runs.
-    cyc_ref, cyc_ref_t = cycles_render(name, last.frame, w, h, bounces, samples=a.cycles_reference_spp, seed=7)
+    cyc_ref, cyc_ref_t = cycles_render(blend, last.frame, w, h, bounces, samples=a.cycles_reference_spp, seed=7)
     check = rel_mse(cyc_ref, ref)
     print(f"\n{name}: relMSE(our reference, Cycles reference) = {check:.5f}  "
           f"(ours {spp_used} spp, relative std error {se:.4f}; Cycles {a.cycles_reference_spp} spp)", flush=True)
     restir_t = float(np.median([s for _, s, _ in results[("ReSTIR GI", f"frame {last.frame}")]]))
     for k in range(a.seeds):
         limit = max(restir_t, 0.01)
-        img, t = cycles_render(name, last.frame, w, h, bounces, time_limit=limit, seed=50 + k)
+        img, t = cycles_render(blend, last.frame, w, h, bounces, time_limit=limit, seed=50 + k)
         # Cycles' render time is its time limit (it excludes synchronisation, like our export/BVH).
         add("Cycles (equal time)", f"{limit:.3f} s limit", k, img, limit, {"wall_seconds_with_sync": t})
         progress.step(f"{name}: Cycles equal time")
@@ -431,13 +438,13 @@ def plots_and_tables(out, rows, frame_rows, meta, args_line):
         json.dump({"command": args_line, "cores": os.cpu_count(), "references": meta.get("references", {})}, f, indent=1)
 
 
-def effects_table(name, a):
+def effects_table(path, a):
     """Cost of each effect the plan leaves out: time with it forced on (alone, then all together),
     and whether the image stayed the same (it must: a stage with nothing to do adds exactly zero)."""
     from restir_gi_core import RenderSettings, render_frame
     from restir_gi_core.effects import EffectsPlan
-    blend = os.path.join(ROOT, "blend_scenes", name + ".blend")
-    sc = export_frames(blend, [a.frames[0]])[0]
+    name = os.path.splitext(os.path.basename(path))[0]
+    sc = export_frames(path, [a.frames[0]])[0]
     s = RenderSettings(a.width, a.height, samples=4, max_bounces=4, seed=3)
     auto = render_frame(sc, s)
     base_t = render_seconds(auto.stats)
@@ -474,20 +481,25 @@ def main(argv=None):
     a.reference_spp = 256 if a.quick else 1024
     a.frame_reference_spp = 64 if a.quick else 256
     a.cycles_reference_spp = 1024 if a.quick else 4096
-    names = [os.path.splitext(os.path.basename(s))[0] for s in a.scenes] or (["cornell_box", "animation"] if a.quick else list(SCENES))
+    paths = [scene_path(s) for s in a.scenes] or [scene_path(n) for n in (["cornell_box", "animation"] if a.quick else SCENES)]
+    for p in paths:
+        if not os.path.isfile(p):
+            print(f"error: scene file not found: {p}", file=sys.stderr)
+            return 2
+    names = [os.path.splitext(os.path.basename(p))[0] for p in paths]
     os.makedirs(a.out, exist_ok=True)
     per_scene = len(([1, 2, 4, 8] if a.quick else [1, 2, 4, 8, 16, 32])) * a.seeds + len(methods(a.quick)) * a.seeds + a.seeds + 2
     progress = Progress(per_scene * len(names))
     rows, frame_rows, meta = [], [], {"references": {}, "stages": {}, "effects": []}
     t0 = time.perf_counter()
-    for name in names:
-        summary, refs = study_scene(name, a, a.out, rows, frame_rows, progress)
+    for path, name in zip(paths, names):
+        summary, refs = study_scene(path, a, a.out, rows, frame_rows, progress)
         meta["references"][name] = refs
-        meta["effects"].extend(effects_table(name, a))
+        meta["effects"].extend(effects_table(path, a))
     progress.close()
     # Stage breakdown from one ReSTIR GI and one PT run of the last scene.
     from restir_gi_core import RenderSettings, render_frame  # noqa: F401
-    sc_frames = export_frames(os.path.join(ROOT, "blend_scenes", names[-1] + ".blend"), range(a.frames[0], a.frames[1] + 1))
+    sc_frames = export_frames(paths[-1], range(a.frames[0], a.frames[1] + 1))
     seq = restir_sequence(sc_frames, a.width, a.height, 5, 4)
     meta["stages"]["ReSTIR GI"] = {k: v for k, v in seq[-1].stats["stages"].items() if k not in ("flatten", "bvh_build")}
     pt = path_trace(sc_frames[-1], a.width, a.height, 4, 5, 4)
