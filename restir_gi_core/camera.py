@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import rng
 from .scene import Camera
 
 
@@ -107,3 +108,11 @@ def project(cam: Camera, width: int, height: int, points: np.ndarray, pixel_aspe
     col = (x - xmin) / (xmax - xmin) * width
     row = (ymax - y) / (ymax - ymin) * height
     return col, row, depth
+
+
+def sample_rays(cam: Camera, settings, seed: int, sample: int):
+    """The path keys and jittered camera rays of one sample (one path or reservoir chain per pixel)."""
+    keys = rng.path_keys(seed, sample, settings.width * settings.height)
+    rays = generate_rays(cam, settings.width, settings.height, rng.uniform(keys, "pixel_jitter", 0, 2),
+                         settings.pixel_aspect)
+    return keys, rays

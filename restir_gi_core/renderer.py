@@ -11,7 +11,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from . import bsdf
-from .camera import generate_rays
+from .camera import sample_rays
 from .effects import EffectsPlan
 from .film import Film
 from .lights import LightSet
@@ -109,10 +109,8 @@ def render_frame(scene: Scene, settings: RenderSettings,
             if should_cancel is not None and should_cancel():
                 cancelled = True
                 break
-            keys = rng_mod.path_keys(seed, k, n)
             t0 = time.perf_counter()
-            rays = generate_rays(scene.camera, settings.width, settings.height,
-                                 rng_mod.uniform(keys, "pixel_jitter", 0, 2), settings.pixel_aspect)
+            keys, rays = sample_rays(scene.camera, settings, seed, k)
             timer.add("camera_rays", time.perf_counter() - t0)
             t0 = time.perf_counter()
             res = trace_paths(ctx, rays, keys)

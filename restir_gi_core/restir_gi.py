@@ -15,7 +15,7 @@ import numpy as np
 from . import bsdf
 from . import geometry as g
 from . import rng as rng_mod
-from .camera import generate_rays
+from .camera import sample_rays
 from .gbuffer import GBuffer
 from .path_tracer import trace_paths
 from .reservoir import Reservoirs
@@ -230,10 +230,8 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
         if should_cancel is not None and should_cancel():
             cancelled = True
             break
-        keys = rng_mod.path_keys(seed, c, n)
         t0 = time.perf_counter()
-        rays = generate_rays(scene.camera, settings.width, settings.height,
-                             rng_mod.uniform(keys, "pixel_jitter", 0, 2), settings.pixel_aspect)
+        keys, rays = sample_rays(scene.camera, settings, seed, c)
         direct, gbuf, res, own = initial_candidates(ctx, rays, keys)
         initial_keys = res.s_key.copy()
         tick("restir_initial", t0)

@@ -66,13 +66,8 @@ def test_tiny_bright_emitter_is_finite_and_keeps_energy():
     assert abs(mb / ma - 1) < 0.05
 
 
-@pytest.mark.parametrize("scale,offset", [(1e-3, 0.0), (1e3, 0.0), (1.0, 1e4), (10.0, 1e5), (1e3, 1e5)])
-def test_scene_scale_and_position_do_not_change_the_image(scale, offset):
-    """The furnace at any scale and far from the origin gives the same radiance.
-
-    Limit (documented in the README): an object only ~100 float32 steps wide (radius 1 at 1e5) has
-    its vertices quantised into bumps; the furnace then loses about 1.5 % (measured).
-    """
+def scaled_furnace(scale, offset):
+    """The furnace scaled by `scale` and moved `offset` along every axis, camera at its centre."""
     sc = furnace_sphere(albedo=0.5, emission=0.5, subdivisions=3)
     m = np.eye(4) * scale
     m[3, 3] = 1
@@ -80,7 +75,17 @@ def test_scene_scale_and_position_do_not_change_the_image(scale, offset):
     sc.instances[0].matrix = m
     sc.camera.matrix[:3, 3] = offset
     sc.camera.clip_start = 0.01 * scale
-    r = render_frame(sc, RenderSettings(10, 10, samples=64, max_bounces=3))
+    return sc
+
+
+@pytest.mark.parametrize("scale,offset", [(1e-3, 0.0), (1e3, 0.0), (1.0, 1e4), (10.0, 1e5), (1e3, 1e5)])
+def test_scene_scale_and_position_do_not_change_the_image(scale, offset):
+    """The furnace at any scale and far from the origin gives the same radiance.
+
+    Limit (documented in the README): an object only ~100 float32 steps wide (radius 1 at 1e5) has
+    its vertices quantised into bumps; the furnace then loses about 1.5 % (measured).
+    """
+    r = render_frame(scaled_furnace(scale, offset), RenderSettings(10, 10, samples=64, max_bounces=3))
     assert finite(r) and r.stats["nonfinite"] == 0
     assert abs(r.passes["Combined"][..., :3].mean() - 0.5 * sum(0.5 ** k for k in range(5))) < 0.025
 
@@ -183,16 +188,7 @@ def test_restir_hard_cases_stay_finite():
 @pytest.mark.parametrize("scale,offset", [(1e-3, 0.0), (1e3, 0.0), (10.0, 1e5)])
 def test_restir_furnace_at_any_scale(scale, offset):
     """Reuse thresholds scale with the scene: the furnace holds at 1e-3 and 1e3 scale and far away."""
-    def build():
-        sc = furnace_sphere(albedo=0.5, emission=0.5, subdivisions=3)
-        m = np.eye(4) * scale
-        m[3, 3] = 1
-        m[:3, 3] = offset
-        sc.instances[0].matrix = m
-        sc.camera.matrix[:3, 3] = offset
-        sc.camera.clip_start = 0.01 * scale
-        return sc
-    res = _frames(build, RenderSettings(10, 10, samples=4, max_bounces=3, **RESTIR), 4)
+    res = _frames(lambda: scaled_furnace(scale, offset), RenderSettings(10, 10, samples=4, max_bounces=3, **RESTIR), 4)
     expected = 0.5 * sum(0.5 ** k for k in range(5))
     for r in res:
         assert finite(r) and abs(r.passes["Combined"][..., :3].mean() - expected) < 0.025
