@@ -1,6 +1,6 @@
 """Settings stored in the .blend: ``scene.restir_gi`` (a PropertyGroup, Cycles-style)."""
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
 # Explicit item numbers so the enum can be reordered later without breaking saved files.
 INTEGRATOR_ITEMS = (

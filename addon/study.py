@@ -168,7 +168,6 @@ def reference(cache_dir, name, scene, w, h, bounces, min_spp):
 
 
 def cycles_render(blend, frame, w, h, bounces, samples=None, time_limit=0.0, seed=0):
-    import bpy
     import blender_harness as bh
     sc = bh.open_scene(blend)
     sc.render.resolution_x, sc.render.resolution_y = w, h
@@ -412,9 +411,7 @@ def plots_and_tables(out, rows, frame_rows, meta, args_line):
         wr.writeheader()
         wr.writerows(eq_rows)
     # Per-stage time breakdown of the ReSTIR GI variants and path tracing.
-    stage_rows = [r for r in rows if "stages" in r]
     fig, ax = plt.subplots(figsize=(8, 4))
-    labels, bottoms = [], None
     data = meta.get("stages", {})
     keys = sorted({k for v in data.values() for k in v})
     names = list(data)

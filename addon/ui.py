@@ -100,31 +100,24 @@ def draw_node_surface(layout, id_data, output_type):
     layout.template_node_view(ntree, out, out.inputs["Surface"])
 
 
-class RESTIR_GI_MATERIAL_PT_surface(bpy.types.Panel):
+class RestirGISurfacePanel(RestirGIButtonsPanel):
+    """The Surface panel of a material or world (bl_context names the data it shows)."""
     bl_label = "Surface"
-    bl_space_type = "PROPERTIES"
-    bl_region_type = "WINDOW"
-    bl_context = "material"
-    COMPAT_ENGINES = {ENGINE}
 
     @classmethod
     def poll(cls, context):
-        return context.engine in cls.COMPAT_ENGINES and context.material is not None
+        return super().poll(context) and getattr(context, cls.bl_context) is not None
+
+
+class RESTIR_GI_MATERIAL_PT_surface(RestirGISurfacePanel, bpy.types.Panel):
+    bl_context = "material"
 
     def draw(self, context):
         draw_node_surface(self.layout, context.material, "material")
 
 
-class RESTIR_GI_WORLD_PT_surface(bpy.types.Panel):
-    bl_label = "Surface"
-    bl_space_type = "PROPERTIES"
-    bl_region_type = "WINDOW"
+class RESTIR_GI_WORLD_PT_surface(RestirGISurfacePanel, bpy.types.Panel):
     bl_context = "world"
-    COMPAT_ENGINES = {ENGINE}
-
-    @classmethod
-    def poll(cls, context):
-        return context.engine in cls.COMPAT_ENGINES and context.world is not None
 
     def draw(self, context):
         world = context.world

@@ -43,30 +43,28 @@ def reset():
     return sc
 
 
-def diffuse(name, color):
+def shader_material(name, node_type, **inputs):
+    """A material whose Material Output is fed by one shader node with the given input values."""
     m = bpy.data.materials.new(name)
     m.use_nodes = True
     nt = m.node_tree
     nt.nodes.clear()
     out = nt.nodes.new("ShaderNodeOutputMaterial")
-    d = nt.nodes.new("ShaderNodeBsdfDiffuse")
-    d.inputs["Color"].default_value = (*color, 1)
-    nt.links.new(d.outputs["BSDF"], out.inputs["Surface"])
+    node = nt.nodes.new(node_type)
+    for socket, value in inputs.items():
+        node.inputs[socket].default_value = value
+    nt.links.new(node.outputs[0], out.inputs["Surface"])
+    return m
+
+
+def diffuse(name, color):
+    m = shader_material(name, "ShaderNodeBsdfDiffuse", Color=(*color, 1))
     m.diffuse_color = (*color, 1)
     return m
 
 
 def emission(name, color, strength):
-    m = bpy.data.materials.new(name)
-    m.use_nodes = True
-    nt = m.node_tree
-    nt.nodes.clear()
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    e = nt.nodes.new("ShaderNodeEmission")
-    e.inputs["Color"].default_value = (*color, 1)
-    e.inputs["Strength"].default_value = strength
-    nt.links.new(e.outputs["Emission"], out.inputs["Surface"])
-    return m
+    return shader_material(name, "ShaderNodeEmission", Color=(*color, 1), Strength=strength)
 
 
 def mesh_object(name, verts, faces, material, location=(0, 0, 0), rotation=(0, 0, 0)):

@@ -49,13 +49,6 @@ def safe_normalize(a: np.ndarray) -> np.ndarray:
     return out
 
 
-def safe_div(num: np.ndarray, den: np.ndarray) -> np.ndarray:
-    """num / den with 0 wherever den is 0 or the result is not finite."""
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        out = np.where(den != 0, num / np.where(den != 0, den, 1), 0)
-    return np.where(np.isfinite(out), out, 0).astype(np.result_type(num, den), copy=False)
-
-
 def orthonormal_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Tangent frame (t, b) for unit normals n (Duff et al. 2017, branchless; as in pbrt-v4)."""
     sign = np.where(n[:, 2] >= 0, 1.0, -1.0).astype(n.dtype)

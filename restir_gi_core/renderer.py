@@ -94,7 +94,6 @@ def render_frame(scene: Scene, settings: RenderSettings,
     ctx = RenderContext(scene, settings, timer, temporal)
     film = Film(settings.width, settings.height)
     seed = rng_mod.frame_seed(settings.seed, scene.frame, settings.animated_seed)
-    n = settings.width * settings.height
     nonfinite = 0
     cancelled = False
     new_history = None

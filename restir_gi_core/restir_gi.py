@@ -8,11 +8,10 @@ Split of the pixel estimate (so that "reuse off" is exactly the path tracer):
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from . import bsdf
 from . import geometry as g
 from . import rng as rng_mod
 from .camera import sample_rays
@@ -39,7 +38,6 @@ class FrameStats:
     reused_temporal: int = 0
     reused_spatial: int = 0
     nonfinite: int = 0
-    stage_seconds: dict = field(default_factory=dict)
 
 
 def material_rough_enough(mt, mat: np.ndarray) -> np.ndarray:
@@ -111,7 +109,7 @@ def initial_candidates(ctx, rays, keys, want_aovs=True):
     return direct, gbuf, res, own
 
 
-def shade(ctx, gbuf: GBuffer, res: Reservoirs, unbiased_visibility: bool = True) -> np.ndarray:
+def shade(ctx, gbuf: GBuffer, res: Reservoirs) -> np.ndarray:
     """f(x_v) cos W L_o with a final visibility ray (paper Eq. 8)."""
     n = len(res)
     out = np.zeros((n, 3))

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import geometry as g
 from . import rng as rng_mod
 from .reservoir import Reservoirs
 from .resampling import jacobian, jacobian_ok, target, visible

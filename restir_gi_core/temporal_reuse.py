@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import geometry as g
+from .camera import project
 from .reservoir import Reservoirs, contribution_weight, select_categorical
 from .resampling import jacobian, jacobian_ok, pairwise_mis, target, visible
 
@@ -86,7 +87,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     ok = ptri >= 0
     rows, ptri = rows[ok], ptri[ok]
     xv_prev = interpolate(pg, ptri, gbuf.b1[rows], gbuf.b2[rows])
-    col, row, dexp = _project(hist.camera, W_, H_, xv_prev, s.pixel_aspect)
+    col, row, dexp = project(hist.camera, W_, H_, xv_prev, s.pixel_aspect)
     inside = (col >= 0) & (col < W_) & (row >= 0) & (row < H_) & (dexp > 0)
     rows, ptri, dexp = rows[inside], ptri[inside], dexp[inside]
     pp = (np.floor(row[inside]).astype(np.int64) * W_ + np.floor(col[inside]).astype(np.int64))
@@ -177,7 +178,3 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     out.wsum[rows] = W * np.concatenate([p_c[:, None], p_q_yt[:, None]], axis=1)[np.arange(len(rows)), choice + 1]
     return out
 
-
-def _project(cam, w, h, pts, aspect):
-    from .camera import project
-    return project(cam, w, h, pts, aspect)

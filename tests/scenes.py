@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from restir_gi_core import Camera, Instance, Light, Material, Mesh, Scene, World
+from restir_gi_core import Camera, Instance, Light, Material, Mesh, Scene
 
 
 def look_at(eye, target, up=(0, 0, 1)) -> np.ndarray:

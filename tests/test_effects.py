@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from restir_gi_core import Light, Material, RenderSettings, World, render_frame
+from restir_gi_core import Material, RenderSettings, World, render_frame
 from restir_gi_core.effects import EffectsPlan
 from scenes import cornell_box, furnace_sphere
 
