@@ -22,6 +22,12 @@ class CameraRays:
     tmax: np.ndarray       # (N,) float32 (clip end, along the ray)
     z_per_t: np.ndarray    # (N,) float32 view-axis depth per unit ray length (for the Depth pass)
 
+    def rows(self, a: int, b: int) -> "CameraRays":
+        """The rays of pixels a..b-1 (views, no copy)."""
+        r = CameraRays(self.origin[a:b], self.dir[a:b], self.tmax[a:b], self.z_per_t[a:b])
+        r.z_offset = getattr(self, "z_offset", 0.0)
+        return r
+
 
 def view_plane(cam: Camera, width: int, height: int, pixel_aspect: float = 1.0):
     """(xmin, xmax, ymin, ymax) of the image on the plane z = -1 (perspective) or in world units (ortho)."""

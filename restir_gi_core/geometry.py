@@ -68,31 +68,33 @@ def to_local(v: np.ndarray, t: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.n
 
 
 def point_error_bound(b0, b1, b2, p0, p1, p2) -> np.ndarray:
-    """Conservative absolute error of p = b0 p0 + b1 p1 + b2 p2 in float32 (pbrt-v4 Triangle).
+    """Conservative absolute error (N,) of p = b0 p0 + b1 p1 + b2 p2 in float32 (pbrt-v4 Triangle).
 
-    pbrt's bound is per axis; we take its largest component for every axis.  An axis-aligned
+    pbrt's bound is per axis; we keep its largest component as an isotropic bound.  An axis-aligned
     triangle at z = 0 has an exact z (per-axis bound 0), yet Embree's own t for a ray starting on
     its plane rounds with the magnitude of all coordinates, and with tnear fixed at 0 a hit at
     t = 0 counts: the isotropic bound keeps such origins strictly off the plane.
     """
-    e = gamma(7) * (np.abs(b0[:, None] * p0) + np.abs(b1[:, None] * p1) + np.abs(b2[:, None] * p2))
-    return np.broadcast_to(row_max(e)[:, None], e.shape)
+    e = np.abs(b0[:, None] * p0) + np.abs(b1[:, None] * p1) + np.abs(b2[:, None] * p2)
+    return gamma(7) * row_max(e)
+
+
+# The rounding of p + offset moves each coordinate by at most 2^-24 |p_i| <= (2/7) p_error / |n|_1 along
+# the normal (p_error >= gamma(7) max|p_i|), so a 1.5x longer offset replaces pbrt's per-axis nextafter.
+_OFFSET_SCALE = np.float32(1.5)
 
 
 def offset_ray_origin(p: np.ndarray, p_error: np.ndarray, ng: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Move p off its surface towards the side of direction w (pbrt-v4 ``OffsetRayOrigin``).
 
-    p, p_error, ng (unit geometric normal), w: float32 (N, 3). Returns float32 origins.
+    p, ng (unit geometric normal), w: float32 (N, 3); p_error: (N,) isotropic error bound.  The origin
+    moves by p_error |n|_1 (the error box's extent along n), enlarged to cover the rounding of the
+    addition.  Returns float32 origins.
     """
     an = np.abs(ng)
-    d = an[:, 0] * p_error[:, 0] + an[:, 1] * p_error[:, 1] + an[:, 2] * p_error[:, 2]
-    d = np.where(dot(w, ng) < 0, -d, d)
-    offset = d[:, None] * ng
-    po = (p + offset).astype(np.float32)
-    # Round away from p so the rounding of the addition cannot put the origin back on the surface
-    # (one nextafter towards +-inf where the offset is non-zero, none where it is zero).
-    toward = np.where(offset > 0, np.float32(np.inf), np.where(offset < 0, np.float32(-np.inf), po))
-    return np.nextafter(po, toward.astype(np.float32)).astype(np.float32, copy=False)
+    d = (p_error * _OFFSET_SCALE) * (an[:, 0] + an[:, 1] + an[:, 2])
+    d = np.where(dot(w, ng) < 0, -d, d).astype(np.float32, copy=False)
+    return (p + d[:, None] * ng).astype(np.float32, copy=False)
 
 
 def luminance(rgb: np.ndarray) -> np.ndarray:

@@ -20,7 +20,7 @@ from .resampling import Receivers
 from .restir_gi import ChainState, History
 from .scene import Camera, FlatGeometry
 
-FORMAT = 1
+FORMAT = 2   # 2: isotropic error bounds stored as (N,)
 _GEOM = ("v0", "v1", "v2", "ng", "area", "corner_normals", "smooth", "material", "instance", "primitive",
          "inst_tri_count", "tri_lookup")
 _GBUF = ("valid", "tri", "inst", "prim", "b1", "b2", "depth")

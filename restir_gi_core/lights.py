@@ -46,7 +46,7 @@ class LightSample:
     light: np.ndarray     # (N,) int32 chosen light entry (-1 none)
     tri: np.ndarray       # (N,) int32 emissive triangle sampled (-1: not a surface in the BVH)
     point: np.ndarray     # (N, 3) float32 sampled point on that triangle
-    point_error: np.ndarray  # (N, 3) float32 its error bound (for the shadow ray's far-end offset)
+    point_error: np.ndarray  # (N,) float32 its isotropic error bound (for the shadow ray's far-end offset)
 
 
 class _AnalyticLight:
@@ -198,7 +198,7 @@ class LightSet:
         choice = np.full(n, -1, np.int32)
         tri = np.full(n, -1, np.int32)
         point = np.zeros((n, 3), np.float32)
-        perr = np.zeros((n, 3), np.float32)
+        perr = np.zeros(n, np.float32)
         if self.empty or n == 0:
             return LightSample(wi, dist, Le, pdf, delta, choice, tri, point, perr)
         # Choose the entry, then rescale u[:, 0] so it can be reused within the entry.

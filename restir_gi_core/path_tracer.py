@@ -39,6 +39,12 @@ class SampleResult:
     normal: np.ndarray     # (N, 3) float32
     nonfinite: int
 
+    @classmethod
+    def concat(cls, parts: list) -> "SampleResult":
+        """Join the results of consecutive pixel ranges."""
+        return cls(*(np.concatenate([getattr(p, k) for p in parts]) for k in ("radiance", "alpha", "depth", "normal")),
+                   sum(p.nonfinite for p in parts))
+
 
 def shading_frame(surf: Surface, wo: np.ndarray):
     """Flip normals to the side of wo (two-sided surfaces) and build the local frame around ns."""

@@ -15,7 +15,8 @@ from .camera import sample_rays
 from .effects import EffectsPlan
 from .film import Film
 from .lights import LightSet
-from .path_tracer import trace_paths
+from .parallel import runner
+from .path_tracer import SampleResult, trace_paths
 from . import rng as rng_mod
 from .scene import Scene
 from .settings import RenderSettings
@@ -55,6 +56,7 @@ class RenderContext:
         t0 = time.perf_counter()
         self.tracer = Tracer(self.geom, threads=settings.threads or None)
         timer.add("bvh_build", time.perf_counter() - t0)
+        self.runner = runner(self.tracer.threads)   # pixel chunks on all threads (parallel.py)
         restir = settings.integrator == "restir"
         auto = EffectsPlan.for_scene(scene.lights, self.geom, self.mt, scene.world, settings.max_bounces, restir,
                                      temporal_available, settings.restir_spatial_passes > 0 and settings.restir_neighbours > 0)
@@ -112,7 +114,8 @@ def render_frame(scene: Scene, settings: RenderSettings,
             keys, rays = sample_rays(scene.camera, settings, seed, k)
             timer.add("camera_rays", time.perf_counter() - t0)
             t0 = time.perf_counter()
-            res = trace_paths(ctx, rays, keys)
+            res = SampleResult.concat(ctx.runner.map(lambda a, b: trace_paths(ctx, rays.rows(a, b), keys[a:b]),
+                                                     len(keys)))
             timer.add("path_tracing", time.perf_counter() - t0)
             nonfinite += res.nonfinite
             film.add(res.radiance, res.alpha, res.depth, res.normal)

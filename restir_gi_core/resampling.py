@@ -32,7 +32,7 @@ J_MIN, J_MAX = 0.1, 10.0   # reconnection Jacobians outside this range are rejec
 class Receivers:
     """Visible points of a set of pixels: everything the target function needs."""
     xv: np.ndarray       # (N, 3) float32
-    xv_err: np.ndarray   # (N, 3) float32 error bound of xv
+    xv_err: np.ndarray   # (N,) float32 isotropic error bound of xv
     ng: np.ndarray       # (N, 3) float32 geometric normal facing the camera
     ns: np.ndarray       # (N, 3) float32 shading normal facing the camera
     t: np.ndarray        # shading frame tangents
@@ -115,7 +115,7 @@ def visible(tracer, recv: Receivers, xs: np.ndarray, ns: np.ndarray) -> np.ndarr
     # A receiver behind the sample's side cannot see it (x_s is only offset towards its own side).
     front = g.dot((recv.xv.astype(np.float64) - xs), ns) > 0
     o = g.offset_ray_origin(recv.xv, recv.xv_err, recv.ng, d)
-    err_s = np.broadcast_to(g.gamma(7) * np.abs(xs32).max(axis=1, keepdims=True), xs32.shape).astype(np.float32)
+    err_s = (g.gamma(7) * g.row_max(np.abs(xs32))).astype(np.float32)
     q = g.offset_ray_origin(xs32, err_s, ns.astype(np.float32), (o - xs32).astype(np.float32))
     seg = q.astype(np.float64) - o.astype(np.float64)
     L = np.sqrt(g.dot(seg, seg))

@@ -16,7 +16,8 @@ from . import geometry as g
 from . import rng as rng_mod
 from .camera import sample_rays
 from .gbuffer import GBuffer
-from .path_tracer import trace_paths
+from .parallel import concat, rows_of
+from .path_tracer import SampleResult, trace_paths
 from .reservoir import Reservoirs
 from .resampling import target, visible
 from .tracer import Hits
@@ -197,7 +198,7 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
     """All reservoir chains of one frame; returns (history for the next frame, FrameStats, cancelled)."""
     import time
     from .temporal_reuse import instance_maps, temporal_pass
-    from .spatial_reuse import spatial_pass
+    from .spatial_reuse import spatial_reuse
     n = settings.width * settings.height
     stats = FrameStats()
     inst_keys = instance_keys(scene.instances)
@@ -230,14 +231,28 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
             break
         t0 = time.perf_counter()
         keys, rays = sample_rays(scene.camera, settings, seed, c)
-        direct, gbuf, res, own = initial_candidates(ctx, rays, keys)
+        # Every stage runs over pixel chunks on all threads (parallel.py); chunk results are joined.
+        parts = ctx.runner.map(lambda a, b: initial_candidates(ctx, rays.rows(a, b), keys[a:b]), n)
+        direct = SampleResult.concat([p[0] for p in parts])
+        gbuf = concat([p[1] for p in parts])
+        res = concat([p[2] for p in parts])
+        own = np.concatenate([p[3] for p in parts])
         initial_keys = res.s_key.copy()
         tick("restir_initial", t0)
         stats.nonfinite += direct.nonfinite
         t0 = time.perf_counter()
         if use_hist and c < len(history.chains) and ctx.plan.temporal_reuse:
             u = rng_mod.uniform(keys, "restir_select", 0, 1)[:, 0].astype(np.float64)
-            res = temporal_pass(ctx, gbuf, res, history, history.chains[c], maps, u, refresh, stats)
+            prev = history.chains[c]
+
+            def temporal(a, b, canon=res):
+                st = FrameStats()
+                out = temporal_pass(ctx, rows_of(gbuf, a, b), rows_of(canon, a, b), history, prev, maps, u[a:b],
+                                    refresh, st, a)
+                return out, st.reused_temporal
+            parts = ctx.runner.map(temporal, n)
+            res = concat([p[0] for p in parts])
+            stats.reused_temporal += sum(p[1] for p in parts)
         tick("temporal_reuse", t0)
         temporal = res
         radius = (history.chains[c].radius.copy() if use_hist and c < len(history.chains)
@@ -245,10 +260,10 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
         t0 = time.perf_counter()
         if ctx.plan.spatial_reuse:
             for k in range(settings.restir_spatial_passes):
-                res = spatial_pass(ctx, gbuf, res, radius, keys, k, stats)
+                res = spatial_reuse(ctx, gbuf, res, radius, keys, k, stats)
         tick("spatial_reuse", t0)
         t0 = time.perf_counter()
-        indirect = shade(ctx, gbuf, res)
+        indirect = np.concatenate(ctx.runner.map(lambda a, b: shade(ctx, rows_of(gbuf, a, b), rows_of(res, a, b)), n))
         wr = reuse_weight(ctx.mt, gbuf.recv.material)[:, None] * gbuf.valid[:, None]
         radiance = direct.radiance + wr * indirect + (1 - wr) * own
         bad = ~np.isfinite(radiance).all(axis=1)

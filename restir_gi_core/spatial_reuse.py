@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import rng as rng_mod
+from .parallel import concat, rows_of
 from .reservoir import Reservoirs
 from .resampling import jacobian, jacobian_ok, target, visible
 from .temporal_reuse import NORMAL_COS, REL_DEPTH, combine
@@ -15,13 +16,35 @@ MIN_RADIUS = 3.0
 SPATIAL_M_CAP = 500.0  # the paper's spatial cap
 
 
-def spatial_pass(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_index: int, stats) -> Reservoirs:
+def canonical_targets(ctx, gbuf, res: Reservoirs, a: int, b: int) -> np.ndarray:
+    """p_hat of each pixel's own sample at its own visible point, for pixels a..b-1."""
+    g_ab, r_ab = rows_of(gbuf, a, b), rows_of(res, a, b)
+    p, _, _, _ = target(ctx.mt, g_ab.recv, r_ab.xs, r_ab.Lo, ctx.plan.glossy, ctx.settings.restir_target == "radiance",
+                        r_ab.ns)
+    return p * (r_ab.has_sample & g_ab.valid)
+
+
+def spatial_reuse(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_index: int, stats) -> Reservoirs:
+    """One spatial pass over the frame, in pixel chunks on all threads (parallel.py).  Every chunk
+    reads the whole input frame; radius is updated in place (each chunk writes its own rows)."""
+    n = len(res)
+    p_own = np.concatenate(ctx.runner.map(lambda a, b: canonical_targets(ctx, gbuf, res, a, b), n))
+    parts = ctx.runner.map(lambda a, b: spatial_pass(ctx, gbuf, res, p_own, radius, keys, pass_index, a, b), n)
+    stats.reused_spatial += sum(reused for _, reused in parts)
+    return concat([r for r, _ in parts])
+
+
+def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, radius: np.ndarray, keys, pass_index: int,
+                 a: int, b: int):
+    """The reservoirs of pixels a..b-1 after one spatial pass, and how many took a neighbour's sample.
+
+    p_own: every pixel's canonical target (canonical_targets), looked up for the neighbours."""
     s = ctx.settings
     k = s.restir_neighbours
-    out = res.copy()
-    rows = np.flatnonzero(gbuf.valid)
+    out = res.take(np.arange(a, b))
+    rows = a + np.flatnonzero(gbuf.valid[a:b])
     if k == 0 or len(rows) == 0:
-        return out
+        return out, 0
     W_, H_ = s.width, s.height
     n = len(rows)
     px, py = rows % W_, rows // W_
@@ -29,9 +52,9 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_inde
     for j in range(k):
         u = rng_mod.uniform(keys[rows], "restir_neighbours", pass_index * 64 + j, 2).astype(np.float64)
         r = radius[rows] * np.sqrt(u[:, 0])
-        a = 2 * np.pi * u[:, 1]
-        qx = np.clip(np.rint(px + r * np.cos(a)), 0, W_ - 1).astype(np.int64)
-        qy = np.clip(np.rint(py + r * np.sin(a)), 0, H_ - 1).astype(np.int64)
+        ang = 2 * np.pi * u[:, 1]
+        qx = np.clip(np.rint(px + r * np.cos(ang)), 0, W_ - 1).astype(np.int64)
+        qy = np.clip(np.rint(py + r * np.sin(ang)), 0, H_ - 1).astype(np.int64)
         q = qy * W_ + qx
         nb[:, j] = np.where(q != rows, q, -1)
     # Geometric similarity (depends on the G-buffer only, so it picks the MIS technique set).
@@ -45,15 +68,11 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_inde
     glossy = ctx.plan.glossy
     recv_q = gbuf.recv.take(rows)
     # Only the fields the shifts read are gathered (whole reservoirs would be 14 arrays each time).
-    has_all = res.has_sample
     C_xs, C_ns, C_Lo = res.xs[rows], res.ns[rows], res.Lo[rows]
-    C_has = has_all[rows]
+    C_has = (res.s_inst[rows] >= 0) & (res.W[rows] > 0)
     C_shiftable = C_has & res.s_rough[rows]
-    p_c, _, _, _ = target(ctx.mt, recv_q, C_xs, C_Lo, glossy, radiance_only, C_ns)
-    p_c *= C_has
     # A neighbour's target of its own sample is its canonical target: look it up by pixel.
-    p_c_of_pixel = np.zeros(len(res))
-    p_c_of_pixel[rows] = p_c
+    p_c = p_own[rows]
     c_i = np.zeros((n, k))
     p_q_yi = np.zeros((n, k))
     W_i = np.zeros((n, k))
@@ -71,7 +90,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_inde
         c_i[live, j] = res.M[src]
         # Neighbour's sample shifted to q.
         J = jacobian(n_xs, n_ns, rn.xv, n_xs, n_ns, rq.xv)
-        okj = has_all[src] & res.s_rough[src] & jacobian_ok(J)
+        okj = (res.s_inst[src] >= 0) & (res.W[src] > 0) & res.s_rough[src] & jacobian_ok(J)
         p, _, _, _ = target(ctx.mt, rq, n_xs, n_Lo, glossy, radiance_only, n_ns)
         p *= okj
         if s.restir_unbiased:
@@ -80,7 +99,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_inde
         p_q_yi[live, j] = p
         W_i[live, j] = res.W[src]
         J_i[live, j] = J * okj
-        p_i_own[live, j] = p_c_of_pixel[src]
+        p_i_own[live, j] = p_own[src]
         if s.restir_unbiased:
             # Canonical sample shifted to the neighbour, for the canonical MIS weight.
             c_xs, c_ns = C_xs[live], C_ns[live]
@@ -94,16 +113,15 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_inde
     choice, W, M, w = combine(res.M[rows], p_c, res.W[rows], c_i, p_q_yi, W_i, J_i, p_i_own, p_i_yc, u,
                               s.restir_unbiased)
     took = np.flatnonzero(choice >= 0)
-    stats.reused_spatial += len(took)
     src = nb[took, choice[took]]
-    o = rows[took]
+    o = rows[took] - a
     for name in res.sample_fields():
         getattr(out, name)[o] = getattr(res, name)[src]
-    out.W[rows] = W
-    out.M[rows] = np.minimum(M, SPATIAL_M_CAP)
+    out.W[rows - a] = W
+    out.M[rows - a] = np.minimum(M, SPATIAL_M_CAP)
     p_sel = np.concatenate([p_c[:, None], p_q_yi], axis=1)[np.arange(n), choice + 1]
-    out.wsum[rows] = W * p_sel
+    out.wsum[rows - a] = W * p_sel
     # Adaptive radius: halve where no neighbour could contribute, down to 3 px.
     reused_any = (w[:, 1:] > 0).any(axis=1)
     radius[rows] = np.where(reused_any, radius[rows], np.maximum(MIN_RADIUS, radius[rows] * 0.5))
-    return out
+    return out, len(took)

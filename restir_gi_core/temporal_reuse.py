@@ -70,8 +70,11 @@ def hash_rows(rows: np.ndarray, hist_seed: int) -> np.ndarray:
         return (mix64(rows.astype(np.uint64) ^ np.uint64(hist_seed * 0x9E3779B1 & 0xFFFFFFFF)) >> np.uint64(48)).astype(np.int64)
 
 
-def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refresh: bool, stats):
-    """Returns the temporal reservoirs of this frame (the canonical ones where nothing is reused)."""
+def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refresh: bool, stats, first_pixel: int = 0):
+    """Returns the temporal reservoirs of this frame (the canonical ones where nothing is reused).
+
+    gbuf, canon and u may be a range of the frame's pixels starting at first_pixel (parallel.py);
+    the previous frame's buffers are always whole frames."""
     from .restir_gi import refresh_lo
     s = ctx.settings
     frame = hist.frame + 1
@@ -102,7 +105,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     # reservoir that cannot be shifted (empty, too glossy, its object gone, J rejected) still takes
     # part with zero contribution.  The age limit is a per-pixel history restart on a fixed schedule
     # (independent of the sample), so sample age stays <= restir_max_age without biasing the MIS.
-    restart = (hash_rows(rows, hist_seed=ctx.settings.seed) + frame) % s.restir_max_age == 0
+    restart = (hash_rows(rows + first_pixel, hist_seed=ctx.settings.seed) + frame) % s.restir_max_age == 0
     keep = (R.M > 0) & ~restart
     rows, pp, R = rows[keep], pp[keep], R.take(np.flatnonzero(keep))
     if len(rows) == 0:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import geometry as g
+from .parallel import in_worker
 from .scene import FlatGeometry
 
 RAY_TMAX = np.float32(1e30)
@@ -64,7 +65,7 @@ class Tracer:
 
     # -- queries -----------------------------------------------------------------------------
     def _split(self, fn, n):
-        if self._pool is None or n < _MIN_SPLIT:
+        if self._pool is None or n < _MIN_SPLIT or in_worker():
             return [fn(0, n)]
         bounds = np.linspace(0, n, self.threads + 1).astype(int)
         futures = [self._pool.submit(fn, a, b) for a, b in zip(bounds[:-1], bounds[1:])]
@@ -125,7 +126,7 @@ class Surface:
     b1: np.ndarray
     b2: np.ndarray
     p: np.ndarray        # float32 (N, 3)
-    p_error: np.ndarray  # float32 (N, 3)
+    p_error: np.ndarray  # float32 (N,) isotropic error bound of p
     ng: np.ndarray       # unit geometric normal (as stored, not yet flipped)
     ns: np.ndarray       # unit shading normal (interpolated corner normals or ng)
     material: np.ndarray

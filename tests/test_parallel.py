@@ -1,0 +1,53 @@
+"""Pixel-chunk parallelism (restir_gi_core/parallel.py) must not change a single pixel: every random
+number is keyed by pixel, and spatial reuse reads neighbours across chunk borders."""
+import numpy as np
+import pytest
+
+from restir_gi_core import RenderSettings, parallel, render_frame
+from restir_gi_core.parallel import chunk_bounds
+from scenes import glossy_box, moving_block_box
+
+
+def test_chunk_bounds_cover_the_range_once():
+    for n, chunk in ((1, 8), (10, 3), (100, 100), (1000, 7)):
+        b = chunk_bounds(n, chunk)
+        assert b[0][0] == 0 and b[-1][1] == n
+        assert all(x[1] == y[0] for x, y in zip(b[:-1], b[1:]))
+        assert max(y - x for x, y in b) <= chunk
+
+
+def _render(chunk, settings, builder, frames):
+    r = parallel.runner(2)
+    old = r.chunk
+    r.chunk = chunk
+    try:
+        hist, out = None, None
+        for f in range(1, frames + 1):
+            sc = builder(f)
+            sc.frame = f
+            out = render_frame(sc, settings, history=hist)
+            hist = out.history
+        return out
+    finally:
+        r.chunk = old
+
+
+@pytest.mark.parametrize("integrator", ["pt", "restir"])
+def test_chunked_frames_equal_one_chunk(integrator):
+    # 24x20 = 480 pixels in chunks of 37: ranges that end mid-row, and neighbours in other chunks.
+    s = RenderSettings(24, 20, samples=2, max_bounces=3, integrator=integrator, seed=3, threads=2)
+    frames = 3 if integrator == "restir" else 1
+    one = _render(10 ** 9, s, moving_block_box, frames)
+    many = _render(37, s, moving_block_box, frames)
+    for k in one.passes:
+        np.testing.assert_array_equal(one.passes[k], many.passes[k], err_msg=k)
+    if integrator == "restir":
+        assert many.stats["reused_spatial"] == one.stats["reused_spatial"] > 0
+        assert many.stats["reused_temporal"] == one.stats["reused_temporal"] > 0
+
+
+def test_chunked_glossy_restir_equals_one_chunk():
+    s = RenderSettings(20, 16, samples=1, max_bounces=2, integrator="restir", seed=1, threads=2)
+    one = _render(10 ** 9, s, lambda f: glossy_box(), 2)
+    many = _render(29, s, lambda f: glossy_box(), 2)
+    np.testing.assert_array_equal(one.passes["Combined"], many.passes["Combined"])
