@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import sampling as s
-from .geometry import luminance
+from .geometry import luminance, scale
 
 
 @dataclass
@@ -65,11 +65,11 @@ def _spec_eval(mt: MaterialTable, mat, wo, wi):
     ok = (cos_o > 0) & (cos_i > 0) & (hl > 0)
     d = s.ggx_d(h[:, 2], alpha)
     g2 = s.ggx_g2(cos_o, cos_i, alpha)
-    f = _fresnel_schlick(mt.specular[mat], np.sum(wo * h, axis=1))
+    f = _fresnel_schlick(np.take(mt.specular, mat, axis=0), np.sum(wo * h, axis=1))
     with np.errstate(divide="ignore", invalid="ignore"):
         val = (d * g2 / (4 * cos_o * cos_i))
     val = np.where(ok & np.isfinite(val), val, 0).astype(np.float32)
-    fs = f * (val * mt.has_spec[mat])[:, None]
+    fs = scale(f, val * mt.has_spec[mat])
     pdf = s.ggx_reflect_pdf(wo, wi, alpha).astype(np.float32)
     return fs, pdf
 
@@ -78,13 +78,13 @@ def evaluate(mt: MaterialTable, mat: np.ndarray, wo: np.ndarray, wi: np.ndarray,
     """BSDF value f (N, 3) and the sampling pdf of wi (solid angle, N) for local wo, wi."""
     cos_i = wi[:, 2]
     above = (cos_i > 0) & (wo[:, 2] > 0)
-    fd = mt.diffuse[mat] * np.float32(s.INV_PI) * above[:, None]
+    fd = scale(np.take(mt.diffuse, mat, axis=0), above * np.float32(s.INV_PI))
     pdf_d = s.cosine_hemisphere_pdf(cos_i).astype(np.float32) * above
     if not glossy:
         return fd.astype(np.float32), pdf_d.astype(np.float32)
     ps = mt.p_spec[mat]
     fs, pdf_s = _spec_eval(mt, mat, wo, wi)
-    f = fd + fs * above[:, None]
+    f = fd + scale(fs, above)
     pdf = (1 - ps) * pdf_d + ps * pdf_s * above
     return f.astype(np.float32), pdf.astype(np.float32)
 

@@ -24,6 +24,26 @@ def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
 
 
+def scale(v: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """v * s[:, None] for (N, 3) v and (N,) s, one column at a time: numpy's broadcast over a
+    length-3 last axis runs ~2.5x slower than three column products (measured, 32 k rows)."""
+    o = np.empty(v.shape, np.result_type(v, s))
+    for k in range(3):
+        np.multiply(v[:, k], s, out=o[:, k])
+    return o
+
+
+def lincomb(a: np.ndarray, x: np.ndarray, b: np.ndarray, y: np.ndarray, c: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """a[:, None] x + b[:, None] y + c[:, None] z for (N, 3) x, y, z, column by column (see scale)."""
+    o = np.empty(x.shape, np.result_type(a, x, b, y, c, z))
+    for k in range(3):
+        col = o[:, k]
+        np.multiply(a, x[:, k], out=col)
+        col += b * y[:, k]
+        col += c * z[:, k]
+    return o
+
+
 def row_max(a: np.ndarray) -> np.ndarray:
     """Largest of three columns, without numpy's slow reduction over a length-3 axis."""
     return np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2])
@@ -60,7 +80,7 @@ def orthonormal_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def to_world(local: np.ndarray, t: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.ndarray:
-    return local[:, 0:1] * t + local[:, 1:2] * b + local[:, 2:3] * n
+    return lincomb(local[:, 0], t, local[:, 1], b, local[:, 2], n)
 
 
 def to_local(v: np.ndarray, t: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.ndarray:
@@ -75,8 +95,8 @@ def point_error_bound(b0, b1, b2, p0, p1, p2) -> np.ndarray:
     its plane rounds with the magnitude of all coordinates, and with tnear fixed at 0 a hit at
     t = 0 counts: the isotropic bound keeps such origins strictly off the plane.
     """
-    e = np.abs(b0[:, None] * p0) + np.abs(b1[:, None] * p1) + np.abs(b2[:, None] * p2)
-    return gamma(7) * row_max(e)
+    e = [np.abs(b0 * p0[:, k]) + np.abs(b1 * p1[:, k]) + np.abs(b2 * p2[:, k]) for k in range(3)]
+    return gamma(7) * np.maximum(np.maximum(e[0], e[1]), e[2])
 
 
 # The rounding of p + offset moves each coordinate by at most 2^-24 |p_i| <= (2/7) p_error / |n|_1 along
@@ -94,7 +114,7 @@ def offset_ray_origin(p: np.ndarray, p_error: np.ndarray, ng: np.ndarray, w: np.
     an = np.abs(ng)
     d = (p_error * _OFFSET_SCALE) * (an[:, 0] + an[:, 1] + an[:, 2])
     d = np.where(dot(w, ng) < 0, -d, d).astype(np.float32, copy=False)
-    return (p + d[:, None] * ng).astype(np.float32, copy=False)
+    return (p + scale(ng, d)).astype(np.float32, copy=False)
 
 
 def luminance(rgb: np.ndarray) -> np.ndarray:

@@ -241,19 +241,19 @@ class LightSet:
         b1, b2 = s.uniform_triangle(u1, u2)
         geo = self.geom
         b0 = (np.float32(1) - b1 - b2).astype(np.float32)
-        p0, p1, p2 = geo.v0[tri], geo.v1[tri], geo.v2[tri]
-        q32 = (b0[:, None] * p0 + b1[:, None] * p1 + b2[:, None] * p2).astype(np.float32)
+        p0, p1, p2 = (np.take(v, tri, axis=0) for v in (geo.v0, geo.v1, geo.v2))
+        q32 = g.lincomb(b0, p0, b1, p1, b2, p2).astype(np.float32, copy=False)
         q_err = g.point_error_bound(b0, b1, b2, p0, p1, p2).astype(np.float32)
         q = q32.astype(np.float64)
         d = q - p
         d2 = g.dot(d, d)
         dl = np.sqrt(d2)
-        wi = d / np.where(dl > 0, dl, 1)[:, None]
-        cos_l = np.abs(g.dot(wi, geo.ng[tri]))
+        wi = g.scale(d, 1 / np.where(dl > 0, dl, 1))
+        cos_l = np.abs(g.dot(wi, np.take(geo.ng, tri, axis=0)))
         with np.errstate(divide="ignore", invalid="ignore"):
             pdf = self.emitter_pmf_full[tri] * d2 / (geo.area[tri] * cos_l)
         ok = (dl > 0) & (cos_l > 1e-7) & np.isfinite(pdf)
-        Le = self.mt.emission[geo.material[tri]] * ok[:, None]
+        Le = g.scale(np.take(self.mt.emission, np.take(geo.material, tri), axis=0), ok)
         return ((wi.astype(np.float32), dl.astype(np.float32), Le, np.where(ok, pdf, 0), np.zeros(n, bool)),
                 (tri.astype(np.int32), q32, q_err))
 
@@ -265,7 +265,7 @@ class LightSet:
                 local = s.uniform_cone(u1, u2, np.float32(L.cos_half))
                 ax = -L.axis[None, :]
                 t, b = g.orthonormal_basis(ax)
-                wi = local[:, 0:1] * t.astype(np.float32) + local[:, 1:2] * b.astype(np.float32) + local[:, 2:3] * ax.astype(np.float32)
+                wi = local.astype(np.float32) @ np.concatenate([t, b, ax]).astype(np.float32)
                 pdf = np.full(n, s.uniform_cone_pdf(np.array(L.cos_half)))
                 Le = np.broadcast_to(L.radiance, (n, 3))
                 return wi.astype(np.float32), np.full(n, np.inf, np.float32), Le, pdf, np.zeros(n, bool)

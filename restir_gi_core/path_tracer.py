@@ -90,7 +90,7 @@ def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator
     w = np.where(ls.delta, 1.0, power_heuristic(count * ls.pdf.astype(np.float64), bpdf))
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         scale = np.where(valid, cos_i * w / np.where(valid, count * ls.pdf, 1), 0)
-    contrib = beta * f * ls.Le * scale[:, None].astype(np.float32)
+    contrib = g.scale(beta * f * ls.Le, scale.astype(np.float32))
     live = np.flatnonzero(g.row_max(contrib) > 0)
     if len(live) == 0:
         return
@@ -108,7 +108,7 @@ def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator
         seg = (q.astype(np.float64) - o[on_surface].astype(np.float64))
         seg_len = np.sqrt(g.dot(seg, seg))
         wi = wi.copy()
-        wi[on_surface] = (seg / np.where(seg_len > 0, seg_len, 1)[:, None]).astype(np.float32)
+        wi[on_surface] = g.scale(seg, 1 / np.where(seg_len > 0, seg_len, 1)).astype(np.float32)
         tmax[on_surface] = (seg_len * (1 - SHADOW_EPSILON)).astype(np.float32)
     blocked = ctx.tracer.occluded(o, wi, tmax)
     keep = live[~blocked]
@@ -182,7 +182,7 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
                 lpdf = lights.emitter_pdf(surf.tri[erows], prev_p[idx[erows]], surf.p[erows], surf.ng[erows]) \
                     if plan.emitter_sampling else np.zeros(len(erows))
                 w = power_heuristic(prev_pdf[idx[erows]], n_prev * lpdf)
-            acc.add(pix[idx[erows]], beta[idx[erows]] * em[erows] * w[:, None])
+            acc.add(pix[idx[erows]], g.scale(beta[idx[erows]] * em[erows], w))
         if depth == max_b + 1:
             break
         # Continue the live paths from their surface hits.
@@ -205,13 +205,13 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
         wi = g.to_world(wi_l, t, b, ns).astype(np.float32)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             w = np.where(pdf > 0, wi_l[:, 2] / np.where(pdf > 0, pdf, 1), 0).astype(np.float32)
-            beta = beta * f * w[:, None]
+            beta = g.scale(beta * f, w)
         beta = np.where(np.isfinite(beta), beta, 0).astype(np.float32)
         alive = (pdf > 0) & (g.row_max(beta) > 0) & (g.dot(wi, ng) > 0)
         if plan.russian_roulette and depth >= RR_START_BOUNCE:
             q = np.minimum(1.0, g.row_max(beta)).astype(np.float32)
             alive &= rng_mod.uniform(keys, "russian_roulette", depth, 1)[:, 0] < q
-            beta = beta / np.where(q > 0, q, 1)[:, None]
+            beta = g.scale(beta, 1 / np.where(q > 0, q, 1))
         keep = np.flatnonzero(alive)
         if record is not None and first:
             record.update(rows=pix[keep], origin=surf.spawn_rows(keep, wi[keep]), dir=wi[keep],

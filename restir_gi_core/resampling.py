@@ -50,7 +50,7 @@ def connection(recv: Receivers, xs: np.ndarray):
     """Unit direction x_v -> x_s, distance, and the cosine at the receiver (geometric side check)."""
     d = xs - recv.xv.astype(np.float64)
     dist = np.sqrt(g.dot(d, d))
-    wi = d / np.where(dist > 0, dist, 1)[:, None]
+    wi = g.scale(d, 1 / np.where(dist > 0, dist, 1))
     return wi, dist
 
 
@@ -66,14 +66,14 @@ def target(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, ra
     wi32 = wi.astype(np.float32)
     wi_l = g.to_local(wi32, recv.t, recv.b, recv.ns)
     f, _ = bsdf.evaluate(mt, recv.material, recv.wo_local, wi_l, glossy)
-    fcos = f.astype(np.float64) * np.maximum(wi_l[:, 2], 0)[:, None]
+    fcos = g.scale(f, np.maximum(wi_l[:, 2], 0).astype(np.float64))
     ok = recv.valid & (dist > 0) & (g.dot(wi32, recv.ng) > 0) & (wi_l[:, 2] > 0)
     if ns is not None:
         ok &= g.dot(wi, ns) < 0
     lum_L = np.maximum(luminance(Lo), 0) + RADIANCE_FLOOR
     p = lum_L if radiance_only else lum_L * np.maximum(TARGET_FLOOR, luminance(fcos))
     p = np.where(ok & np.isfinite(p), p, 0.0)
-    return p, fcos * ok[:, None], wi, dist
+    return p, g.scale(fcos, ok), wi, dist
 
 
 def jacobian(xs_src, ns_src, xv_src, xs_dst, ns_dst, xv_dst, area_ratio=None) -> np.ndarray:
@@ -120,7 +120,7 @@ def visible(tracer, recv: Receivers, xs: np.ndarray, ns: np.ndarray) -> np.ndarr
     seg = q.astype(np.float64) - o.astype(np.float64)
     L = np.sqrt(g.dot(seg, seg))
     ok = (L > 0) & front
-    dirs = (seg / np.where(L > 0, L, 1)[:, None]).astype(np.float32)
+    dirs = g.scale(seg, 1 / np.where(L > 0, L, 1)).astype(np.float32)
     rows = np.flatnonzero(ok)
     out[rows] = ~tracer.occluded(o[rows], dirs[rows], (L[rows] * (1 - SHADOW_EPSILON)).astype(np.float32))
     return out

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import geometry as g
 from . import rng as rng_mod
 from .parallel import concat, rows_of
 from .reservoir import Reservoirs
@@ -61,7 +62,9 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, radius: np.ndarr
     nbc = np.maximum(nb, 0)
     rq = rows[:, None]
     sim = (nb >= 0) & gbuf.valid[nbc] & (gbuf.recv.material[nbc] == gbuf.recv.material[rq])
-    sim &= np.sum(gbuf.recv.ng[nbc] * gbuf.recv.ng[rq], axis=2) >= NORMAL_COS
+    ng_q = np.take(gbuf.recv.ng, rows, axis=0)
+    for j in range(k):
+        sim[:, j] &= g.dot(np.take(gbuf.recv.ng, nbc[:, j], axis=0), ng_q) >= NORMAL_COS
     dq, dn = gbuf.depth[rq], gbuf.depth[nbc]
     sim &= np.abs(dn - dq) <= REL_DEPTH * np.maximum(dn, dq)
     radiance_only = s.restir_target == "radiance"
@@ -84,7 +87,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, radius: np.ndarr
         if len(live) == 0:
             continue
         src = nb[live, j]
-        n_xs, n_ns, n_Lo = res.xs[src], res.ns[src], res.Lo[src]
+        n_xs, n_ns, n_Lo = (np.take(a, src, axis=0) for a in (res.xs, res.ns, res.Lo))
         rn = gbuf.recv.take(src)
         rq = recv_q.take(live)
         c_i[live, j] = res.M[src]
@@ -116,7 +119,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, radius: np.ndarr
     src = nb[took, choice[took]]
     o = rows[took] - a
     for name in res.sample_fields():
-        getattr(out, name)[o] = getattr(res, name)[src]
+        getattr(out, name)[o] = np.take(getattr(res, name), src, axis=0)
     out.W[rows - a] = W
     out.M[rows - a] = np.minimum(M, SPATIAL_M_CAP)
     p_sel = np.concatenate([p_c[:, None], p_q_yi], axis=1)[np.arange(n), choice + 1]

@@ -23,7 +23,8 @@ REL_DEPTH = 0.1        # |d - d_prev| <= 0.1 max(d, d_prev) (RTXDI)
 def interpolate(geom, tri, b1, b2):
     b1 = b1.astype(np.float64)
     b2 = b2.astype(np.float64)
-    return ((1 - b1 - b2)[:, None] * geom.v0[tri] + b1[:, None] * geom.v1[tri] + b2[:, None] * geom.v2[tri])
+    return g.lincomb(1 - b1 - b2, np.take(geom.v0, tri, axis=0), b1, np.take(geom.v1, tri, axis=0),
+                     b2, np.take(geom.v2, tri, axis=0))
 
 
 def instance_maps(prev_keys, cur_keys, prev_geom, cur_geom):
@@ -96,7 +97,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     pp = (np.floor(row[inside]).astype(np.int64) * W_ + np.floor(col[inside]).astype(np.int64))
     pgb = chain_prev.gbuf
     ok = pgb.valid[pp] & (pgb.recv.material[pp] == gbuf.recv.material[rows])
-    ok &= np.abs(g.dot(pg.ng[ptri], pgb.recv.ng[pp])) >= NORMAL_COS
+    ok &= np.abs(g.dot(np.take(pg.ng, ptri, axis=0), np.take(pgb.recv.ng, pp, axis=0))) >= NORMAL_COS
     dprev = pgb.depth[pp]
     ok &= np.abs(dprev - dexp) <= REL_DEPTH * np.maximum(dprev, dexp)
     rows, pp = rows[ok], pp[ok]

@@ -139,7 +139,7 @@ class Surface:
         p0 = np.take(geom.v0, tri, axis=0)
         p1 = np.take(geom.v1, tri, axis=0)
         p2 = np.take(geom.v2, tri, axis=0)
-        p = (b0[:, None] * p0 + b1[:, None] * p1 + b2[:, None] * p2).astype(np.float32)
+        p = g.lincomb(b0, p0, b1, p1, b2, p2).astype(np.float32, copy=False)
         err = g.point_error_bound(b0, b1, b2, p0, p1, p2).astype(np.float32)
         ng = np.take(geom.ng, tri, axis=0)
         smooth = np.take(geom.smooth, tri)
@@ -147,7 +147,7 @@ class Surface:
         if smooth.any():
             si = np.flatnonzero(smooth)
             cn = np.take(geom.corner_normals, tri[si], axis=0)
-            n = b0[si, None] * cn[:, 0] + b1[si, None] * cn[:, 1] + b2[si, None] * cn[:, 2]
+            n = g.lincomb(b0[si], cn[:, 0], b1[si], cn[:, 1], b2[si], cn[:, 2])
             ns[si] = g.safe_normalize(n)
         return cls(tri, b1, b2, p, err, ng, ns, np.take(geom.material, tri))
 
