@@ -20,7 +20,7 @@ from .path_tracer import SampleResult, trace_paths
 from . import rng as rng_mod
 from .scene import Scene
 from .settings import RenderSettings
-from .tracer import Tracer
+from .tracer import STATIC_CACHE, Tracer
 
 
 class RenderError(Exception):
@@ -54,7 +54,8 @@ class RenderContext:
         self.mt = bsdf.MaterialTable.from_materials(self.geom.materials)
         timer.add("flatten", time.perf_counter() - t0)
         t0 = time.perf_counter()
-        self.tracer = Tracer(self.geom, threads=settings.threads or None)
+        # Static geometry keeps its BVH across frames (tracer.StaticGeometryCache).
+        self.tracer = Tracer(self.geom, threads=settings.threads or None, static_cache=STATIC_CACHE)
         timer.add("bvh_build", time.perf_counter() - t0)
         self.runner = runner(self.tracer.threads)   # pixel chunks on all threads (parallel.py)
         restir = settings.integrator == "restir"
@@ -138,6 +139,8 @@ def render_frame(scene: Scene, settings: RenderSettings,
         "effects": ctx.plan.names(),
         "samples": film.samples,
         "triangles": int(ctx.geom.count),
+        "bvh_static_triangles": int(ctx.tracer.static_triangles),
+        "bvh_static_reused": bool(ctx.tracer.static_reused),
         "dropped_triangles": int(ctx.geom.dropped),
         "warnings": list(scene.warnings) + ([f"{ctx.geom.dropped} degenerate triangles skipped"]
                                             if ctx.geom.dropped else []),

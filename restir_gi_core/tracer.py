@@ -40,23 +40,99 @@ class Hits:
         return self.tri >= 0
 
 
-class Tracer:
-    """An embreex scene over a :class:`FlatGeometry`, built once per geometry change."""
+# A static part is split off only when it is big enough: below this, building it again costs less
+# than tracing every ray against a second BVH (TriangleMesh copies ~1.4 us per triangle, performance
+# reference; a second BVH adds a full query per ray).
+STATIC_SPLIT_MIN_TRIANGLES = 20000
 
-    def __init__(self, geom: FlatGeometry, threads: int | None = None, robust: bool = True):
-        from embreex import rtcore_scene, mesh_construction
+
+def _build_scene(v0, v1, v2, robust: bool):
+    from embreex import rtcore_scene, mesh_construction
+    scene = rtcore_scene.EmbreeScene(robust=robust)
+    mesh_construction.TriangleMesh(scene, np.ascontiguousarray(np.stack([v0, v1, v2], axis=1), np.float32))
+    # Commit now, single-threaded: embreex's lazy commit is not thread-safe.
+    scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32), query="OCCLUDED")
+    return scene
+
+
+class StaticGeometryCache:
+    """Keeps the BVH of the geometry that did not change between frames (issue 3: avoid rebuilding
+    static geometry every frame).  An instance is static when its world-space triangles are bitwise
+    the same as some instance's in the previous frame; the static BVH is reused while the static set
+    stays the same.  One entry: the last frame's."""
+
+    def __init__(self):
+        self.prev_hashes: set = set()
+        self.key = None
+        self.scene = None
+
+    def clear(self):
+        self.__init__()
+
+
+STATIC_CACHE = StaticGeometryCache()
+
+
+def _instance_hashes(geom: FlatGeometry):
+    """(start, end, digest) of each instance's contiguous block of flat triangles."""
+    import hashlib
+    if geom.count == 0:
+        return []
+    cut = np.flatnonzero(np.diff(geom.instance)) + 1
+    starts = np.concatenate([[0], cut])
+    ends = np.concatenate([cut, [geom.count]])
+    out = []
+    for a, b in zip(starts.tolist(), ends.tolist()):
+        h = hashlib.sha1()
+        for v in (geom.v0, geom.v1, geom.v2):
+            h.update(np.ascontiguousarray(v[a:b]).tobytes())
+        out.append((a, b, h.digest()))
+    return out
+
+
+class Tracer:
+    """Embree BVHs over a :class:`FlatGeometry`: one, or a static and a dynamic one (closest hit of
+    the two) when enough of the geometry did not change since the previous frame."""
+
+    def __init__(self, geom: FlatGeometry, threads: int | None = None, robust: bool = True,
+                 static_cache: StaticGeometryCache | None = None, split_min: int | None = None):
         self.geom = geom
         self.threads = threads or default_threads()
         self.rays_traced = 0
+        self.static_triangles = 0       # triangles in the static BVH (0: no split)
+        self.static_reused = False      # the static BVH came from the previous frame
         self._lock = threading.Lock()
         self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
-        self._scene = None
-        if geom.count:
-            self._scene = rtcore_scene.EmbreeScene(robust=robust)
-            verts = np.ascontiguousarray(np.stack([geom.v0, geom.v1, geom.v2], axis=1), np.float32)
-            mesh_construction.TriangleMesh(self._scene, verts)
-            # Commit now, single-threaded: embreex's lazy commit is not thread-safe.
-            self._scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32), query="OCCLUDED")
+        self._parts = []                # (EmbreeScene, flat index of each primID or None = identity)
+        if not geom.count:
+            return
+        split_min = STATIC_SPLIT_MIN_TRIANGLES if split_min is None else split_min
+        static = None
+        if static_cache is not None:
+            blocks = _instance_hashes(geom)
+            static = np.zeros(geom.count, bool)
+            key = []
+            for a, b, digest in blocks:
+                if digest in static_cache.prev_hashes:
+                    static[a:b] = True
+                    key.append(digest)
+            static_cache.prev_hashes = {d for _, _, d in blocks}
+            if static.sum() < max(split_min, 1):
+                static = None
+        if static is None:
+            self._parts.append((_build_scene(geom.v0, geom.v1, geom.v2, robust), None))
+            return
+        rows_s = np.flatnonzero(static)
+        rows_d = np.flatnonzero(~static)
+        key = (robust, tuple(key))
+        if static_cache.key == key and static_cache.scene is not None:
+            self.static_reused = True
+        else:
+            static_cache.key, static_cache.scene = key, _build_scene(geom.v0[rows_s], geom.v1[rows_s], geom.v2[rows_s], robust)
+        self.static_triangles = len(rows_s)
+        self._parts.append((static_cache.scene, rows_s))
+        if len(rows_d):
+            self._parts.append((_build_scene(geom.v0[rows_d], geom.v1[rows_d], geom.v2[rows_d], robust), rows_d))
 
     def close(self):
         if self._pool is not None:
@@ -75,24 +151,34 @@ class Tracer:
         n = len(origins)
         with self._lock:
             self.rays_traced += n
-        if self._scene is None or n == 0:
-            return Hits(np.full(n, -1, np.int32), np.full(n, np.inf, np.float32),
-                        np.zeros(n, np.float32), np.zeros(n, np.float32))
+        prim = np.full(n, -1, np.int32)
+        t = np.full(n, np.inf, np.float32)
+        u = np.zeros(n, np.float32)
+        v = np.zeros(n, np.float32)
+        if not self._parts or n == 0:
+            return Hits(prim, t, u, v)
         o = np.ascontiguousarray(origins, np.float32)
         d = np.ascontiguousarray(dirs, np.float32)
         dist = np.full(n, RAY_TMAX, np.float32) if tmax is None else np.array(tmax, np.float32)
+        for scene, rows in self._parts:
+            def run(a, b, scene=scene):
+                # embreex overwrites the dists it is given: each part gets its own copy.
+                return scene.run(o[a:b], d[a:b], dists=dist[a:b].copy(), output=1)
 
-        def run(a, b):
-            return self._scene.run(o[a:b], d[a:b], dists=dist[a:b].copy(), output=1)
-
-        parts = self._split(run, n)
-        prim = np.concatenate([p["primID"] for p in parts]).astype(np.int32)
-        geom_id = np.concatenate([p["geomID"] for p in parts])
-        prim[geom_id < 0] = -1
-        t = np.concatenate([p["tfar"] for p in parts]).astype(np.float32)
-        u = np.concatenate([p["u"] for p in parts]).astype(np.float32)
-        v = np.concatenate([p["v"] for p in parts]).astype(np.float32)
-        t[prim < 0] = np.inf
+            parts = self._split(run, n)
+            p_prim = np.concatenate([p["primID"] for p in parts]).astype(np.int64)
+            p_hit = np.concatenate([p["geomID"] for p in parts]) >= 0
+            p_t = np.concatenate([p["tfar"] for p in parts]).astype(np.float32)
+            closer = np.flatnonzero(p_hit & (p_t < t))
+            if len(closer) == 0:
+                continue
+            pid = p_prim[closer]
+            prim[closer] = pid if rows is None else rows[pid]
+            t[closer] = p_t[closer]
+            u[closer] = np.concatenate([p["u"] for p in parts])[closer]
+            v[closer] = np.concatenate([p["v"] for p in parts])[closer]
+            # The next part only needs to look closer than this hit (Embree's tfar).
+            dist = np.where(p_hit & (p_t < dist), p_t, dist).astype(np.float32)
         return Hits(prim, t, u, v)
 
     def occluded(self, origins: np.ndarray, dirs: np.ndarray, tmax: np.ndarray) -> np.ndarray:
@@ -100,17 +186,25 @@ class Tracer:
         n = len(origins)
         with self._lock:
             self.rays_traced += n
-        if self._scene is None or n == 0:
-            return np.zeros(n, bool)
+        blocked = np.zeros(n, bool)
+        if not self._parts or n == 0:
+            return blocked
         o = np.ascontiguousarray(origins, np.float32)
         d = np.ascontiguousarray(dirs, np.float32)
         dist = np.ascontiguousarray(tmax, np.float32)
+        todo = np.arange(n)
+        for scene, _rows in self._parts:
+            oo, dd, tt = (o, d, dist) if len(todo) == n else (o[todo], d[todo], dist[todo])
 
-        def run(a, b):
-            return self._scene.run(o[a:b], d[a:b], dists=dist[a:b].copy(), query="OCCLUDED")
+            def run(a, b, scene=scene, oo=oo, dd=dd, tt=tt):
+                return scene.run(oo[a:b], dd[a:b], dists=tt[a:b].copy(), query="OCCLUDED")
 
-        res = np.concatenate(self._split(run, n))
-        return res == 0
+            hit = np.concatenate(self._split(run, len(todo))) == 0
+            blocked[todo[hit]] = True
+            todo = todo[~hit]      # a ray blocked by the static part need not test the dynamic one
+            if len(todo) == 0:
+                break
+        return blocked
 
     # -- hit reconstruction --------------------------------------------------------------------
     def surface(self, hits: Hits, idx: np.ndarray | None = None) -> "Surface":

@@ -121,3 +121,72 @@ def test_two_threads_give_the_same_hits():
     ha, hb = a.intersect(o, d), b.intersect(o, d)
     a.close(), b.close()
     assert np.array_equal(ha.tri, hb.tri) and np.array_equal(ha.t, hb.t)
+
+
+def _spheres_scene(shift):
+    """A static icosphere and a second one that moves by `shift` along x."""
+    p, f = icosphere(3)
+    m = Mesh(p, f)
+    return Scene(meshes={"m": m}, instances=[Instance("m", np.eye(4), [0], name="still"),
+                                              Instance("m", _translate(1.5 + shift, 0, 0), [0], name="moving")],
+                 materials=[Material()])
+
+
+def _translate(x, y, z):
+    m = np.eye(4)
+    m[:3, 3] = (x, y, z)
+    return m
+
+
+def test_static_and_dynamic_bvhs_give_the_closest_hit_of_both():
+    from restir_gi_core.tracer import StaticGeometryCache
+    cache = StaticGeometryCache()
+    Tracer(_spheres_scene(0.0).flatten(), static_cache=cache, split_min=1).close()   # frame 1: learns hashes
+    geom = _spheres_scene(0.1).flatten()
+    split = Tracer(geom, static_cache=cache, split_min=1)
+    assert split.static_triangles == geom.count // 2 and not split.static_reused
+    plain = Tracer(geom)
+    rng = np.random.default_rng(7)
+    o = (rng.normal(size=(40_000, 3)) * 1.5).astype(np.float32)
+    d = g.safe_normalize(rng.normal(size=(40_000, 3))).astype(np.float32)
+    hs, hp = split.intersect(o, d), plain.intersect(o, d)
+    assert (hp.tri >= 0).mean() > 0.1
+    assert np.array_equal(hs.tri >= 0, hp.tri >= 0)
+    np.testing.assert_allclose(hs.t[hp.tri >= 0], hp.t[hp.tri >= 0], rtol=1e-6)
+    assert (hs.tri == hp.tri).mean() > 0.999          # ties on shared edges may pick either triangle
+    same = hs.tri == hp.tri
+    np.testing.assert_allclose(hs.u[same], hp.u[same], atol=1e-6)
+    # Hits from both parts occur, and they map back to the right instance.
+    inst = geom.instance[hs.tri[hs.tri >= 0]]
+    assert set(np.unique(inst)) == {0, 1}
+    tmax = np.full(len(o), 1.0, np.float32)
+    assert np.array_equal(split.occluded(o, d, tmax), plain.occluded(o, d, tmax))
+    # A third frame with the same static set reuses the static BVH.
+    again = Tracer(_spheres_scene(0.2).flatten(), static_cache=cache, split_min=1)
+    assert again.static_reused and again.static_triangles == geom.count // 2
+    for t in (split, plain, again):
+        t.close()
+
+
+def test_static_bvh_reuse_in_an_animation_leaves_the_images_unchanged(monkeypatch):
+    from restir_gi_core import RenderSettings, render_frame, tracer
+    from scenes import moving_block_box
+    s = RenderSettings(24, 24, samples=1, max_bounces=2, integrator="restir", seed=4)
+
+    def run(split_min):
+        monkeypatch.setattr(tracer, "STATIC_SPLIT_MIN_TRIANGLES", split_min)
+        tracer.STATIC_CACHE.clear()
+        hist, out = None, []
+        for f in (1, 2, 3):
+            r = render_frame(moving_block_box(f), s, history=hist)
+            hist = r.history
+            out.append(r)
+        return out
+
+    split, plain = run(1), run(10 ** 9)
+    assert [r.stats["bvh_static_reused"] for r in split] == [False, False, True]
+    assert split[0].stats["bvh_static_triangles"] == 0
+    assert 0 < split[2].stats["bvh_static_triangles"] < split[2].stats["triangles"]
+    assert all(r.stats["bvh_static_triangles"] == 0 for r in plain)
+    for a, b in zip(split, plain):
+        np.testing.assert_allclose(a.passes["Combined"], b.passes["Combined"], rtol=1e-5, atol=1e-6)
