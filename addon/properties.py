@@ -41,8 +41,8 @@ class RestirGISceneSettings(bpy.types.PropertyGroup):
         ("BRDF", "Radiance x BSDF", "lum(L_o) max(eps, f cos): best for each pixel", 0),
         ("RADIANCE", "Radiance", "lum(L_o), the paper's Eq. 10: reuses better across different normals", 1)))
     direct_samples: IntProperty(name="Direct Light Samples", default=4, min=1, max=64,
-                                description="Light samples for direct light at the visible point (ReSTIR GI "
-                                            "resamples indirect light; direct light is sampled per pixel)")
+                                description="Camera samples per chain for direct light, each with one light "
+                                            "sample (ReSTIR GI resamples indirect light only)")
     warmup_frames: IntProperty(name="Warm-up Frames", default=0, min=0, max=100,
                                description="Render this many preceding frames without output first, to build history")
     history_dir: StringProperty(name="History Cache", subtype="DIR_PATH", default="",

@@ -78,18 +78,17 @@ class Accumulator:
             self.L[pix] += c
 
 
-def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator, pix, count: int = 1):
-    """One of `count` light samples at surface points, with MIS against the BSDF (the light technique
-    has `count` samples: Veach's power heuristic with sample counts); adds to acc."""
+def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator, pix):
+    """One light sample at each surface point, with MIS against the BSDF (power heuristic); adds to acc."""
     lights = ctx.lights
     ls = lights.sample(surf.p, u)
     wi_l = g.to_local(ls.wi, t, b, ns)
     f, bpdf = bsdf.evaluate(ctx.mt, surf.material, wo_l, wi_l, ctx.plan.glossy)
     cos_i = np.maximum(wi_l[:, 2], 0)
     valid = (ls.pdf > 0) & (g.dot(ls.wi, ng) > 0) & (cos_i > 0)
-    w = np.where(ls.delta, 1.0, power_heuristic(count * ls.pdf.astype(np.float64), bpdf))
+    w = np.where(ls.delta, 1.0, power_heuristic(ls.pdf.astype(np.float64), bpdf))
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        scale = np.where(valid, cos_i * w / np.where(valid, count * ls.pdf, 1), 0)
+        scale = np.where(valid, cos_i * w / np.where(valid, ls.pdf, 1), 0)
     contrib = g.scale(beta * f * ls.Le, scale.astype(np.float32))
     live = np.flatnonzero(g.row_max(contrib) > 0)
     if len(live) == 0:
@@ -117,7 +116,8 @@ def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator
 
 def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=None, prev_pdf=None,
                 prev_p=None, skip_first_emission: bool = False, want_aovs: bool = True,
-                max_bounces: int | None = None, record: dict | None = None, first_nee: int = 1) -> SampleResult:
+                max_bounces: int | None = None, record: dict | None = None,
+                light_u0: np.ndarray | None = None) -> SampleResult:
     """Trace one path per ray and return per-ray radiance (and first-hit AOVs).
 
     keys: one random key per ray (rng.path_keys).  A path suffix starts with first_bounce > 0:
@@ -126,8 +126,9 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
     skip_first_emission drops the emission of the first surface reached (ReSTIR GI counts it as direct
     light of x_v instead).  max_bounces overrides the setting; record (a dict) receives the first
     vertex's hits and the continuing rays (ReSTIR GI's initial candidates come from there).
-    first_nee: light samples at the first vertex (ReSTIR GI's "direct light samples"); the MIS
-    weights of light hits from that vertex count them.
+    light_u0: the light-choice number of the first vertex's light sample (one per ray), when the
+    caller stratifies it across a pixel's samples (rng.stratum); the light choice is most of the
+    direct-light noise where lights differ a lot in power (sun + a lamp).
     """
     n = len(rays.origin)
     o, d = rays.origin, rays.dir
@@ -144,21 +145,19 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
     for depth in range(first_bounce, max_b + 2):
         camera = depth == 0
         first = depth == first_bounce
-        # Light samples taken at the vertex these rays left (for the MIS weight of light hits).
-        n_prev = first_nee if depth == first_bounce + 1 else 1
         hits = first_hits if (first and first_hits is not None) else ctx.tracer.intersect(o, d, tmax)
         if first and skip_first_emission:
             pass
         elif plan.analytic_lights and lights.analytic:
             for rows, Le, lpdf in lights.emitted_analytic(o, d, hits.t, camera):
-                w = np.ones(len(rows)) if camera else power_heuristic(prev_pdf[rows], n_prev * lpdf)
+                w = np.ones(len(rows)) if camera else power_heuristic(prev_pdf[rows], lpdf)
                 acc.add(pix[rows], beta[rows] * Le * w[:, None])
         miss = np.flatnonzero(~hits.hit)
         if len(miss):
             if camera and ctx.settings.film_transparent:
                 alpha[miss] = 0
             elif plan.world_lighting and lights.world is not None and not (first and skip_first_emission):
-                w = np.ones(len(miss)) if camera else power_heuristic(prev_pdf[miss], n_prev * lights.world_pdf())
+                w = np.ones(len(miss)) if camera else power_heuristic(prev_pdf[miss], lights.world_pdf())
                 acc.add(pix[miss], beta[miss] * lights.world[None, :] * w[:, None])
         idx = np.flatnonzero(hits.hit)
         if record is not None and first:
@@ -181,7 +180,7 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
             else:
                 lpdf = lights.emitter_pdf(surf.tri[erows], prev_p[idx[erows]], surf.p[erows], surf.ng[erows]) \
                     if plan.emitter_sampling else np.zeros(len(erows))
-                w = power_heuristic(prev_pdf[idx[erows]], n_prev * lpdf)
+                w = power_heuristic(prev_pdf[idx[erows]], lpdf)
             acc.add(pix[idx[erows]], g.scale(beta[idx[erows]] * em[erows], w))
         if depth == max_b + 1:
             break
@@ -189,18 +188,10 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
         pix, beta, keys = pix[idx], beta[idx], keys[idx]
         wo_l = g.to_local(wo, t, b, ns)
         if plan.next_event and not lights.empty:
-            n_nee = first_nee if first else 1
-            if n_nee == 1:
-                next_event(ctx, surf, ng, ns, t, b, wo_l, beta, rng_mod.uniform(keys, "light_sample", depth, 3),
-                           acc, pix)
-            else:
-                # All light samples of the vertex in one batch; sample j draws from its own stream
-                # (bounce index offset), sample 0 from the usual one.
-                m = len(keys)
-                rep = np.tile(np.arange(m), n_nee)
-                u = np.concatenate([rng_mod.uniform(keys, "light_sample", depth + 1000 * j, 3) for j in range(n_nee)])
-                next_event(ctx, surf.take(rep), ng[rep], ns[rep], t[rep], b[rep], wo_l[rep], beta[rep], u, acc,
-                           pix[rep], n_nee)
+            u = rng_mod.uniform(keys, "light_sample", depth, 3)
+            if first and light_u0 is not None:
+                u[:, 0] = light_u0[pix]
+            next_event(ctx, surf, ng, ns, t, b, wo_l, beta, u, acc, pix)
         wi_l, f, pdf = bsdf.sample(ctx.mt, surf.material, wo_l, rng_mod.uniform(keys, "bsdf", depth, 3), plan.glossy)
         wi = g.to_world(wi_l, t, b, ns).astype(np.float32)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):

@@ -107,16 +107,19 @@ def render_frame(scene: Scene, settings: RenderSettings,
                                                            on_sample, should_cancel, timer)
             nonfinite += rstats.nonfinite
             stats_extra = {"reused_temporal": rstats.reused_temporal, "reused_spatial": rstats.reused_spatial}
+        phase = rng_mod.pixel_phase(seed, settings.width * settings.height)
         for k in range(0 if restir else settings.samples):
             if should_cancel is not None and should_cancel():
                 cancelled = True
                 break
             t0 = time.perf_counter()
             keys, rays = sample_rays(scene.camera, settings, seed, k)
+            # The first vertex's light choice is stratified over the pixel's samples (rng.stratum).
+            u0 = rng_mod.stratum(phase, k, settings.samples)
             timer.add("camera_rays", time.perf_counter() - t0)
             t0 = time.perf_counter()
-            res = SampleResult.concat(ctx.runner.map(lambda a, b: trace_paths(ctx, rays.rows(a, b), keys[a:b]),
-                                                     len(keys)))
+            res = SampleResult.concat(ctx.runner.map(
+                lambda a, b: trace_paths(ctx, rays.rows(a, b), keys[a:b], light_u0=u0[a:b]), len(keys)))
             timer.add("path_tracing", time.perf_counter() - t0)
             nonfinite += res.nonfinite
             film.add(res.radiance, res.alpha, res.depth, res.normal)

@@ -58,15 +58,28 @@ def reuse_weight(mt, mat: np.ndarray) -> np.ndarray:
     return 1 - spec * (1 - s)
 
 
-def initial_candidates(ctx, rays, keys, want_aovs=True):
+def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aovs=True):
     """Direct light at x_v and one BSDF-sampled reconnection candidate per pixel (paper Alg. 2).
 
-    Returns (direct radiance (N, 3), aovs, G-buffer, initial reservoirs, own path-sample contribution).
+    Direct light (which ReSTIR GI does not resample) is the mean of 1 + len(direct_paths) camera
+    paths of length 0 -- NEE and a BSDF ray with MIS -- each through its own jittered pixel position:
+    one camera position with several light samples left the edges of visible emitters aliased
+    (measured: 89 % of the remaining direct error on the bundled animation).  The chain's G-buffer
+    and candidate come from the first path.  light_u0 / direct_paths = [(rays, keys, light_u0)]
+    carry stratified light choices (rng.stratum).
+
+    Returns (direct SampleResult, G-buffer, initial reservoirs, own path-sample contribution).
     """
     n = len(rays.origin)
     rec = {}
-    direct = trace_paths(ctx, rays, keys, max_bounces=0, record=rec, want_aovs=want_aovs,
-                         first_nee=ctx.settings.restir_direct_samples)
+    direct = trace_paths(ctx, rays, keys, max_bounces=0, record=rec, want_aovs=want_aovs, light_u0=light_u0)
+    if direct_paths:
+        total = direct.radiance.copy()
+        for rays_j, keys_j, u0_j in direct_paths:
+            extra = trace_paths(ctx, rays_j, keys_j, max_bounces=0, want_aovs=False, light_u0=u0_j)
+            total += extra.radiance
+            direct.nonfinite += extra.nonfinite
+        direct.radiance = total / (1 + len(direct_paths))
     gbuf = GBuffer.from_hits(ctx, rays, rec["hits"])
     res = Reservoirs.empty(n)
     res.M[gbuf.valid] = 1.0          # every visible pixel made one candidate, even a zero one
@@ -215,6 +228,7 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
         stale = False
     chains = []
     cancelled = False
+    phase = rng_mod.pixel_phase(seed, n)
     m_pass = np.zeros(n)
     reused = np.zeros(n)
     diff_direct = np.zeros((n, 3))
@@ -231,8 +245,14 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
             break
         t0 = time.perf_counter()
         keys, rays = sample_rays(scene.camera, settings, seed, c)
+        # Direct light: D camera paths per chain, light choice stratified over all N x D of the pixel.
+        D = settings.restir_direct_samples
+        u0 = [rng_mod.stratum(phase, c * D + j, settings.samples * D) for j in range(D)]
+        extra = [sample_rays(scene.camera, settings, seed, rng_mod.DIRECT_STREAM + c * D + j) for j in range(1, D)]
         # Every stage runs over pixel chunks on all threads (parallel.py); chunk results are joined.
-        parts = ctx.runner.map(lambda a, b: initial_candidates(ctx, rays.rows(a, b), keys[a:b]), n)
+        parts = ctx.runner.map(lambda a, b: initial_candidates(
+            ctx, rays.rows(a, b), keys[a:b], u0[0][a:b],
+            [(r_j.rows(a, b), k_j[a:b], u0[j + 1][a:b]) for j, (k_j, r_j) in enumerate(extra)]), n)
         direct = SampleResult.concat([p[0] for p in parts])
         gbuf = concat([p[1] for p in parts])
         res = concat([p[2] for p in parts])

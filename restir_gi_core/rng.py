@@ -12,7 +12,10 @@ import numpy as np
 
 PURPOSES = {name: i for i, name in enumerate((
     "pixel_jitter", "bsdf", "light_sample", "russian_roulette", "restir_select", "restir_neighbours",
-    "restir_age", "misc"))}
+    "restir_age", "misc", "light_strata"))}
+# Sample indices of the key streams that are not a path of the "samples" loop.
+PIXEL_STREAM = 0xFFFFFFFF           # one key per pixel, shared by all its samples
+DIRECT_STREAM = 1 << 24             # ReSTIR GI's extra direct-light camera paths
 
 _C1 = np.uint64(0xBF58476D1CE4E5B9)
 _C2 = np.uint64(0x94D049BB133111EB)
@@ -55,3 +58,16 @@ def uniform(keys: np.ndarray, purpose: str, bounce: int, dims: int) -> np.ndarra
             x = mix64(k + np.uint64(d + 1) * _GOLDEN)
             out[:, d] = (x >> np.uint64(40)).astype(np.float32) * np.float32(1.0 / (1 << 24))
     return out
+
+
+def pixel_phase(seed: int, n: int) -> np.ndarray:
+    """One uniform per pixel, shared by all of its samples (the offset of stratified light choice)."""
+    return uniform(path_keys(seed, PIXEL_STREAM, n), "light_strata", 0, 1)[:, 0]
+
+
+def stratum(phase: np.ndarray, index: int, count: int) -> np.ndarray:
+    """Sample `index` of `count` per pixel, stratified: frac(phase + index / count) (a Cranley-Patterson
+    rotated grid).  Each value alone is uniform -- a partial (cancelled) set stays unbiased -- and the
+    set of `count` values puts exactly one in each stratum."""
+    x = phase + np.float32(index / count)
+    return np.where(x >= 1, x - 1, x).astype(np.float32)

@@ -33,7 +33,7 @@ class RenderSettings:
     restir_refresh: str = "every_frame"  # L_o of reused samples: every_frame, every_n, never
     restir_refresh_period: int = 6       # for every_n (the paper validates every 6th frame)
     restir_target: str = "brdf"          # brdf: lum(L_o) max(eps, f cos); radiance: lum(L_o) (Eq. 10)
-    restir_direct_samples: int = 4       # light samples for direct light at x_v (ReSTIR GI resamples indirect only)
+    restir_direct_samples: int = 4       # camera paths per chain for direct light (ReSTIR GI resamples indirect only)
 
     def validate(self):
         if self.width < 1 or self.height < 1:

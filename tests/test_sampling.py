@@ -175,3 +175,21 @@ def test_chi2_detects_a_wrong_pdf():
     d = s.cosine_hemisphere(u[0], u[1])
     p = chi2_directions(d, lambda w: np.full(len(w), 1 / (2 * np.pi)), cos_min=0.0)  # claims uniform
     assert p < 1e-6
+
+
+def test_stratified_light_choice_covers_every_stratum_and_each_sample_is_uniform():
+    from scipy import stats
+    from restir_gi_core import rng
+    n, count = 20_000, 6
+    phase = rng.pixel_phase(11, n)
+    u = np.stack([rng.stratum(phase, i, count) for i in range(count)], axis=1)
+    assert (u >= 0).all() and (u < 1).all()
+    # One value per stratum in every pixel ...
+    cells = np.sort(np.floor(u * count).astype(int), axis=1)
+    assert (cells == np.arange(count)).all()
+    # ... and each sample index alone is uniform (so a cancelled, partial set is unbiased).
+    for i in range(count):
+        assert stats.kstest(u[:, i], "uniform").pvalue > 0.001
+    # The phase differs between pixels and seeds.
+    assert stats.kstest(phase, "uniform").pvalue > 0.001
+    assert not np.array_equal(phase, rng.pixel_phase(12, n))
