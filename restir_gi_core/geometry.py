@@ -33,6 +33,12 @@ def scale(v: np.ndarray, s: np.ndarray) -> np.ndarray:
     return o
 
 
+def put_rows(dst: np.ndarray, idx: np.ndarray, src: np.ndarray):
+    """dst[idx] = src for (N, 3) arrays, one column at a time (2x faster than a row scatter)."""
+    for k in range(3):
+        dst[:, k][idx] = src[:, k]
+
+
 def lincomb(a: np.ndarray, x: np.ndarray, b: np.ndarray, y: np.ndarray, c: np.ndarray, z: np.ndarray) -> np.ndarray:
     """a[:, None] x + b[:, None] y + c[:, None] z for (N, 3) x, y, z, column by column (see scale)."""
     o = np.empty(x.shape, np.result_type(a, x, b, y, c, z))

@@ -206,20 +206,23 @@ class LightSet:
         lo = np.where(k > 0, self.cdf[np.maximum(k - 1, 0)], 0.0)
         u0 = np.clip((u[:, 0] - lo) / np.maximum(self.pmf[k], 1e-300), 0, 1 - 1e-7).astype(np.float32)
         choice[:] = k
-        p64 = p.astype(np.float64)
         for e in np.unique(k):
             idx = np.flatnonzero(k == e)
             if e == self.emitter_group:
-                r, (t_i, q_i, qe_i) = self._sample_emitters(p64[idx], u0[idx], u[idx, 1], u[idx, 2])
-                tri[idx], point[idx], perr[idx] = t_i, q_i, qe_i
+                p_i = np.take(p, idx, axis=0).astype(np.float64)
+                r, (t_i, q_i, qe_i) = self._sample_emitters(p_i, u0[idx], u[idx, 1], u[idx, 2])
+                tri[idx], perr[idx] = t_i, qe_i
+                g.put_rows(point, idx, q_i)
             elif e == self.world_entry:
                 r = self._sample_world(u[idx, 1], u[idx, 2])
             else:
-                r = self._sample_analytic(self.analytic[e], p64[idx], u[idx, 1], u[idx, 2])
+                L = self.analytic[e]
+                p_i = None if L.type == "SUN" else np.take(p, idx, axis=0).astype(np.float64)
+                r = self._sample_analytic(L, p_i, u[idx, 1], u[idx, 2])
             w_i, d_i, L_i, pdf_i, delta_i = r
-            wi[idx] = w_i
+            g.put_rows(wi, idx, w_i)
             dist[idx] = d_i
-            Le[idx] = L_i
+            g.put_rows(Le, idx, np.broadcast_to(L_i, (len(idx), 3)))
             pdf[idx] = pdf_i * self.pmf[e]
             delta[idx] = delta_i
         # A non-finite component anywhere in a row makes the row's sum non-finite: one pass each.
@@ -258,7 +261,8 @@ class LightSet:
                 (tri.astype(np.int32), q32, q_err))
 
     def _sample_analytic(self, L: _AnalyticLight, p, u1, u2):
-        n = len(p)
+        """p: (N, 3) float64 shading points (None for a sun, which does not need them)."""
+        n = len(u1)
         if L.type == "SUN":
             if L.half > DELTA_HALF_ANGLE:
                 # One frame for the constant sun axis (not one per row).

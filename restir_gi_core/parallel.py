@@ -2,8 +2,9 @@
 
 numpy releases the GIL inside its loops, so a stage run over contiguous pixel ranges on two threads
 uses both cores for the array work, not only for Embree (performance reference: a spatial pass in
-32 k-pixel chunks on 2 threads took 0.6x the time of one whole-frame pass).  Chunks of that size
-also keep a stage's temporaries in the L2 cache.  Inside a chunk the tracer runs on the calling
+32 k-pixel chunks on 2 threads took 0.6x the time of one whole-frame pass).  64 k-pixel chunks were
+fastest for whole ReSTIR GI frames here (640x360: 2.4 s against 2.7 s with 32 k and 3.2 s with 16 k;
+short numpy calls gain little from the second thread).  Inside a chunk the tracer runs on the calling
 thread (`in_worker`), so the two levels never nest.  Every random number is keyed by pixel
 (rng.py), so the image does not depend on the chunking.
 """
@@ -15,7 +16,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-CHUNK_PIXELS = 32768
+CHUNK_PIXELS = 65536
 _local = threading.local()
 _runners: dict = {}
 

@@ -93,7 +93,7 @@ def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator
     live = np.flatnonzero(g.row_max(contrib) > 0)
     if len(live) == 0:
         return
-    wi = ls.wi[live]
+    wi = np.take(ls.wi, live, axis=0)
     o = surf.spawn_rows(live, wi)
     dist = ls.dist[live]
     tmax = np.where(np.isfinite(dist), dist * (1 - SHADOW_EPSILON), RAY_TMAX).astype(np.float32)
@@ -111,7 +111,7 @@ def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator
         tmax[on_surface] = (seg_len * (1 - SHADOW_EPSILON)).astype(np.float32)
     blocked = ctx.tracer.occluded(o, wi, tmax)
     keep = live[~blocked]
-    acc.add(pix[keep], contrib[keep])
+    acc.add(pix[keep], np.take(contrib, keep, axis=0))
 
 
 def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=None, prev_pdf=None,
@@ -166,26 +166,34 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
             record["next_hits"] = hits
         if len(idx) == 0:
             break
-        surf = ctx.tracer.surface(hits, idx)
-        wo = -d[idx]
-        ng, ns, t, b = shading_frame(surf, wo)
-        if camera and want_aovs:
-            depth_aov[idx] = rays.z_offset + hits.t[idx] * rays.z_per_t[idx]
-            normal_aov[idx] = ns
-        em = ctx.mt.emission[surf.material]
+        last = depth == max_b + 1
+        tri = hits.tri[idx]
+        em = np.take(ctx.mt.emission, np.take(ctx.geom.material, tri), axis=0)
         erows = np.flatnonzero(g.row_max(em) > 0)
+        # The last vertex only collects emission: its full surface (error bound, smooth normal,
+        # shading frame) is needed only where it continues.
+        surf = None if last else ctx.tracer.surface(hits, idx)
         if len(erows) and not (first and skip_first_emission):
             if camera:
                 w = np.ones(len(erows))
+            elif plan.emitter_sampling:
+                se = surf.take(erows) if surf is not None else ctx.tracer.surface(hits, idx[erows])
+                w = power_heuristic(prev_pdf[idx[erows]], lights.emitter_pdf(se.tri, prev_p[idx[erows]], se.p, se.ng))
             else:
-                lpdf = lights.emitter_pdf(surf.tri[erows], prev_p[idx[erows]], surf.p[erows], surf.ng[erows]) \
-                    if plan.emitter_sampling else np.zeros(len(erows))
-                w = power_heuristic(prev_pdf[idx[erows]], lpdf)
+                w = power_heuristic(prev_pdf[idx[erows]], np.zeros(len(erows)))
             acc.add(pix[idx[erows]], g.scale(beta[idx[erows]] * em[erows], w))
-        if depth == max_b + 1:
+        if camera and want_aovs:
+            depth_aov[idx] = rays.z_offset + hits.t[idx] * rays.z_per_t[idx]
+        if last:
+            if camera and want_aovs:
+                normal_aov[idx] = shading_frame(ctx.tracer.surface(hits, idx), -d[idx])[1]
             break
+        wo = -np.take(d, idx, axis=0)
+        ng, ns, t, b = shading_frame(surf, wo)
+        if camera and want_aovs:
+            normal_aov[idx] = ns
         # Continue the live paths from their surface hits.
-        pix, beta, keys = pix[idx], beta[idx], keys[idx]
+        pix, beta, keys = pix[idx], np.take(beta, idx, axis=0), keys[idx]
         wo_l = g.to_local(wo, t, b, ns)
         if plan.next_event and not lights.empty:
             u = rng_mod.uniform(keys, "light_sample", depth, 3)
@@ -205,15 +213,16 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
             beta = g.scale(beta, 1 / np.where(q > 0, q, 1))
         keep = np.flatnonzero(alive)
         if record is not None and first:
-            record.update(rows=pix[keep], origin=surf.spawn_rows(keep, wi[keep]), dir=wi[keep],
-                          pdf=pdf[keep].astype(np.float64), vertex=surf.p[keep])
+            wk = np.take(wi, keep, axis=0)
+            record.update(rows=pix[keep], origin=surf.spawn_rows(keep, wk), dir=wk,
+                          pdf=pdf[keep].astype(np.float64), vertex=np.take(surf.p, keep, axis=0))
         if len(keep) == 0:
             break
-        o = surf.spawn_rows(keep, wi[keep])
-        d = wi[keep]
+        d = np.take(wi, keep, axis=0)
+        o = surf.spawn_rows(keep, d)
         tmax = np.full(len(keep), RAY_TMAX, np.float32)
-        pix, beta, keys = pix[keep], beta[keep], keys[keep]
+        pix, beta, keys = pix[keep], np.take(beta, keep, axis=0), keys[keep]
         prev_pdf = pdf[keep].astype(np.float64)
-        prev_p = surf.p[keep]
+        prev_p = np.take(surf.p, keep, axis=0)
         # prev_p is indexed by the next iteration's hit rows, which index the kept paths.
     return SampleResult(acc.L, alpha, depth_aov, normal_aov, acc.nonfinite)

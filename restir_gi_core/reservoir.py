@@ -48,6 +48,10 @@ class Reservoirs:
     def take(self, idx: np.ndarray) -> "Reservoirs":
         return Reservoirs(**{f.name: np.take(getattr(self, f.name), idx, axis=0) for f in fields(self)})
 
+    def rows_copy(self, a: int, b: int) -> "Reservoirs":
+        """A copy of rows a..b-1."""
+        return Reservoirs(**{f.name: getattr(self, f.name)[a:b].copy() for f in fields(self)})
+
     def copy(self) -> "Reservoirs":
         return Reservoirs(**{f.name: getattr(self, f.name).copy() for f in fields(self)})
 

@@ -42,7 +42,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, radius: np.ndarr
     p_own: every pixel's canonical target (canonical_targets), looked up for the neighbours."""
     s = ctx.settings
     k = s.restir_neighbours
-    out = res.take(np.arange(a, b))
+    out = res.rows_copy(a, b)
     rows = a + np.flatnonzero(gbuf.valid[a:b])
     if k == 0 or len(rows) == 0:
         return out, 0

@@ -255,4 +255,4 @@ class Surface:
 
     def spawn_rows(self, rows: np.ndarray, w: np.ndarray) -> np.ndarray:
         """Offset origins for rays leaving the points ``rows`` in directions w."""
-        return g.offset_ray_origin(self.p[rows], self.p_error[rows], self.ng[rows], w)
+        return g.offset_ray_origin(np.take(self.p, rows, axis=0), self.p_error[rows], np.take(self.ng, rows, axis=0), w)
