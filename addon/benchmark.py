@@ -24,10 +24,10 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 from addon.study import export_frames, rel_mse  # noqa: E402  (one implementation, shared)
 
 
-def speed(scenes, width, height, repeats):
+def speed(scenes, width, height, repeats, direct_samples=4):
     from restir_gi_core import RenderSettings, render_frame
     s = RenderSettings(width, height, samples=1, max_bounces=4, integrator="restir", restir_spatial_passes=1,
-                       restir_neighbours=5, restir_unbiased=True)
+                       restir_neighbours=5, restir_unbiased=True, restir_direct_samples=direct_samples)
     frame_times, stages = [], {}
     for rep in range(repeats):
         hist = None
@@ -89,19 +89,24 @@ def main(argv=None):
     ap.add_argument("--equal-time-resolution", default="160x90")
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--reference-spp", type=int, default=1024)
-    ap.add_argument("--direct-samples", type=int, default=4, help="ReSTIR GI direct light samples (equal time)")
+    ap.add_argument("--direct-samples", type=int, default=4, help="ReSTIR GI direct-light paths per chain")
     ap.add_argument("--skip-speed", action="store_true")
     ap.add_argument("--skip-equal-time", action="store_true")
     ap.add_argument("--out", default=os.path.join(ROOT, "out", "benchmark.json"))
     a = ap.parse_args(argv)
     report = {"machine_cores": os.cpu_count()}
     if not a.skip_speed:
-        print("speed (640x360, 1 chain, temporal + 1 spatial pass of 5 neighbours, unbiased):", flush=True)
-        report["speed"] = speed(export_frames(a.scene, range(1, a.frames + 1)), 640, 360, a.repeats)
-        sp = report["speed"]
-        print(f"median frame time {sp['median_frame_seconds']:.3f} s; median seconds per stage:")
-        for k, v in sorted(sp["median_stage_seconds"].items(), key=lambda kv: -kv[1]):
-            print(f"  {k:16s} {v:.3f}")
+        frames = export_frames(a.scene, range(1, a.frames + 1))
+        # The default settings, then with one direct-light path (the frame the target describes:
+        # one camera path, NEE, the GI bounce, reuse and shading).
+        for key, direct in (("speed", a.direct_samples), ("speed_direct_1", 1)):
+            print(f"speed (640x360, 1 chain, temporal + 1 spatial pass of 5 neighbours, unbiased, "
+                  f"{direct} direct-light paths):", flush=True)
+            report[key] = speed(frames, 640, 360, a.repeats, direct)
+            sp = report[key]
+            print(f"median frame time {sp['median_frame_seconds']:.3f} s; median seconds per stage:")
+            for k, v in sorted(sp["median_stage_seconds"].items(), key=lambda kv: -kv[1]):
+                print(f"  {k:16s} {v:.3f}")
     if not a.skip_equal_time:
         w, h = (int(x) for x in a.equal_time_resolution.lower().split("x"))
         print(f"equal time ({w}x{h}, frame {a.frames + 2} after {a.frames + 1} frames of history):", flush=True)

@@ -1,8 +1,10 @@
 """restir_gi_core: a numpy + embreex renderer that converges to what Cycles converges to.
 
 Import hierarchy (lower never imports higher; nothing here imports bpy):
-``geometry, rng, sampling < scene < tracer, bsdf, camera < lights < effects < film, settings
-< path_tracer < renderer``.  One frame: ``renderer.render_frame(scene, settings)``.
+``geometry, rng, sampling, parallel < scene < tracer, bsdf, camera < lights < effects < film,
+settings < path_tracer < reservoir, resampling, gbuffer < restir_gi, temporal_reuse, spatial_reuse,
+history_io < renderer`` (restir_gi and the two reuse passes import each other inside functions).
+One frame: ``renderer.render_frame(scene, settings)``.
 """
 from .scene import Camera, Instance, Light, Material, Mesh, Scene, World
 from .settings import RenderSettings
