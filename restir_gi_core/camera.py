@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import geometry as g
 from . import rng
 from .scene import Camera
 
@@ -74,7 +75,7 @@ def generate_rays(cam: Camera, width: int, height: int, jitter: np.ndarray | Non
     n = len(x)
     if cam.type == "ORTHO":
         local_o = np.stack([x, y, np.full(n, -cam.clip_start)], axis=1)
-        origin = local_o @ rot.T + pos
+        origin = g.matmul3(local_o, rot.T) + pos
         d = np.broadcast_to(forward, (n, 3)).copy()
         tmax = np.full(n, max(cam.clip_end - cam.clip_start, 0.0))
         z_per_t = np.ones(n)
@@ -83,7 +84,7 @@ def generate_rays(cam: Camera, width: int, height: int, jitter: np.ndarray | Non
         local_d = np.stack([x, y, -np.ones(n)], axis=1)
         inv_len = 1.0 / np.linalg.norm(local_d, axis=1)
         local_d *= inv_len[:, None]
-        d = local_d @ rot.T
+        d = g.matmul3(local_d, rot.T)
         cos = inv_len                    # cos of the angle to the view axis (local_d.z = -1 before norm)
         origin = pos + d * (cam.clip_start / cos)[:, None]
         tmax = (cam.clip_end - cam.clip_start) / cos
@@ -104,7 +105,7 @@ def project(cam: Camera, width: int, height: int, points: np.ndarray, pixel_aspe
     rot = cam.matrix[:3, :3]
     scale = np.linalg.norm(rot, axis=0)
     rot = rot / np.where(scale > 0, scale, 1)
-    pc = (np.asarray(points, np.float64) - cam.matrix[:3, 3]) @ rot
+    pc = g.matmul3(np.asarray(points, np.float64) - cam.matrix[:3, 3], rot)
     depth = -pc[:, 2]
     if cam.type == "ORTHO":
         x, y = pc[:, 0], pc[:, 1]

@@ -50,6 +50,22 @@ def lincomb(a: np.ndarray, x: np.ndarray, b: np.ndarray, y: np.ndarray, c: np.nd
     return o
 
 
+def matvec(a: np.ndarray, v) -> np.ndarray:
+    """a @ v for (N, 3) a and one 3-vector v, without BLAS: numpy's OpenBLAS starts threads for
+    (N, 3) products, which then compete with the frame's own chunk threads (measured: 10 % CPU)."""
+    v = np.asarray(v)
+    return a[:, 0] * v[0] + a[:, 1] * v[1] + a[:, 2] * v[2]
+
+
+def matmul3(a: np.ndarray, m) -> np.ndarray:
+    """a @ m for (N, 3) a and a 3x3 m, column by column (see matvec)."""
+    m = np.asarray(m)
+    o = np.empty(a.shape, np.result_type(a, m))
+    for k in range(3):
+        o[:, k] = a[:, 0] * m[0, k] + a[:, 1] * m[1, k] + a[:, 2] * m[2, k]
+    return o
+
+
 def row_max(a: np.ndarray) -> np.ndarray:
     """Largest of three columns, without numpy's slow reduction over a length-3 axis."""
     return np.maximum(np.maximum(a[:, 0], a[:, 1]), a[:, 2])
@@ -129,7 +145,7 @@ def luminance(rgb: np.ndarray) -> np.ndarray:
 
 
 def transform_points(m: np.ndarray, p: np.ndarray) -> np.ndarray:
-    return p @ m[:3, :3].T + m[:3, 3]
+    return matmul3(p, m[:3, :3].T) + m[:3, 3]
 
 
 def transform_normals(m: np.ndarray, n: np.ndarray) -> np.ndarray:
@@ -139,4 +155,4 @@ def transform_normals(m: np.ndarray, n: np.ndarray) -> np.ndarray:
         nm = np.linalg.inv(a).T
     except np.linalg.LinAlgError:
         nm = a
-    return n @ nm.T
+    return matmul3(n, nm.T)

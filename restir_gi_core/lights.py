@@ -104,7 +104,7 @@ class _AnalyticLight:
         """Spot cone attenuation for unit directions from the light towards the lit points."""
         if self.type != "SPOT":
             return np.ones(len(from_light))
-        cos_a = from_light @ self.axis
+        cos_a = g.matvec(from_light, self.axis)
         c = self.cos_half_spot
         if self.spot_blend <= 0:
             return (cos_a > c).astype(np.float64)
@@ -269,7 +269,7 @@ class LightSet:
                 local = s.uniform_cone(u1, u2, np.float32(L.cos_half))
                 ax = -L.axis[None, :]
                 t, b = g.orthonormal_basis(ax)
-                wi = local.astype(np.float32) @ np.concatenate([t, b, ax]).astype(np.float32)
+                wi = g.matmul3(local.astype(np.float32), np.concatenate([t, b, ax]).astype(np.float32))
                 pdf = np.full(n, s.uniform_cone_pdf(np.array(L.cos_half)))
                 Le = np.broadcast_to(L.radiance, (n, 3))
                 return wi.astype(np.float32), np.full(n, np.inf, np.float32), Le, pdf, np.zeros(n, bool)
@@ -314,7 +314,7 @@ class LightSet:
         d2 = g.dot(d, d)
         dl = np.sqrt(d2)
         wi = d / np.where(dl > 0, dl, 1)[:, None]
-        cos_l = -(wi @ L.n)                      # > 0 when p is in front of the light
+        cos_l = -g.matvec(wi, L.n)                     # > 0 when p is in front of the light
         with np.errstate(divide="ignore", invalid="ignore"):
             pdf = d2 / (L.area * cos_l)
         ok = (cos_l > 1e-7) & (dl > 0) & np.isfinite(pdf)
@@ -352,9 +352,9 @@ class LightSet:
                 Le = L.radiance[None, :] * L.spot_mask(-to_l)[:, None]
                 out.append((rows, Le, s.uniform_cone_pdf(cos_max) * self.pmf[e]))
             elif L.type == "AREA":
-                den = d64 @ L.n
+                den = g.matvec(d64, L.n)
                 with np.errstate(divide="ignore", invalid="ignore"):
-                    t = ((L.pos - o64) @ L.n) / den
+                    t = g.matvec(L.pos - o64, L.n) / den
                 front = den < 0
                 hit = front & (t > 0) & (t < t_hit) & np.isfinite(t)
                 rows = np.flatnonzero(hit)
@@ -363,8 +363,8 @@ class LightSet:
                 q = o64[rows] + t[rows, None] * d64[rows] - L.pos
                 uu = L.u / np.dot(L.u, L.u)
                 vv = L.v / np.dot(L.v, L.v)
-                x = q @ uu
-                y = q @ vv
+                x = g.matvec(q, uu)
+                y = g.matvec(q, vv)
                 inside = (x * x + y * y <= 0.25) if L.ellipse else ((np.abs(x) <= 0.5) & (np.abs(y) <= 0.5))
                 rows = rows[inside]
                 if len(rows) == 0:
@@ -374,7 +374,7 @@ class LightSet:
                 Le = L.radiance[None, :] * L.spread_attenuation(cos_l)[:, None]
                 out.append((rows, Le, tt * tt / (L.area * cos_l) * self.pmf[e]))
             elif L.type == "SUN" and L.half > DELTA_HALF_ANGLE:
-                rows = np.flatnonzero(~np.isfinite(t_hit) & ((d64 @ -L.axis) >= L.cos_half))
+                rows = np.flatnonzero(~np.isfinite(t_hit) & (g.matvec(d64, -L.axis) >= L.cos_half))
                 if len(rows) == 0:
                     continue
                 Le = np.broadcast_to(L.radiance, (len(rows), 3))
