@@ -272,7 +272,7 @@ def main(argv=None) -> int:
     g.add_argument("--neighbours", type=int)
     g.add_argument("--m-cap", type=int, help="temporal confidence cap (default 20)")
     g.add_argument("--biased", action="store_true", help="1/M normalisation without visibility rays")
-    g.add_argument("--direct-samples", type=int, help="light samples for direct light at x_v (default 4)")
+    g.add_argument("--direct-samples", type=int, help="camera paths per chain for direct light, one light sample each (default 4)")
     g.add_argument("--refresh", choices=("every_frame", "every_n", "never"))
     g.add_argument("--refresh-period", type=int)
     g.add_argument("--warmup", type=int, help="frames rendered before the first one to build history")
