@@ -54,13 +54,15 @@ def matvec(a: np.ndarray, v) -> np.ndarray:
     """a @ v for (N, 3) a and one 3-vector v, without BLAS: numpy's OpenBLAS starts threads for
     (N, 3) products, which then compete with the frame's own chunk threads (measured: 10 % CPU)."""
     v = np.asarray(v)
+    a = a.astype(np.result_type(a, v), copy=False)   # numpy 1.26 keeps float32 x float64-scalar in float32
     return a[:, 0] * v[0] + a[:, 1] * v[1] + a[:, 2] * v[2]
 
 
 def matmul3(a: np.ndarray, m) -> np.ndarray:
     """a @ m for (N, 3) a and a 3x3 m, column by column (see matvec)."""
     m = np.asarray(m)
-    o = np.empty(a.shape, np.result_type(a, m))
+    a = a.astype(np.result_type(a, m), copy=False)   # as in matvec
+    o = np.empty(a.shape, a.dtype)
     for k in range(3):
         o[:, k] = a[:, 0] * m[0, k] + a[:, 1] * m[1, k] + a[:, 2] * m[2, k]
     return o

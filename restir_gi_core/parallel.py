@@ -17,6 +17,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 CHUNK_PIXELS = 65536
+MIN_SPLIT_PIXELS = 16384      # smaller frames run as one chunk (thread hand-offs would cost more)
 _local = threading.local()
 _runners: dict = {}
 
@@ -27,7 +28,7 @@ def in_worker() -> bool:
 
 
 def chunk_bounds(n: int, chunk: int = CHUNK_PIXELS) -> list[tuple[int, int]]:
-    """Contiguous [a, b) ranges covering 0..n; at least two when there are two threads to feed."""
+    """Contiguous [a, b) ranges of at most `chunk` covering 0..n (one empty range for n = 0)."""
     if n <= 0:
         return [(0, 0)]
     parts = max(1, -(-n // chunk))
@@ -44,7 +45,10 @@ class ChunkRunner:
         self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
 
     def map(self, fn, n: int) -> list:
-        bounds = chunk_bounds(n, self.chunk)
+        chunk = self.chunk
+        if self._pool is not None and n >= MIN_SPLIT_PIXELS:
+            chunk = min(chunk, -(-n // self.threads))     # every thread gets work on mid-sized frames
+        bounds = chunk_bounds(n, chunk)
         if self._pool is None or len(bounds) == 1 or in_worker():
             return [fn(a, b) for a, b in bounds]
 

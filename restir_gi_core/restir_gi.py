@@ -68,30 +68,35 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     and candidate come from the first path.  light_u0 / direct_paths = [(rays, keys, light_u0)]
     carry stratified light choices (rng.stratum).
 
-    Returns (direct SampleResult, G-buffer, initial reservoirs, own path-sample contribution).
+    Returns (direct SampleResult, G-buffer, initial reservoirs, own path-sample contribution,
+    the Diffuse Direct pass of the direct paths).
     """
     n = len(rays.origin)
     rec = {}
     direct = trace_paths(ctx, rays, keys, max_bounces=0, record=rec, want_aovs=want_aovs, light_u0=light_u0)
+    diff_direct = diffuse_direct(ctx, direct.radiance, rec["hits"])
     if direct_paths:
         total = direct.radiance.copy()
         for rays_j, keys_j, u0_j in direct_paths:
-            extra = trace_paths(ctx, rays_j, keys_j, max_bounces=0, want_aovs=False, light_u0=u0_j)
+            rec_j = {}
+            extra = trace_paths(ctx, rays_j, keys_j, max_bounces=0, want_aovs=False, light_u0=u0_j, record=rec_j)
             total += extra.radiance
+            diff_direct += diffuse_direct(ctx, extra.radiance, rec_j["hits"])
             direct.nonfinite += extra.nonfinite
         direct.radiance = total / (1 + len(direct_paths))
+        diff_direct /= 1 + len(direct_paths)
     gbuf = GBuffer.from_hits(ctx, rays, rec["hits"])
     res = Reservoirs.empty(n)
     res.M[gbuf.valid] = 1.0          # every visible pixel made one candidate, even a zero one
     own = np.zeros((n, 3))
     rows = rec.get("rows", np.zeros(0, np.int64))
     if ctx.settings.max_bounces == 0 or len(rows) == 0 or "next_hits" not in rec:
-        return direct, gbuf, res, own
+        return direct, gbuf, res, own, diff_direct
     nh = rec["next_hits"]
     hit = np.flatnonzero(nh.hit)
     rows_h = rows[hit]
     if len(hit) == 0:
-        return direct, gbuf, res, own
+        return direct, gbuf, res, own, diff_direct
     sub_rays = type(rays)(rec["origin"][hit], rec["dir"][hit], np.full(len(hit), np.float32(1e30)),
                           np.ones(len(hit), np.float32))
     sub_rays.z_offset = 0.0
@@ -120,7 +125,28 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     res.s_rough[rows_h] = material_rough_enough(ctx.mt, surf.material)
     res.W[rows_h] = W
     res.wsum[rows_h] = np.where(W > 0, p * W, 0.0)
-    return direct, gbuf, res, own
+    return direct, gbuf, res, own, diff_direct
+
+
+def surface_colour(ctx, hits):
+    """Diffuse colour, emission and 1 / colour (0 where the colour is 0) at camera hits (0 on a miss)."""
+    valid = hits.hit[:, None]
+    if ctx.geom.count == 0:
+        z = np.zeros((len(hits.tri), 3))
+        return z, z, z
+    mat = np.take(ctx.geom.material, np.maximum(hits.tri, 0))
+    col = np.take(ctx.mt.diffuse, mat, axis=0).astype(np.float64) * valid
+    emitted = np.take(ctx.mt.emission, mat, axis=0).astype(np.float64) * valid
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = np.where(col > 0, 1 / np.where(col > 0, col, 1), 0)
+    return col, emitted, inv
+
+
+def diffuse_direct(ctx, radiance, hits) -> np.ndarray:
+    """Cycles' Diffuse Direct of one camera path: its direct light without the emission it sees,
+    divided by the diffuse colour of the surface that path hit."""
+    _col, emitted, inv = surface_colour(ctx, hits)
+    return np.maximum(radiance - emitted, 0) * inv
 
 
 def shade(ctx, gbuf: GBuffer, res: Reservoirs) -> np.ndarray:
@@ -257,6 +283,7 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
         gbuf = concat([p[1] for p in parts])
         res = concat([p[2] for p in parts])
         own = np.concatenate([p[3] for p in parts])
+        direct_pass = np.concatenate([p[4] for p in parts])
         initial_keys = res.s_key.copy()
         tick("restir_initial", t0)
         stats.nonfinite += direct.nonfinite
@@ -293,11 +320,12 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
         m_pass += res.M
         reused += res.has_sample & (res.s_key != initial_keys)
         # Cycles-style light passes: light divided by the diffuse colour (Combined = (Dir + Ind) * Col + emission).
+        # Direct: per direct-light path, with that path's own surface (diffuse_direct); indirect belongs
+        # to the chain's G-buffer surface.
         col = ctx.mt.diffuse[gbuf.recv.material].astype(np.float64) * gbuf.valid[:, None]
-        emitted = ctx.mt.emission[gbuf.recv.material].astype(np.float64) * gbuf.valid[:, None]
         with np.errstate(divide="ignore", invalid="ignore"):
             inv = np.where(col > 0, 1 / np.where(col > 0, col, 1), 0)
-        diff_direct += np.maximum(direct.radiance - emitted, 0) * inv * gbuf.valid[:, None]
+        diff_direct += direct_pass
         diff_indirect += (wr * indirect + (1 - wr) * own) * inv
         diff_color += col
         tick("shade", t0)

@@ -65,9 +65,11 @@ class StaticGeometryCache:
         self.prev_hashes: set = set()
         self.key = None
         self.scene = None
+        self.lock = threading.Lock()   # tracers built concurrently must not mix one's rows with another's BVH
 
     def clear(self):
-        self.__init__()
+        with self.lock:
+            self.prev_hashes, self.key, self.scene = set(), None, None
 
 
 STATIC_CACHE = StaticGeometryCache()
@@ -107,19 +109,23 @@ class Tracer:
         if not geom.count:
             return
         split_min = STATIC_SPLIT_MIN_TRIANGLES if split_min is None else split_min
-        static = None
-        if static_cache is not None:
-            blocks = _instance_hashes(geom)
-            static = np.zeros(geom.count, bool)
-            key = []
-            for a, b, digest in blocks:
-                if digest in static_cache.prev_hashes:
-                    static[a:b] = True
-                    key.append(digest)
-            static_cache.prev_hashes = {d for _, _, d in blocks}
-            if static.sum() < max(split_min, 1):
-                static = None
-        if static is None:
+        if static_cache is None:
+            self._parts.append((_build_scene(geom.v0, geom.v1, geom.v2, robust), None))
+            return
+        with static_cache.lock:
+            self._build_split(geom, robust, static_cache, split_min)
+
+    def _build_split(self, geom, robust, static_cache, split_min):
+        """A static BVH (cached) plus a dynamic one, or one BVH when too little is static."""
+        blocks = _instance_hashes(geom)
+        static = np.zeros(geom.count, bool)
+        key = []
+        for a, b, digest in blocks:
+            if digest in static_cache.prev_hashes:
+                static[a:b] = True
+                key.append(digest)
+        static_cache.prev_hashes = {d for _, _, d in blocks}
+        if static.sum() < max(split_min, 1):
             self._parts.append((_build_scene(geom.v0, geom.v1, geom.v2, robust), None))
             return
         rows_s = np.flatnonzero(static)
@@ -128,7 +134,8 @@ class Tracer:
         if static_cache.key == key and static_cache.scene is not None:
             self.static_reused = True
         else:
-            static_cache.key, static_cache.scene = key, _build_scene(geom.v0[rows_s], geom.v1[rows_s], geom.v2[rows_s], robust)
+            static_cache.key = key
+            static_cache.scene = _build_scene(geom.v0[rows_s], geom.v1[rows_s], geom.v2[rows_s], robust)
         self.static_triangles = len(rows_s)
         self._parts.append((static_cache.scene, rows_s))
         if len(rows_d):

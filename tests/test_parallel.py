@@ -51,3 +51,28 @@ def test_chunked_glossy_restir_equals_one_chunk():
     one = _render(10 ** 9, s, lambda f: glossy_box(), 2)
     many = _render(29, s, lambda f: glossy_box(), 2)
     np.testing.assert_array_equal(one.passes["Combined"], many.passes["Combined"])
+
+
+def test_chunked_frames_with_the_static_bvh_split_equal_one_chunk(monkeypatch):
+    from restir_gi_core import tracer
+    monkeypatch.setattr(tracer, "STATIC_SPLIT_MIN_TRIANGLES", 1)
+    s = RenderSettings(24, 20, samples=1, max_bounces=2, integrator="restir", seed=8, threads=2)
+
+    def run(chunk):
+        tracer.STATIC_CACHE.clear()
+        return _render(chunk, s, moving_block_box, 3)
+    one, many = run(10 ** 9), run(37)
+    assert many.stats["bvh_static_reused"] and many.stats["bvh_static_triangles"] > 0
+    for k in one.passes:
+        np.testing.assert_array_equal(one.passes[k], many.passes[k], err_msg=k)
+
+
+def test_mid_sized_frames_are_split_between_threads():
+    from restir_gi_core.parallel import MIN_SPLIT_PIXELS, ChunkRunner
+    r = ChunkRunner(2, chunk=10 ** 6)
+    try:
+        seen = r.map(lambda a, b: (a, b), MIN_SPLIT_PIXELS)
+        assert len(seen) == 2 and seen[0][0] == 0 and seen[-1][1] == MIN_SPLIT_PIXELS
+        assert len(r.map(lambda a, b: (a, b), MIN_SPLIT_PIXELS - 1)) == 1
+    finally:
+        r.close()

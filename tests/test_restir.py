@@ -71,6 +71,25 @@ def test_frame_averaged_restir_converges_to_the_path_tracer(cornell_reference, s
     assert t.pvalue > ALPHA, (np.mean(means) / ref - 1, t.pvalue)
 
 
+def test_diffuse_direct_pass_has_the_same_expectation_for_any_number_of_direct_paths():
+    """Each direct-light path splits its own light by its own surface's colour; several paths per
+    chain must average to the same Diffuse Direct as one (next to a visible emitter too)."""
+    sc = lambda: cornell_box("mesh")  # noqa: E731
+
+    def mean_pass(direct, seed):
+        s = restir(32, 32, max_bounces=1, restir_temporal=False, restir_spatial_passes=0, seed=seed,
+                   restir_direct_samples=direct)
+        return render_frame(sc(), s).passes["Diffuse Direct"][..., :3].astype(np.float64)
+    one = np.array([mean_pass(1, 300 + k) for k in range(12)])
+    four = np.array([mean_pass(4, 400 + k) for k in range(12)])
+    # Per-image means agree (two-sample t-test), and so do the pixels next to the lamp.
+    t = stats.ttest_ind(one.mean(axis=(1, 2, 3)), four.mean(axis=(1, 2, 3)))
+    assert t.pvalue > ALPHA, (one.mean(), four.mean(), t.pvalue)
+    top = (slice(None), slice(0, 10))   # the rows around the lamp
+    t = stats.ttest_ind(one[top].mean(axis=(1, 2, 3)), four[top].mean(axis=(1, 2, 3)))
+    assert t.pvalue > ALPHA, (one[top].mean(), four[top].mean(), t.pvalue)
+
+
 def test_biased_mode_bias_is_measured(cornell_reference):
     """The 1/M mode without visibility rays is biased; the figure is reported, not hidden: it must be
     small (< 5 %) and this test prints it."""
