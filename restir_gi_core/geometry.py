@@ -87,9 +87,10 @@ def safe_normalize(a: np.ndarray) -> np.ndarray:
     """Normalise rows; zero-length or non-finite rows become (0, 0, 1) instead of NaN."""
     n = length(a)
     good = np.isfinite(n) & (n > 0)
-    out = np.empty_like(a)
-    out[good] = a[good] / n[good, None]
-    out[~good] = (0.0, 0.0, 1.0)
+    with np.errstate(divide="ignore"):
+        out = scale(a, np.where(good, 1 / np.where(good, n, 1), 0).astype(a.dtype, copy=False))
+    if not good.all():
+        out[~good] = (0.0, 0.0, 1.0)
     return out
 
 

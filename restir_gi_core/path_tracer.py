@@ -48,12 +48,9 @@ class SampleResult:
 
 def shading_frame(surf: Surface, wo: np.ndarray):
     """Flip normals to the side of wo (two-sided surfaces) and build the local frame around ns."""
-    ng = surf.ng.copy()
-    back = g.dot(ng, wo) < 0
-    ng[back] = -ng[back]
-    ns = surf.ns.copy()
-    ns_back = g.dot(ns, ng) < 0
-    ns[ns_back] = -ns[ns_back]
+    one = np.float32(1)
+    ng = g.scale(surf.ng, np.where(g.dot(surf.ng, wo) < 0, -one, one))
+    ns = g.scale(surf.ns, np.where(g.dot(surf.ns, ng) < 0, -one, one))
     t, b = g.orthonormal_basis(ns)
     return ng, ns, t, b
 
@@ -66,16 +63,13 @@ class Accumulator:
         self.nonfinite = 0
 
     def add(self, pix: np.ndarray, contrib: np.ndarray):
+        """L[pix] += contrib.  pix never repeats within one call: each live path is one row."""
         c = np.asarray(contrib, np.float64)
-        bad = ~np.isfinite(c).all(axis=1)
+        bad = ~np.isfinite(c[:, 0] + c[:, 1] + c[:, 2])   # any non-finite component makes the sum one
         if bad.any():
             self.nonfinite += int(bad.sum())
             c = np.where(bad[:, None], 0.0, c)
-        # pix may repeat (several light samples of one path in one call): accumulate with add.at then.
-        if len(pix) and np.unique(pix).size != len(pix):
-            np.add.at(self.L, pix, c)
-        else:
-            self.L[pix] += c
+        self.L[pix] += c
 
 
 def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator, pix):
