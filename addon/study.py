@@ -331,6 +331,15 @@ def crops(out, name, ref, results, frame):
     plt.close(fig)
 
 
+
+def _label_error_axes(ax, title, xlabel, legend_size):
+    """Log relMSE axis, labels, title and legend of one scene's error plot."""
+    ax.set_yscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("relMSE")
+    ax.set_title(title)
+    ax.legend(fontsize=legend_size)
+
 def plots_and_tables(out, rows, frame_rows, meta, args_line):
     import matplotlib
     matplotlib.use("Agg")
@@ -362,11 +371,7 @@ def plots_and_tables(out, rows, frame_rows, meta, args_line):
             ax.errorbar([r["seconds"]], [r["relmse"]], yerr=[[min(r["relmse_ci95"], r["relmse"] * 0.95)], [r["relmse_ci95"]]],
                         fmt="s" if "Cycles" in r["method"] else "^", label=r["method"], capsize=3)
         ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xlabel("render seconds (export and BVH excluded)")
-        ax.set_ylabel("relMSE")
-        ax.set_title(sc)
-        ax.legend(fontsize=6)
+        _label_error_axes(ax, sc, "render seconds (export and BVH excluded)", 6)
     fig.tight_layout()
     fig.savefig(os.path.join(out, "error_vs_time.png"), dpi=90)
     plt.close(fig)
@@ -377,11 +382,7 @@ def plots_and_tables(out, rows, frame_rows, meta, args_line):
             rs = [r for r in frame_rows if r["scene"] == sc and r["method"] == method]
             fr = sorted({r["frame"] for r in rs})
             ax.plot(fr, [np.mean([r["relmse"] for r in rs if r["frame"] == f]) for f in fr], "o-", label=method)
-        ax.set_yscale("log")
-        ax.set_xlabel("frame")
-        ax.set_ylabel("relMSE")
-        ax.set_title(sc)
-        ax.legend(fontsize=7)
+        _label_error_axes(ax, sc, "frame", 7)
     fig.tight_layout()
     fig.savefig(os.path.join(out, "error_per_frame.png"), dpi=90)
     plt.close(fig)

@@ -13,6 +13,13 @@ class RestirGIButtonsPanel:
     bl_context = "render"
     COMPAT_ENGINES = {ENGINE}
 
+    def split_layout(self, decorate: bool = False):
+        """The panel's layout with property split on (Blender's render-panel style)."""
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = decorate
+        return layout
+
     @classmethod
     def poll(cls, context):
         return context.engine in cls.COMPAT_ENGINES
@@ -22,9 +29,7 @@ class RESTIR_GI_RENDER_PT_sampling(RestirGIButtonsPanel, bpy.types.Panel):
     bl_label = "Sampling"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         props = context.scene.restir_gi
         layout.prop(props, "integrator")
         layout.prop(props, "samples")
@@ -42,9 +47,7 @@ class RESTIR_GI_RENDER_PT_restir(RestirGIButtonsPanel, bpy.types.Panel):
         return super().poll(context) and context.scene.restir_gi.integrator == "RESTIR"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         p = context.scene.restir_gi
         col = layout.column(heading="Reuse")
         col.prop(p, "use_temporal")
@@ -70,9 +73,7 @@ class RESTIR_GI_RENDER_PT_light_paths(RestirGIButtonsPanel, bpy.types.Panel):
     bl_label = "Light Paths"
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = self.split_layout()
         props = context.scene.restir_gi
         layout.prop(props, "max_bounces")
 
@@ -82,9 +83,7 @@ class RESTIR_GI_RENDER_PT_debug(RestirGIButtonsPanel, bpy.types.Panel):
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.prop(context.scene.restir_gi, "force_all_effects")
+        self.split_layout(decorate=True).prop(context.scene.restir_gi, "force_all_effects")
 
 
 def draw_node_surface(layout, id_data, output_type):

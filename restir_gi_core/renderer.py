@@ -107,7 +107,7 @@ def render_frame(scene: Scene, settings: RenderSettings,
                                                            on_sample, should_cancel, timer)
             nonfinite += rstats.nonfinite
             stats_extra = {"reused_temporal": rstats.reused_temporal, "reused_spatial": rstats.reused_spatial}
-        phase = rng_mod.pixel_phase(seed, settings.width * settings.height)
+        phase = None if restir else rng_mod.pixel_phase(seed, settings.width * settings.height)
         for k in range(0 if restir else settings.samples):
             if should_cancel is not None and should_cancel():
                 cancelled = True

@@ -128,13 +128,14 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     return direct, gbuf, res, own, diff_direct
 
 
-def surface_colour(ctx, hits):
-    """Diffuse colour, emission and 1 / colour (0 where the colour is 0) at camera hits (0 on a miss)."""
-    valid = hits.hit[:, None]
+def surface_colour(ctx, tri):
+    """Diffuse colour, emission and 1 / colour (0 where the colour is 0) of flat triangles tri
+    (-1: nothing was hit, all 0)."""
+    valid = (tri >= 0)[:, None]
     if ctx.geom.count == 0:
-        z = np.zeros((len(hits.tri), 3))
+        z = np.zeros((len(tri), 3))
         return z, z, z
-    mat = np.take(ctx.geom.material, np.maximum(hits.tri, 0))
+    mat = np.take(ctx.geom.material, np.maximum(tri, 0))
     col = np.take(ctx.mt.diffuse, mat, axis=0).astype(np.float64) * valid
     emitted = np.take(ctx.mt.emission, mat, axis=0).astype(np.float64) * valid
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -145,7 +146,7 @@ def surface_colour(ctx, hits):
 def diffuse_direct(ctx, radiance, hits) -> np.ndarray:
     """Cycles' Diffuse Direct of one camera path: its direct light without the emission it sees,
     divided by the diffuse colour of the surface that path hit."""
-    _col, emitted, inv = surface_colour(ctx, hits)
+    _col, emitted, inv = surface_colour(ctx, hits.tri)
     return np.maximum(radiance - emitted, 0) * inv
 
 
@@ -322,9 +323,7 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
         # Cycles-style light passes: light divided by the diffuse colour (Combined = (Dir + Ind) * Col + emission).
         # Direct: per direct-light path, with that path's own surface (diffuse_direct); indirect belongs
         # to the chain's G-buffer surface.
-        col = ctx.mt.diffuse[gbuf.recv.material].astype(np.float64) * gbuf.valid[:, None]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = np.where(col > 0, 1 / np.where(col > 0, col, 1), 0)
+        col, _emitted, inv = surface_colour(ctx, gbuf.tri)
         diff_direct += direct_pass
         diff_indirect += (wr * indirect + (1 - wr) * own) * inv
         diff_color += col

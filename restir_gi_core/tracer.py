@@ -117,6 +117,11 @@ class Tracer:
 
     def _build_split(self, geom, robust, static_cache, split_min):
         """A static BVH (cached) plus a dynamic one, or one BVH when too little is static."""
+        if geom.count < max(split_min, 1):
+            # Too small to ever split: skip hashing the geometry every frame.
+            static_cache.prev_hashes = set()
+            self._parts.append((_build_scene(geom.v0, geom.v1, geom.v2, robust), None))
+            return
         blocks = _instance_hashes(geom)
         static = np.zeros(geom.count, bool)
         key = []
