@@ -20,7 +20,7 @@ from .resampling import Receivers
 from .restir_gi import ChainState, History
 from .scene import Camera, FlatGeometry
 
-FORMAT = 2   # 2: isotropic error bounds stored as (N,)
+FORMAT = 3   # 2: isotropic error bounds stored as (N,); 3: suffix path records and the lighting signature
 _GEOM = ("v0", "v1", "v2", "ng", "area", "corner_normals", "smooth", "material", "instance", "primitive",
          "inst_tri_count", "tri_lookup")
 _GBUF = ("valid", "tri", "inst", "prim", "b1", "b2", "depth")
@@ -47,7 +47,8 @@ def save(directory: str, key, hist: History) -> str:
     cam["matrix"] = np.asarray(hist.camera.matrix).tolist()
     meta = {"format": FORMAT, "key": list(hist.key), "frame": hist.frame, "camera": cam,
             "camera_name": hist.camera_name, "inst_keys": [list(k[:1]) + [list(k[1])] + list(k[2:]) for k in hist.inst_keys],
-            "chains": len(hist.chains), "signature": hist.scene_signature.hex(), "stale": hist.stale}
+            "chains": len(hist.chains), "signature": hist.scene_signature.hex(), "stale": hist.stale,
+            "lighting": hist.lighting.hex() if hist.lighting is not None else None}
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
     path = path_for(directory, key)
     fd, tmp = tempfile.mkstemp(dir=directory, suffix=".tmp.npz")
@@ -82,4 +83,5 @@ def load(directory: str, key, frame: int, settings, threads=None):
     camera = Camera(**{**cam, "matrix": np.array(cam["matrix"])})
     inst_keys = [(k[0], tuple(k[1]), *k[2:]) for k in meta["inst_keys"]]
     return History(tuple(meta["key"]), meta["frame"], camera, meta["camera_name"], geom, Tracer(geom, threads=threads),
-                   inst_keys, chains, bytes.fromhex(meta["signature"]), meta["stale"])
+                   inst_keys, chains, bytes.fromhex(meta["signature"]), meta["stale"],
+                   lighting=bytes.fromhex(meta["lighting"]) if meta.get("lighting") else None)

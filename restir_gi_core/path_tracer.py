@@ -18,6 +18,12 @@ from . import rng as rng_mod
 from .tracer import RAY_TMAX, SHADOW_EPSILON, Surface
 
 RR_START_BOUNCE = 3  # Russian roulette from the 4th surface on, as in Cycles' default min bounces
+NEE_ONLY_MIN_ROUGHNESS = 0.5  # nee_only keeps the BSDF ray on smoother specular lobes
+
+
+def nee_alone_suffices(mt, mat: np.ndarray) -> np.ndarray:
+    """Materials whose direct light a light sample alone estimates well: no specular lobe, or a rough one."""
+    return (mt.has_spec[mat] == 0) | (mt.alpha[mat] >= NEE_ONLY_MIN_ROUGHNESS ** 2)
 
 
 def power_heuristic(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -72,15 +78,18 @@ class Accumulator:
         self.L[pix] += c
 
 
-def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator, pix):
-    """One light sample at each surface point, with MIS against the BSDF (power heuristic); adds to acc."""
+def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator, pix, path=None, vertex: int = 0,
+               mis=True):
+    """One light sample at each surface point, with MIS against the BSDF (power heuristic); adds to acc.
+    path (a PathRecord of the rows pix) receives the shadow rays as vertex `vertex`'s.  mis (bool or
+    per row) False: the light sample is the only estimator of direct light there (no BSDF ray follows)."""
     lights = ctx.lights
     ls = lights.sample(surf.p, u)
     wi_l = g.to_local(ls.wi, t, b, ns)
     f, bpdf = bsdf.evaluate(ctx.mt, surf.material, wo_l, wi_l, ctx.plan.glossy)
     cos_i = np.maximum(wi_l[:, 2], 0)
     valid = (ls.pdf > 0) & (g.dot(ls.wi, ng) > 0) & (cos_i > 0)
-    w = np.where(ls.delta, 1.0, power_heuristic(ls.pdf.astype(np.float64), bpdf))
+    w = np.where(ls.delta | ~np.asarray(mis), 1.0, power_heuristic(ls.pdf.astype(np.float64), bpdf))
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         scale = np.where(valid, cos_i * w / np.where(valid, ls.pdf, 1), 0)
     contrib = g.scale(beta * f * ls.Le, scale.astype(np.float32))
@@ -90,6 +99,8 @@ def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator
     wi = np.take(ls.wi, live, axis=0)
     o = surf.spawn_rows(live, wi)
     dist = ls.dist[live]
+    if path is not None:
+        path.shadow(vertex, pix[live], np.take(surf.p, live, axis=0), wi, dist)
     tmax = np.where(np.isfinite(dist), dist * (1 - SHADOW_EPSILON), RAY_TMAX).astype(np.float32)
     on_surface = np.flatnonzero(ls.tri[live] >= 0)
     if len(on_surface):
@@ -111,7 +122,7 @@ def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator
 def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=None, prev_pdf=None,
                 prev_p=None, skip_first_emission: bool = False, want_aovs: bool = True,
                 max_bounces: int | None = None, record: dict | None = None,
-                light_u0: np.ndarray | None = None) -> SampleResult:
+                light_u0: np.ndarray | None = None, path=None, nee_only: bool = False) -> SampleResult:
     """Trace one path per ray and return per-ray radiance (and first-hit AOVs).
 
     keys: one random key per ray (rng.path_keys).  A path suffix starts with first_bounce > 0:
@@ -123,6 +134,13 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
     light_u0: the light-choice number of the first vertex's light sample (one per ray), when the
     caller stratifies it across a pixel's samples (rng.stratum); the light choice is most of the
     direct-light noise where lights differ a lot in power (sun + a lamp).
+    path: a path_record.PathRecord of max_bounces + 2 - first_bounce vertices, filled with each
+    path's vertices and shadow rays (the temporal pass skips replays that cannot differ).
+    nee_only (with max_bounces = 0): direct light from the light sample alone, without MIS and
+    without the BSDF ray, on diffuse and rough surfaces (nee_alone_suffices).  Unbiased because
+    every emitter a BSDF ray can reach is also one the light sampler can pick (emissive triangles
+    on both sides, area lamps, the world); it saves the BSDF ray on the extra direct-light paths of
+    ReSTIR GI, which need no continuing ray.
     """
     n = len(rays.origin)
     o, d = rays.origin, rays.dir
@@ -136,6 +154,7 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
     plan = ctx.plan
     max_b = ctx.settings.max_bounces if max_bounces is None else max_bounces
     lights = ctx.lights
+    nee_only = nee_only and max_b == 0 and plan.next_event and not lights.empty
     for depth in range(first_bounce, max_b + 2):
         camera = depth == 0
         first = depth == first_bounce
@@ -154,6 +173,8 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
                 w = np.ones(len(miss)) if camera else power_heuristic(prev_pdf[miss], lights.world_pdf())
                 acc.add(pix[miss], beta[miss] * lights.world[None, :] * w[:, None])
         idx = np.flatnonzero(hits.hit)
+        if path is not None and len(miss):
+            path.escape(depth - first_bounce, pix[miss], np.take(d, miss, axis=0))
         if record is not None and first:
             record["hits"] = hits
         if record is not None and depth == first_bounce + 1:
@@ -167,6 +188,9 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
         # The last vertex only collects emission: its full surface (error bound, smooth normal,
         # shading frame) is needed only where it continues.
         surf = None if last else ctx.tracer.surface(hits, idx)
+        if path is not None:
+            p_hit = surf.p if surf is not None else (np.take(o, idx, axis=0) + g.scale(np.take(d, idx, axis=0), hits.t[idx]))
+            path.vertex(depth - first_bounce, pix[idx], tri, p_hit)
         if len(erows) and not (first and skip_first_emission):
             if camera:
                 w = np.ones(len(erows))
@@ -184,6 +208,10 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
             break
         wo = -np.take(d, idx, axis=0)
         ng, ns, t, b = shading_frame(surf, wo)
+        # nee_only: smooth glossy surfaces keep their BSDF ray (a light sample alone is unbiased there
+        # too, but it finds the reflection of a light on a near-mirror only by chance).
+        solo = None if not (first and nee_only) else (
+            np.ones(len(idx), bool) if not plan.glossy else nee_alone_suffices(ctx.mt, surf.material))
         if camera and want_aovs:
             normal_aov[idx] = ns
         # Continue the live paths from their surface hits.
@@ -193,7 +221,10 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
             u = rng_mod.uniform(keys, "light_sample", depth, 3)
             if first and light_u0 is not None:
                 u[:, 0] = light_u0[pix]
-            next_event(ctx, surf, ng, ns, t, b, wo_l, beta, u, acc, pix)
+            next_event(ctx, surf, ng, ns, t, b, wo_l, beta, u, acc, pix, path, depth - first_bounce,
+                       mis=True if solo is None else ~solo)
+        if solo is not None and solo.all():
+            break
         wi_l, f, pdf = bsdf.sample(ctx.mt, surf.material, wo_l, rng_mod.uniform(keys, "bsdf", depth, 3), plan.glossy)
         wi = g.to_world(wi_l, t, b, ns).astype(np.float32)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -201,6 +232,8 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
             beta = g.scale(beta * f, w)
         beta = np.where(np.isfinite(beta), beta, 0).astype(np.float32)
         alive = (pdf > 0) & (g.row_max(beta) > 0) & (g.dot(wi, ng) > 0)
+        if solo is not None:
+            alive &= ~solo
         if plan.russian_roulette and depth >= RR_START_BOUNCE:
             q = np.minimum(1.0, g.row_max(beta)).astype(np.float32)
             alive &= rng_mod.uniform(keys, "russian_roulette", depth, 1)[:, 0] < q

@@ -106,7 +106,8 @@ def render_frame(scene: Scene, settings: RenderSettings,
             new_history, rstats, cancelled = render_chains(ctx, scene, settings, film, seed, history,
                                                            on_sample, should_cancel, timer)
             nonfinite += rstats.nonfinite
-            stats_extra = {"reused_temporal": rstats.reused_temporal, "reused_spatial": rstats.reused_spatial}
+            stats_extra = {"reused_temporal": rstats.reused_temporal, "reused_spatial": rstats.reused_spatial,
+                           "replays": rstats.replays, "replays_skipped": rstats.replays_skipped}
         phase = None if restir else rng_mod.pixel_phase(seed, settings.width * settings.height)
         for k in range(0 if restir else settings.samples):
             if should_cancel is not None and should_cancel():

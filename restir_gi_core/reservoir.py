@@ -13,6 +13,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from .path_record import PathRecord
+
 
 @dataclass
 class Reservoirs:
@@ -30,13 +32,20 @@ class Reservoirs:
     M: np.ndarray         # (N,) float64 confidence
     W: np.ndarray         # (N,) float64 contribution weight
     age: np.ndarray       # (N,) int32 frames since the sample was created
+    # The suffix path that produced L_o (path_record.PathRecord, K vertices): lets a temporal replay be
+    # skipped where nothing along the path changed.
+    path_pt: np.ndarray   # (N, 2K, 3) float32
+    path_kind: np.ndarray  # (N, 2K) int8
+    path_tri: np.ndarray  # (N, K) int32
 
     @classmethod
-    def empty(cls, n: int) -> "Reservoirs":
+    def empty(cls, n: int, path_vertices: int = 0) -> "Reservoirs":
         z3 = np.zeros((n, 3))
+        rec = PathRecord.empty(n, path_vertices)
         return cls(z3, z3.copy(), z3.copy(), np.full(n, -1, np.int32), np.full(n, -1, np.int32),
                    np.zeros(n, np.float32), np.zeros(n, np.float32), np.zeros(n, np.uint64), np.zeros(n, bool),
-                   np.ones(n, np.int8), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, np.int32))
+                   np.ones(n, np.int8), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, np.int32),
+                   rec.pt, rec.kind, rec.tri)
 
     def __len__(self):
         return len(self.W)
@@ -62,7 +71,17 @@ class Reservoirs:
             getattr(self, f.name)[rows] = src if other_rows is None else src[other_rows]
 
     def sample_fields(self):
-        return ("xs", "ns", "Lo", "s_inst", "s_prim", "s_b1", "s_b2", "s_key", "s_rough", "s_side", "age")
+        return ("xs", "ns", "Lo", "s_inst", "s_prim", "s_b1", "s_b2", "s_key", "s_rough", "s_side", "age",
+                "path_pt", "path_kind", "path_tri")
+
+    def path(self, rows=None):
+        """The recorded suffix paths (of rows)."""
+        if rows is None:
+            return PathRecord(self.path_pt, self.path_kind, self.path_tri)
+        return PathRecord(*(np.take(a, rows, axis=0) for a in (self.path_pt, self.path_kind, self.path_tri)))
+
+    def set_path(self, rows, rec):
+        self.path_pt[rows], self.path_kind[rows], self.path_tri[rows] = rec.pt, rec.kind, rec.tri
 
     def arrays(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}

@@ -17,6 +17,7 @@ from . import rng as rng_mod
 from .camera import sample_rays
 from .gbuffer import GBuffer
 from .parallel import concat, rows_of
+from .path_record import PathRecord, SceneChange, lighting_signature
 from .path_tracer import SampleResult, trace_paths
 from .reservoir import Reservoirs
 from .resampling import target, visible
@@ -37,6 +38,8 @@ class ChainState:
 @dataclass
 class FrameStats:
     reused_temporal: int = 0
+    replays: int = 0            # suffix paths replayed by the temporal pass (both frames' scenes)
+    replays_skipped: int = 0    # replays shown unnecessary (path_record.SceneChange)
     reused_spatial: int = 0
     nonfinite: int = 0
 
@@ -62,7 +65,8 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     """Direct light at x_v and one BSDF-sampled reconnection candidate per pixel (paper Alg. 2).
 
     Direct light (which ReSTIR GI does not resample) is the mean of 1 + len(direct_paths) camera
-    paths of length 0 -- NEE and a BSDF ray with MIS -- each through its own jittered pixel position:
+    paths of length 0 -- the first with NEE and a BSDF ray with MIS (that ray is also the chain's
+    candidate), the others NEE only (trace_paths nee_only) -- each through its own jittered pixel position:
     one camera position with several light samples left the edges of visible emitters aliased
     (measured: 89 % of the remaining direct error on the bundled animation).  The chain's G-buffer
     and candidate come from the first path.  light_u0 / direct_paths = [(rays, keys, light_u0)]
@@ -79,14 +83,15 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
         total = direct.radiance.copy()
         for rays_j, keys_j, u0_j in direct_paths:
             rec_j = {}
-            extra = trace_paths(ctx, rays_j, keys_j, max_bounces=0, want_aovs=False, light_u0=u0_j, record=rec_j)
+            extra = trace_paths(ctx, rays_j, keys_j, max_bounces=0, want_aovs=False, light_u0=u0_j, record=rec_j,
+                                nee_only=True)
             total += extra.radiance
             diff_direct += diffuse_direct(ctx, extra.radiance, rec_j["hits"])
             direct.nonfinite += extra.nonfinite
         direct.radiance = total / (1 + len(direct_paths))
         diff_direct /= 1 + len(direct_paths)
     gbuf = GBuffer.from_hits(ctx, rays, rec["hits"])
-    res = Reservoirs.empty(n)
+    res = Reservoirs.empty(n, suffix_vertices(ctx))
     res.M[gbuf.valid] = 1.0          # every visible pixel made one candidate, even a zero one
     own = np.zeros((n, 3))
     rows = rec.get("rows", np.zeros(0, np.int64))
@@ -101,8 +106,9 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
                           np.ones(len(hit), np.float32))
     sub_rays.z_offset = 0.0
     first = Hits(nh.tri[hit], nh.t[hit], nh.u[hit], nh.v[hit])
+    path = PathRecord.empty(len(hit), suffix_vertices(ctx))
     suffix = trace_paths(ctx, sub_rays, keys[rows_h], first_bounce=1, first_hits=first, skip_first_emission=True,
-                         want_aovs=False, prev_pdf=rec["pdf"][hit], prev_p=rec["vertex"][hit])
+                         want_aovs=False, prev_pdf=rec["pdf"][hit], prev_p=rec["vertex"][hit], path=path)
     surf = ctx.tracer.surface(first)
     Lo = suffix.radiance
     # Orient n_s towards x_v: L_o is the radiance leaving that side.
@@ -123,6 +129,7 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     res.s_b1[rows_h], res.s_b2[rows_h] = surf.b1, surf.b2
     res.s_key[rows_h] = keys[rows_h]
     res.s_rough[rows_h] = material_rough_enough(ctx.mt, surf.material)
+    res.set_path(rows_h, path)
     res.W[rows_h] = W
     res.wsum[rows_h] = np.where(W > 0, p * W, 0.0)
     return direct, gbuf, res, own, diff_direct
@@ -164,9 +171,15 @@ def shade(ctx, gbuf: GBuffer, res: Reservoirs) -> np.ndarray:
     return out
 
 
-def refresh_lo(ctx, xv: np.ndarray, xs, tri, b1, b2, keys) -> np.ndarray:
+def suffix_vertices(ctx) -> int:
+    """Vertices of a suffix path from x_s (depths 1 .. max_bounces + 1), as path records hold them."""
+    return ctx.settings.max_bounces + 1
+
+
+def refresh_lo(ctx, xv: np.ndarray, xs, tri, b1, b2, keys):
     """Replay the suffix path from x_s (triangle `tri` of ctx's geometry) with its stored random key,
-    in ctx's scene: a deterministic shift of the sample.  xv: the receivers the rays arrive from."""
+    in ctx's scene: a deterministic shift of the sample.  xv: the receivers the rays arrive from.
+    Returns (L_o, the replayed paths' PathRecord)."""
     d = xs - xv.astype(np.float64)
     dist = np.sqrt(g.dot(d, d))
     dirs = (d / np.where(dist > 0, dist, 1)[:, None]).astype(np.float32)
@@ -176,8 +189,10 @@ def refresh_lo(ctx, xv: np.ndarray, xs, tri, b1, b2, keys) -> np.ndarray:
     rays.z_per_t = np.ones(len(xs), np.float32)
     rays.z_offset = 0.0
     first = Hits(tri.astype(np.int32), dist.astype(np.float32), b1.astype(np.float32), b2.astype(np.float32))
-    return trace_paths(ctx, rays, keys, first_bounce=1, first_hits=first, skip_first_emission=True,
-                       want_aovs=False, prev_pdf=np.zeros(len(xs)), prev_p=xv).radiance
+    path = PathRecord.empty(len(xs), suffix_vertices(ctx))
+    L = trace_paths(ctx, rays, keys, first_bounce=1, first_hits=first, skip_first_emission=True,
+                    want_aovs=False, prev_pdf=np.zeros(len(xs)), prev_p=xv, path=path).radiance
+    return L, path
 
 
 @dataclass
@@ -195,6 +210,7 @@ class History:
     scene_signature: bytes
     stale: bool = False   # the scene changed since the stored L_o were last replayed
     context: object = None  # the previous frame's RenderContext (replays in the previous scene); None from disk
+    lighting: bytes | None = None  # path_record.lighting_signature of that frame
 
     def close(self):
         if self.context is not None:
@@ -253,6 +269,13 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
         refresh = stale and (pol == "every_frame" or (pol == "every_n" and scene.frame % settings.restir_refresh_period == 0))
     else:
         stale = False
+    lighting = lighting_signature(ctx, scene)
+    change = None
+    # Skipping needs stored L_o that belong to the previous frame's scene (not stale from an older one).
+    if refresh and settings.restir_skip_unchanged_replays and not history.stale:
+        emissive = g.row_max(ctx.mt.emission) > 0
+        change = SceneChange.between(history.geom, ctx.geom, history.inst_keys, inst_keys, history.lighting, lighting,
+                                     emissive)
     chains = []
     cancelled = False
     phase = rng_mod.pixel_phase(seed, n)
@@ -296,11 +319,14 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
             def temporal(a, b, canon=res):
                 st = FrameStats()
                 out = temporal_pass(ctx, rows_of(gbuf, a, b), rows_of(canon, a, b), history, prev, maps, u[a:b],
-                                    refresh, st, a)
-                return out, st.reused_temporal
+                                    refresh, st, a, change)
+                return out, st
             parts = ctx.runner.map(temporal, n)
             res = concat([p[0] for p in parts])
-            stats.reused_temporal += sum(p[1] for p in parts)
+            for _, st in parts:
+                stats.reused_temporal += st.reused_temporal
+                stats.replays += st.replays
+                stats.replays_skipped += st.replays_skipped
         tick("temporal_reuse", t0)
         temporal = res
         radius = (history.chains[c].radius.copy() if use_hist and c < len(history.chains)
@@ -338,5 +364,5 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
     film.extra.update({"ReSTIR M": m_pass / k, "ReSTIR Reused": reused / k, "Diffuse Direct": diff_direct / k,
                        "Diffuse Indirect": diff_indirect / k, "Diffuse Color": diff_color / k})
     new_hist = History(settings.history_key(), scene.frame, scene.camera, cam_name, ctx.geom, ctx.tracer,
-                       inst_keys, chains, sig, stale and not refresh, ctx) if chains and not cancelled else None
+                       inst_keys, chains, sig, stale and not refresh, ctx, lighting) if chains and not cancelled else None
     return new_hist, stats, cancelled

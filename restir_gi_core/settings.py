@@ -34,6 +34,8 @@ class RenderSettings:
     restir_refresh_period: int = 6       # for every_n (the paper validates every 6th frame)
     restir_target: str = "brdf"          # brdf: lum(L_o) max(eps, f cos); radiance: lum(L_o) (Eq. 10)
     restir_direct_samples: int = 4       # camera paths per chain for direct light (ReSTIR GI resamples indirect only)
+    # Skip the temporal replays that cannot differ (path_record.py); off replays every suffix (for tests).
+    restir_skip_unchanged_replays: bool = True
 
     def validate(self):
         if self.width < 1 or self.height < 1:

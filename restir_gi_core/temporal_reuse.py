@@ -71,11 +71,25 @@ def hash_rows(rows: np.ndarray, hist_seed: int) -> np.ndarray:
         return (mix64(rows.astype(np.uint64) ^ np.uint64(hist_seed * 0x9E3779B1 & 0xFFFFFFFF)) >> np.uint64(48)).astype(np.int64)
 
 
-def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refresh: bool, stats, first_pixel: int = 0):
+def replay_needed(ctx, change, path, tri) -> np.ndarray:
+    """(N,) bool: must the suffixes recorded in `path` (from x_s on flat triangles tri) be replayed in
+    the other frame?  Not where x_s is Lambertian (its suffix ignores the receiver) and nothing along
+    the path changed (path_record.SceneChange); change None: every replay is needed."""
+    need = np.ones(len(tri), bool)
+    if change is None or len(tri) == 0:
+        return need
+    lambert = np.flatnonzero(ctx.mt.has_spec[np.take(ctx.geom.material, tri)] == 0)
+    need[lambert] = ~change.unchanged(*(np.take(a, lambert, axis=0) for a in (path.pt, path.kind, path.tri)))
+    return need
+
+
+def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refresh: bool, stats, first_pixel: int = 0,
+                  change=None):
     """Returns the temporal reservoirs of this frame (the canonical ones where nothing is reused).
 
     gbuf, canon and u may be a range of the frame's pixels starting at first_pixel (parallel.py);
-    the previous frame's buffers are always whole frames."""
+    the previous frame's buffers are always whole frames.  change: the path_record.SceneChange
+    between the two frames (None: replay every suffix when refreshing)."""
     from .restir_gi import refresh_lo
     s = ctx.settings
     frame = hist.frame + 1
@@ -127,7 +141,13 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     Lo = R.Lo.copy()
     if refresh and movable.any():
         mv = np.flatnonzero(movable)
-        Lo[mv] = refresh_lo(ctx, recv_q.xv[mv], xs_t[mv], ctri[mv], R.s_b1[mv], R.s_b2[mv], R.s_key[mv])
+        # R is this pass's own copy: replayed rows get their new paths recorded.
+        mv = mv[replay_needed(ctx, change, R.path(mv), ctri[mv])]
+        stats.replays += len(mv)
+        stats.replays_skipped += int(movable.sum()) - len(mv)
+        if len(mv):
+            Lo[mv], path = refresh_lo(ctx, recv_q.xv[mv], xs_t[mv], ctri[mv], R.s_b1[mv], R.s_b2[mv], R.s_key[mv])
+            R.set_path(mv, path)
     radiance_only = s.restir_target == "radiance"
     J_t = jacobian(R.xs, R.ns, recv_p.xv, xs_t, ns_t, recv_q.xv, area_ratio) * movable
     shift_ok = jacobian_ok(J_t)
@@ -156,7 +176,15 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
             # scene when the scene changed (exact MIS, so no radiance floor is needed for support).
             L_cp = C.Lo[have]
             if refresh and hist.context is not None:
-                L_cp = refresh_lo(hist.context, rp.xv, xs_cp, cp_tri[have], C.s_b1[have], C.s_b2[have], C.s_key[have])
+                # The canonical path was just traced in this frame's scene; where nothing along it
+                # changed, its replay in the previous scene would return the same L_o.
+                todo = np.flatnonzero(replay_needed(ctx, change, C.path(have), cc_tri[have]))
+                stats.replays += len(todo)
+                stats.replays_skipped += len(have) - len(todo)
+                if len(todo):
+                    L_cp = L_cp.copy()
+                    L_cp[todo] = refresh_lo(hist.context, rp.xv[todo], xs_cp[todo], cp_tri[have[todo]],
+                                            C.s_b1[have[todo]], C.s_b2[have[todo]], C.s_key[have[todo]])[0]
             pt, _, _, _ = target(hist.context.mt if hist.context is not None else ctx.mt, rp, xs_cp, L_cp,
                                  ctx.plan.glossy, radiance_only, ns_cp)
             pt *= jacobian_ok(J_c) * J_c
@@ -176,6 +204,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     out.s_inst[o], out.s_prim[o] = cinst[took], R.s_prim[took]
     out.s_b1[o], out.s_b2[o], out.s_key[o], out.s_rough[o] = R.s_b1[took], R.s_b2[took], R.s_key[took], R.s_rough[took]
     out.s_side[o] = R.s_side[took]
+    out.set_path(o, R.path(took))
     out.age[o] = R.age[took] + 1
     out.W[rows] = W
     out.M[rows] = np.minimum(M, s.restir_m_cap)

@@ -1,0 +1,160 @@
+"""What a path suffix touched, and whether a scene change since then can alter it.
+
+A temporal shift replays the suffix from x_s with its stored random key in the other frame's scene
+(``restir_gi.refresh_lo``).  The replay is deterministic, so it reproduces the stored path exactly
+unless that path meets something that differs between the two frames.  Where only some objects
+move (the common animation: a camera and a few objects in a static set), most suffixes never come
+near them: measured on the bundled animation, 89 % of the replays returned bit-identical radiance.
+This module lets the temporal pass skip those replays without changing the estimator:
+
+* ``PathRecord`` -- filled by ``path_tracer.trace_paths`` -- keeps, per path, the surface vertex of
+  each bounce (its triangle and position, or the direction of a ray that escaped) and the far end of
+  each vertex's shadow ray (a point, or the direction of a distant light).
+* ``SceneChange`` holds the triangles of every instance that differs between two frames, in both
+  frames' positions, in one small BVH.  A recorded path is *unchanged* when no vertex lies on such
+  an instance and none of its segments (extensions and shadow rays, slightly lengthened) meets one
+  of those triangles.  Lights, world, materials, the effects plan and the scene radius (which sets
+  the light-choice weights) must be the same, and the flat triangle layout too (the recorded
+  triangle indices must mean the same in both frames); otherwise every path counts as changed.
+
+The replay also depends on the receiver through the direction into x_s, so only Lambertian x_s
+(no specular lobe: sampling and evaluation there ignore that direction) may skip it; the caller
+checks that.  A skip leaves the estimator as it is up to float rounding: it returns the stored
+radiance where the replay would recompute the same path.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import geometry as g
+from .tracer import RAY_TMAX, _build_scene
+
+NONE, POINT, DIRECTION = 0, 1, 2    # kinds of recorded positions
+_REACH = 1e-3                        # segments are lengthened by this fraction (conservative test) ...
+_REACH_ABS = 1e-5                    # ... plus this fraction of the origin's magnitude (float32 rounding)
+
+
+@dataclass
+class PathRecord:
+    """Per path: vertices pt[:K] (kind POINT: surface hit, DIRECTION: the ray escaped) and shadow-ray
+    ends pt[K:] of the same vertices; tri: triangle of each vertex (-1 none).  Stored per row, as
+    reservoir fields path_pt (N, 2K, 3) float32, path_kind (N, 2K) int8, path_tri (N, K) int32."""
+    pt: np.ndarray
+    kind: np.ndarray
+    tri: np.ndarray
+
+    @classmethod
+    def empty(cls, n: int, k: int) -> "PathRecord":
+        return cls(np.zeros((n, 2 * k, 3), np.float32), np.zeros((n, 2 * k), np.int8), np.full((n, k), -1, np.int32))
+
+    @property
+    def vertices(self) -> int:
+        return self.tri.shape[1]
+
+    def vertex(self, k: int, rows: np.ndarray, tri: np.ndarray, p: np.ndarray):
+        self.pt[rows, k] = p
+        self.kind[rows, k] = POINT
+        self.tri[rows, k] = tri
+
+    def escape(self, k: int, rows: np.ndarray, d: np.ndarray):
+        self.pt[rows, k] = d
+        self.kind[rows, k] = DIRECTION
+
+    def shadow(self, k: int, rows: np.ndarray, p: np.ndarray, wi: np.ndarray, dist: np.ndarray):
+        """The shadow ray from vertex k of paths `rows` towards wi over dist (inf: a direction)."""
+        far = np.isfinite(dist)
+        j = self.vertices + k
+        self.pt[rows, j] = np.where(far[:, None], p + g.scale(wi, np.where(far, dist, 0).astype(np.float32)), wi)
+        self.kind[rows, j] = np.where(far, POINT, DIRECTION)
+
+
+def lighting_signature(ctx, scene) -> bytes:
+    """Everything besides geometry that a path's course depends on."""
+    import hashlib
+    h = hashlib.sha1()
+    for l in scene.lights:
+        h.update(repr((l.type, l.strength, l.radius, l.spot_size, l.spot_blend, l.angle, l.shape, l.size,
+                       l.size_y, l.spread, l.normalize, l.visible_camera)).encode())
+        h.update(np.asarray(l.matrix, np.float64).tobytes())
+    h.update(np.asarray(scene.world.color, np.float64).tobytes())
+    for a in vars(ctx.mt).values():
+        h.update(np.ascontiguousarray(a).tobytes())
+    p = ctx.plan
+    h.update(repr((p.analytic_lights, p.emitter_sampling, p.world_lighting, p.glossy, p.indirect,
+                   p.russian_roulette, ctx.settings.max_bounces)).encode())
+    h.update(np.float64(ctx.scene_radius(scene)).tobytes())
+    return h.digest()
+
+
+def _blocks(geom):
+    """(start, end) of each instance's run of flat triangles, by instance index."""
+    out = {}
+    if geom.count:
+        cut = np.flatnonzero(np.diff(geom.instance)) + 1
+        for a, b in zip(np.concatenate([[0], cut]).tolist(), np.concatenate([cut, [geom.count]]).tolist()):
+            out[int(geom.instance[a])] = (a, b)
+    return out
+
+
+class SceneChange:
+    """The instances that differ between two frames of one flat layout, as one BVH (see module doc)."""
+
+    def __init__(self, changed_tri: np.ndarray, v0, v1, v2):
+        self.changed_tri = changed_tri          # (T,) bool per flat triangle (same layout in both frames)
+        self.triangles = len(v0)
+        # float32 rounding of the recorded positions, at the scale of the changed triangles
+        self.margin = np.float32(_REACH_ABS * max(1.0, float(np.abs(v0).max())) if len(v0) else 0.0)
+        self._scene = _build_scene(v0, v1, v2, True) if len(v0) else None
+
+    @classmethod
+    def between(cls, prev_geom, cur_geom, prev_keys, cur_keys, prev_lighting, cur_lighting, emissive_material):
+        """None when a path cannot be shown unchanged (lighting or layout differ, an emitter moved).
+        emissive_material: (M,) bool over the material table (the same in both frames: it is part
+        of the lighting signature)."""
+        if prev_lighting is None or prev_lighting != cur_lighting or list(prev_keys) != list(cur_keys):
+            return None
+        if (prev_geom.count != cur_geom.count or not np.array_equal(prev_geom.instance, cur_geom.instance)
+                or not np.array_equal(prev_geom.primitive, cur_geom.primitive)):
+            return None
+        changed_tri = np.zeros(cur_geom.count, bool)
+        pb, cb = _blocks(prev_geom), _blocks(cur_geom)
+        if pb != cb:
+            return None
+        for inst, (a, b) in cb.items():
+            if not all(np.array_equal(getattr(prev_geom, k)[a:b], getattr(cur_geom, k)[a:b])
+                       for k in ("v0", "v1", "v2", "material", "smooth", "corner_normals")):
+                changed_tri[a:b] = True
+        rows = np.flatnonzero(changed_tri)
+        if len(rows) and (emissive_material[cur_geom.material[rows]].any() or emissive_material[prev_geom.material[rows]].any()):
+            return None      # a moving emitter changes every light sample
+        v = [np.concatenate([getattr(prev_geom, k)[rows], getattr(cur_geom, k)[rows]]) for k in ("v0", "v1", "v2")]
+        return cls(changed_tri, *v)
+
+    def unchanged(self, pt: np.ndarray, kind: np.ndarray, tri: np.ndarray) -> np.ndarray:
+        """(N,) bool: the recorded paths (reservoir rows of path_pt / path_kind / path_tri) meet nothing
+        that changed."""
+        n, k = tri.shape
+        ok = ~(self.changed_tri[np.maximum(tri, 0)] & (tri >= 0)).any(axis=1)
+        if self._scene is None or n == 0 or k == 0:
+            return ok
+        # Segments leave vertex j towards vertex j + 1 (the extensions) or a shadow-ray end.
+        start = np.concatenate([pt[:, :k - 1], pt[:, :k]], axis=1)
+        end = np.concatenate([pt[:, 1:k], pt[:, k:]], axis=1)
+        how = np.concatenate([kind[:, 1:k], kind[:, k:]], axis=1)
+        live = (np.concatenate([kind[:, :k - 1], kind[:, :k]], axis=1) == POINT) & (how != NONE)
+        sel = np.flatnonzero(live.reshape(-1))
+        if len(sel) == 0:
+            return ok
+        o = np.take(start.reshape(-1, 3), sel, axis=0)
+        e = np.take(end.reshape(-1, 3), sel, axis=0)
+        finite = how.reshape(-1)[sel] == POINT
+        seg = np.where(finite[:, None], e - o, e)
+        length = np.sqrt(g.dot(seg, seg))
+        d = g.scale(seg, 1 / np.where(length > 0, length, 1)).astype(np.float32, copy=False)
+        reach = np.where(finite, length * np.float32(1 + _REACH) + self.margin, RAY_TMAX).astype(np.float32)
+        blocked = self._scene.run(np.ascontiguousarray(o), np.ascontiguousarray(d), dists=reach,
+                                  query="OCCLUDED") == 0
+        ok[sel[blocked] // (2 * k - 1)] = False
+        return ok
