@@ -50,15 +50,17 @@ def view_plane(cam: Camera, width: int, height: int, pixel_aspect: float = 1.0):
 
 
 def generate_rays(cam: Camera, width: int, height: int, jitter: np.ndarray | None,
-                  pixel_aspect: float = 1.0) -> CameraRays:
+                  pixel_aspect: float = 1.0, pixels: tuple | None = None) -> CameraRays:
     """One ray per pixel, row-major with row 0 at the top of the image.
 
     jitter: (H*W, 2) uniforms inside each pixel (box filter of width 1), or None for pixel centres.
+    pixels: (a, b) for the rays of pixels a..b-1 only (jitter then has b - a rows).
     """
     xmin, xmax, ymin, ymax = view_plane(cam, width, height, pixel_aspect)
-    jj, ii = np.meshgrid(np.arange(height, dtype=np.float64), np.arange(width, dtype=np.float64), indexing="ij")
-    ii = ii.ravel()
-    jj = jj.ravel()
+    a, b = pixels if pixels is not None else (0, width * height)
+    flat = np.arange(a, b)
+    ii = (flat % width).astype(np.float64)
+    jj = (flat // width).astype(np.float64)
     if jitter is None:
         jx = jy = 0.5
     else:
@@ -117,9 +119,11 @@ def project(cam: Camera, width: int, height: int, points: np.ndarray, pixel_aspe
     return col, row, depth
 
 
-def sample_rays(cam: Camera, settings, seed: int, sample: int):
-    """The path keys and jittered camera rays of one sample (one path or reservoir chain per pixel)."""
-    keys = rng.path_keys(seed, sample, settings.width * settings.height)
+def sample_rays(cam: Camera, settings, seed: int, sample: int, pixels: tuple | None = None):
+    """The path keys and jittered camera rays of one sample (one path or reservoir chain per pixel);
+    pixels = (a, b): of pixels a..b-1 only (the same keys and rays as those rows of the whole frame)."""
+    a, b = pixels if pixels is not None else (0, settings.width * settings.height)
+    keys = rng.path_keys(seed, sample, b, first=a)
     rays = generate_rays(cam, settings.width, settings.height, rng.uniform(keys, "pixel_jitter", 0, 2),
-                         settings.pixel_aspect)
+                         settings.pixel_aspect, (a, b))
     return keys, rays

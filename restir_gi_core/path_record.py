@@ -139,22 +139,24 @@ class SceneChange:
         ok = ~(self.changed_tri[np.maximum(tri, 0)] & (tri >= 0)).any(axis=1)
         if self._scene is None or n == 0 or k == 0:
             return ok
-        # Segments leave vertex j towards vertex j + 1 (the extensions) or a shadow-ray end.
-        start = np.concatenate([pt[:, :k - 1], pt[:, :k]], axis=1)
-        end = np.concatenate([pt[:, 1:k], pt[:, k:]], axis=1)
-        how = np.concatenate([kind[:, 1:k], kind[:, k:]], axis=1)
-        live = (np.concatenate([kind[:, :k - 1], kind[:, :k]], axis=1) == POINT) & (how != NONE)
-        sel = np.flatnonzero(live.reshape(-1))
-        if len(sel) == 0:
+        # Segment s leaves vertex start_col[s] towards position end_col[s]: the next vertex (extensions,
+        # s < k - 1) or a shadow-ray end.  Gathered by flat index, without copying whole records.
+        start_col = np.concatenate([np.arange(k - 1), np.arange(k)])
+        end_col = np.concatenate([np.arange(1, k), np.arange(k, 2 * k)])
+        live = (kind[:, start_col] == POINT) & (kind[:, end_col] != NONE)
+        row, seg_i = np.nonzero(live)
+        if len(row) == 0:
             return ok
-        o = np.take(start.reshape(-1, 3), sel, axis=0)
-        e = np.take(end.reshape(-1, 3), sel, axis=0)
-        finite = how.reshape(-1)[sel] == POINT
-        seg = np.where(finite[:, None], e - o, e)
+        flat = pt.reshape(-1, 3)
+        o = np.take(flat, row * (2 * k) + start_col[seg_i], axis=0)
+        end = row * (2 * k) + end_col[seg_i]
+        e = np.take(flat, end, axis=0)
+        finite = kind.reshape(-1)[end] == POINT
+        seg = e - g.scale(o, finite.astype(np.float32))       # an escape's "end" is its direction
         length = np.sqrt(g.dot(seg, seg))
         d = g.scale(seg, 1 / np.where(length > 0, length, 1)).astype(np.float32, copy=False)
         reach = np.where(finite, length * np.float32(1 + _REACH) + self.margin, RAY_TMAX).astype(np.float32)
         blocked = self._scene.run(np.ascontiguousarray(o), np.ascontiguousarray(d), dists=reach,
                                   query="OCCLUDED") == 0
-        ok[sel[blocked] // (2 * k - 1)] = False
+        ok[row[blocked]] = False
         return ok

@@ -54,26 +54,61 @@ def connection(recv: Receivers, xs: np.ndarray):
     return wi, dist
 
 
-def target(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, radiance_only: bool = False,
-           ns: np.ndarray | None = None):
-    """p_hat of samples (xs, Lo) at receivers, without visibility; also returns f*cos (RGB) and wi.
-
-    Default (issue 3): p_hat = (lum(L_o) + delta) * max(eps, lum(f cos)); radiance_only gives the
-    paper's Eq. 10, p_hat = lum(L_o) + delta.  Zero outside the receiver's hemisphere, for invalid
-    rows, and (given the sample's oriented normal ns) for receivers behind x_s: L_o belongs to one side.
-    """
-    wi, dist = connection(recv, xs)
+def reconnection(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, radiance_only: bool = False,
+                 ns: np.ndarray | None = None):
+    """p_hat of samples (xs, Lo) at receivers, without visibility (see target), f*cos (RGB, zero where
+    p_hat is) and the receiver's half of the reconnection Jacobian, cos phi / d^2 at x_s (0 where
+    grazing, back-facing or without ns); one connection vector serves all three."""
+    d = xs - recv.xv.astype(np.float64)
+    d2 = g.dot(d, d)
+    dist = np.sqrt(d2)
+    wi = g.scale(d, 1 / np.where(dist > 0, dist, 1))
     wi32 = wi.astype(np.float32)
     wi_l = g.to_local(wi32, recv.t, recv.b, recv.ns)
     f, _ = bsdf.evaluate(mt, recv.material, recv.wo_local, wi_l, glossy)
     fcos = g.scale(f, np.maximum(wi_l[:, 2], 0).astype(np.float64))
     ok = recv.valid & (dist > 0) & (g.dot(wi32, recv.ng) > 0) & (wi_l[:, 2] > 0)
     if ns is not None:
-        ok &= g.dot(wi, ns) < 0
+        cos_s = -g.dot(wi, ns)      # at x_s, towards the receiver
+        ok &= cos_s > 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            term = np.where((d2 > 0) & (cos_s > 0), cos_s / np.where(d2 > 0, d2, 1), 0.0)
+    else:
+        term = np.zeros(len(d2))
     lum_L = np.maximum(luminance(Lo), 0) + RADIANCE_FLOOR
     p = lum_L if radiance_only else lum_L * np.maximum(TARGET_FLOOR, luminance(fcos))
     p = np.where(ok & np.isfinite(p), p, 0.0)
-    return p, g.scale(fcos, ok), wi, dist
+    return p, g.scale(fcos, ok), term
+
+
+def target(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, radiance_only: bool = False,
+           ns: np.ndarray | None = None):
+    """p_hat of samples (xs, Lo) at receivers, without visibility; also returns f*cos (RGB).
+
+    Default (issue 3): p_hat = (lum(L_o) + delta) * max(eps, lum(f cos)); radiance_only gives the
+    paper's Eq. 10, p_hat = lum(L_o) + delta.  Zero outside the receiver's hemisphere, for invalid
+    rows, and (given the sample's oriented normal ns) for receivers behind x_s: L_o belongs to one side.
+    """
+    p, fcos, _term = reconnection(mt, recv, xs, Lo, glossy, radiance_only, ns)
+    return p, fcos
+
+
+def _term(xs, ns, xv):
+    """cos phi / d^2 at x_s towards xv (0 when grazing, back-facing or degenerate)."""
+    d = xv.astype(np.float64) - xs
+    d2 = g.dot(d, d)
+    cos = g.dot(d, ns) / np.sqrt(np.maximum(d2, 1e-300))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where((d2 > 0) & (cos > 0), cos / d2, 0.0)
+
+
+def jacobian_from_terms(num, den, area_ratio=None) -> np.ndarray:
+    """J = num / den from the two receivers' terms (reconnection / _term), 0 where undefined."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        J = np.where(den > 0, num / np.where(den > 0, den, 1), 0.0)
+    if area_ratio is not None:
+        J = J * area_ratio
+    return np.where(np.isfinite(J) & (J > 0), J, 0.0)
 
 
 def jacobian(xs_src, ns_src, xv_src, xs_dst, ns_dst, xv_dst, area_ratio=None) -> np.ndarray:
@@ -85,19 +120,7 @@ def jacobian(xs_src, ns_src, xv_src, xs_dst, ns_dst, xv_dst, area_ratio=None) ->
     It multiplies the reused contribution weight (W_dst = W_src * J).  Grazing, back-facing (the
     receiver behind x_s) or degenerate -> 0.
     """
-    def term(xs, ns, xv):
-        d = xv.astype(np.float64) - xs
-        d2 = g.dot(d, d)
-        cos = g.dot(d, ns) / np.sqrt(np.maximum(d2, 1e-300))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where((d2 > 0) & (cos > 0), cos / d2, 0.0)
-    num = term(xs_dst, ns_dst, xv_dst)
-    den = term(xs_src, ns_src, xv_src)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        J = np.where(den > 0, num / np.where(den > 0, den, 1), 0.0)
-    if area_ratio is not None:
-        J = J * area_ratio
-    return np.where(np.isfinite(J) & (J > 0), J, 0.0)
+    return jacobian_from_terms(_term(xs_dst, ns_dst, xv_dst), _term(xs_src, ns_src, xv_src), area_ratio)
 
 
 def jacobian_ok(J: np.ndarray) -> np.ndarray:

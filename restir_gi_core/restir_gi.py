@@ -114,7 +114,7 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     # Orient n_s towards x_v: L_o is the radiance leaving that side.
     side = np.where(g.dot(surf.ng, (rec["vertex"][hit] - surf.p).astype(np.float32)) >= 0, 1, -1).astype(np.int8)
     ns = surf.ng.astype(np.float64) * side[:, None]
-    p, fcos, _wi, _d = target(ctx.mt, gbuf.recv.take(rows_h), surf.p.astype(np.float64), Lo, ctx.plan.glossy,
+    p, fcos = target(ctx.mt, gbuf.recv.take(rows_h), surf.p.astype(np.float64), Lo, ctx.plan.glossy,
                               ctx.settings.restir_target == "radiance", ns)
     pdf = rec["pdf"][hit]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -165,7 +165,7 @@ def shade(ctx, gbuf: GBuffer, res: Reservoirs) -> np.ndarray:
     if len(rows) == 0:
         return out
     recv = gbuf.recv.take(rows)
-    _p, fcos, _wi, _d = target(ctx.mt, recv, res.xs[rows], res.Lo[rows], ctx.plan.glossy, ns=res.ns[rows])
+    _p, fcos = target(ctx.mt, recv, res.xs[rows], res.Lo[rows], ctx.plan.glossy, ns=res.ns[rows])
     vis = visible(ctx.tracer, recv, res.xs[rows], res.ns[rows])
     out[rows] = fcos * res.Lo[rows] * (res.W[rows] * vis)[:, None]
     return out
@@ -294,15 +294,18 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
             cancelled = True
             break
         t0 = time.perf_counter()
-        keys, rays = sample_rays(scene.camera, settings, seed, c)
+        keys = rng_mod.path_keys(seed, c, n)
         # Direct light: D camera paths per chain, light choice stratified over all N x D of the pixel.
         D = settings.restir_direct_samples
-        u0 = [rng_mod.stratum(phase, c * D + j, settings.samples * D) for j in range(D)]
-        extra = [sample_rays(scene.camera, settings, seed, rng_mod.DIRECT_STREAM + c * D + j) for j in range(1, D)]
-        # Every stage runs over pixel chunks on all threads (parallel.py); chunk results are joined.
-        parts = ctx.runner.map(lambda a, b: initial_candidates(
-            ctx, rays.rows(a, b), keys[a:b], u0[0][a:b],
-            [(r_j.rows(a, b), k_j[a:b], u0[j + 1][a:b]) for j, (k_j, r_j) in enumerate(extra)]), n)
+
+        def initial(a, b):
+            # Every stage runs over pixel chunks on all threads (parallel.py); chunk results are joined.
+            u0 = [rng_mod.stratum(phase[a:b], c * D + j, settings.samples * D) for j in range(D)]
+            _k, rays = sample_rays(scene.camera, settings, seed, c, (a, b))
+            extra = [sample_rays(scene.camera, settings, seed, rng_mod.DIRECT_STREAM + c * D + j, (a, b))[::-1]
+                     + (u0[j],) for j in range(1, D)]
+            return initial_candidates(ctx, rays, keys[a:b], u0[0], extra)
+        parts = ctx.runner.map(initial, n)
         direct = SampleResult.concat([p[0] for p in parts])
         gbuf = concat([p[1] for p in parts])
         res = concat([p[2] for p in parts])
@@ -313,12 +316,12 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
         stats.nonfinite += direct.nonfinite
         t0 = time.perf_counter()
         if use_hist and c < len(history.chains) and ctx.plan.temporal_reuse:
-            u = rng_mod.uniform(keys, "restir_select", 0, 1)[:, 0].astype(np.float64)
             prev = history.chains[c]
 
             def temporal(a, b, canon=res):
                 st = FrameStats()
-                out = temporal_pass(ctx, rows_of(gbuf, a, b), rows_of(canon, a, b), history, prev, maps, u[a:b],
+                u = rng_mod.uniform(keys[a:b], "restir_select", 0, 1)[:, 0].astype(np.float64)
+                out = temporal_pass(ctx, rows_of(gbuf, a, b), rows_of(canon, a, b), history, prev, maps, u,
                                     refresh, st, a, change)
                 return out, st
             parts = ctx.runner.map(temporal, n)
@@ -337,22 +340,29 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
                 res = spatial_reuse(ctx, gbuf, res, radius, keys, k, stats)
         tick("spatial_reuse", t0)
         t0 = time.perf_counter()
-        indirect = np.concatenate(ctx.runner.map(lambda a, b: shade(ctx, rows_of(gbuf, a, b), rows_of(res, a, b)), n))
-        wr = reuse_weight(ctx.mt, gbuf.recv.material)[:, None] * gbuf.valid[:, None]
-        radiance = direct.radiance + wr * indirect + (1 - wr) * own
+
+        def final(a, b, res=res):
+            """Final shading and the passes of pixels a..b-1: (radiance, Diffuse Indirect, Diffuse Color)."""
+            gb = rows_of(gbuf, a, b)
+            indirect = shade(ctx, gb, rows_of(res, a, b))
+            wr = reuse_weight(ctx.mt, gb.recv.material)[:, None] * gb.valid[:, None]
+            mixed = wr * indirect + (1 - wr) * own[a:b]
+            # Cycles-style light passes: light divided by the diffuse colour (Combined = (Dir + Ind) *
+            # Col + emission).  Direct: per direct-light path, with that path's own surface
+            # (diffuse_direct); indirect belongs to the chain's G-buffer surface.
+            col, _emitted, inv = surface_colour(ctx, gb.tri)
+            return direct.radiance[a:b] + mixed, mixed * inv, col
+        parts = ctx.runner.map(final, n)
+        radiance = np.concatenate([p[0] for p in parts])
         bad = ~np.isfinite(radiance).all(axis=1)
         stats.nonfinite += int(bad.sum())
         radiance[bad] = 0
         film.add(radiance, direct.alpha, direct.depth, direct.normal)
         m_pass += res.M
         reused += res.has_sample & (res.s_key != initial_keys)
-        # Cycles-style light passes: light divided by the diffuse colour (Combined = (Dir + Ind) * Col + emission).
-        # Direct: per direct-light path, with that path's own surface (diffuse_direct); indirect belongs
-        # to the chain's G-buffer surface.
-        col, _emitted, inv = surface_colour(ctx, gbuf.tri)
         diff_direct += direct_pass
-        diff_indirect += (wr * indirect + (1 - wr) * own) * inv
-        diff_color += col
+        diff_indirect += np.concatenate([p[1] for p in parts])
+        diff_color += np.concatenate([p[2] for p in parts])
         tick("shade", t0)
         # History for the next frame: the temporal reservoirs (the paper's layout).  Carrying the final,
         # spatially reused ones (RTXDI) measured only ~3 % lower relMSE here and lets samples migrate

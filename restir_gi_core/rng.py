@@ -41,11 +41,11 @@ def frame_seed(seed: int, frame: int, animated: bool) -> int:
     return int(s)
 
 
-def path_keys(seed: int, sample: int, n: int) -> np.ndarray:
-    """One 64-bit key per path: hash(seed, sample, pixel)."""
+def path_keys(seed: int, sample: int, n: int, first: int = 0) -> np.ndarray:
+    """One 64-bit key per path: hash(seed, sample, pixel), for pixels first..n-1."""
     with np.errstate(over="ignore"):
         base = mix64(np.array([np.uint64(seed) ^ (np.uint64(sample) * _GOLDEN)], np.uint64))[0]
-        return mix64(base + np.arange(n, dtype=np.uint64) * _GOLDEN)
+        return mix64(base + np.arange(first, n, dtype=np.uint64) * _GOLDEN)
 
 
 def uniform(keys: np.ndarray, purpose: str, bounce: int, dims: int) -> np.ndarray:

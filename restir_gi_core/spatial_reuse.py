@@ -10,36 +10,40 @@ from . import geometry as g
 from . import rng as rng_mod
 from .parallel import concat, rows_of
 from .reservoir import Reservoirs
-from .resampling import jacobian, jacobian_ok, target, visible
+from .resampling import jacobian_from_terms, jacobian_ok, reconnection, visible
 from .temporal_reuse import NORMAL_COS, REL_DEPTH, combine
 
 MIN_RADIUS = 3.0
 SPATIAL_M_CAP = 500.0  # the paper's spatial cap
 
 
-def canonical_targets(ctx, gbuf, res: Reservoirs, a: int, b: int) -> np.ndarray:
-    """p_hat of each pixel's own sample at its own visible point, for pixels a..b-1."""
+def canonical_targets(ctx, gbuf, res: Reservoirs, a: int, b: int):
+    """p_hat of each pixel's own sample at its own visible point, and that receiver's Jacobian term
+    (the denominator of every shift of this sample away from it), for pixels a..b-1."""
     g_ab, r_ab = rows_of(gbuf, a, b), rows_of(res, a, b)
-    p, _, _, _ = target(ctx.mt, g_ab.recv, r_ab.xs, r_ab.Lo, ctx.plan.glossy, ctx.settings.restir_target == "radiance",
-                        r_ab.ns)
-    return p * (r_ab.has_sample & g_ab.valid)
+    p, _, term = reconnection(ctx.mt, g_ab.recv, r_ab.xs, r_ab.Lo, ctx.plan.glossy,
+                              ctx.settings.restir_target == "radiance", r_ab.ns)
+    return p * (r_ab.has_sample & g_ab.valid), term
 
 
 def spatial_reuse(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_index: int, stats) -> Reservoirs:
     """One spatial pass over the frame, in pixel chunks on all threads (parallel.py).  Every chunk
     reads the whole input frame; radius is updated in place (each chunk writes its own rows)."""
     n = len(res)
-    p_own = np.concatenate(ctx.runner.map(lambda a, b: canonical_targets(ctx, gbuf, res, a, b), n))
-    parts = ctx.runner.map(lambda a, b: spatial_pass(ctx, gbuf, res, p_own, radius, keys, pass_index, a, b), n)
+    own = ctx.runner.map(lambda a, b: canonical_targets(ctx, gbuf, res, a, b), n)
+    p_own = np.concatenate([p for p, _ in own])
+    term_own = np.concatenate([t for _, t in own])
+    parts = ctx.runner.map(lambda a, b: spatial_pass(ctx, gbuf, res, p_own, term_own, radius, keys, pass_index, a, b), n)
     stats.reused_spatial += sum(reused for _, reused in parts)
     return concat([r for r, _ in parts])
 
 
-def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, radius: np.ndarray, keys, pass_index: int,
-                 a: int, b: int):
+def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.ndarray, radius: np.ndarray, keys,
+                 pass_index: int, a: int, b: int):
     """The reservoirs of pixels a..b-1 after one spatial pass, and how many took a neighbour's sample.
 
-    p_own: every pixel's canonical target (canonical_targets), looked up for the neighbours."""
+    p_own, term_own: every pixel's canonical target and Jacobian term (canonical_targets), looked
+    up for the neighbours: J of a shift = the destination's term / the source's."""
     s = ctx.settings
     k = s.restir_neighbours
     out = res.rows_copy(a, b)
@@ -76,6 +80,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, radius: np.ndarr
     C_shiftable = C_has & res.s_rough[rows]
     # A neighbour's target of its own sample is its canonical target: look it up by pixel.
     p_c = p_own[rows]
+    term_q = term_own[rows]
     c_i = np.zeros((n, k))
     p_q_yi = np.zeros((n, k))
     W_i = np.zeros((n, k))
@@ -92,9 +97,9 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, radius: np.ndarr
         rq = recv_q.take(live)
         c_i[live, j] = res.M[src]
         # Neighbour's sample shifted to q.
-        J = jacobian(n_xs, n_ns, rn.xv, n_xs, n_ns, rq.xv)
+        p, _, term = reconnection(ctx.mt, rq, n_xs, n_Lo, glossy, radiance_only, n_ns)
+        J = jacobian_from_terms(term, term_own[src])
         okj = (res.s_inst[src] >= 0) & (res.W[src] > 0) & res.s_rough[src] & jacobian_ok(J)
-        p, _, _, _ = target(ctx.mt, rq, n_xs, n_Lo, glossy, radiance_only, n_ns)
         p *= okj
         if s.restir_unbiased:
             v = np.flatnonzero(p > 0)
@@ -106,8 +111,8 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, radius: np.ndarr
         if s.restir_unbiased:
             # Canonical sample shifted to the neighbour, for the canonical MIS weight.
             c_xs, c_ns = C_xs[live], C_ns[live]
-            Jc = jacobian(c_xs, c_ns, rq.xv, c_xs, c_ns, rn.xv)
-            pc, _, _, _ = target(ctx.mt, rn, c_xs, C_Lo[live], glossy, radiance_only, c_ns)
+            pc, _, term_c = reconnection(ctx.mt, rn, c_xs, C_Lo[live], glossy, radiance_only, c_ns)
+            Jc = jacobian_from_terms(term_c, term_q[live])
             pc *= C_shiftable[live] & jacobian_ok(Jc)
             v = np.flatnonzero(pc > 0)
             pc[v] *= visible(ctx.tracer, rn.take(v), c_xs[v], c_ns[v])

@@ -14,7 +14,7 @@ import numpy as np
 from . import geometry as g
 from .camera import project
 from .reservoir import Reservoirs, contribution_weight, select_categorical
-from .resampling import jacobian, jacobian_ok, pairwise_mis, target, visible
+from .resampling import jacobian_from_terms, jacobian_ok, pairwise_mis, reconnection, visible
 
 NORMAL_COS = 0.9       # 25 degrees, the paper's threshold, on geometric normals
 REL_DEPTH = 0.1        # |d - d_prev| <= 0.1 max(d, d_prev) (RTXDI)
@@ -149,17 +149,19 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
             Lo[mv], path = refresh_lo(ctx, recv_q.xv[mv], xs_t[mv], ctri[mv], R.s_b1[mv], R.s_b2[mv], R.s_key[mv])
             R.set_path(mv, path)
     radiance_only = s.restir_target == "radiance"
-    J_t = jacobian(R.xs, R.ns, recv_p.xv, xs_t, ns_t, recv_q.xv, area_ratio) * movable
-    shift_ok = jacobian_ok(J_t)
-    p_q_yt, _, _, _ = target(ctx.mt, recv_q, xs_t, Lo, ctx.plan.glossy, radiance_only, ns_t)
-    p_q_yt *= shift_ok
+    # The Jacobian's two terms come with the targets at either receiver (resampling.reconnection).
+    p_q_yt, _, term_q = reconnection(ctx.mt, recv_q, xs_t, Lo, ctx.plan.glossy, radiance_only, ns_t)
+    p_t_own, _, term_p = reconnection(ctx.mt, recv_p, R.xs, Lo_prev, ctx.plan.glossy, radiance_only, R.ns)
+    p_t_own *= R.has_sample
+    J_t = jacobian_from_terms(term_q, term_p, area_ratio) * movable
+    p_q_yt *= jacobian_ok(J_t)
     if s.restir_unbiased:
         live = np.flatnonzero(p_q_yt > 0)
         p_q_yt[live] *= visible(ctx.tracer, recv_q.take(live), xs_t[live], ns_t[live])
-    p_t_own, _, _, _ = target(ctx.mt, recv_p, R.xs, Lo_prev, ctx.plan.glossy, radiance_only, R.ns)
-    p_t_own *= R.has_sample
     # The canonical sample shifted into the previous frame's domain (for its MIS weight).
     C = canon.take(rows)
+    p_c, _, term_c = reconnection(ctx.mt, recv_q, C.xs, C.Lo, ctx.plan.glossy, radiance_only, C.ns)
+    p_c *= C.has_sample
     p_t_yc = np.zeros(len(rows))
     if s.restir_unbiased:
         cp_inst = np.where(C.s_inst >= 0, c2p[np.maximum(C.s_inst, 0)], -1)
@@ -171,7 +173,6 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
             ns_cp = pg.ng[cp_tri[have]].astype(np.float64) * C.s_side[have, None]
             ar = pg.area[cp_tri[have]] / np.maximum(ctx.geom.area[cc_tri[have]], 1e-300)
             rp = recv_p.take(have)
-            J_c = jacobian(C.xs[have], C.ns[have], recv_q.xv[have], xs_cp, ns_cp, rp.xv, ar)
             # The canonical sample's radiance in the previous frame: replay its suffix in the previous
             # scene when the scene changed (exact MIS, so no radiance floor is needed for support).
             L_cp = C.Lo[have]
@@ -185,15 +186,14 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
                     L_cp = L_cp.copy()
                     L_cp[todo] = refresh_lo(hist.context, rp.xv[todo], xs_cp[todo], cp_tri[have[todo]],
                                             C.s_b1[have[todo]], C.s_b2[have[todo]], C.s_key[have[todo]])[0]
-            pt, _, _, _ = target(hist.context.mt if hist.context is not None else ctx.mt, rp, xs_cp, L_cp,
-                                 ctx.plan.glossy, radiance_only, ns_cp)
+            pt, _, term_cp = reconnection(hist.context.mt if hist.context is not None else ctx.mt, rp, xs_cp, L_cp,
+                                          ctx.plan.glossy, radiance_only, ns_cp)
+            J_c = jacobian_from_terms(term_cp, term_c[have], ar)
             pt *= jacobian_ok(J_c) * J_c
             live = np.flatnonzero(pt > 0)
             if len(live):
                 pt[live] *= visible(hist.tracer, rp.take(live), xs_cp[live], ns_cp[live])
             p_t_yc[have] = pt
-    p_c, _, _, _ = target(ctx.mt, recv_q, C.xs, C.Lo, ctx.plan.glossy, radiance_only, C.ns)
-    p_c *= C.has_sample
     c_t = np.minimum(R.M, s.restir_m_cap)
     choice, W, M, _w = combine(C.M, p_c, C.W, c_t[:, None], p_q_yt[:, None], R.W[:, None], J_t[:, None],
                                p_t_own[:, None], p_t_yc[:, None], u[rows], s.restir_unbiased)
