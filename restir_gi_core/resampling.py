@@ -127,25 +127,34 @@ def jacobian_ok(J: np.ndarray) -> np.ndarray:
     return (J >= J_MIN) & (J <= J_MAX)
 
 
-def visible(tracer, recv: Receivers, xs: np.ndarray, ns: np.ndarray) -> np.ndarray:
-    """Is x_s visible from x_v?  Both ends are offset by their error bounds (pbrt-v4 SpawnRayTo)."""
+def visible(tracer, recv: Receivers, xs: np.ndarray, ns: np.ndarray, rows=None) -> np.ndarray:
+    """Is x_s visible from x_v?  Both ends are offset by their error bounds (pbrt-v4 SpawnRayTo).
+    rows: the receivers (of recv) the samples xs belong to; None = all, in order."""
     n = len(xs)
     out = np.zeros(n, bool)
     if n == 0:
         return out
+    if rows is None:
+        xv, xv_err, ng = recv.xv, recv.xv_err, recv.ng
+    else:   # only what the ray needs, not the whole receiver
+        xv, xv_err, ng = np.take(recv.xv, rows, axis=0), recv.xv_err[rows], np.take(recv.ng, rows, axis=0)
     xs32 = xs.astype(np.float32)
-    d = (xs - recv.xv.astype(np.float64)).astype(np.float32)
+    xv64 = xv.astype(np.float64)
+    d = (xs - xv64).astype(np.float32)
     # A receiver behind the sample's side cannot see it (x_s is only offset towards its own side).
-    front = g.dot((recv.xv.astype(np.float64) - xs), ns) > 0
-    o = g.offset_ray_origin(recv.xv, recv.xv_err, recv.ng, d)
+    front = g.dot((xv64 - xs), ns) > 0
+    o = g.offset_ray_origin(xv, xv_err, ng, d)
     err_s = (g.gamma(7) * g.row_max(np.abs(xs32))).astype(np.float32)
     q = g.offset_ray_origin(xs32, err_s, ns.astype(np.float32), (o - xs32).astype(np.float32))
     seg = q.astype(np.float64) - o.astype(np.float64)
     L = np.sqrt(g.dot(seg, seg))
     ok = (L > 0) & front
     dirs = g.scale(seg, 1 / np.where(L > 0, L, 1)).astype(np.float32)
-    rows = np.flatnonzero(ok)
-    out[rows] = ~tracer.occluded(o[rows], dirs[rows], (L[rows] * (1 - SHADOW_EPSILON)).astype(np.float32))
+    tmax = (L * (1 - SHADOW_EPSILON)).astype(np.float32)
+    if ok.all():
+        return ~tracer.occluded(o, dirs, tmax)
+    cast = np.flatnonzero(ok)
+    out[cast] = ~tracer.occluded(o[cast], dirs[cast], tmax[cast])
     return out
 
 

@@ -16,6 +16,9 @@ import numpy as np
 from .path_record import PathRecord
 
 
+_PATH_FIELDS = ("path_pt", "path_kind", "path_tri")
+
+
 @dataclass
 class Reservoirs:
     xs: np.ndarray        # (N, 3) float64 sample point
@@ -54,12 +57,22 @@ class Reservoirs:
     def has_sample(self) -> np.ndarray:
         return (self.s_inst >= 0) & (self.W > 0)
 
-    def take(self, idx: np.ndarray) -> "Reservoirs":
-        return Reservoirs(**{f.name: np.take(getattr(self, f.name), idx, axis=0) for f in fields(self)})
+    def take(self, idx: np.ndarray, paths: bool = True) -> "Reservoirs":
+        """Rows idx; paths=False leaves the path records out (empty, K = 0) when the caller reads
+        only a few of them (``path(rows)`` on the source)."""
+        if paths:
+            return Reservoirs(**{f.name: np.take(getattr(self, f.name), idx, axis=0) for f in fields(self)})
+        out = {f.name: np.take(getattr(self, f.name), idx, axis=0) for f in fields(self) if f.name not in _PATH_FIELDS}
+        rec = PathRecord.empty(len(idx), 0)
+        return Reservoirs(**out, path_pt=rec.pt, path_kind=rec.kind, path_tri=rec.tri)
 
-    def rows_copy(self, a: int, b: int) -> "Reservoirs":
-        """A copy of rows a..b-1."""
-        return Reservoirs(**{f.name: getattr(self, f.name)[a:b].copy() for f in fields(self)})
+    def rows_copy(self, a: int, b: int, paths: bool = True) -> "Reservoirs":
+        """A copy of rows a..b-1 (paths=False: without the path records, as in take)."""
+        if paths:
+            return Reservoirs(**{f.name: getattr(self, f.name)[a:b].copy() for f in fields(self)})
+        rec = PathRecord.empty(b - a, 0)
+        return Reservoirs(**{f.name: getattr(self, f.name)[a:b].copy() for f in fields(self) if f.name not in _PATH_FIELDS},
+                          path_pt=rec.pt, path_kind=rec.kind, path_tri=rec.tri)
 
     def copy(self) -> "Reservoirs":
         return Reservoirs(**{f.name: getattr(self, f.name).copy() for f in fields(self)})
@@ -70,9 +83,9 @@ class Reservoirs:
             src = getattr(other, f.name)
             getattr(self, f.name)[rows] = src if other_rows is None else src[other_rows]
 
-    def sample_fields(self):
-        return ("xs", "ns", "Lo", "s_inst", "s_prim", "s_b1", "s_b2", "s_key", "s_rough", "s_side", "age",
-                "path_pt", "path_kind", "path_tri")
+    def sample_fields(self, paths: bool = True):
+        return ("xs", "ns", "Lo", "s_inst", "s_prim", "s_b1", "s_b2", "s_key", "s_rough", "s_side", "age") + (
+            _PATH_FIELDS if paths else ())
 
     def path(self, rows=None):
         """The recorded suffix paths (of rows)."""

@@ -46,7 +46,8 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
     up for the neighbours: J of a shift = the destination's term / the source's."""
     s = ctx.settings
     k = s.restir_neighbours
-    out = res.rows_copy(a, b)
+    # The spatial result is only shaded (the history keeps the temporal reservoirs): no path records.
+    out = res.rows_copy(a, b, paths=False)
     rows = a + np.flatnonzero(gbuf.valid[a:b])
     if k == 0 or len(rows) == 0:
         return out, 0
@@ -103,7 +104,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
         p *= okj
         if s.restir_unbiased:
             v = np.flatnonzero(p > 0)
-            p[v] *= visible(ctx.tracer, rq.take(v), n_xs[v], n_ns[v])
+            p[v] *= visible(ctx.tracer, rq, n_xs[v], n_ns[v], v)
         p_q_yi[live, j] = p
         W_i[live, j] = res.W[src]
         J_i[live, j] = J * okj
@@ -115,7 +116,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
             Jc = jacobian_from_terms(term_c, term_q[live])
             pc *= C_shiftable[live] & jacobian_ok(Jc)
             v = np.flatnonzero(pc > 0)
-            pc[v] *= visible(ctx.tracer, rn.take(v), c_xs[v], c_ns[v])
+            pc[v] *= visible(ctx.tracer, rn, c_xs[v], c_ns[v], v)
             p_i_yc[live, j] = pc * Jc
     u = rng_mod.uniform(keys[rows], "restir_select", 16 + pass_index, 1)[:, 0].astype(np.float64)
     choice, W, M, w = combine(res.M[rows], p_c, res.W[rows], c_i, p_q_yi, W_i, J_i, p_i_own, p_i_yc, u,
@@ -123,7 +124,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
     took = np.flatnonzero(choice >= 0)
     src = nb[took, choice[took]]
     o = rows[took] - a
-    for name in res.sample_fields():
+    for name in res.sample_fields(paths=False):
         getattr(out, name)[o] = np.take(getattr(res, name), src, axis=0)
     out.W[rows - a] = W
     out.M[rows - a] = np.minimum(M, SPATIAL_M_CAP)

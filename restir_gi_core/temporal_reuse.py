@@ -115,16 +115,17 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     dprev = pgb.depth[pp]
     ok &= np.abs(dprev - dexp) <= REL_DEPTH * np.maximum(dprev, dexp)
     rows, pp = rows[ok], pp[ok]
-    R = chain_prev.temporal.take(pp)
+    prev_res = chain_prev.temporal
     # The MIS technique set may depend on geometry only, never on the stored sample: a previous
     # reservoir that cannot be shifted (empty, too glossy, its object gone, J rejected) still takes
     # part with zero contribution.  The age limit is a per-pixel history restart on a fixed schedule
     # (independent of the sample), so sample age stays <= restir_max_age without biasing the MIS.
     restart = (hash_rows(rows + first_pixel, hist_seed=ctx.settings.seed) + frame) % s.restir_max_age == 0
-    keep = (R.M > 0) & ~restart
-    rows, pp, R = rows[keep], pp[keep], R.take(np.flatnonzero(keep))
+    keep = (prev_res.M[pp] > 0) & ~restart
+    rows, pp = rows[keep], pp[keep]
     if len(rows) == 0:
         return out
+    R = prev_res.take(pp, paths=False)      # path records are read from prev_res where needed
     cinst = np.where(R.s_inst >= 0, p2c[np.maximum(R.s_inst, 0)], -1)
     ctri = ctx.geom.flat_index(cinst, R.s_prim)
     ptri_s = pg.flat_index(R.s_inst, R.s_prim)
@@ -139,15 +140,15 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     # frame, which the previous domain's target must use (it is what that reservoir was resampled with).
     Lo_prev = R.Lo
     Lo = R.Lo.copy()
+    mv, replayed_paths = np.zeros(0, np.int64), None
     if refresh and movable.any():
         mv = np.flatnonzero(movable)
-        # R is this pass's own copy: replayed rows get their new paths recorded.
-        mv = mv[replay_needed(ctx, change, R.path(mv), ctri[mv])]
+        mv = mv[replay_needed(ctx, change, prev_res.path(pp[mv]), ctri[mv])]
         stats.replays += len(mv)
         stats.replays_skipped += int(movable.sum()) - len(mv)
         if len(mv):
-            Lo[mv], path = refresh_lo(ctx, recv_q.xv[mv], xs_t[mv], ctri[mv], R.s_b1[mv], R.s_b2[mv], R.s_key[mv])
-            R.set_path(mv, path)
+            Lo[mv], replayed_paths = refresh_lo(ctx, recv_q.xv[mv], xs_t[mv], ctri[mv], R.s_b1[mv], R.s_b2[mv],
+                                                R.s_key[mv])
     radiance_only = s.restir_target == "radiance"
     # The Jacobian's two terms come with the targets at either receiver (resampling.reconnection).
     p_q_yt, _, term_q = reconnection(ctx.mt, recv_q, xs_t, Lo, ctx.plan.glossy, radiance_only, ns_t)
@@ -157,9 +158,9 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     p_q_yt *= jacobian_ok(J_t)
     if s.restir_unbiased:
         live = np.flatnonzero(p_q_yt > 0)
-        p_q_yt[live] *= visible(ctx.tracer, recv_q.take(live), xs_t[live], ns_t[live])
+        p_q_yt[live] *= visible(ctx.tracer, recv_q, xs_t[live], ns_t[live], live)
     # The canonical sample shifted into the previous frame's domain (for its MIS weight).
-    C = canon.take(rows)
+    C = canon.take(rows, paths=False)
     p_c, _, term_c = reconnection(ctx.mt, recv_q, C.xs, C.Lo, ctx.plan.glossy, radiance_only, C.ns)
     p_c *= C.has_sample
     p_t_yc = np.zeros(len(rows))
@@ -179,7 +180,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
             if refresh and hist.context is not None:
                 # The canonical path was just traced in this frame's scene; where nothing along it
                 # changed, its replay in the previous scene would return the same L_o.
-                todo = np.flatnonzero(replay_needed(ctx, change, C.path(have), cc_tri[have]))
+                todo = np.flatnonzero(replay_needed(ctx, change, canon.path(rows[have]), cc_tri[have]))
                 stats.replays += len(todo)
                 stats.replays_skipped += len(have) - len(todo)
                 if len(todo):
@@ -192,7 +193,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
             pt *= jacobian_ok(J_c) * J_c
             live = np.flatnonzero(pt > 0)
             if len(live):
-                pt[live] *= visible(hist.tracer, rp.take(live), xs_cp[live], ns_cp[live])
+                pt[live] *= visible(hist.tracer, rp, xs_cp[live], ns_cp[live], live)
             p_t_yc[have] = pt
     c_t = np.minimum(R.M, s.restir_m_cap)
     choice, W, M, _w = combine(C.M, p_c, C.W, c_t[:, None], p_q_yt[:, None], R.W[:, None], J_t[:, None],
@@ -204,7 +205,16 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     out.s_inst[o], out.s_prim[o] = cinst[took], R.s_prim[took]
     out.s_b1[o], out.s_b2[o], out.s_key[o], out.s_rough[o] = R.s_b1[took], R.s_b2[took], R.s_key[took], R.s_rough[took]
     out.s_side[o] = R.s_side[took]
-    out.set_path(o, R.path(took))
+    # The chosen samples' paths: as stored, or as just replayed.
+    took_paths = prev_res.path(pp[took])
+    if replayed_paths is not None:
+        where = np.full(len(rows), -1)
+        where[mv] = np.arange(len(mv))
+        w_t = where[took]
+        fresh = np.flatnonzero(w_t >= 0)
+        took_paths.pt[fresh], took_paths.kind[fresh], took_paths.tri[fresh] = (
+            replayed_paths.pt[w_t[fresh]], replayed_paths.kind[w_t[fresh]], replayed_paths.tri[w_t[fresh]])
+    out.set_path(o, took_paths)
     out.age[o] = R.age[took] + 1
     out.W[rows] = W
     out.M[rows] = np.minimum(M, s.restir_m_cap)

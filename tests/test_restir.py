@@ -123,7 +123,7 @@ def test_thin_wall_test_can_fail(monkeypatch):
     """Negative control: without visibility (resampling and final), reused samples leak through the wall."""
     import restir_gi_core.restir_gi as rg
     import restir_gi_core.spatial_reuse as sp
-    always = lambda tracer, recv, xs, ns: np.ones(len(xs), bool)  # noqa: E731
+    always = lambda tracer, recv, xs, ns, rows=None: np.ones(len(xs), bool)  # noqa: E731
     monkeypatch.setattr(rg, "visible", always)
     monkeypatch.setattr(sp, "visible", always)
     res = animate(lambda f: thin_wall(), restir(32, 32, samples=2, seed=4, restir_neighbours=8, restir_radius=0.5), 2)
