@@ -131,6 +131,17 @@ def _spread_normalisation(spread: float) -> float:
     return np.pi / integral if integral > 0 else 0.0
 
 
+def _pick(cdf: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Index of the first cdf entry above u (searchsorted 'right', clamped to the last entry); a few
+    comparisons for a short cdf instead of a binary search per row."""
+    if len(cdf) > 8:
+        return np.minimum(np.searchsorted(cdf, u, side="right"), len(cdf) - 1)
+    k = np.zeros(len(u), np.int64)
+    for c in cdf[:-1]:
+        k += u >= c
+    return k
+
+
 class LightSet:
     """Everything that emits: analytic lights, emissive triangles, the world.
 
@@ -202,11 +213,11 @@ class LightSet:
         if self.empty or n == 0:
             return LightSample(wi, dist, Le, pdf, delta, choice, tri, point, perr)
         # Choose the entry, then rescale u[:, 0] so it can be reused within the entry.
-        k = np.minimum(np.searchsorted(self.cdf, u[:, 0], side="right"), self.count - 1)
+        k = _pick(self.cdf, u[:, 0])
         lo = np.where(k > 0, self.cdf[np.maximum(k - 1, 0)], 0.0)
         u0 = np.clip((u[:, 0] - lo) / np.maximum(self.pmf[k], 1e-300), 0, 1 - 1e-7).astype(np.float32)
         choice[:] = k
-        for e in np.unique(k):
+        for e in np.flatnonzero(np.bincount(k, minlength=self.count)):   # the entries chosen (no sort)
             idx = np.flatnonzero(k == e)
             if e == self.emitter_group:
                 p_i = np.take(p, idx, axis=0).astype(np.float64)
@@ -239,7 +250,7 @@ class LightSet:
 
     def _sample_emitters(self, p, u0, u1, u2):
         n = len(p)
-        j = np.minimum(np.searchsorted(self.emitter_cdf, u0, side="right"), len(self.emitter_tris) - 1)
+        j = _pick(self.emitter_cdf, u0)
         tri = self.emitter_tris[j]
         b1, b2 = s.uniform_triangle(u1, u2)
         geo = self.geom

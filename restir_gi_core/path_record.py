@@ -66,7 +66,10 @@ class PathRecord:
         """The shadow ray from vertex k of paths `rows` towards wi over dist (inf: a direction)."""
         far = np.isfinite(dist)
         j = self.vertices + k
-        self.pt[rows, j] = np.where(far[:, None], p + g.scale(wi, np.where(far, dist, 0).astype(np.float32)), wi)
+        # far: p + dist wi; else wi alone (column products, no (N, 1) broadcast)
+        end = g.scale(p, far.astype(np.float32))
+        end += g.scale(wi, np.where(far, dist, 1).astype(np.float32))
+        self.pt[rows, j] = end
         self.kind[rows, j] = np.where(far, POINT, DIRECTION)
 
 
