@@ -74,14 +74,23 @@ def _spec_eval(mt: MaterialTable, mat, wo, wi):
     return fs, pdf
 
 
+def evaluate_diffuse(mt: MaterialTable, mat: np.ndarray, cos_o: np.ndarray, cos_i: np.ndarray):
+    """evaluate() of the diffuse lobe alone (no glossy material in the scene), from the two cosines
+    to the shading normal: no local frame needed."""
+    above = (cos_i > 0) & (cos_o > 0)
+    fd = scale(np.take(mt.diffuse, mat, axis=0), above * np.float32(s.INV_PI))
+    pdf_d = s.cosine_hemisphere_pdf(cos_i).astype(np.float32) * above
+    return fd.astype(np.float32), pdf_d.astype(np.float32)
+
+
 def evaluate(mt: MaterialTable, mat: np.ndarray, wo: np.ndarray, wi: np.ndarray, glossy: bool = True):
     """BSDF value f (N, 3) and the sampling pdf of wi (solid angle, N) for local wo, wi."""
     cos_i = wi[:, 2]
+    if not glossy:
+        return evaluate_diffuse(mt, mat, wo[:, 2], cos_i)
     above = (cos_i > 0) & (wo[:, 2] > 0)
     fd = scale(np.take(mt.diffuse, mat, axis=0), above * np.float32(s.INV_PI))
     pdf_d = s.cosine_hemisphere_pdf(cos_i).astype(np.float32) * above
-    if not glossy:
-        return fd.astype(np.float32), pdf_d.astype(np.float32)
     ps = mt.p_spec[mat]
     fs, pdf_s = _spec_eval(mt, mat, wo, wi)
     f = fd + scale(fs, above)

@@ -52,11 +52,14 @@ class SampleResult:
                    sum(p.nonfinite for p in parts))
 
 
-def shading_frame(surf: Surface, wo: np.ndarray):
-    """Flip normals to the side of wo (two-sided surfaces) and build the local frame around ns."""
+def shading_frame(surf: Surface, wo: np.ndarray, basis: bool = True):
+    """Flip normals to the side of wo (two-sided surfaces) and build the local frame around ns
+    (basis=False: t, b = None, for Lambertian-only work that needs only cosines)."""
     one = np.float32(1)
     ng = g.scale(surf.ng, np.where(g.dot(surf.ng, wo) < 0, -one, one))
     ns = g.scale(surf.ns, np.where(g.dot(surf.ns, ng) < 0, -one, one))
+    if not basis:
+        return ng, ns, None, None
     t, b = g.orthonormal_basis(ns)
     return ng, ns, t, b
 
@@ -85,9 +88,14 @@ def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator
     per row) False: the light sample is the only estimator of direct light there (no BSDF ray follows)."""
     lights = ctx.lights
     ls = lights.sample(surf.p, u)
-    wi_l = g.to_local(ls.wi, t, b, ns)
-    f, bpdf = bsdf.evaluate(ctx.mt, surf.material, wo_l, wi_l, ctx.plan.glossy)
-    cos_i = np.maximum(wi_l[:, 2], 0)
+    if ctx.plan.glossy:
+        wi_l = g.to_local(ls.wi, t, b, ns)
+        f, bpdf = bsdf.evaluate(ctx.mt, surf.material, wo_l, wi_l, True)
+        cos_i = np.maximum(wi_l[:, 2], 0)
+    else:   # Lambertian only: cosines, no local frame (wo_l may be just (N, 1) with the cosine of wo)
+        cos = g.dot(ls.wi, ns)
+        f, bpdf = bsdf.evaluate_diffuse(ctx.mt, surf.material, wo_l[:, -1], cos)
+        cos_i = np.maximum(cos, 0)
     valid = (ls.pdf > 0) & (g.dot(ls.wi, ng) > 0) & (cos_i > 0)
     w = np.where(ls.delta | ~np.asarray(mis), 1.0, power_heuristic(ls.pdf.astype(np.float64), bpdf))
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -207,7 +215,9 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
                 normal_aov[idx] = shading_frame(ctx.tracer.surface(hits, idx), -d[idx])[1]
             break
         wo = -np.take(d, idx, axis=0)
-        ng, ns, t, b = shading_frame(surf, wo)
+        # A light sample alone on Lambertian surfaces needs cosines only, not the tangent frame.
+        basis = plan.glossy or not (first and nee_only)
+        ng, ns, t, b = shading_frame(surf, wo, basis)
         # nee_only: smooth glossy surfaces keep their BSDF ray (a light sample alone is unbiased there
         # too, but it finds the reflection of a light on a near-mirror only by chance).
         solo = None if not (first and nee_only) else (
@@ -216,7 +226,7 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
             normal_aov[idx] = ns
         # Continue the live paths from their surface hits.
         pix, beta, keys = pix[idx], np.take(beta, idx, axis=0), keys[idx]
-        wo_l = g.to_local(wo, t, b, ns)
+        wo_l = g.to_local(wo, t, b, ns) if basis else g.dot(wo, ns)[:, None]
         if plan.next_event and not lights.empty:
             u = rng_mod.uniform(keys, "light_sample", depth, 3)
             if first and light_u0 is not None:

@@ -41,7 +41,12 @@ class Receivers:
     material: np.ndarray  # (N,) int32
     valid: np.ndarray     # (N,) bool: the pixel sees a surface
 
-    def take(self, idx) -> "Receivers":
+    def take(self, idx, lean: bool = False) -> "Receivers":
+        """Rows idx; lean: without the tangent frame (t, b = None), enough for the target function
+        of a scene without glossy materials (reconnection with glossy=False)."""
+        if lean:
+            return Receivers(*(np.take(getattr(self, k), idx, axis=0) if k not in ("t", "b") else None for k in
+                               ("xv", "xv_err", "ng", "ns", "t", "b", "wo_local", "material", "valid")))
         return Receivers(*(np.take(getattr(self, k), idx, axis=0) for k in
                            ("xv", "xv_err", "ng", "ns", "t", "b", "wo_local", "material", "valid")))
 
@@ -64,10 +69,15 @@ def reconnection(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bo
     dist = np.sqrt(d2)
     wi = g.scale(d, 1 / np.where(dist > 0, dist, 1))
     wi32 = wi.astype(np.float32)
-    wi_l = g.to_local(wi32, recv.t, recv.b, recv.ns)
-    f, _ = bsdf.evaluate(mt, recv.material, recv.wo_local, wi_l, glossy)
-    fcos = g.scale(f, np.maximum(wi_l[:, 2], 0).astype(np.float64))
-    ok = recv.valid & (dist > 0) & (g.dot(wi32, recv.ng) > 0) & (wi_l[:, 2] > 0)
+    if glossy:
+        wi_l = g.to_local(wi32, recv.t, recv.b, recv.ns)
+        f, _ = bsdf.evaluate(mt, recv.material, recv.wo_local, wi_l, glossy)
+        cos_i = wi_l[:, 2]
+    else:   # Lambertian only: the cosine is all the frame is needed for (Receivers.take lean)
+        cos_i = g.dot(wi32, recv.ns)
+        f, _ = bsdf.evaluate_diffuse(mt, recv.material, recv.wo_local[:, 2], cos_i)
+    fcos = g.scale(f, np.maximum(cos_i, 0).astype(np.float64))
+    ok = recv.valid & (dist > 0) & (g.dot(wi32, recv.ng) > 0) & (cos_i > 0)
     if ns is not None:
         cos_s = -g.dot(wi, ns)      # at x_s, towards the receiver
         ok &= cos_s > 0

@@ -114,7 +114,7 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     # Orient n_s towards x_v: L_o is the radiance leaving that side.
     side = np.where(g.dot(surf.ng, (rec["vertex"][hit] - surf.p).astype(np.float32)) >= 0, 1, -1).astype(np.int8)
     ns = surf.ng.astype(np.float64) * side[:, None]
-    p, fcos = target(ctx.mt, gbuf.recv.take(rows_h), surf.p.astype(np.float64), Lo, ctx.plan.glossy,
+    p, fcos = target(ctx.mt, gbuf.recv.take(rows_h, lean=not ctx.plan.glossy), surf.p.astype(np.float64), Lo, ctx.plan.glossy,
                               ctx.settings.restir_target == "radiance", ns)
     pdf = rec["pdf"][hit]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -164,7 +164,7 @@ def shade(ctx, gbuf: GBuffer, res: Reservoirs) -> np.ndarray:
     rows = np.flatnonzero(res.has_sample & gbuf.valid)
     if len(rows) == 0:
         return out
-    recv = gbuf.recv.take(rows)
+    recv = gbuf.recv.take(rows, lean=not ctx.plan.glossy)
     _p, fcos = target(ctx.mt, recv, res.xs[rows], res.Lo[rows], ctx.plan.glossy, ns=res.ns[rows])
     vis = visible(ctx.tracer, recv, res.xs[rows], res.ns[rows])
     out[rows] = fcos * res.Lo[rows] * (res.W[rows] * vis)[:, None]

@@ -74,7 +74,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
     sim &= np.abs(dn - dq) <= REL_DEPTH * np.maximum(dn, dq)
     radiance_only = s.restir_target == "radiance"
     glossy = ctx.plan.glossy
-    recv_q = gbuf.recv.take(rows)
+    recv_q = gbuf.recv.take(rows, lean=not glossy)
     # Only the fields the shifts read are gathered (whole reservoirs would be 14 arrays each time).
     C_xs, C_ns, C_Lo = res.xs[rows], res.ns[rows], res.Lo[rows]
     C_has = (res.s_inst[rows] >= 0) & (res.W[rows] > 0)
@@ -94,8 +94,8 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
             continue
         src = nb[live, j]
         n_xs, n_ns, n_Lo = (np.take(a, src, axis=0) for a in (res.xs, res.ns, res.Lo))
-        rn = gbuf.recv.take(src)
-        rq = recv_q.take(live)
+        rn = gbuf.recv.take(src, lean=not glossy)
+        rq = recv_q.take(live, lean=not glossy)
         c_i[live, j] = res.M[src]
         # Neighbour's sample shifted to q.
         p, _, term = reconnection(ctx.mt, rq, n_xs, n_Lo, glossy, radiance_only, n_ns)

@@ -134,8 +134,8 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     xs_t = np.where(movable[:, None], interpolate(ctx.geom, ctri_safe, R.s_b1, R.s_b2), R.xs)
     ns_t = np.where(movable[:, None], ctx.geom.ng[ctri_safe].astype(np.float64) * R.s_side[:, None], R.ns)
     area_ratio = np.where(movable, ctx.geom.area[ctri_safe] / np.maximum(pg.area[np.maximum(ptri_s, 0)], 1e-300), 1.0)
-    recv_q = gbuf.recv.take(rows)
-    recv_p = pgb.recv.take(pp)
+    recv_q = gbuf.recv.take(rows, lean=not ctx.plan.glossy)
+    recv_p = pgb.recv.take(pp, lean=not ctx.plan.glossy)
     # Lo: the sample's radiance in this frame (replayed if the scene changed); Lo_prev: in the previous
     # frame, which the previous domain's target must use (it is what that reservoir was resampled with).
     Lo_prev = R.Lo
@@ -173,7 +173,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
             xs_cp = interpolate(pg, cp_tri[have], C.s_b1[have], C.s_b2[have])
             ns_cp = pg.ng[cp_tri[have]].astype(np.float64) * C.s_side[have, None]
             ar = pg.area[cp_tri[have]] / np.maximum(ctx.geom.area[cc_tri[have]], 1e-300)
-            rp = recv_p.take(have)
+            rp = recv_p.take(have, lean=not ctx.plan.glossy)
             # The canonical sample's radiance in the previous frame: replay its suffix in the previous
             # scene when the scene changed (exact MIS, so no radiance floor is needed for support).
             L_cp = C.Lo[have]
