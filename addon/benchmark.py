@@ -28,7 +28,7 @@ def speed(scenes, width, height, repeats, direct_samples=4):
     from restir_gi_core import RenderSettings, render_frame
     s = RenderSettings(width, height, samples=1, max_bounces=4, integrator="restir", restir_spatial_passes=1,
                        restir_neighbours=5, restir_unbiased=True, restir_direct_samples=direct_samples)
-    frame_times, stages = [], {}
+    frame_times, stages, replays = [], {}, {"replays": [], "replays_skipped": []}
     for rep in range(repeats):
         hist = None
         for i, sc in enumerate(scenes):
@@ -40,10 +40,15 @@ def speed(scenes, width, height, repeats, direct_samples=4):
             frame_times.append(r.stats["seconds"] - build)
             for k, v in r.stats["stages"].items():
                 stages.setdefault(k, []).append(v)
+            for k in replays:
+                replays[k].append(r.stats.get(k, 0))
             print(f"  repeat {rep + 1} frame {sc.frame}: {frame_times[-1]:.3f} s, {r.stats['rays']} rays", flush=True)
     return {"resolution": f"{width}x{height}", "frames": len(scenes), "repeats": repeats,
             "median_frame_seconds": statistics.median(frame_times),
             "median_stage_seconds": {k: statistics.median(v) for k, v in stages.items()},
+            # temporal suffix replays per frame, and those shown unnecessary (path_record.py)
+            "median_replays": statistics.median(replays["replays"]),
+            "median_replays_skipped": statistics.median(replays["replays_skipped"]),
             "settings": s.as_dict()}
 
 
@@ -104,7 +109,9 @@ def main(argv=None):
                   f"{direct} direct-light paths):", flush=True)
             report[key] = speed(frames, 640, 360, a.repeats, direct)
             sp = report[key]
-            print(f"median frame time {sp['median_frame_seconds']:.3f} s; median seconds per stage:")
+            print(f"median frame time {sp['median_frame_seconds']:.3f} s; temporal replays per frame "
+                  f"{sp['median_replays']:.0f}, skipped as unchanged {sp['median_replays_skipped']:.0f}; "
+                  f"median seconds per stage:")
             for k, v in sorted(sp["median_stage_seconds"].items(), key=lambda kv: -kv[1]):
                 print(f"  {k:16s} {v:.3f}")
     if not a.skip_equal_time:

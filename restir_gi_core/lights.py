@@ -191,10 +191,47 @@ class LightSet:
             self.cdf[-1] = 1.0
         else:
             self.pmf = np.zeros(0)
+        self._spheres = self._area_emitter_spheres()
 
     @property
     def empty(self) -> bool:
         return self.count == 0
+
+    # Area-sampled emitters (emissive triangles, area lamps) as bounding spheres, for near_area_emitter.
+    MAX_NEAR_TESTS = 64
+    NEAR_FACTOR = 4.0
+
+    def _area_emitter_spheres(self):
+        """(centres, radii), or None when there are more than MAX_NEAR_TESTS."""
+        areas = [L for L in self.analytic if L.type == "AREA"]
+        if len(self.emitter_tris) + len(areas) > self.MAX_NEAR_TESTS:
+            return None
+        c, r = [], []
+        if len(self.emitter_tris):
+            t = self.emitter_tris
+            v = np.stack([self.geom.v0[t], self.geom.v1[t], self.geom.v2[t]], axis=1).astype(np.float64)
+            cen = v.mean(axis=1)
+            c.append(cen)
+            r.append(np.sqrt(((v - cen[:, None, :]) ** 2).sum(axis=2)).max(axis=1))
+        if areas:
+            c.append(np.array([L.pos for L in areas]))
+            r.append(np.array([0.5 * np.hypot(np.linalg.norm(L.u), np.linalg.norm(L.v)) for L in areas]))
+        return (np.concatenate(c), np.concatenate(r)) if c else (np.zeros((0, 3)), np.zeros(0))
+
+    def near_area_emitter(self, p: np.ndarray) -> np.ndarray:
+        """(N,) bool: p lies within NEAR_FACTOR radii of an area-sampled emitter (or there are too many
+        to test).  Farther away, the light sample's value f Le cos_i cos_l A / d^2 varies by a bounded
+        factor over the emitter; closer, it does not (the emitter seen at grazing angles, from close
+        by), and only MIS with a BSDF ray keeps such points from turning into fireflies."""
+        if self._spheres is None:
+            return np.ones(len(p), bool)
+        cen, rad = self._spheres
+        near = np.zeros(len(p), bool)
+        pd = p.astype(np.float64)
+        for c, r in zip(cen, rad):
+            d = pd - c
+            near |= g.dot(d, d) < (self.NEAR_FACTOR * r) ** 2
+        return near
 
     # -- next-event estimation ---------------------------------------------------------------
     def sample(self, p: np.ndarray, u: np.ndarray) -> LightSample:

@@ -215,13 +215,15 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
                 normal_aov[idx] = shading_frame(ctx.tracer.surface(hits, idx), -d[idx])[1]
             break
         wo = -np.take(d, idx, axis=0)
-        # A light sample alone on Lambertian surfaces needs cosines only, not the tangent frame.
-        basis = plan.glossy or not (first and nee_only)
-        ng, ns, t, b = shading_frame(surf, wo, basis)
-        # nee_only: smooth glossy surfaces keep their BSDF ray (a light sample alone is unbiased there
-        # too, but it finds the reflection of a light on a near-mirror only by chance).
+        # nee_only: smooth glossy surfaces and points close to an area-sampled emitter keep their BSDF
+        # ray (a light sample alone is unbiased there too, but it finds the reflection of a light on a
+        # near-mirror only by chance, and next to a large emitter its value varies without bound).
         solo = None if not (first and nee_only) else (
-            np.ones(len(idx), bool) if not plan.glossy else nee_alone_suffices(ctx.mt, surf.material))
+            (np.ones(len(idx), bool) if not plan.glossy else nee_alone_suffices(ctx.mt, surf.material))
+            & ~lights.near_area_emitter(surf.p))
+        # A light sample alone on Lambertian surfaces needs cosines only, not the tangent frame.
+        basis = plan.glossy or solo is None
+        ng, ns, t, b = shading_frame(surf, wo, basis)
         if camera and want_aovs:
             normal_aov[idx] = ns
         # Continue the live paths from their surface hits.
@@ -233,8 +235,20 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
                 u[:, 0] = light_u0[pix]
             next_event(ctx, surf, ng, ns, t, b, wo_l, beta, u, acc, pix, path, depth - first_bounce,
                        mis=True if solo is None else ~solo)
-        if solo is not None and solo.all():
-            break
+        if solo is not None:
+            if solo.all():
+                break
+            # Only the rows that keep their BSDF ray continue (solo ones are done).
+            cont = np.flatnonzero(~solo)
+            surf, wo = surf.take(cont), np.take(wo, cont, axis=0)
+            ng, ns = np.take(ng, cont, axis=0), np.take(ns, cont, axis=0)
+            pix, beta, keys = pix[cont], np.take(beta, cont, axis=0), keys[cont]
+            if basis:
+                t, b, wo_l = np.take(t, cont, axis=0), np.take(b, cont, axis=0), np.take(wo_l, cont, axis=0)
+            else:
+                t, b = g.orthonormal_basis(ns)
+                wo_l = g.to_local(wo, t, b, ns)
+            solo = None
         wi_l, f, pdf = bsdf.sample(ctx.mt, surf.material, wo_l, rng_mod.uniform(keys, "bsdf", depth, 3), plan.glossy)
         wi = g.to_world(wi_l, t, b, ns).astype(np.float32)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -242,8 +256,6 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
             beta = g.scale(beta * f, w)
         beta = np.where(np.isfinite(beta), beta, 0).astype(np.float32)
         alive = (pdf > 0) & (g.row_max(beta) > 0) & (g.dot(wi, ng) > 0)
-        if solo is not None:
-            alive &= ~solo
         if plan.russian_roulette and depth >= RR_START_BOUNCE:
             q = np.minimum(1.0, g.row_max(beta)).astype(np.float32)
             alive &= rng_mod.uniform(keys, "russian_roulette", depth, 1)[:, 0] < q

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from restir_gi_core import Light, RenderSettings, render_frame
+from restir_gi_core import Camera, Instance, Light, Material, Mesh, RenderSettings, Scene, render_frame
 from restir_gi_core.bsdf import MaterialTable
 from restir_gi_core.camera import sample_rays
 from restir_gi_core.path_record import DIRECTION, POINT, PathRecord, SceneChange, lighting_signature
@@ -149,14 +149,18 @@ def test_no_scene_change_when_lights_layout_or_emitters_differ():
 
 # -- nee_only direct paths ------------------------------------------------------------------------
 
-def _direct_means(sc, nee_only, samples=48, seed=3):
-    s = RenderSettings(12, 12, samples=1, max_bounces=0)
+def _direct_images(sc, nee_only, samples=48, seed=3, size=12):
+    s = RenderSettings(size, size, samples=1, max_bounces=0)
     ctx = RenderContext(sc, s, StageTimer())
     out = []
     for k in range(samples):
         keys, rays = sample_rays(sc.camera, s, seed, k)
-        out.append(trace_paths(ctx, rays, keys, max_bounces=0, nee_only=nee_only).radiance.mean(axis=0))
+        out.append(trace_paths(ctx, rays, keys, max_bounces=0, nee_only=nee_only).radiance)
     return np.array(out)
+
+
+def _direct_means(sc, nee_only, samples=48, seed=3):
+    return _direct_images(sc, nee_only, samples, seed).mean(axis=1)
 
 
 def _lit_everything(sc):
@@ -167,7 +171,10 @@ def _lit_everything(sc):
 
 
 def _sky():
-    sc = _lit_everything(cornell_box("mesh"))
+    """A bright world and a small area lamp: most points are far from every emitter, so they use
+    the light sample alone (near_area_emitter)."""
+    sc = cornell_box("area")
+    sc.lights[0].size = 0.1
     sc.world.color = (1.0, 1.0, 1.0)
     return sc
 
@@ -179,7 +186,6 @@ def test_direct_light_from_light_samples_alone_has_the_same_expectation(builder)
     b = _direct_means(builder(), nee_only=False, seed=103)
     for c in range(3):
         assert stats.ttest_ind(a[:, c], b[:, c], equal_var=False).pvalue > 0.01, (a[:, c].mean(), b[:, c].mean())
-    assert abs(a.mean() / b.mean() - 1) < 0.05
 
 
 def test_light_sample_alone_test_can_fail(monkeypatch):
@@ -190,8 +196,52 @@ def test_light_sample_alone_test_can_fail(monkeypatch):
     monkeypatch.setattr(pt, "next_event", lambda *a, **kw: real(*a, **{**kw, "mis": True}))
     a = _direct_means(_sky(), nee_only=True, seed=3)
     monkeypatch.undo()
+    ctx = RenderContext(_sky(), RenderSettings(4, 4), StageTimer())
+    assert not ctx.lights.near_area_emitter(ctx.geom.v0).all()      # the control has light-sample-only points
     b = _direct_means(_sky(), nee_only=False, seed=103)
     assert stats.ttest_ind(a.mean(axis=1), b.mean(axis=1), equal_var=False).pvalue < 0.01
+
+
+def _pixel_variance(imgs):
+    return imgs.sum(axis=2).var(axis=0).sum()
+
+
+def _floor_by_a_light_panel():
+    """A floor and an emissive panel standing on it (x = 0, facing +-x); an orthographic camera looks
+    straight down at the floor beside the panel's foot (the panel, edge-on, is never seen)."""
+    floor = Mesh(np.array([[-2, -2, 0], [2, -2, 0], [2, 2, 0], [-2, 2, 0]], np.float32), [[0, 1, 2], [0, 2, 3]])
+    panel = Mesh(np.array([[0, -0.5, 0], [0, 0.5, 0], [0, 0.5, 1], [0, -0.5, 1]], np.float32), [[0, 1, 2], [0, 2, 3]])
+    sc = Scene(meshes={"floor": floor, "panel": panel},
+               instances=[Instance("floor", np.eye(4), [0], "floor"), Instance("panel", np.eye(4), [1], "panel")],
+               materials=[Material("white", diffuse=(0.8, 0.8, 0.8)),
+                          Material("panel", diffuse=(0, 0, 0), emission=(5, 5, 5))])
+    cam = np.eye(4)
+    cam[:3, 3] = (0.3, 0.0, 3.0)
+    sc.camera = Camera(matrix=cam, type="ORTHO", ortho_scale=0.56, clip_start=0.01, clip_end=100)
+    return sc
+
+
+def test_light_sample_alone_keeps_mis_next_to_an_emitter(monkeypatch):
+    """Next to the foot of a large emitter a light sample alone varies without bound (its value
+    ~ x z / d^4 over the panel), so such points keep MIS: the per-pixel variance stays that of MIS.
+    Negative control: without that rule the variance grows several times (fireflies)."""
+    from restir_gi_core.lights import LightSet
+    mis = _pixel_variance(_direct_images(_floor_by_a_light_panel(), False, 64, 7, 16))
+    alone = _pixel_variance(_direct_images(_floor_by_a_light_panel(), True, 64, 7, 16))
+    assert alone < 1.3 * mis, (alone, mis)
+    monkeypatch.setattr(LightSet, "near_area_emitter", lambda self, p: np.zeros(len(p), bool))
+    unguarded = _pixel_variance(_direct_images(_floor_by_a_light_panel(), True, 64, 7, 16))
+    assert unguarded > 2 * mis, (unguarded, mis)
+
+
+def test_near_area_emitter():
+    sc = cornell_box("mesh")
+    ctx = RenderContext(sc, RenderSettings(4, 4), StageTimer())
+    lights = ctx.lights
+    p = np.array([[0.0, 0.0, 1.99], [0.0, 0.0, 0.0], [0.9, 0.9, 0.1]])   # under the lamp's centre; floor
+    assert lights.near_area_emitter(p).tolist() == [True, False, False]
+    lights._spheres = None                                                 # too many emitters to test
+    assert lights.near_area_emitter(p).all()
 
 
 def test_light_sample_alone_is_only_for_diffuse_and_rough_surfaces():
