@@ -80,13 +80,40 @@ def rows_of(obj, a: int, b: int):
                         for f in dataclasses.fields(obj) for v in (getattr(obj, f.name),)})
 
 
-def concat(parts: list):
-    """Join dataclasses of per-pixel arrays from consecutive ranges (inverse of rows_of)."""
+def _empty_like_joined(parts: list, jobs: list):
+    """Uninitialised joined dataclass; appends (destination, start, source) copy jobs."""
+    out = {}
+    for f in dataclasses.fields(parts[0]):
+        vals = [getattr(p, f.name) for p in parts]
+        if dataclasses.is_dataclass(vals[0]):
+            out[f.name] = _empty_like_joined(vals, jobs)
+            continue
+        dst = np.empty((sum(len(v) for v in vals),) + vals[0].shape[1:], vals[0].dtype)
+        start = 0
+        for i, v in enumerate(vals):
+            jobs.append((i, dst, start, v))
+            start += len(v)
+        out[f.name] = dst
+    return type(parts[0])(**out)
+
+
+def concat(parts: list, runner: "ChunkRunner | None" = None):
+    """Join dataclasses of per-pixel arrays from consecutive ranges (inverse of rows_of).  With a
+    runner, each part is copied into place on its own thread (the joins were a tenth of a frame's
+    serial time)."""
     first = parts[0]
     if len(parts) == 1:
         return first
-    out = {}
-    for f in dataclasses.fields(first):
-        vals = [getattr(p, f.name) for p in parts]
-        out[f.name] = concat(vals) if dataclasses.is_dataclass(vals[0]) else np.concatenate(vals)
-    return type(first)(**out)
+    jobs: list = []
+    out = _empty_like_joined(parts, jobs)
+
+    def copy_part(i):
+        for j, dst, start, src in jobs:
+            if j == i:
+                dst[start:start + len(src)] = src
+    if runner is None or runner._pool is None or in_worker():
+        for i in range(len(parts)):
+            copy_part(i)
+    else:
+        list(runner._pool.map(copy_part, range(len(parts))))
+    return out

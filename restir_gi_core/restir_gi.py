@@ -307,8 +307,8 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
             return initial_candidates(ctx, rays, keys[a:b], u0[0], extra)
         parts = ctx.runner.map(initial, n)
         direct = SampleResult.concat([p[0] for p in parts])
-        gbuf = concat([p[1] for p in parts])
-        res = concat([p[2] for p in parts])
+        gbuf = concat([p[1] for p in parts], ctx.runner)
+        res = concat([p[2] for p in parts], ctx.runner)
         own = np.concatenate([p[3] for p in parts])
         direct_pass = np.concatenate([p[4] for p in parts])
         initial_keys = res.s_key.copy()
@@ -325,7 +325,7 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
                                     refresh, st, a, change)
                 return out, st
             parts = ctx.runner.map(temporal, n)
-            res = concat([p[0] for p in parts])
+            res = concat([p[0] for p in parts], ctx.runner)
             for _, st in parts:
                 stats.reused_temporal += st.reused_temporal
                 stats.replays += st.replays

@@ -35,7 +35,7 @@ def spatial_reuse(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_ind
     term_own = np.concatenate([t for _, t in own])
     parts = ctx.runner.map(lambda a, b: spatial_pass(ctx, gbuf, res, p_own, term_own, radius, keys, pass_index, a, b), n)
     stats.reused_spatial += sum(reused for _, reused in parts)
-    return concat([r for r, _ in parts])
+    return concat([r for r, _ in parts], ctx.runner)
 
 
 def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.ndarray, radius: np.ndarray, keys,
