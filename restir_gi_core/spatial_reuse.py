@@ -54,72 +54,75 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
     W_, H_ = s.width, s.height
     n = len(rows)
     px, py = rows % W_, rows // W_
-    nb = np.full((n, k), -1, np.int64)
+    keys_r, radius_r = keys[rows], np.take(radius, rows)
+    # Per neighbour slot j: 1-D arrays over the rows (contiguous scatters), stacked for combine.
+    nb = []
     for j in range(k):
-        u = rng_mod.uniform(keys[rows], "restir_neighbours", pass_index * 64 + j, 2).astype(np.float64)
-        r = radius[rows] * np.sqrt(u[:, 0])
+        u = rng_mod.uniform(keys_r, "restir_neighbours", pass_index * 64 + j, 2).astype(np.float64)
+        r = radius_r * np.sqrt(u[:, 0])
         ang = 2 * np.pi * u[:, 1]
         qx = np.clip(np.rint(px + r * np.cos(ang)), 0, W_ - 1).astype(np.int64)
         qy = np.clip(np.rint(py + r * np.sin(ang)), 0, H_ - 1).astype(np.int64)
         q = qy * W_ + qx
-        nb[:, j] = np.where(q != rows, q, -1)
+        nb.append(np.where(q != rows, q, -1))
     # Geometric similarity (depends on the G-buffer only, so it picks the MIS technique set).
-    nbc = np.maximum(nb, 0)
-    rq = rows[:, None]
-    sim = (nb >= 0) & gbuf.valid[nbc] & (gbuf.recv.material[nbc] == gbuf.recv.material[rq])
     ng_q = np.take(gbuf.recv.ng, rows, axis=0)
+    mat_q = np.take(gbuf.recv.material, rows)
+    dq = np.take(gbuf.depth, rows)
+    sim = []
     for j in range(k):
-        sim[:, j] &= g.dot(np.take(gbuf.recv.ng, nbc[:, j], axis=0), ng_q) >= NORMAL_COS
-    dq, dn = gbuf.depth[rq], gbuf.depth[nbc]
-    sim &= np.abs(dn - dq) <= REL_DEPTH * np.maximum(dn, dq)
+        nbc = np.maximum(nb[j], 0)
+        dn = np.take(gbuf.depth, nbc)
+        sim.append((nb[j] >= 0) & np.take(gbuf.valid, nbc) & (np.take(gbuf.recv.material, nbc) == mat_q)
+                   & (g.dot(np.take(gbuf.recv.ng, nbc, axis=0), ng_q) >= NORMAL_COS)
+                   & (np.abs(dn - dq) <= REL_DEPTH * np.maximum(dn, dq)))
     radiance_only = s.restir_target == "radiance"
     glossy = ctx.plan.glossy
     recv_q = gbuf.recv.take(rows, lean=not glossy)
     # Only the fields the shifts read are gathered (whole reservoirs would be 14 arrays each time).
-    C_xs, C_ns, C_Lo = res.xs[rows], res.ns[rows], res.Lo[rows]
-    C_has = (res.s_inst[rows] >= 0) & (res.W[rows] > 0)
-    C_shiftable = C_has & res.s_rough[rows]
+    C_xs, C_ns, C_Lo = (np.take(f, rows, axis=0) for f in (res.xs, res.ns, res.Lo))
+    C_has = (np.take(res.s_inst, rows) >= 0) & (np.take(res.W, rows) > 0)
+    C_shiftable = C_has & np.take(res.s_rough, rows)
     # A neighbour's target of its own sample is its canonical target: look it up by pixel.
-    p_c = p_own[rows]
-    term_q = term_own[rows]
-    c_i = np.zeros((n, k))
-    p_q_yi = np.zeros((n, k))
-    W_i = np.zeros((n, k))
-    J_i = np.zeros((n, k))
-    p_i_own = np.zeros((n, k))
-    p_i_yc = np.zeros((n, k))
+    p_c = np.take(p_own, rows)
+    term_q = np.take(term_own, rows)
+    cols = {name: [np.zeros(n) for _ in range(k)] for name in ("c_i", "p_q_yi", "W_i", "J_i", "p_i_own", "p_i_yc")}
     for j in range(k):
-        live = np.flatnonzero(sim[:, j])
+        live = np.flatnonzero(sim[j])
         if len(live) == 0:
             continue
-        src = nb[live, j]
-        n_xs, n_ns, n_Lo = (np.take(a, src, axis=0) for a in (res.xs, res.ns, res.Lo))
+        src = nb[j][live]
+        n_xs, n_ns, n_Lo = (np.take(f, src, axis=0) for f in (res.xs, res.ns, res.Lo))
         rn = gbuf.recv.take(src, lean=not glossy)
         rq = recv_q.take(live, lean=not glossy)
-        c_i[live, j] = res.M[src]
+        W_src = np.take(res.W, src)
+        cols["c_i"][j][live] = np.take(res.M, src)
         # Neighbour's sample shifted to q.
         p, _, term = reconnection(ctx.mt, rq, n_xs, n_Lo, glossy, radiance_only, n_ns)
-        J = jacobian_from_terms(term, term_own[src])
-        okj = (res.s_inst[src] >= 0) & (res.W[src] > 0) & res.s_rough[src] & jacobian_ok(J)
+        J = jacobian_from_terms(term, np.take(term_own, src))
+        okj = (np.take(res.s_inst, src) >= 0) & (W_src > 0) & np.take(res.s_rough, src) & jacobian_ok(J)
         p *= okj
         if s.restir_unbiased:
             v = np.flatnonzero(p > 0)
-            p[v] *= visible(ctx.tracer, rq, n_xs[v], n_ns[v], v)
-        p_q_yi[live, j] = p
-        W_i[live, j] = res.W[src]
-        J_i[live, j] = J * okj
-        p_i_own[live, j] = p_own[src]
+            p[v] *= visible(ctx.tracer, rq, np.take(n_xs, v, axis=0), np.take(n_ns, v, axis=0), v)
+        cols["p_q_yi"][j][live] = p
+        cols["W_i"][j][live] = W_src
+        cols["J_i"][j][live] = J * okj
+        cols["p_i_own"][j][live] = np.take(p_own, src)
         if s.restir_unbiased:
             # Canonical sample shifted to the neighbour, for the canonical MIS weight.
-            c_xs, c_ns = C_xs[live], C_ns[live]
-            pc, _, term_c = reconnection(ctx.mt, rn, c_xs, C_Lo[live], glossy, radiance_only, c_ns)
-            Jc = jacobian_from_terms(term_c, term_q[live])
-            pc *= C_shiftable[live] & jacobian_ok(Jc)
+            c_xs, c_ns = np.take(C_xs, live, axis=0), np.take(C_ns, live, axis=0)
+            pc, _, term_c = reconnection(ctx.mt, rn, c_xs, np.take(C_Lo, live, axis=0), glossy, radiance_only, c_ns)
+            Jc = jacobian_from_terms(term_c, np.take(term_q, live))
+            pc *= np.take(C_shiftable, live) & jacobian_ok(Jc)
             v = np.flatnonzero(pc > 0)
-            pc[v] *= visible(ctx.tracer, rn, c_xs[v], c_ns[v], v)
-            p_i_yc[live, j] = pc * Jc
-    u = rng_mod.uniform(keys[rows], "restir_select", 16 + pass_index, 1)[:, 0].astype(np.float64)
-    choice, W, M, w = combine(res.M[rows], p_c, res.W[rows], c_i, p_q_yi, W_i, J_i, p_i_own, p_i_yc, u,
+            pc[v] *= visible(ctx.tracer, rn, np.take(c_xs, v, axis=0), np.take(c_ns, v, axis=0), v)
+            cols["p_i_yc"][j][live] = pc * Jc
+    c_i, p_q_yi, W_i, J_i, p_i_own, p_i_yc = (np.stack(cols[name], axis=1) for name in
+                                               ("c_i", "p_q_yi", "W_i", "J_i", "p_i_own", "p_i_yc"))
+    nb = np.stack(nb, axis=1)
+    u = rng_mod.uniform(keys_r, "restir_select", 16 + pass_index, 1)[:, 0].astype(np.float64)
+    choice, W, M, w = combine(np.take(res.M, rows), p_c, np.take(res.W, rows), c_i, p_q_yi, W_i, J_i, p_i_own, p_i_yc, u,
                               s.restir_unbiased)
     took = np.flatnonzero(choice >= 0)
     src = nb[took, choice[took]]
