@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import sampling as s
-from .geometry import luminance, scale
+from .geometry import luminance, put_rows, scale
 
 
 @dataclass
@@ -108,9 +108,9 @@ def sample(mt: MaterialTable, mat: np.ndarray, wo: np.ndarray, u: np.ndarray, gl
         pick_spec = u[:, 0] < mt.p_spec[mat]
         if pick_spec.any():
             k = np.flatnonzero(pick_spec)
-            wo_k = wo[k]
+            wo_k = np.take(wo, k, axis=0)
             m = s.ggx_sample_vndf(wo_k, mt.alpha[mat[k]], u[k, 1], u[k, 2])
-            wi[k] = s.reflect(wo_k, m).astype(np.float32)
+            put_rows(wi, k, s.reflect(wo_k, m).astype(np.float32))
     f, pdf = evaluate(mt, mat, wo, wi, glossy)
     bad = ~(pdf > 0) | (wi[:, 2] <= 0)
     pdf = np.where(bad, 0, pdf).astype(np.float32)

@@ -37,7 +37,7 @@ class GBuffer:
         depth = np.full(n, np.inf)
         if len(idx):
             surf = ctx.tracer.surface(hits, idx)
-            wo = -rays.dir[idx]
+            wo = -np.take(rays.dir, idx, axis=0)
             ng_f, ns_f, t_f, b_f = shading_frame(surf, wo)
             xv[idx], err[idx], ng[idx], ns[idx], t[idx], b[idx] = surf.p, surf.p_error, ng_f, ns_f, t_f, b_f
             wol[idx] = g.to_local(wo, t_f, b_f, ns_f)

@@ -115,9 +115,10 @@ def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator
         # pbrt-v4 SpawnRayTo: a point on an emissive triangle is offset too, towards the shading
         # point, and the segment runs between the two offset ends.
         rows = live[on_surface]
-        q = g.offset_ray_origin(ls.point[rows], ls.point_error[rows], ctx.geom.ng[ls.tri[rows]],
-                                (o[on_surface] - ls.point[rows]).astype(np.float32))
-        seg = (q.astype(np.float64) - o[on_surface].astype(np.float64))
+        pt_l, o_s = np.take(ls.point, rows, axis=0), np.take(o, on_surface, axis=0)
+        q = g.offset_ray_origin(pt_l, ls.point_error[rows], np.take(ctx.geom.ng, ls.tri[rows], axis=0),
+                                (o_s - pt_l).astype(np.float32))
+        seg = (q.astype(np.float64) - o_s.astype(np.float64))
         seg_len = np.sqrt(g.dot(seg, seg))
         wi = wi.copy()
         wi[on_surface] = g.scale(seg, 1 / np.where(seg_len > 0, seg_len, 1)).astype(np.float32)
@@ -179,7 +180,7 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
                 alpha[miss] = 0
             elif plan.world_lighting and lights.world is not None and not (first and skip_first_emission):
                 w = np.ones(len(miss)) if camera else power_heuristic(prev_pdf[miss], lights.world_pdf())
-                acc.add(pix[miss], beta[miss] * lights.world[None, :] * w[:, None])
+                acc.add(pix[miss], np.take(beta, miss, axis=0) * lights.world[None, :] * w[:, None])
         idx = np.flatnonzero(hits.hit)
         if path is not None and len(miss):
             path.escape(depth - first_bounce, pix[miss], np.take(d, miss, axis=0))
@@ -207,7 +208,7 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
                 w = power_heuristic(prev_pdf[idx[erows]], lights.emitter_pdf(se.tri, prev_p[idx[erows]], se.p, se.ng))
             else:
                 w = power_heuristic(prev_pdf[idx[erows]], np.zeros(len(erows)))
-            acc.add(pix[idx[erows]], g.scale(beta[idx[erows]] * em[erows], w))
+            acc.add(pix[idx[erows]], g.scale(np.take(beta, idx[erows], axis=0) * np.take(em, erows, axis=0), w))
         if camera and want_aovs:
             depth_aov[idx] = rays.z_offset + hits.t[idx] * rays.z_per_t[idx]
         if last:

@@ -164,7 +164,7 @@ def visible(tracer, recv: Receivers, xs: np.ndarray, ns: np.ndarray, rows=None) 
     if ok.all():
         return ~tracer.occluded(o, dirs, tmax)
     cast = np.flatnonzero(ok)
-    out[cast] = ~tracer.occluded(o[cast], dirs[cast], tmax[cast])
+    out[cast] = ~tracer.occluded(np.take(o, cast, axis=0), np.take(dirs, cast, axis=0), tmax[cast])
     return out
 
 

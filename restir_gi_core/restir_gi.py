@@ -120,10 +120,10 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     with np.errstate(divide="ignore", invalid="ignore"):
         W = np.where((p > 0) & (pdf > 0), 1.0 / np.where(pdf > 0, pdf, 1), 0.0)   # W = w/(M p_hat) = 1/pdf
         own[rows_h] = np.where((pdf > 0)[:, None], fcos * Lo / np.where(pdf > 0, pdf, 1)[:, None], 0.0)
-    res.xs[rows_h] = surf.p
-    res.ns[rows_h] = ns
+    g.put_rows(res.xs, rows_h, surf.p)
+    g.put_rows(res.ns, rows_h, ns)
     res.s_side[rows_h] = side
-    res.Lo[rows_h] = Lo
+    g.put_rows(res.Lo, rows_h, Lo)
     res.s_inst[rows_h] = ctx.geom.instance[surf.tri]
     res.s_prim[rows_h] = ctx.geom.primitive[surf.tri]
     res.s_b1[rows_h], res.s_b2[rows_h] = surf.b1, surf.b2
@@ -165,9 +165,10 @@ def shade(ctx, gbuf: GBuffer, res: Reservoirs) -> np.ndarray:
     if len(rows) == 0:
         return out
     recv = gbuf.recv.take(rows, lean=not ctx.plan.glossy)
-    _p, fcos = target(ctx.mt, recv, res.xs[rows], res.Lo[rows], ctx.plan.glossy, ns=res.ns[rows])
-    vis = visible(ctx.tracer, recv, res.xs[rows], res.ns[rows])
-    out[rows] = fcos * res.Lo[rows] * (res.W[rows] * vis)[:, None]
+    xs, ns, Lo = (np.take(a, rows, axis=0) for a in (res.xs, res.ns, res.Lo))
+    _p, fcos = target(ctx.mt, recv, xs, Lo, ctx.plan.glossy, ns=ns)
+    vis = visible(ctx.tracer, recv, xs, ns)
+    g.put_rows(out, rows, fcos * Lo * (res.W[rows] * vis)[:, None])
     return out
 
 

@@ -132,7 +132,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     movable = R.has_sample & R.s_rough & (ctri >= 0) & (ptri_s >= 0)
     ctri_safe = np.where(movable, ctri, 0)
     xs_t = np.where(movable[:, None], interpolate(ctx.geom, ctri_safe, R.s_b1, R.s_b2), R.xs)
-    ns_t = np.where(movable[:, None], ctx.geom.ng[ctri_safe].astype(np.float64) * R.s_side[:, None], R.ns)
+    ns_t = np.where(movable[:, None], g.scale(np.take(ctx.geom.ng, ctri_safe, axis=0).astype(np.float64), R.s_side), R.ns)
     area_ratio = np.where(movable, ctx.geom.area[ctri_safe] / np.maximum(pg.area[np.maximum(ptri_s, 0)], 1e-300), 1.0)
     recv_q = gbuf.recv.take(rows, lean=not ctx.plan.glossy)
     recv_p = pgb.recv.take(pp, lean=not ctx.plan.glossy)
@@ -147,8 +147,9 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
         stats.replays += len(mv)
         stats.replays_skipped += int(movable.sum()) - len(mv)
         if len(mv):
-            Lo[mv], replayed_paths = refresh_lo(ctx, recv_q.xv[mv], xs_t[mv], ctri[mv], R.s_b1[mv], R.s_b2[mv],
-                                                R.s_key[mv])
+            L_mv, replayed_paths = refresh_lo(ctx, np.take(recv_q.xv, mv, axis=0), np.take(xs_t, mv, axis=0), ctri[mv],
+                                              R.s_b1[mv], R.s_b2[mv], R.s_key[mv])
+            g.put_rows(Lo, mv, L_mv)
     radiance_only = s.restir_target == "radiance"
     # The Jacobian's two terms come with the targets at either receiver (resampling.reconnection).
     p_q_yt, _, term_q = reconnection(ctx.mt, recv_q, xs_t, Lo, ctx.plan.glossy, radiance_only, ns_t)
@@ -158,7 +159,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     p_q_yt *= jacobian_ok(J_t)
     if s.restir_unbiased:
         live = np.flatnonzero(p_q_yt > 0)
-        p_q_yt[live] *= visible(ctx.tracer, recv_q, xs_t[live], ns_t[live], live)
+        p_q_yt[live] *= visible(ctx.tracer, recv_q, np.take(xs_t, live, axis=0), np.take(ns_t, live, axis=0), live)
     # The canonical sample shifted into the previous frame's domain (for its MIS weight).
     C = canon.take(rows, paths=False)
     p_c, _, term_c = reconnection(ctx.mt, recv_q, C.xs, C.Lo, ctx.plan.glossy, radiance_only, C.ns)
@@ -171,12 +172,12 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
         have = np.flatnonzero(C.has_sample & C.s_rough & (cp_tri >= 0) & (cc_tri >= 0))
         if len(have):
             xs_cp = interpolate(pg, cp_tri[have], C.s_b1[have], C.s_b2[have])
-            ns_cp = pg.ng[cp_tri[have]].astype(np.float64) * C.s_side[have, None]
+            ns_cp = g.scale(np.take(pg.ng, cp_tri[have], axis=0).astype(np.float64), C.s_side[have])
             ar = pg.area[cp_tri[have]] / np.maximum(ctx.geom.area[cc_tri[have]], 1e-300)
             rp = recv_p.take(have, lean=not ctx.plan.glossy)
             # The canonical sample's radiance in the previous frame: replay its suffix in the previous
             # scene when the scene changed (exact MIS, so no radiance floor is needed for support).
-            L_cp = C.Lo[have]
+            L_cp = np.take(C.Lo, have, axis=0)
             if refresh and hist.context is not None:
                 # The canonical path was just traced in this frame's scene; where nothing along it
                 # changed, its replay in the previous scene would return the same L_o.
@@ -184,16 +185,16 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
                 stats.replays += len(todo)
                 stats.replays_skipped += len(have) - len(todo)
                 if len(todo):
-                    L_cp = L_cp.copy()
-                    L_cp[todo] = refresh_lo(hist.context, rp.xv[todo], xs_cp[todo], cp_tri[have[todo]],
-                                            C.s_b1[have[todo]], C.s_b2[have[todo]], C.s_key[have[todo]])[0]
+                    g.put_rows(L_cp, todo, refresh_lo(hist.context, np.take(rp.xv, todo, axis=0), np.take(xs_cp, todo, axis=0),
+                                                      cp_tri[have[todo]], C.s_b1[have[todo]], C.s_b2[have[todo]],
+                                                      C.s_key[have[todo]])[0])
             pt, _, term_cp = reconnection(hist.context.mt if hist.context is not None else ctx.mt, rp, xs_cp, L_cp,
                                           ctx.plan.glossy, radiance_only, ns_cp)
             J_c = jacobian_from_terms(term_cp, term_c[have], ar)
             pt *= jacobian_ok(J_c) * J_c
             live = np.flatnonzero(pt > 0)
             if len(live):
-                pt[live] *= visible(hist.tracer, rp, xs_cp[live], ns_cp[live], live)
+                pt[live] *= visible(hist.tracer, rp, np.take(xs_cp, live, axis=0), np.take(ns_cp, live, axis=0), live)
             p_t_yc[have] = pt
     c_t = np.minimum(R.M, s.restir_m_cap)
     choice, W, M, _w = combine(C.M, p_c, C.W, c_t[:, None], p_q_yt[:, None], R.W[:, None], J_t[:, None],
@@ -201,7 +202,8 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     took = np.flatnonzero(choice == 0)
     stats.reused_temporal += len(took)
     o = rows[took]
-    out.xs[o], out.ns[o], out.Lo[o] = xs_t[took], ns_t[took], Lo[took]
+    for dst, src in ((out.xs, xs_t), (out.ns, ns_t), (out.Lo, Lo)):
+        g.put_rows(dst, o, np.take(src, took, axis=0))
     out.s_inst[o], out.s_prim[o] = cinst[took], R.s_prim[took]
     out.s_b1[o], out.s_b2[o], out.s_key[o], out.s_rough[o] = R.s_b1[took], R.s_b2[took], R.s_key[took], R.s_rough[took]
     out.s_side[o] = R.s_side[took]
