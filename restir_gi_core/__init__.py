@@ -2,7 +2,7 @@
 
 Import hierarchy (lower never imports higher; nothing here imports bpy):
 ``geometry, rng, sampling, parallel < scene < tracer, bsdf, camera < lights < effects < film,
-settings < path_tracer < reservoir, resampling, gbuffer < restir_gi, temporal_reuse, spatial_reuse,
+settings < path_tracer, path_record < reservoir, resampling, gbuffer < restir_gi, temporal_reuse, spatial_reuse,
 history_io < renderer`` (restir_gi and the two reuse passes import each other inside functions).
 One frame: ``renderer.render_frame(scene, settings)``.
 """
