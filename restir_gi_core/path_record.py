@@ -17,9 +17,11 @@ This module lets the temporal pass skip those replays without changing the estim
   the light-choice weights) must be the same, and the flat triangle layout too (the recorded
   triangle indices must mean the same in both frames); otherwise every path counts as changed.
 
-The replay also depends on the receiver through the direction into x_s, so only Lambertian x_s
-(no specular lobe: sampling and evaluation there ignore that direction) may skip it; the caller
-checks that.  A skip leaves the estimator as it is up to float rounding: it returns the stored
+The replay also depends on the receiver through the direction into x_s, so only a Lambertian x_s
+may skip it, and only while its shading normal faces both receivers (the diffuse lobe sees that
+direction only through the sign of its cosine; an interpolated normal can face away from a
+receiver the geometric normal faces); temporal_reuse.receiver_independent checks that.  A change
+of lights, world or materials makes the stored L_o stale before any skip is considered.  A skip leaves the estimator as it is up to float rounding: it returns the stored
 radiance where the replay would recompute the same path.
 """
 from __future__ import annotations

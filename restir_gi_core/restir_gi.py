@@ -262,15 +262,17 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
     cam_name = getattr(scene.camera, "name", "")
     use_hist = history_usable(history, settings, scene.frame, cam_name)
     sig = scene_signature(ctx.geom, scene.lights, scene.world)
+    lighting = lighting_signature(ctx, scene)
     refresh = False
     if use_hist:
         maps = instance_maps(history.inst_keys, inst_keys, history.geom, ctx.geom)
-        stale = history.stale or sig != history.scene_signature
+        # Any change a suffix can see makes the stored L_o stale: geometry, lights (all their
+        # parameters), world, material values, the effects plan (lighting_signature).
+        stale = history.stale or sig != history.scene_signature or lighting != history.lighting
         pol = settings.restir_refresh
         refresh = stale and (pol == "every_frame" or (pol == "every_n" and scene.frame % settings.restir_refresh_period == 0))
     else:
         stale = False
-    lighting = lighting_signature(ctx, scene)
     change = None
     # Skipping needs stored L_o that belong to the previous frame's scene (not stale from an older one).
     if refresh and settings.restir_skip_unchanged_replays and not history.stale:

@@ -71,15 +71,37 @@ def hash_rows(rows: np.ndarray, hist_seed: int) -> np.ndarray:
         return (mix64(rows.astype(np.uint64) ^ np.uint64(hist_seed * 0x9E3779B1 & 0xFFFFFFFF)) >> np.uint64(48)).astype(np.int64)
 
 
-def replay_needed(ctx, change, path, tri) -> np.ndarray:
+def receiver_independent(ctx, tri, b1, b2, side, xs, receivers) -> np.ndarray:
+    """(N,) bool: the suffix from x_s (flat triangle tri, barycentrics b1, b2, oriented side) gives
+    the same L_o towards each of the receivers (list of (N, 3) points).  True for a Lambertian x_s
+    whose shading normal faces every receiver: its lobe depends on the direction to the receiver
+    only through the sign of that cosine (bsdf.evaluate_diffuse), and its flat shading normal always
+    faces a receiver on the sample's side; an interpolated one need not."""
+    geom = ctx.geom
+    ok = ctx.mt.has_spec[np.take(geom.material, tri)] == 0
+    smooth = np.flatnonzero(ok & np.take(geom.smooth, tri))
+    if len(smooth):
+        from .tracer import Surface
+        surf = Surface.at(geom, tri[smooth], b1[smooth], b2[smooth])
+        ng = g.scale(surf.ng.astype(np.float64), side[smooth])
+        ns = surf.ns.astype(np.float64)
+        ns = g.scale(ns, np.where(g.dot(ns, ng) < 0, -1.0, 1.0))      # as shading_frame orients it
+        xs_s = np.take(xs, smooth, axis=0)
+        for xv in receivers:
+            ok[smooth] &= g.dot(np.take(xv, smooth, axis=0).astype(np.float64) - xs_s, ns) > 0
+    return ok
+
+
+def replay_needed(ctx, change, path, tri, independent) -> np.ndarray:
     """(N,) bool: must the suffixes recorded in `path` (from x_s on flat triangles tri) be replayed in
-    the other frame?  Not where x_s is Lambertian (its suffix ignores the receiver) and nothing along
-    the path changed (path_record.SceneChange); change None: every replay is needed."""
+    the other frame?  Not where L_o does not depend on the receiver (`independent`,
+    receiver_independent) and nothing along the path changed (path_record.SceneChange); change
+    None: every replay is needed."""
     need = np.ones(len(tri), bool)
     if change is None or len(tri) == 0:
         return need
-    lambert = np.flatnonzero(ctx.mt.has_spec[np.take(ctx.geom.material, tri)] == 0)
-    need[lambert] = ~change.unchanged(*(np.take(a, lambert, axis=0) for a in (path.pt, path.kind, path.tri)))
+    rows = np.flatnonzero(independent)
+    need[rows] = ~change.unchanged(*(np.take(a, rows, axis=0) for a in (path.pt, path.kind, path.tri)))
     return need
 
 
@@ -143,7 +165,11 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     mv, replayed_paths = np.zeros(0, np.int64), None
     if refresh and movable.any():
         mv = np.flatnonzero(movable)
-        mv = mv[replay_needed(ctx, change, prev_res.path(pp[mv]), ctri[mv])]
+        # The sample's L_o was traced (or last verified) from the previous pixel's receiver.
+        indep = receiver_independent(ctx, ctri[mv], R.s_b1[mv], R.s_b2[mv], R.s_side[mv], np.take(xs_t, mv, axis=0),
+                                     [np.take(recv_p.xv, mv, axis=0), np.take(recv_q.xv, mv, axis=0)]) \
+            if change is not None else None
+        mv = mv[replay_needed(ctx, change, prev_res.path(pp[mv]), ctri[mv], indep)]
         stats.replays += len(mv)
         stats.replays_skipped += int(movable.sum()) - len(mv)
         if len(mv):
@@ -181,7 +207,10 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
             if refresh and hist.context is not None:
                 # The canonical path was just traced in this frame's scene; where nothing along it
                 # changed, its replay in the previous scene would return the same L_o.
-                todo = np.flatnonzero(replay_needed(ctx, change, canon.path(rows[have]), cc_tri[have]))
+                indep = receiver_independent(ctx, cc_tri[have], C.s_b1[have], C.s_b2[have], C.s_side[have],
+                                             np.take(C.xs, have, axis=0), [np.take(recv_q.xv, have, axis=0), rp.xv]) \
+                    if change is not None else None
+                todo = np.flatnonzero(replay_needed(ctx, change, canon.path(rows[have]), cc_tri[have], indep))
                 stats.replays += len(todo)
                 stats.replays_skipped += len(have) - len(todo)
                 if len(todo):

@@ -54,6 +54,57 @@ def test_skip_test_can_fail(monkeypatch):
     assert any(np.abs(combined(a) - combined(b)).max() > 1e-3 for a, b in zip(wrong, off))
 
 
+def _changed_lighting(mod):
+    """Frame 1 as is; frame 2 changes only a light's size or a wall's colour (no geometry); frame 3
+    also moves the block."""
+    def build(f):
+        sc = moving_block_box(1 if f < 3 else 2)
+        sc.frame = f
+        if f >= 2 and mod == "light":
+            sc.lights[0].size = 1.0
+        if f >= 2 and mod == "material":
+            sc.materials[1].diffuse = (0.05, 0.05, 0.65)
+        return sc
+    return build
+
+
+@pytest.mark.parametrize("mod", ["light", "material"])
+def test_a_lighting_or_material_change_makes_the_history_stale(mod):
+    """Regression (found in review): a change that moves no geometry must still replay every L_o,
+    or the stored radiance of the old lighting survives every later skip."""
+    on = animate(_changed_lighting(mod), restir(), 3)
+    off = animate(_changed_lighting(mod), restir(restir_skip_unchanged_replays=False), 3)
+    assert on[1].stats["replays"] > 0 and on[1].stats["replays_skipped"] == 0
+    assert on[2].stats["replays_skipped"] > 0
+    for a, b in zip(on, off):
+        np.testing.assert_allclose(combined(a), combined(b), rtol=1e-6, atol=1e-7)
+
+
+def _tilted_normals(f):
+    """The moving block box with the room's faces smooth-shaded by normals tilted ~40 degrees."""
+    sc = moving_block_box(f)
+    for name in ("floor", "back", "left", "right", "ceiling"):
+        m = sc.meshes[name]
+        ng = np.cross(m.positions[1] - m.positions[0], m.positions[2] - m.positions[0])
+        ng /= np.linalg.norm(ng)
+        t = np.cross(ng, [0.3, 0.5, 0.8])
+        n = 0.75 * ng + 0.66 * t / np.linalg.norm(t)
+        m.corner_normals = np.broadcast_to(n / np.linalg.norm(n), (2, 3, 3)).astype(np.float32).copy()
+        m.smooth = np.ones(2, bool)
+    return sc
+
+
+def test_skip_with_smooth_normals_facing_away_from_a_receiver():
+    """Regression (found in review): a Lambertian x_s whose interpolated normal faces away from one
+    of the receivers has an L_o that depends on the receiver, so it must be replayed."""
+    s = dict(max_bounces=2)
+    on = animate(_tilted_normals, restir(**s), 4)
+    off = animate(_tilted_normals, restir(restir_skip_unchanged_replays=False, **s), 4)
+    assert sum(r.stats["replays_skipped"] for r in on) > 0
+    for a, b in zip(on, off):
+        np.testing.assert_allclose(combined(a), combined(b), rtol=1e-6, atol=1e-7)
+
+
 def test_a_static_scene_replays_nothing():
     res = animate(lambda f: cornell_box("area"), restir(), 3)
     assert all(r.stats["replays"] == 0 for r in res)
