@@ -22,9 +22,11 @@ class GBuffer:
     recv: Receivers       # x_v, normals, frame, material
 
     @classmethod
-    def from_hits(cls, ctx, rays, hits) -> "GBuffer":
+    def from_hits(cls, ctx, rays, hits, frame=None) -> "GBuffer":
+        """frame: (rows, Surface, ng, ns, t, b, wo_local) of the hits as trace_paths recorded them
+        (record["frame"]), instead of computing them again."""
         n = len(rays.origin)
-        idx = np.flatnonzero(hits.hit)
+        idx = np.flatnonzero(hits.hit) if frame is None else frame[0]
         z3 = np.zeros((n, 3), np.float32)
         xv, ng, ns, t, b, wol = (z3.copy() for _ in range(6))
         err = np.zeros(n, np.float32)
@@ -36,11 +38,16 @@ class GBuffer:
         b2 = np.zeros(n, np.float32)
         depth = np.full(n, np.inf)
         if len(idx):
-            surf = ctx.tracer.surface(hits, idx)
-            wo = -np.take(rays.dir, idx, axis=0)
-            ng_f, ns_f, t_f, b_f = shading_frame(surf, wo)
-            xv[idx], err[idx], ng[idx], ns[idx], t[idx], b[idx] = surf.p, surf.p_error, ng_f, ns_f, t_f, b_f
-            wol[idx] = g.to_local(wo, t_f, b_f, ns_f)
+            if frame is None:
+                surf = ctx.tracer.surface(hits, idx)
+                wo = -np.take(rays.dir, idx, axis=0)
+                ng_f, ns_f, t_f, b_f = shading_frame(surf, wo)
+                wol_f = g.to_local(wo, t_f, b_f, ns_f)
+            else:
+                _rows, surf, ng_f, ns_f, t_f, b_f, wol_f = frame
+            for dst, src in ((xv, surf.p), (ng, ng_f), (ns, ns_f), (t, t_f), (b, b_f), (wol, wol_f)):
+                g.put_rows(dst, idx, src)
+            err[idx] = surf.p_error
             mat[idx] = surf.material
             tri[idx] = surf.tri
             inst[idx] = ctx.geom.instance[surf.tri]

@@ -230,6 +230,8 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
         # Continue the live paths from their surface hits.
         pix, beta, keys = pix[idx], np.take(beta, idx, axis=0), keys[idx]
         wo_l = g.to_local(wo, t, b, ns) if basis else g.dot(wo, ns)[:, None]
+        if record is not None and first and basis:
+            record["frame"] = (idx, surf, ng, ns, t, b, wo_l)   # the G-buffer reuses the first vertex's frame
         if plan.next_event and not lights.empty:
             u = rng_mod.uniform(keys, "light_sample", depth, 3)
             if first and light_u0 is not None:

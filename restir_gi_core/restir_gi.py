@@ -90,7 +90,7 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
             direct.nonfinite += extra.nonfinite
         direct.radiance = total / (1 + len(direct_paths))
         diff_direct /= 1 + len(direct_paths)
-    gbuf = GBuffer.from_hits(ctx, rays, rec["hits"])
+    gbuf = GBuffer.from_hits(ctx, rays, rec["hits"], rec.get("frame"))
     res = Reservoirs.empty(n, suffix_vertices(ctx))
     res.M[gbuf.valid] = 1.0          # every visible pixel made one candidate, even a zero one
     own = np.zeros((n, 3))
