@@ -5,15 +5,14 @@ with the path tracer, on the bundled indirect-lit animation (blend_scenes/animat
               median frame time and median seconds per stage over frames 2..F (frame 1 has no history).
 * equal-time: at a smaller resolution, ReSTIR GI renders frames 1..F; on frame F its render time T
               and relMSE against a high-spp path-traced reference of frame F are compared with the
-              path tracer's at the smallest number of samples that takes at least that time, for
-              several seeds.
+              path tracer's at the smallest number of samples whose measured time is at least
+              that, for several seeds.
 Render time excludes export and BVH build (reported separately), as in stats.json.
 """
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import statistics
 import sys
@@ -73,10 +72,15 @@ def equal_time(scenes, width, height, seeds, ref_spp, direct_samples=4):
             hist = r.history
         t_restir = r.stats["seconds"] - r.stats["stages"].get("bvh_build", 0) - r.stats["stages"].get("flatten", 0)
         e_restir = rel_mse(r.passes["Combined"], ref)
-        # At least ReSTIR GI's time for the path tracer (rounding up), so the comparison never favours ReSTIR.
-        spp = max(1, math.ceil(t_restir / per_spp))
-        p = render_frame(last, RenderSettings(width, height, samples=spp, max_bounces=4, seed=200 + seed))
-        t_pt = p.stats["seconds"] - p.stats["stages"].get("bvh_build", 0) - p.stats["stages"].get("flatten", 0)
+        # The path tracer gets the smallest spp whose measured time is at least ReSTIR GI's (a timing
+        # estimate alone is noisy here), so the comparison never favours ReSTIR GI.
+        spp = max(1, int(t_restir / per_spp))
+        while True:
+            p = render_frame(last, RenderSettings(width, height, samples=spp, max_bounces=4, seed=200 + seed))
+            t_pt = p.stats["seconds"] - p.stats["stages"].get("bvh_build", 0) - p.stats["stages"].get("flatten", 0)
+            if t_pt >= t_restir or spp >= 64:
+                break
+            spp += 1
         e_pt = rel_mse(p.passes["Combined"], ref)
         rows.append({"seed": seed, "restir_seconds": t_restir, "restir_relmse": e_restir, "pt_spp": spp,
                      "pt_seconds": t_pt, "pt_relmse": e_pt})
