@@ -21,8 +21,9 @@ The replay also depends on the receiver through the direction into x_s, so only 
 may skip it, and only while its shading normal faces both receivers (the diffuse lobe sees that
 direction only through the sign of its cosine; an interpolated normal can face away from a
 receiver the geometric normal faces); temporal_reuse.receiver_independent checks that.  A change
-of lights, world or materials makes the stored L_o stale before any skip is considered.  A skip leaves the estimator as it is up to float rounding: it returns the stored
-radiance where the replay would recompute the same path.
+of lights, world or materials makes the stored L_o stale before any skip is considered.  A skip
+leaves the estimator as it is up to float rounding: it returns the stored radiance where the
+replay would recompute the same path.
 """
 from __future__ import annotations
 
@@ -132,7 +133,8 @@ class SceneChange:
                        for k in ("v0", "v1", "v2", "material", "smooth", "corner_normals")):
                 changed_tri[a:b] = True
         rows = np.flatnonzero(changed_tri)
-        if len(rows) and (emissive_material[cur_geom.material[rows]].any() or emissive_material[prev_geom.material[rows]].any()):
+        if len(rows) and (emissive_material[cur_geom.material[rows]].any()
+                          or emissive_material[prev_geom.material[rows]].any()):
             return None      # a moving emitter changes every light sample
         v = [np.concatenate([getattr(prev_geom, k)[rows], getattr(cur_geom, k)[rows]]) for k in ("v0", "v1", "v2")]
         return cls(changed_tri, *v)
@@ -160,8 +162,12 @@ class SceneChange:
         seg = e - g.scale(o, finite.astype(np.float32))       # an escape's "end" is its direction
         length = np.sqrt(g.dot(seg, seg))
         d = g.scale(seg, 1 / np.where(length > 0, length, 1)).astype(np.float32, copy=False)
-        reach = np.where(finite, length * np.float32(1 + _REACH) + self.margin, RAY_TMAX).astype(np.float32)
-        blocked = self._scene.run(np.ascontiguousarray(o), np.ascontiguousarray(d), dists=reach,
+        # The margin covers float32 rounding at the larger of the path's and the moved triangles' scale.
+        margin = np.maximum(self.margin, np.float32(_REACH_ABS) * g.row_max(np.abs(o)))
+        reach = np.where(finite, length * np.float32(1 + _REACH) + margin, RAY_TMAX).astype(np.float32)
+        cast = np.flatnonzero(length > 0)        # a zero-length segment meets nothing (and has no direction)
+        blocked = self._scene.run(np.ascontiguousarray(np.take(o, cast, axis=0)),
+                                  np.ascontiguousarray(np.take(d, cast, axis=0)), dists=reach[cast],
                                   query="OCCLUDED") == 0
-        ok[row[blocked]] = False
+        ok[row[cast[blocked]]] = False
         return ok
