@@ -52,6 +52,10 @@ class PathRecord:
     def empty(cls, n: int, k: int) -> "PathRecord":
         return cls(np.zeros((n, 2 * k, 3), np.float32), np.zeros((n, 2 * k), np.int8), np.full((n, k), -1, np.int32))
 
+    def put(self, rows, other: "PathRecord", other_rows=slice(None)):
+        """self[rows] = other[other_rows]."""
+        self.pt[rows], self.kind[rows], self.tri[rows] = other.pt[other_rows], other.kind[other_rows], other.tri[other_rows]
+
     @property
     def vertices(self) -> int:
         return self.tri.shape[1]

@@ -264,17 +264,15 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
             alive &= rng_mod.uniform(keys, "russian_roulette", depth, 1)[:, 0] < q
             beta = g.scale(beta, 1 / np.where(q > 0, q, 1))
         keep = np.flatnonzero(alive)
-        if record is not None and first:
-            wk = np.take(wi, keep, axis=0)
-            record.update(rows=pix[keep], origin=surf.spawn_rows(keep, wk), dir=wk,
-                          pdf=pdf[keep].astype(np.float64), vertex=np.take(surf.p, keep, axis=0))
-        if len(keep) == 0:
-            break
         d = np.take(wi, keep, axis=0)
         o = surf.spawn_rows(keep, d)
-        tmax = np.full(len(keep), RAY_TMAX, np.float32)
-        pix, beta, keys = pix[keep], np.take(beta, keep, axis=0), keys[keep]
         prev_pdf = pdf[keep].astype(np.float64)
         prev_p = np.take(surf.p, keep, axis=0)
+        if record is not None and first:
+            record.update(rows=pix[keep], origin=o, dir=d, pdf=prev_pdf, vertex=prev_p)
+        if len(keep) == 0:
+            break
+        tmax = np.full(len(keep), RAY_TMAX, np.float32)
+        pix, beta, keys = pix[keep], np.take(beta, keep, axis=0), keys[keep]
         # prev_p is indexed by the next iteration's hit rows, which index the kept paths.
     return SampleResult(acc.L, alpha, depth_aov, normal_aov, acc.nonfinite)

@@ -51,14 +51,6 @@ class Receivers:
                            ("xv", "xv_err", "ng", "ns", "t", "b", "wo_local", "material", "valid")))
 
 
-def connection(recv: Receivers, xs: np.ndarray):
-    """Unit direction x_v -> x_s, distance, and the cosine at the receiver (geometric side check)."""
-    d = xs - recv.xv.astype(np.float64)
-    dist = np.sqrt(g.dot(d, d))
-    wi = g.scale(d, 1 / np.where(dist > 0, dist, 1))
-    return wi, dist
-
-
 def reconnection(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, radiance_only: bool = False,
                  ns: np.ndarray | None = None):
     """p_hat of samples (xs, Lo) at receivers, without visibility (see target), f*cos (RGB, zero where

@@ -57,22 +57,22 @@ class Reservoirs:
     def has_sample(self) -> np.ndarray:
         return (self.s_inst >= 0) & (self.W > 0)
 
+    def _select(self, pick, n: int, paths: bool) -> "Reservoirs":
+        """pick(array) of every field; paths=False leaves the path records out (empty, K = 0)."""
+        out = {f.name: pick(getattr(self, f.name)) for f in fields(self) if paths or f.name not in _PATH_FIELDS}
+        if not paths:
+            rec = PathRecord.empty(n, 0)
+            out.update(path_pt=rec.pt, path_kind=rec.kind, path_tri=rec.tri)
+        return Reservoirs(**out)
+
     def take(self, idx: np.ndarray, paths: bool = True) -> "Reservoirs":
-        """Rows idx; paths=False leaves the path records out (empty, K = 0) when the caller reads
-        only a few of them (``path(rows)`` on the source)."""
-        if paths:
-            return Reservoirs(**{f.name: np.take(getattr(self, f.name), idx, axis=0) for f in fields(self)})
-        out = {f.name: np.take(getattr(self, f.name), idx, axis=0) for f in fields(self) if f.name not in _PATH_FIELDS}
-        rec = PathRecord.empty(len(idx), 0)
-        return Reservoirs(**out, path_pt=rec.pt, path_kind=rec.kind, path_tri=rec.tri)
+        """Rows idx; paths=False when the caller reads only a few path records (``path(rows)`` on
+        the source)."""
+        return self._select(lambda a: np.take(a, idx, axis=0), len(idx), paths)
 
     def rows_copy(self, a: int, b: int, paths: bool = True) -> "Reservoirs":
-        """A copy of rows a..b-1 (paths=False: without the path records, as in take)."""
-        if paths:
-            return Reservoirs(**{f.name: getattr(self, f.name)[a:b].copy() for f in fields(self)})
-        rec = PathRecord.empty(b - a, 0)
-        return Reservoirs(**{f.name: getattr(self, f.name)[a:b].copy() for f in fields(self) if f.name not in _PATH_FIELDS},
-                          path_pt=rec.pt, path_kind=rec.kind, path_tri=rec.tri)
+        """A copy of rows a..b-1 (paths as in take)."""
+        return self._select(lambda arr: arr[a:b].copy(), b - a, paths)
 
     def copy(self) -> "Reservoirs":
         return Reservoirs(**{f.name: getattr(self, f.name).copy() for f in fields(self)})
@@ -94,7 +94,7 @@ class Reservoirs:
         return PathRecord(*(np.take(a, rows, axis=0) for a in (self.path_pt, self.path_kind, self.path_tri)))
 
     def set_path(self, rows, rec):
-        self.path_pt[rows], self.path_kind[rows], self.path_tri[rows] = rec.pt, rec.kind, rec.tri
+        self.path().put(rows, rec)
 
     def arrays(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}

@@ -66,8 +66,8 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
 
     Direct light (which ReSTIR GI does not resample) is the mean of 1 + len(direct_paths) camera
     paths of length 0 -- the first with NEE and a BSDF ray with MIS (that ray is also the chain's
-    candidate), the others NEE only (trace_paths nee_only) -- each through its own jittered pixel position:
-    one camera position with several light samples left the edges of visible emitters aliased
+    candidate), the others NEE only (trace_paths nee_only) -- each through its own jittered pixel
+    position: one camera position with several light samples left the edges of visible emitters aliased
     (measured: 89 % of the remaining direct error on the bundled animation).  The chain's G-buffer
     and candidate come from the first path.  light_u0 / direct_paths = [(rays, keys, light_u0)]
     carry stratified light choices (rng.stratum).
@@ -107,15 +107,17 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     sub_rays.z_offset = 0.0
     first = Hits(nh.tri[hit], nh.t[hit], nh.u[hit], nh.v[hit])
     path = PathRecord.empty(len(hit), suffix_vertices(ctx))
+    rec_s = {}
     suffix = trace_paths(ctx, sub_rays, keys[rows_h], first_bounce=1, first_hits=first, skip_first_emission=True,
-                         want_aovs=False, prev_pdf=rec["pdf"][hit], prev_p=rec["vertex"][hit], path=path)
-    surf = ctx.tracer.surface(first)
+                         want_aovs=False, prev_pdf=rec["pdf"][hit], prev_p=rec["vertex"][hit], path=path, record=rec_s)
+    # x_s's surface as the suffix computed it (every first hit is a surface hit).
+    surf = rec_s["frame"][1] if "frame" in rec_s and len(rec_s["frame"][0]) == len(hit) else ctx.tracer.surface(first)
     Lo = suffix.radiance
     # Orient n_s towards x_v: L_o is the radiance leaving that side.
     side = np.where(g.dot(surf.ng, (rec["vertex"][hit] - surf.p).astype(np.float32)) >= 0, 1, -1).astype(np.int8)
     ns = surf.ng.astype(np.float64) * side[:, None]
-    p, fcos = target(ctx.mt, gbuf.recv.take(rows_h, lean=not ctx.plan.glossy), surf.p.astype(np.float64), Lo, ctx.plan.glossy,
-                              ctx.settings.restir_target == "radiance", ns)
+    p, fcos = target(ctx.mt, gbuf.recv.take(rows_h, lean=not ctx.plan.glossy), surf.p.astype(np.float64), Lo,
+                     ctx.plan.glossy, ctx.settings.restir_target == "radiance", ns)
     pdf = rec["pdf"][hit]
     with np.errstate(divide="ignore", invalid="ignore"):
         W = np.where((p > 0) & (pdf > 0), 1.0 / np.where(pdf > 0, pdf, 1), 0.0)   # W = w/(M p_hat) = 1/pdf

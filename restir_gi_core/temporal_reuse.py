@@ -15,6 +15,7 @@ from . import geometry as g
 from .camera import project
 from .reservoir import Reservoirs, contribution_weight, select_categorical
 from .resampling import jacobian_from_terms, jacobian_ok, pairwise_mis, reconnection, visible
+from .tracer import Surface
 
 NORMAL_COS = 0.9       # 25 degrees, the paper's threshold, on geometric normals
 REL_DEPTH = 0.1        # |d - d_prev| <= 0.1 max(d, d_prev) (RTXDI)
@@ -81,7 +82,6 @@ def receiver_independent(ctx, tri, b1, b2, side, xs, receivers) -> np.ndarray:
     ok = ctx.mt.has_spec[np.take(geom.material, tri)] == 0
     smooth = np.flatnonzero(ok & np.take(geom.smooth, tri))
     if len(smooth):
-        from .tracer import Surface
         surf = Surface.at(geom, tri[smooth], b1[smooth], b2[smooth])
         ng = g.scale(surf.ng.astype(np.float64), side[smooth])
         ns = surf.ns.astype(np.float64)
@@ -92,15 +92,15 @@ def receiver_independent(ctx, tri, b1, b2, side, xs, receivers) -> np.ndarray:
     return ok
 
 
-def replay_needed(ctx, change, path, tri, independent) -> np.ndarray:
-    """(N,) bool: must the suffixes recorded in `path` (from x_s on flat triangles tri) be replayed in
-    the other frame?  Not where L_o does not depend on the receiver (`independent`,
-    receiver_independent) and nothing along the path changed (path_record.SceneChange); change
-    None: every replay is needed."""
+def replay_needed(ctx, change, path, tri, b1, b2, side, xs, receivers) -> np.ndarray:
+    """(N,) bool: must the suffixes recorded in `path` (from x_s: flat triangle tri, barycentrics,
+    side, position) be replayed for the other frame's receiver?  Not where L_o does not depend on
+    the receiver (receiver_independent, for both `receivers`) and nothing along the path changed
+    (path_record.SceneChange); change None: every replay is needed."""
     need = np.ones(len(tri), bool)
     if change is None or len(tri) == 0:
         return need
-    rows = np.flatnonzero(independent)
+    rows = np.flatnonzero(receiver_independent(ctx, tri, b1, b2, side, xs, receivers))
     need[rows] = ~change.unchanged(*(np.take(a, rows, axis=0) for a in (path.pt, path.kind, path.tri)))
     return need
 
@@ -166,10 +166,8 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     if refresh and movable.any():
         mv = np.flatnonzero(movable)
         # The sample's L_o was traced (or last verified) from the previous pixel's receiver.
-        indep = receiver_independent(ctx, ctri[mv], R.s_b1[mv], R.s_b2[mv], R.s_side[mv], np.take(xs_t, mv, axis=0),
-                                     [np.take(recv_p.xv, mv, axis=0), np.take(recv_q.xv, mv, axis=0)]) \
-            if change is not None else None
-        mv = mv[replay_needed(ctx, change, prev_res.path(pp[mv]), ctri[mv], indep)]
+        mv = mv[replay_needed(ctx, change, prev_res.path(pp[mv]), ctri[mv], R.s_b1[mv], R.s_b2[mv], R.s_side[mv],
+                              np.take(xs_t, mv, axis=0), [np.take(recv_p.xv, mv, axis=0), np.take(recv_q.xv, mv, axis=0)])]
         stats.replays += len(mv)
         stats.replays_skipped += int(movable.sum()) - len(mv)
         if len(mv):
@@ -207,10 +205,9 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
             if refresh and hist.context is not None:
                 # The canonical path was just traced in this frame's scene; where nothing along it
                 # changed, its replay in the previous scene would return the same L_o.
-                indep = receiver_independent(ctx, cc_tri[have], C.s_b1[have], C.s_b2[have], C.s_side[have],
-                                             np.take(C.xs, have, axis=0), [np.take(recv_q.xv, have, axis=0), rp.xv]) \
-                    if change is not None else None
-                todo = np.flatnonzero(replay_needed(ctx, change, canon.path(rows[have]), cc_tri[have], indep))
+                todo = np.flatnonzero(replay_needed(ctx, change, canon.path(rows[have]), cc_tri[have], C.s_b1[have],
+                                                    C.s_b2[have], C.s_side[have], np.take(C.xs, have, axis=0),
+                                                    [np.take(recv_q.xv, have, axis=0), rp.xv]))
                 stats.replays += len(todo)
                 stats.replays_skipped += len(have) - len(todo)
                 if len(todo):
@@ -243,8 +240,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
         where[mv] = np.arange(len(mv))
         w_t = where[took]
         fresh = np.flatnonzero(w_t >= 0)
-        took_paths.pt[fresh], took_paths.kind[fresh], took_paths.tri[fresh] = (
-            replayed_paths.pt[w_t[fresh]], replayed_paths.kind[w_t[fresh]], replayed_paths.tri[w_t[fresh]])
+        took_paths.put(fresh, replayed_paths, w_t[fresh])
     out.set_path(o, took_paths)
     out.age[o] = R.age[took] + 1
     out.W[rows] = W
