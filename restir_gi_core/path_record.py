@@ -94,7 +94,7 @@ def lighting_signature(ctx, scene) -> bytes:
     p = ctx.plan
     h.update(repr((p.analytic_lights, p.emitter_sampling, p.world_lighting, p.glossy, p.indirect,
                    p.russian_roulette, ctx.settings.max_bounces)).encode())
-    h.update(np.float64(ctx.scene_radius(scene)).tobytes())
+    h.update(np.float64(ctx.radius).tobytes())
     return h.digest()
 
 

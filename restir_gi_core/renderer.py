@@ -63,7 +63,8 @@ class RenderContext:
                                      temporal_available, settings.restir_spatial_passes > 0 and settings.restir_neighbours > 0)
         self.auto_plan = auto
         self.plan = EffectsPlan.everything() if settings.force_all_effects else auto.forcing(settings.force_effects)
-        self.lights = LightSet(scene.lights, self.geom, self.mt, scene.world.color, self.scene_radius(scene),
+        self.radius = self.scene_radius(scene)     # also part of path_record.lighting_signature
+        self.lights = LightSet(scene.lights, self.geom, self.mt, scene.world.color, self.radius,
                                use_lights=self.plan.analytic_lights, use_emitters=self.plan.emitter_sampling,
                                use_world=self.plan.world_lighting)
 
