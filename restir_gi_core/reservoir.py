@@ -35,6 +35,12 @@ class Reservoirs:
     M: np.ndarray         # (N,) float64 confidence
     W: np.ndarray         # (N,) float64 contribution weight
     age: np.ndarray       # (N,) int32 frames since the sample was created
+    # The sample seen from the holder's visible point in the frame that resampled it: its target p_hat
+    # (visibility included where tested) and cos phi / d^2 at x_s, the holder's half of every
+    # reconnection Jacobian from here (resampling.reconnection).  Kept so that no later stage --
+    # spatial reuse, the next frame's temporal pass -- evaluates them again.
+    p_hat: np.ndarray     # (N,) float64
+    jterm: np.ndarray     # (N,) float64
     # The suffix path that produced L_o (path_record.PathRecord, K vertices): lets a temporal replay be
     # skipped where nothing along the path changed.
     path_pt: np.ndarray   # (N, 2K, 3) float32
@@ -48,7 +54,7 @@ class Reservoirs:
         return cls(z3, z3.copy(), z3.copy(), np.full(n, -1, np.int32), np.full(n, -1, np.int32),
                    np.zeros(n, np.float32), np.zeros(n, np.float32), np.zeros(n, np.uint64), np.zeros(n, bool),
                    np.ones(n, np.int8), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, np.int32),
-                   rec.pt, rec.kind, rec.tri)
+                   np.zeros(n), np.zeros(n), rec.pt, rec.kind, rec.tri)
 
     def __len__(self):
         return len(self.W)

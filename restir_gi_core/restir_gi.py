@@ -20,7 +20,7 @@ from .parallel import concat, rows_of
 from .path_record import PathRecord, SceneChange, lighting_signature
 from .path_tracer import SampleResult, trace_paths
 from .reservoir import Reservoirs
-from .resampling import target, visible
+from .resampling import reconnection, target, visible
 from .tracer import Hits
 
 ROUGH_ENOUGH = 0.5     # x_s roughness needed to reconnect (RTXDI minSecondaryRoughness): Lambertian L_o
@@ -116,8 +116,8 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     # Orient n_s towards x_v: L_o is the radiance leaving that side.
     side = np.where(g.dot(surf.ng, (rec["vertex"][hit] - surf.p).astype(np.float32)) >= 0, 1, -1).astype(np.int8)
     ns = surf.ng.astype(np.float64) * side[:, None]
-    p, fcos = target(ctx.mt, gbuf.recv.take(rows_h, lean=not ctx.plan.glossy), surf.p.astype(np.float64), Lo,
-                     ctx.plan.glossy, ctx.settings.restir_target == "radiance", ns)
+    p, fcos, term = reconnection(ctx.mt, gbuf.recv.take(rows_h, lean=not ctx.plan.glossy), surf.p.astype(np.float64),
+                                 Lo, ctx.plan.glossy, ctx.settings.restir_target == "radiance", ns)
     pdf = rec["pdf"][hit]
     with np.errstate(divide="ignore", invalid="ignore"):
         W = np.where((p > 0) & (pdf > 0), 1.0 / np.where(pdf > 0, pdf, 1), 0.0)   # W = w/(M p_hat) = 1/pdf
@@ -134,6 +134,7 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     res.set_path(rows_h, path)
     res.W[rows_h] = W
     res.wsum[rows_h] = np.where(W > 0, p * W, 0.0)
+    res.p_hat[rows_h], res.jterm[rows_h] = p, term
     return direct, gbuf, res, own, diff_direct
 
 
@@ -160,7 +161,11 @@ def diffuse_direct(ctx, radiance, hits) -> np.ndarray:
 
 
 def shade(ctx, gbuf: GBuffer, res: Reservoirs) -> np.ndarray:
-    """f(x_v) cos W L_o with a final visibility ray (paper Eq. 8)."""
+    """f(x_v) cos W L_o with a final visibility ray (paper Eq. 8).
+
+    Unbiased mode casts no final ray: there every sample a reservoir can hold reached x_v by a ray
+    (the initial candidate) or passed the visibility test from x_v when it was shifted there
+    (temporal and spatial reuse), and W > 0 only where that target, visibility included, was > 0."""
     n = len(res)
     out = np.zeros((n, 3))
     rows = np.flatnonzero(res.has_sample & gbuf.valid)
@@ -169,7 +174,7 @@ def shade(ctx, gbuf: GBuffer, res: Reservoirs) -> np.ndarray:
     recv = gbuf.recv.take(rows, lean=not ctx.plan.glossy)
     xs, ns, Lo = (np.take(a, rows, axis=0) for a in (res.xs, res.ns, res.Lo))
     _p, fcos = target(ctx.mt, recv, xs, Lo, ctx.plan.glossy, ns=ns)
-    vis = visible(ctx.tracer, recv, xs, ns)
+    vis = 1.0 if ctx.settings.restir_unbiased else visible(ctx.tracer, recv, xs, ns)
     g.put_rows(out, rows, fcos * Lo * (res.W[rows] * vis)[:, None])
     return out
 

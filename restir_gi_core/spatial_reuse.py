@@ -8,7 +8,7 @@ import numpy as np
 
 from . import geometry as g
 from . import rng as rng_mod
-from .parallel import concat, rows_of
+from .parallel import concat
 from .reservoir import Reservoirs
 from .resampling import jacobian_from_terms, jacobian_ok, reconnection, visible
 from .temporal_reuse import NORMAL_COS, REL_DEPTH, combine
@@ -17,22 +17,14 @@ MIN_RADIUS = 3.0
 SPATIAL_M_CAP = 500.0  # the paper's spatial cap
 
 
-def canonical_targets(ctx, gbuf, res: Reservoirs, a: int, b: int):
-    """p_hat of each pixel's own sample at its own visible point, and that receiver's Jacobian term
-    (the denominator of every shift of this sample away from it), for pixels a..b-1."""
-    g_ab, r_ab = rows_of(gbuf, a, b), rows_of(res, a, b)
-    p, _, term = reconnection(ctx.mt, g_ab.recv, r_ab.xs, r_ab.Lo, ctx.plan.glossy,
-                              ctx.settings.restir_target == "radiance", r_ab.ns)
-    return p * (r_ab.has_sample & g_ab.valid), term
-
-
 def spatial_reuse(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_index: int, stats) -> Reservoirs:
     """One spatial pass over the frame, in pixel chunks on all threads (parallel.py).  Every chunk
     reads the whole input frame; radius is updated in place (each chunk writes its own rows)."""
     n = len(res)
-    own = ctx.runner.map(lambda a, b: canonical_targets(ctx, gbuf, res, a, b), n)
-    p_own = np.concatenate([p for p, _ in own])
-    term_own = np.concatenate([t for _, t in own])
+    # Each pixel's target of its own sample and its Jacobian term (the denominator of every shift of
+    # that sample away from it), as the stage that gave the pixel its sample computed them.
+    p_own = res.p_hat * (res.has_sample & gbuf.valid)
+    term_own = res.jterm
     parts = ctx.runner.map(lambda a, b: spatial_pass(ctx, gbuf, res, p_own, term_own, radius, keys, pass_index, a, b), n)
     stats.reused_spatial += sum(reused for _, reused in parts)
     return concat([r for r, _ in parts], ctx.runner)
@@ -54,15 +46,17 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
     W_, H_ = s.width, s.height
     n = len(rows)
     px, py = rows % W_, rows // W_
-    keys_r, radius_r = keys[rows], np.take(radius, rows)
+    keys_r, radius_r = keys[rows], np.take(radius, rows).astype(np.float32)
     # Per neighbour slot j: 1-D arrays over the rows (contiguous scatters), stacked for combine.
+    # Offsets in float32 (exact for pixel coordinates; numpy's float32 sin/cos are vectorised).
+    px32, py32 = px.astype(np.float32), py.astype(np.float32)
     nb = []
     for j in range(k):
-        u = rng_mod.uniform(keys_r, "restir_neighbours", pass_index * 64 + j, 2).astype(np.float64)
+        u = rng_mod.uniform(keys_r, "restir_neighbours", pass_index * 64 + j, 2)
         r = radius_r * np.sqrt(u[:, 0])
-        ang = 2 * np.pi * u[:, 1]
-        qx = np.clip(np.rint(px + r * np.cos(ang)), 0, W_ - 1).astype(np.int64)
-        qy = np.clip(np.rint(py + r * np.sin(ang)), 0, H_ - 1).astype(np.int64)
+        ang = np.float32(2 * np.pi) * u[:, 1]
+        qx = np.minimum(np.maximum(np.rint(px32 + r * np.cos(ang)), 0), W_ - 1).astype(np.int64)
+        qy = np.minimum(np.maximum(np.rint(py32 + r * np.sin(ang)), 0), H_ - 1).astype(np.int64)
         q = qy * W_ + qx
         nb.append(np.where(q != rows, q, -1))
     # Geometric similarity (depends on the G-buffer only, so it picks the MIS technique set).
@@ -86,7 +80,8 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
     # A neighbour's target of its own sample is its canonical target: look it up by pixel.
     p_c = np.take(p_own, rows)
     term_q = np.take(term_own, rows)
-    cols = {name: [np.zeros(n) for _ in range(k)] for name in ("c_i", "p_q_yi", "W_i", "J_i", "p_i_own", "p_i_yc")}
+    cols = {name: [np.zeros(n) for _ in range(k)] for name in ("c_i", "p_q_yi", "W_i", "J_i", "p_i_own", "p_i_yc",
+                                                               "term")}
     for j in range(k):
         live = np.flatnonzero(sim[j])
         if len(live) == 0:
@@ -106,6 +101,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
             v = np.flatnonzero(p > 0)
             p[v] *= visible(ctx.tracer, rq, np.take(n_xs, v, axis=0), np.take(n_ns, v, axis=0), v)
         cols["p_q_yi"][j][live] = p
+        cols["term"][j][live] = term
         cols["W_i"][j][live] = W_src
         cols["J_i"][j][live] = J * okj
         cols["p_i_own"][j][live] = np.take(p_own, src)
@@ -133,6 +129,8 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
     out.M[rows - a] = np.minimum(M, SPATIAL_M_CAP)
     p_sel = np.concatenate([p_c[:, None], p_q_yi], axis=1)[np.arange(n), choice + 1]
     out.wsum[rows - a] = W * p_sel
+    out.p_hat[rows - a] = p_sel
+    out.jterm[rows - a] = np.concatenate([term_q[:, None], np.stack(cols["term"], axis=1)], axis=1)[np.arange(n), choice + 1]
     # Adaptive radius: halve where no neighbour could contribute, down to 3 px.
     reused_any = (w[:, 1:] > 0).any(axis=1)
     radius[rows] = np.where(reused_any, radius[rows], np.maximum(MIN_RADIUS, radius[rows] * 0.5))

@@ -158,9 +158,8 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     area_ratio = np.where(movable, ctx.geom.area[ctri_safe] / np.maximum(pg.area[np.maximum(ptri_s, 0)], 1e-300), 1.0)
     recv_q = gbuf.recv.take(rows, lean=not ctx.plan.glossy)
     recv_p = pgb.recv.take(pp, lean=not ctx.plan.glossy)
-    # Lo: the sample's radiance in this frame (replayed if the scene changed); Lo_prev: in the previous
-    # frame, which the previous domain's target must use (it is what that reservoir was resampled with).
-    Lo_prev = R.Lo
+    # Lo: the sample's radiance in this frame (replayed if the scene changed); the previous domain's
+    # target keeps the previous frame's radiance (R.p_hat: what that reservoir was resampled with).
     Lo = R.Lo.copy()
     mv, replayed_paths = np.zeros(0, np.int64), None
     if refresh and movable.any():
@@ -177,8 +176,8 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     radiance_only = s.restir_target == "radiance"
     # The Jacobian's two terms come with the targets at either receiver (resampling.reconnection).
     p_q_yt, _, term_q = reconnection(ctx.mt, recv_q, xs_t, Lo, ctx.plan.glossy, radiance_only, ns_t)
-    p_t_own, _, term_p = reconnection(ctx.mt, recv_p, R.xs, Lo_prev, ctx.plan.glossy, radiance_only, R.ns)
-    p_t_own *= R.has_sample
+    # The previous domain's target of its own sample is what that frame resampled it with (stored).
+    p_t_own, term_p = R.p_hat * R.has_sample, R.jterm
     J_t = jacobian_from_terms(term_q, term_p, area_ratio) * movable
     p_q_yt *= jacobian_ok(J_t)
     if s.restir_unbiased:
@@ -186,8 +185,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
         p_q_yt[live] *= visible(ctx.tracer, recv_q, np.take(xs_t, live, axis=0), np.take(ns_t, live, axis=0), live)
     # The canonical sample shifted into the previous frame's domain (for its MIS weight).
     C = canon.take(rows, paths=False)
-    p_c, _, term_c = reconnection(ctx.mt, recv_q, C.xs, C.Lo, ctx.plan.glossy, radiance_only, C.ns)
-    p_c *= C.has_sample
+    p_c, term_c = C.p_hat * C.has_sample, C.jterm
     p_t_yc = np.zeros(len(rows))
     if s.restir_unbiased:
         cp_inst = np.where(C.s_inst >= 0, c2p[np.maximum(C.s_inst, 0)], -1)
@@ -245,6 +243,8 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     out.age[o] = R.age[took] + 1
     out.W[rows] = W
     out.M[rows] = np.minimum(M, s.restir_m_cap)
-    out.wsum[rows] = W * np.concatenate([p_c[:, None], p_q_yt[:, None]], axis=1)[np.arange(len(rows)), choice + 1]
+    p_sel = np.where(choice == 0, p_q_yt, p_c)
+    out.wsum[rows] = W * p_sel
+    out.p_hat[rows], out.jterm[rows] = p_sel, np.where(choice == 0, term_q, term_c)
     return out
 
