@@ -130,6 +130,30 @@ def test_thin_wall_test_can_fail(monkeypatch):
     assert img(res[-1])[:, :15].max() > 0.0
 
 
+def _held_sample_visibility(monkeypatch, unbiased):
+    """Fraction of the samples reaching final shading (W > 0) that a visibility ray finds visible."""
+    import restir_gi_core.restir_gi as rg
+    seen = []
+    shade = rg.shade
+
+    def checking_shade(ctx, gbuf, res):
+        rows = np.flatnonzero(res.has_sample & gbuf.valid)
+        recv = gbuf.recv.take(rows)
+        seen.append(rg.visible(ctx.tracer, recv, res.xs[rows], res.ns[rows]))
+        return shade(ctx, gbuf, res)
+    monkeypatch.setattr(rg, "shade", checking_shade)
+    animate(lambda f: thin_wall(), restir(32, 32, samples=2, seed=4, restir_neighbours=8, restir_radius=0.5,
+                                          restir_unbiased=unbiased), 3)
+    return np.concatenate(seen).mean()
+
+
+def test_unbiased_shading_needs_no_final_visibility_ray(monkeypatch):
+    """shade() skips the final ray in unbiased mode: every held sample was traced from, or tested
+    visible from, the pixel's x_v.  The biased mode (no visibility in reuse) is the negative control."""
+    assert _held_sample_visibility(monkeypatch, True) == 1.0
+    assert _held_sample_visibility(monkeypatch, False) < 0.99
+
+
 def test_moving_object_matches_the_path_tracer_on_each_frame():
     K, F = 5, 5
     refs = [img(render_frame(moving_block_box(f), RenderSettings(16, 16, samples=1024, max_bounces=2, seed=50 + f))).mean()
