@@ -160,31 +160,53 @@ def visible(tracer, recv: Receivers, xs: np.ndarray, ns: np.ndarray, rows=None) 
     return out
 
 
-def pairwise_mis(c_c: np.ndarray, c_i: np.ndarray, pc_at: np.ndarray, pi_at: np.ndarray, which: str):
-    """Pairwise MIS weights with confidences (GRIS / "A Gentle Introduction to ReSTIR" §5).
+def pairwise_weights(c_c, c_i: list, canonical=None, neighbour=None):
+    """Pairwise MIS weights with confidences (GRIS / "A Gentle Introduction to ReSTIR" §5), column
+    by column (reservoir.columns).
 
     The canonical technique c (confidence c_c) is split into k equal shares, one paired with each
     neighbour technique i (confidence c_i); pair i carries the share s_i = (c_i + c_c/k) / C of the
     total C = c_c + sum c_i and splits it by a balance heuristic of c_i p_i and (c_c/k) p_c.  At any
     point x the weights of all techniques sum to 1 wherever p_c(x) > 0 (tests/test_resampling.py).
 
-    c_c: (N,); c_i: (N, k); pc_at: p_c(x) (N,) or (N, k); pi_at: p_i(x) (N, k), every p in the
-    measure of the canonical domain.  which='canonical' returns m_c(x) (N,) for x = the canonical
-    sample (pc_at (N,), pi_at (N, k)); which='neighbour' returns m_i(x_i) (N, k) for x_i = neighbour
-    i's own sample (pc_at (N, k), pi_at (N, k)).
+    c_c: (N,); c_i: k columns.  canonical = (p_c(y_c) (N,), [p_i(y_c)]) gives m_c at the canonical
+    sample y_c; neighbour = ([p_c(y_i)], [p_i(y_i)]) gives m_i at each neighbour's own sample y_i;
+    every p in the measure of the canonical domain.  Returns (m_c or None, [m_i] or None).
     """
-    k = c_i.shape[1]
+    k = len(c_i)
+    n = len(c_c)
     if k == 0:
-        return np.ones(len(c_c)) if which == "canonical" else np.zeros((len(c_c), 0))
-    C = c_c + c_i.sum(axis=1)
-    cc_k = (c_c / k)[:, None]
-    share = (c_i + cc_k) / np.where(C > 0, C, 1)[:, None]
-    pc = pc_at[:, None] if pc_at.ndim == 1 else pc_at
-    a = c_i * pi_at
-    b = cc_k * pc
-    den = a + b
-    with np.errstate(divide="ignore", invalid="ignore"):
-        if which == "canonical":
-            m = np.where(den > 0, share * b / np.where(den > 0, den, 1), 0.0).sum(axis=1)
-            return np.where(C > 0, m, 1.0)
-        return np.where(den > 0, share * a / np.where(den > 0, den, 1), 0.0)
+        return (np.ones(n) if canonical is not None else None), ([] if neighbour is not None else None)
+    C = c_c + sum(c_i)
+    C_safe = np.where(C > 0, C, 1)
+    cc_k = c_c / k
+    m_c = np.zeros(n) if canonical is not None else None
+    m_i = [] if neighbour is not None else None
+
+    def part(num, den, share):
+        out = np.zeros(n)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            np.divide(share * num, den, out=out, where=den > 0)
+        return out
+    for j in range(k):
+        share = (c_i[j] + cc_k) / C_safe
+        if canonical is not None:
+            b = cc_k * canonical[0]
+            m_c += part(b, c_i[j] * canonical[1][j] + b, share)
+        if neighbour is not None:
+            a = c_i[j] * neighbour[1][j]
+            m_i.append(part(a, a + cc_k * neighbour[0][j], share))
+    if m_c is not None:
+        m_c = np.where(C > 0, m_c, 1.0)
+    return m_c, m_i
+
+
+def pairwise_mis(c_c: np.ndarray, c_i: np.ndarray, pc_at: np.ndarray, pi_at: np.ndarray, which: str):
+    """pairwise_weights for (N, k) arrays: which='canonical' returns m_c(x) (N,) for x = the
+    canonical sample (pc_at (N,), pi_at (N, k)); which='neighbour' returns m_i(x_i) (N, k) for x_i =
+    neighbour i's own sample (pc_at (N, k), pi_at (N, k))."""
+    from .reservoir import columns
+    if which == "canonical":
+        return pairwise_weights(c_c, columns(c_i), canonical=(pc_at, columns(pi_at)))[0]
+    m_i = pairwise_weights(c_c, columns(c_i), neighbour=(columns(pc_at), columns(pi_at)))[1]
+    return np.stack(m_i, axis=1) if m_i else np.zeros((len(c_c), 0))

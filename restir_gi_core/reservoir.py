@@ -109,22 +109,44 @@ class Reservoirs:
         return all(np.isfinite(a).all() for k, a in self.arrays().items() if a.dtype.kind == "f")
 
 
-def select_categorical(weights: np.ndarray, u: np.ndarray):
+def columns(a) -> list:
+    """An (N, k) array or a list of k (N,) arrays as a list of (N,) columns.  The resampling
+    primitives work column by column: numpy reductions over a short last axis, and arithmetic on
+    its strided columns, cost several times what contiguous (N,) arrays do."""
+    return [a[:, j] for j in range(a.shape[1])] if isinstance(a, np.ndarray) else list(a)
+
+
+def pick(cols: list, idx: np.ndarray) -> np.ndarray:
+    """cols[idx[r]][r] for every row r (a gather across a list of (N,) columns)."""
+    out = np.array(cols[0], copy=True)
+    for j in range(1, len(cols)):
+        np.copyto(out, cols[j], where=idx == j)
+    return out
+
+
+def select_categorical(weights, u: np.ndarray):
     """Pick one column per row with probability weights / sum (one draw on the running sum).
 
-    weights: (N, K) >= 0; u: (N,) uniforms.  Returns (index (N,), wsum (N,)); rows with wsum = 0
-    return index 0 and must be treated as empty.
+    weights: (N, K) >= 0, or a list of K (N,) columns; u: (N,) uniforms.  Returns (index (N,),
+    wsum (N,)); rows with wsum = 0 return index K - 1 and must be treated as empty.
     """
-    w = np.where(np.isfinite(weights) & (weights > 0), weights, 0.0)
-    c = np.cumsum(w, axis=1)
-    total = c[:, -1]
+    w = [np.where(np.isfinite(c) & (c > 0), c, 0.0) for c in columns(weights)]
+    k = len(w)
+    running, total = [], None
+    for c in w:
+        total = c.copy() if total is None else total + c
+        running.append(total)
     target = u * total
-    idx = (c <= target[:, None]).sum(axis=1)
-    idx = np.minimum(idx, w.shape[1] - 1)
+    idx = np.zeros(len(u), np.int64)
+    for c in running:
+        idx += c <= target
+    idx = np.minimum(idx, k - 1)
     # Never land on a zero-weight column because of rounding at the top of the range.
-    bad = w[np.arange(len(w)), idx] <= 0
+    bad = pick(w, idx) <= 0
     if bad.any():
-        last_pos = w.shape[1] - 1 - np.argmax(w[:, ::-1] > 0, axis=1)
+        last_pos = np.zeros(len(u), np.int64)
+        for j in range(1, k):
+            np.copyto(last_pos, j, where=w[j] > 0)
         idx = np.where(bad, last_pos, idx)
     return idx, total
 

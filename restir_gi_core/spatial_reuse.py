@@ -9,7 +9,7 @@ import numpy as np
 from . import geometry as g
 from . import rng as rng_mod
 from .parallel import concat
-from .reservoir import Reservoirs
+from .reservoir import Reservoirs, pick
 from .resampling import jacobian_from_terms, jacobian_ok, reconnection, visible
 from .temporal_reuse import NORMAL_COS, REL_DEPTH, combine
 
@@ -114,24 +114,21 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
             v = np.flatnonzero(pc > 0)
             pc[v] *= visible(ctx.tracer, rn, np.take(c_xs, v, axis=0), np.take(c_ns, v, axis=0), v)
             cols["p_i_yc"][j][live] = pc * Jc
-    c_i, p_q_yi, W_i, J_i, p_i_own, p_i_yc = (np.stack(cols[name], axis=1) for name in
-                                               ("c_i", "p_q_yi", "W_i", "J_i", "p_i_own", "p_i_yc"))
-    nb = np.stack(nb, axis=1)
     u = rng_mod.uniform(keys_r, "restir_select", 16 + pass_index, 1)[:, 0].astype(np.float64)
-    choice, W, M, w = combine(np.take(res.M, rows), p_c, np.take(res.W, rows), c_i, p_q_yi, W_i, J_i, p_i_own, p_i_yc, u,
-                              s.restir_unbiased)
+    choice, W, M, w = combine(np.take(res.M, rows), p_c, np.take(res.W, rows), *(
+        cols[name] for name in ("c_i", "p_q_yi", "W_i", "J_i", "p_i_own", "p_i_yc")), u, s.restir_unbiased)
     took = np.flatnonzero(choice >= 0)
-    src = nb[took, choice[took]]
+    src = pick(nb, choice)[took]
     o = rows[took] - a
     for name in res.sample_fields(paths=False):
         getattr(out, name)[o] = np.take(getattr(res, name), src, axis=0)
     out.W[rows - a] = W
     out.M[rows - a] = np.minimum(M, SPATIAL_M_CAP)
-    p_sel = np.concatenate([p_c[:, None], p_q_yi], axis=1)[np.arange(n), choice + 1]
+    p_sel = pick([p_c] + cols["p_q_yi"], choice + 1)
     out.wsum[rows - a] = W * p_sel
     out.p_hat[rows - a] = p_sel
-    out.jterm[rows - a] = np.concatenate([term_q[:, None], np.stack(cols["term"], axis=1)], axis=1)[np.arange(n), choice + 1]
+    out.jterm[rows - a] = pick([term_q] + cols["term"], choice + 1)
     # Adaptive radius: halve where no neighbour could contribute, down to 3 px.
-    reused_any = (w[:, 1:] > 0).any(axis=1)
+    reused_any = np.logical_or.reduce([x > 0 for x in w[1:]])
     radius[rows] = np.where(reused_any, radius[rows], np.maximum(MIN_RADIUS, radius[rows] * 0.5))
     return out, len(took)

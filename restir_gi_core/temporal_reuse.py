@@ -13,8 +13,8 @@ import numpy as np
 
 from . import geometry as g
 from .camera import project
-from .reservoir import Reservoirs, contribution_weight, select_categorical
-from .resampling import jacobian_from_terms, jacobian_ok, pairwise_mis, reconnection, visible
+from .reservoir import Reservoirs, columns, contribution_weight, pick, select_categorical
+from .resampling import jacobian_from_terms, jacobian_ok, pairwise_weights, reconnection, visible
 from .tracer import Surface
 
 NORMAL_COS = 0.9       # 25 degrees, the paper's threshold, on geometric normals
@@ -44,23 +44,29 @@ def instance_maps(prev_keys, cur_keys, prev_geom, cur_geom):
 def combine(c_c, p_c, W_c, c_i, p_q_yi, W_i, J_i, p_i_own, p_i_yc, u, unbiased: bool):
     """Resample the canonical candidate and k shifted candidates.
 
-    All arrays are per pixel; the *_i ones are (N, k).  p_q_yi: target at q of candidate i shifted
-    to q; p_i_own: candidate i's target in its own domain; p_i_yc: domain i's target of the canonical
-    sample shifted there, times that shift's Jacobian.  Returns (choice (N,) with -1 = canonical,
-    W (N,), M (N,), w (N, k+1)).
+    All arrays are per pixel; the *_i ones are (N, k) arrays or lists of k (N,) columns.  p_q_yi:
+    target at q of candidate i shifted to q; p_i_own: candidate i's target in its own domain; p_i_yc:
+    domain i's target of the canonical sample shifted there, times that shift's Jacobian.  Returns
+    (choice (N,) with -1 = canonical, W (N,), M (N,), the k + 1 resampling weights as (N,) columns,
+    the canonical first).
     """
+    c_i, p_q_yi, W_i, J_i, p_i_own, p_i_yc = (columns(a) for a in (c_i, p_q_yi, W_i, J_i, p_i_own, p_i_yc))
+    k = len(c_i)
     if unbiased:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            p_i_in_c = np.where(J_i > 0, p_i_own / np.where(J_i > 0, J_i, 1), 0.0)
-        m_c = pairwise_mis(c_c, c_i, p_c, p_i_yc, "canonical")
-        m_i = pairwise_mis(c_c, c_i, p_q_yi, p_i_in_c, "neighbour")
-        w = np.concatenate([(m_c * p_c * W_c)[:, None], m_i * p_q_yi * W_i * J_i], axis=1)
+        p_i_in_c = []
+        for j in range(k):
+            q = np.zeros(len(u))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                np.divide(p_i_own[j], J_i[j], out=q, where=J_i[j] > 0)
+            p_i_in_c.append(q)
+        m_c, m_i = pairwise_weights(c_c, c_i, canonical=(p_c, p_i_yc), neighbour=(p_q_yi, p_i_in_c))
+        w = [m_c * p_c * W_c] + [m_i[j] * p_q_yi[j] * W_i[j] * J_i[j] for j in range(k)]
     else:
-        w = np.concatenate([(c_c * p_c * W_c)[:, None], c_i * p_q_yi * W_i * J_i], axis=1)
-    w = np.where(np.isfinite(w) & (w > 0), w, 0.0)
+        w = [c_c * p_c * W_c] + [c_i[j] * p_q_yi[j] * W_i[j] * J_i[j] for j in range(k)]
+    w = [np.where(np.isfinite(x) & (x > 0), x, 0.0) for x in w]
     idx, wsum = select_categorical(w, u)
-    p_sel = np.concatenate([p_c[:, None], p_q_yi], axis=1)[np.arange(len(idx)), idx]
-    M = c_c + c_i.sum(axis=1)
+    p_sel = pick([p_c] + p_q_yi, idx)
+    M = c_c + sum(c_i) if k else np.array(c_c, dtype=np.float64, copy=True)
     W = contribution_weight(wsum, p_sel, None if unbiased else M)
     return idx - 1, W, M, w
 
