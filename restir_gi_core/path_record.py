@@ -170,8 +170,8 @@ class SceneChange:
         margin = np.maximum(self.margin, np.float32(_REACH_ABS) * g.row_max(np.abs(o)))
         reach = np.where(finite, length * np.float32(1 + _REACH) + margin, RAY_TMAX).astype(np.float32)
         cast = np.flatnonzero(length > 0)        # a zero-length segment meets nothing (and has no direction)
-        blocked = self._scene.run(np.ascontiguousarray(np.take(o, cast, axis=0)),
-                                  np.ascontiguousarray(np.take(d, cast, axis=0)), dists=reach[cast],
-                                  query="OCCLUDED") == 0
-        ok[row[cast[blocked]]] = False
+        if len(cast) < len(length):
+            o, d, reach, row = np.take(o, cast, axis=0), np.take(d, cast, axis=0), reach[cast], row[cast]
+        blocked = self._scene.run(np.ascontiguousarray(o), np.ascontiguousarray(d), dists=reach, query="OCCLUDED") == 0
+        ok[row[blocked]] = False
         return ok

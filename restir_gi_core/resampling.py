@@ -13,6 +13,7 @@ import numpy as np
 from . import bsdf
 from . import geometry as g
 from .geometry import luminance
+from .sampling import INV_PI
 from .tracer import SHADOW_EPSILON
 
 # p_hat = (lum(L_o) + delta) * max(eps, lum(f cos)).  eps = 0: a floor on f cos keeps p_hat up at grazing
@@ -42,20 +43,23 @@ class Receivers:
     valid: np.ndarray     # (N,) bool: the pixel sees a surface
 
     def take(self, idx, lean: bool = False) -> "Receivers":
-        """Rows idx; lean: without the tangent frame (t, b = None), enough for the target function
-        of a scene without glossy materials (reconnection with glossy=False)."""
+        """Rows idx; lean: without the tangent frame (t, b = None) and with only the cosine of wo_local
+        ((N, 1)), enough for the target function of a scene without glossy materials (reconnection
+        with glossy=False)."""
         if lean:
-            return Receivers(*(np.take(getattr(self, k), idx, axis=0) if k not in ("t", "b") else None for k in
-                               ("xv", "xv_err", "ng", "ns", "t", "b", "wo_local", "material", "valid")))
+            return Receivers(np.take(self.xv, idx, axis=0), np.take(self.xv_err, idx), np.take(self.ng, idx, axis=0),
+                             np.take(self.ns, idx, axis=0), None, None, np.take(self.wo_local[:, -1], idx)[:, None],
+                             np.take(self.material, idx), np.take(self.valid, idx))
         return Receivers(*(np.take(getattr(self, k), idx, axis=0) for k in
                            ("xv", "xv_err", "ng", "ns", "t", "b", "wo_local", "material", "valid")))
 
 
 def reconnection(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, radiance_only: bool = False,
-                 ns: np.ndarray | None = None):
+                 ns: np.ndarray | None = None, want_fcos: bool = True):
     """p_hat of samples (xs, Lo) at receivers, without visibility (see target), f*cos (RGB, zero where
-    p_hat is) and the receiver's half of the reconnection Jacobian, cos phi / d^2 at x_s (0 where
-    grazing, back-facing or without ns); one connection vector serves all three."""
+    p_hat is; None unless want_fcos) and the receiver's half of the reconnection Jacobian, cos phi /
+    d^2 at x_s (0 where grazing, back-facing or without ns); one connection vector serves all three.
+    f*cos is formed channel by channel: the resampling passes need only its luminance."""
     d = xs - recv.xv.astype(np.float64)
     d2 = g.dot(d, d)
     dist = np.sqrt(d2)
@@ -65,10 +69,15 @@ def reconnection(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bo
         wi_l = g.to_local(wi32, recv.t, recv.b, recv.ns)
         f, _ = bsdf.evaluate(mt, recv.material, recv.wo_local, wi_l, glossy)
         cos_i = wi_l[:, 2]
+        f_rgb = [f[:, k] for k in range(3)]
     else:   # Lambertian only: the cosine is all the frame is needed for (Receivers.take lean)
         cos_i = g.dot(wi32, recv.ns)
-        f, _ = bsdf.evaluate_diffuse(mt, recv.material, recv.wo_local[:, 2], cos_i)
-    fcos = g.scale(f, np.maximum(cos_i, 0).astype(np.float64))
+        # bsdf.evaluate_diffuse's value, without its pdf
+        lobe = ((cos_i > 0) & (recv.wo_local[:, -1] > 0)) * np.float32(INV_PI)
+        albedo = np.take(mt.diffuse, recv.material, axis=0)
+        f_rgb = [albedo[:, k] * lobe for k in range(3)]
+    c = np.maximum(cos_i, 0).astype(np.float64)
+    fc = [f_k * c for f_k in f_rgb]
     ok = recv.valid & (dist > 0) & (g.dot(wi32, recv.ng) > 0) & (cos_i > 0)
     if ns is not None:
         cos_s = -g.dot(wi, ns)      # at x_s, towards the receiver
@@ -78,9 +87,14 @@ def reconnection(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bo
     else:
         term = np.zeros(len(d2))
     lum_L = np.maximum(luminance(Lo), 0) + RADIANCE_FLOOR
-    p = lum_L if radiance_only else lum_L * np.maximum(TARGET_FLOOR, luminance(fcos))
+    p = lum_L if radiance_only else lum_L * np.maximum(TARGET_FLOOR, 0.2126 * fc[0] + 0.7152 * fc[1] + 0.0722 * fc[2])
     p = np.where(ok & np.isfinite(p), p, 0.0)
-    return p, g.scale(fcos, ok), term
+    fcos = None
+    if want_fcos:
+        fcos = np.empty((len(p), 3))
+        for k in range(3):
+            np.multiply(fc[k], ok, out=fcos[:, k])
+    return p, fcos, term
 
 
 def target(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, radiance_only: bool = False,
@@ -141,10 +155,10 @@ def visible(tracer, recv: Receivers, xs: np.ndarray, ns: np.ndarray, rows=None) 
     else:   # only what the ray needs, not the whole receiver
         xv, xv_err, ng = np.take(recv.xv, rows, axis=0), recv.xv_err[rows], np.take(recv.ng, rows, axis=0)
     xs32 = xs.astype(np.float32)
-    xv64 = xv.astype(np.float64)
-    d = (xs - xv64).astype(np.float32)
+    d64 = xs - xv.astype(np.float64)
+    d = d64.astype(np.float32)
     # A receiver behind the sample's side cannot see it (x_s is only offset towards its own side).
-    front = g.dot((xv64 - xs), ns) > 0
+    front = g.dot(d64, ns) < 0
     o = g.offset_ray_origin(xv, xv_err, ng, d)
     err_s = (g.gamma(7) * g.row_max(np.abs(xs32))).astype(np.float32)
     q = g.offset_ray_origin(xs32, err_s, ns.astype(np.float32), (o - xs32).astype(np.float32))

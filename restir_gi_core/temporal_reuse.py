@@ -181,7 +181,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
             g.put_rows(Lo, mv, L_mv)
     radiance_only = s.restir_target == "radiance"
     # The Jacobian's two terms come with the targets at either receiver (resampling.reconnection).
-    p_q_yt, _, term_q = reconnection(ctx.mt, recv_q, xs_t, Lo, ctx.plan.glossy, radiance_only, ns_t)
+    p_q_yt, _, term_q = reconnection(ctx.mt, recv_q, xs_t, Lo, ctx.plan.glossy, radiance_only, ns_t, want_fcos=False)
     # The previous domain's target of its own sample is what that frame resampled it with (stored).
     p_t_own, term_p = R.p_hat * R.has_sample, R.jterm
     J_t = jacobian_from_terms(term_q, term_p, area_ratio) * movable
@@ -219,7 +219,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
                                                       cp_tri[have[todo]], C.s_b1[have[todo]], C.s_b2[have[todo]],
                                                       C.s_key[have[todo]])[0])
             pt, _, term_cp = reconnection(hist.context.mt if hist.context is not None else ctx.mt, rp, xs_cp, L_cp,
-                                          ctx.plan.glossy, radiance_only, ns_cp)
+                                          ctx.plan.glossy, radiance_only, ns_cp, want_fcos=False)
             J_c = jacobian_from_terms(term_cp, term_c[have], ar)
             pt *= jacobian_ok(J_c) * J_c
             live = np.flatnonzero(pt > 0)
