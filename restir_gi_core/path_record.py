@@ -143,9 +143,9 @@ class SceneChange:
         v = [np.concatenate([getattr(prev_geom, k)[rows], getattr(cur_geom, k)[rows]]) for k in ("v0", "v1", "v2")]
         return cls(changed_tri, *v)
 
-    def unchanged(self, pt: np.ndarray, kind: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    def unchanged(self, pt: np.ndarray, kind: np.ndarray, tri: np.ndarray, pt_rows=None) -> np.ndarray:
         """(N,) bool: the recorded paths (reservoir rows of path_pt / path_kind / path_tri) meet nothing
-        that changed."""
+        that changed.  pt_rows: the rows of pt that kind and tri were taken from (None: the same rows)."""
         n, k = tri.shape
         ok = ~(self.changed_tri[np.maximum(tri, 0)] & (tri >= 0)).any(axis=1)
         if self._scene is None or n == 0 or k == 0:
@@ -159,10 +159,10 @@ class SceneChange:
         if len(row) == 0:
             return ok
         flat = pt.reshape(-1, 3)
-        o = np.take(flat, row * (2 * k) + start_col[seg_i], axis=0)
-        end = row * (2 * k) + end_col[seg_i]
-        e = np.take(flat, end, axis=0)
-        finite = kind.reshape(-1)[end] == POINT
+        base = (row if pt_rows is None else np.take(pt_rows, row)) * (2 * k)
+        o = np.take(flat, base + start_col[seg_i], axis=0)
+        e = np.take(flat, base + end_col[seg_i], axis=0)
+        finite = kind.reshape(-1)[row * (2 * k) + end_col[seg_i]] == POINT
         seg = e - g.scale(o, finite.astype(np.float32))       # an escape's "end" is its direction
         length = np.sqrt(g.dot(seg, seg))
         d = g.scale(seg, 1 / np.where(length > 0, length, 1)).astype(np.float32, copy=False)

@@ -98,16 +98,19 @@ def receiver_independent(ctx, tri, b1, b2, side, xs, receivers) -> np.ndarray:
     return ok
 
 
-def replay_needed(ctx, change, path, tri, b1, b2, side, xs, receivers) -> np.ndarray:
-    """(N,) bool: must the suffixes recorded in `path` (from x_s: flat triangle tri, barycentrics,
-    side, position) be replayed for the other frame's receiver?  Not where L_o does not depend on
-    the receiver (receiver_independent, for both `receivers`) and nothing along the path changed
-    (path_record.SceneChange); change None: every replay is needed."""
+def replay_needed(ctx, change, store: Reservoirs, idx, tri, b1, b2, side, xs, receivers) -> np.ndarray:
+    """(N,) bool: must the suffixes recorded in reservoirs `store` (rows idx; from x_s: flat triangle
+    tri, barycentrics, side, position) be replayed for the other frame's receiver?  Not where L_o
+    does not depend on the receiver (receiver_independent, for both `receivers`) and nothing along
+    the path changed (path_record.SceneChange); change None: every replay is needed."""
     need = np.ones(len(tri), bool)
     if change is None or len(tri) == 0:
         return need
     rows = np.flatnonzero(receiver_independent(ctx, tri, b1, b2, side, xs, receivers))
-    need[rows] = ~change.unchanged(*(np.take(a, rows, axis=0) for a in (path.pt, path.kind, path.tri)))
+    sel = np.take(idx, rows)
+    # The recorded points are read in place (pt_rows): only the segments tested are gathered.
+    need[rows] = ~change.unchanged(store.path_pt, np.take(store.path_kind, sel, axis=0),
+                                   np.take(store.path_tri, sel, axis=0), pt_rows=sel)
     return need
 
 
@@ -171,7 +174,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     if refresh and movable.any():
         mv = np.flatnonzero(movable)
         # The sample's L_o was traced (or last verified) from the previous pixel's receiver.
-        mv = mv[replay_needed(ctx, change, prev_res.path(pp[mv]), ctri[mv], R.s_b1[mv], R.s_b2[mv], R.s_side[mv],
+        mv = mv[replay_needed(ctx, change, prev_res, pp[mv], ctri[mv], R.s_b1[mv], R.s_b2[mv], R.s_side[mv],
                               np.take(xs_t, mv, axis=0), [np.take(recv_p.xv, mv, axis=0), np.take(recv_q.xv, mv, axis=0)])]
         stats.replays += len(mv)
         stats.replays_skipped += int(movable.sum()) - len(mv)
@@ -209,7 +212,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
             if refresh and hist.context is not None:
                 # The canonical path was just traced in this frame's scene; where nothing along it
                 # changed, its replay in the previous scene would return the same L_o.
-                todo = np.flatnonzero(replay_needed(ctx, change, canon.path(rows[have]), cc_tri[have], C.s_b1[have],
+                todo = np.flatnonzero(replay_needed(ctx, change, canon, rows[have], cc_tri[have], C.s_b1[have],
                                                     C.s_b2[have], C.s_side[have], np.take(C.xs, have, axis=0),
                                                     [np.take(recv_q.xv, have, axis=0), rp.xv]))
                 stats.replays += len(todo)

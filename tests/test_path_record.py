@@ -49,7 +49,7 @@ def test_skip_test_can_fail(monkeypatch):
     """Negative control: declaring every path unchanged (stale radiance next to the moving block)
     changes the image, so the test above would see a wrong skip."""
     off = animate(moving_block_box, restir(restir_skip_unchanged_replays=False), 4)
-    monkeypatch.setattr(SceneChange, "unchanged", lambda self, pt, kind, tri: np.ones(len(tri), bool))
+    monkeypatch.setattr(SceneChange, "unchanged", lambda self, pt, kind, tri, pt_rows=None: np.ones(len(tri), bool))
     wrong = animate(moving_block_box, restir(), 4)
     assert any(np.abs(combined(a) - combined(b)).max() > 1e-3 for a, b in zip(wrong, off))
 
@@ -169,6 +169,20 @@ def test_scene_change_holds_only_the_moved_block():
 def test_segments_that_meet_the_moved_block_are_changed(path, expect):
     change, _ = _change()
     assert _unchanged(change, _record(*path)) is expect
+
+
+def test_unchanged_reads_recorded_points_in_place():
+    """pt_rows (points read from the whole store, as the temporal pass does) gives the same verdicts
+    as gathering the rows first."""
+    change, _ = _change()
+    recs = [_record(((0.8, -0.8, 0.0), (0.8, 1.0, 1.5)), (POINT, POINT)),
+            _record(((0.5, 0.2, 0.5), (-1.0, 0.2, 0.5)), (POINT, POINT)),
+            _record(((0.5, 0.2, 0.5), (1.0, 0.0, 0.0)), (POINT, DIRECTION))]
+    store = PathRecord(*(np.concatenate([getattr(r, k) for r in recs]) for k in ("pt", "kind", "tri")))
+    sel = np.array([2, 1, 1, 0])
+    gathered = change.unchanged(store.pt[sel], store.kind[sel], store.tri[sel])
+    assert gathered.tolist() == [True, False, False, True]
+    assert change.unchanged(store.pt, store.kind[sel], store.tri[sel], pt_rows=sel).tolist() == gathered.tolist()
 
 
 def test_shadow_rays_and_vertices_on_the_block_count():
