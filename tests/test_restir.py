@@ -201,6 +201,23 @@ def test_determinism():
         assert np.array_equal(x.passes["Combined"], y.passes["Combined"])
 
 
+def test_history_from_disk_continues_a_static_animation_exactly(tmp_path):
+    """A history saved after frame 2 and loaded back renders frame 3 exactly as the one kept in
+    memory: every reservoir field (targets and Jacobian terms included) survives the round trip."""
+    from restir_gi_core import history_io
+    s = restir(seed=13)
+    frames = animate(lambda f: cornell_box("area"), s, 2)
+    history_io.save(str(tmp_path), ("cornell",), frames[-1].history)
+    loaded = history_io.load(str(tmp_path), ("cornell",), 2, s)
+    assert loaded is not None
+    sc = cornell_box("area")
+    sc.frame = 3
+    kept = render_frame(sc, s, history=frames[-1].history)
+    resumed = render_frame(sc, s, history=loaded)
+    assert kept.stats["reused_temporal"] > 0
+    assert np.array_equal(kept.passes["Combined"], resumed.passes["Combined"])
+
+
 def test_history_resets_on_non_consecutive_frames_and_settings():
     res = animate(lambda f: cornell_box("area"), restir(seed=12), 2)
     sc = cornell_box("area")
