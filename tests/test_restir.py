@@ -154,6 +154,30 @@ def test_unbiased_shading_needs_no_final_visibility_ray(monkeypatch):
     assert _held_sample_visibility(monkeypatch, False) < 0.99
 
 
+@pytest.mark.parametrize("builder", [moving_block_box, lambda f: __import__("scenes").glossy_box()])
+def test_stored_targets_match_the_targets_at_their_holders(monkeypatch, builder):
+    """Each reservoir's stored p_hat and Jacobian term (set by whichever stage gave it its sample)
+    equal the target and term re-evaluated at its pixel, at the entry of every spatial pass (after
+    temporal reuse and after a first spatial pass)."""
+    import restir_gi_core.spatial_reuse as sp
+    from restir_gi_core.resampling import reconnection
+    checked = []
+    spatial = sp.spatial_reuse
+
+    def checking(ctx, gbuf, res, *a, **k):
+        rows = np.flatnonzero(res.has_sample & gbuf.valid)
+        p, _, term = reconnection(ctx.mt, gbuf.recv.take(rows), res.xs[rows], res.Lo[rows], ctx.plan.glossy,
+                                  ctx.settings.restir_target == "radiance", res.ns[rows])
+        np.testing.assert_array_equal(res.p_hat[rows], p)
+        np.testing.assert_array_equal(res.jterm[rows], term)
+        checked.append(len(rows))
+        return spatial(ctx, gbuf, res, *a, **k)
+    monkeypatch.setattr(sp, "spatial_reuse", checking)
+    res = animate(builder, restir(restir_spatial_passes=2, seed=21), 4)
+    assert res[-1].stats["reused_temporal"] > 0 and res[-1].stats["reused_spatial"] > 0
+    assert len(checked) == 8 and min(checked) > 0
+
+
 def test_moving_object_matches_the_path_tracer_on_each_frame():
     K, F = 5, 5
     refs = [img(render_frame(moving_block_box(f), RenderSettings(16, 16, samples=1024, max_bounces=2, seed=50 + f))).mean()
