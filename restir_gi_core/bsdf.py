@@ -74,11 +74,17 @@ def _spec_eval(mt: MaterialTable, mat, wo, wi):
     return fs, pdf
 
 
+def diffuse_lobe(cos_o: np.ndarray, cos_i: np.ndarray) -> np.ndarray:
+    """The Lambertian lobe without its albedo: 1/pi where both directions are above the surface."""
+    return ((cos_i > 0) & (cos_o > 0)) * np.float32(s.INV_PI)
+
+
 def evaluate_diffuse(mt: MaterialTable, mat: np.ndarray, cos_o: np.ndarray, cos_i: np.ndarray):
     """evaluate() of the diffuse lobe alone (no glossy material in the scene), from the two cosines
     to the shading normal: no local frame needed."""
-    above = (cos_i > 0) & (cos_o > 0)
-    fd = scale(np.take(mt.diffuse, mat, axis=0), above * np.float32(s.INV_PI))
+    lobe = diffuse_lobe(cos_o, cos_i)
+    above = lobe > 0
+    fd = scale(np.take(mt.diffuse, mat, axis=0), lobe)
     pdf_d = s.cosine_hemisphere_pdf(cos_i).astype(np.float32) * above
     return fd.astype(np.float32), pdf_d.astype(np.float32)
 
@@ -88,8 +94,9 @@ def evaluate(mt: MaterialTable, mat: np.ndarray, wo: np.ndarray, wi: np.ndarray,
     cos_i = wi[:, 2]
     if not glossy:
         return evaluate_diffuse(mt, mat, wo[:, 2], cos_i)
-    above = (cos_i > 0) & (wo[:, 2] > 0)
-    fd = scale(np.take(mt.diffuse, mat, axis=0), above * np.float32(s.INV_PI))
+    lobe = diffuse_lobe(wo[:, 2], cos_i)
+    above = lobe > 0
+    fd = scale(np.take(mt.diffuse, mat, axis=0), lobe)
     pdf_d = s.cosine_hemisphere_pdf(cos_i).astype(np.float32) * above
     ps = mt.p_spec[mat]
     fs, pdf_s = _spec_eval(mt, mat, wo, wi)

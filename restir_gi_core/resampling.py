@@ -13,7 +13,7 @@ import numpy as np
 from . import bsdf
 from . import geometry as g
 from .geometry import luminance
-from .sampling import INV_PI
+from .reservoir import columns
 from .tracer import SHADOW_EPSILON
 
 # p_hat = (lum(L_o) + delta) * max(eps, lum(f cos)).  eps = 0: a floor on f cos keeps p_hat up at grazing
@@ -72,8 +72,8 @@ def reconnection(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bo
         f_rgb = [f[:, k] for k in range(3)]
     else:   # Lambertian only: the cosine is all the frame is needed for (Receivers.take lean)
         cos_i = g.dot(wi32, recv.ns)
-        # bsdf.evaluate_diffuse's value, without its pdf
-        lobe = ((cos_i > 0) & (recv.wo_local[:, -1] > 0)) * np.float32(INV_PI)
+        # bsdf.evaluate_diffuse's value, channel by channel and without its pdf
+        lobe = bsdf.diffuse_lobe(recv.wo_local[:, -1], cos_i)
         albedo = np.take(mt.diffuse, recv.material, axis=0)
         f_rgb = [albedo[:, k] * lobe for k in range(3)]
     c = np.maximum(cos_i, 0).astype(np.float64)
@@ -219,7 +219,6 @@ def pairwise_mis(c_c: np.ndarray, c_i: np.ndarray, pc_at: np.ndarray, pi_at: np.
     """pairwise_weights for (N, k) arrays: which='canonical' returns m_c(x) (N,) for x = the
     canonical sample (pc_at (N,), pi_at (N, k)); which='neighbour' returns m_i(x_i) (N, k) for x_i =
     neighbour i's own sample (pc_at (N, k), pi_at (N, k))."""
-    from .reservoir import columns
     if which == "canonical":
         return pairwise_weights(c_c, columns(c_i), canonical=(pc_at, columns(pi_at)))[0]
     m_i = pairwise_weights(c_c, columns(c_i), neighbour=(columns(pc_at), columns(pi_at)))[1]

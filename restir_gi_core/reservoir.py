@@ -130,7 +130,11 @@ def select_categorical(weights, u: np.ndarray):
     weights: (N, K) >= 0, or a list of K (N,) columns; u: (N,) uniforms.  Returns (index (N,),
     wsum (N,)); rows with wsum = 0 return index K - 1 and must be treated as empty.
     """
-    w = [np.where(np.isfinite(c) & (c > 0), c, 0.0) for c in columns(weights)]
+    return select_clean([np.where(np.isfinite(c) & (c > 0), c, 0.0) for c in columns(weights)], u)
+
+
+def select_clean(w: list, u: np.ndarray):
+    """select_categorical of weight columns already finite and >= 0."""
     k = len(w)
     running, total = [], None
     for c in w:

@@ -34,8 +34,9 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
                  pass_index: int, a: int, b: int):
     """The reservoirs of pixels a..b-1 after one spatial pass, and how many took a neighbour's sample.
 
-    p_own, term_own: every pixel's canonical target and Jacobian term (canonical_targets), looked
-    up for the neighbours: J of a shift = the destination's term / the source's."""
+    p_own, term_own: every pixel's target of its own sample and its Jacobian term (the stored
+    Reservoirs.p_hat / jterm), looked up for the neighbours: J of a shift = the destination's term /
+    the source's."""
     s = ctx.settings
     k = s.restir_neighbours
     # The spatial result is only shaded (the history keeps the temporal reservoirs): no path records.
@@ -47,7 +48,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
     n = len(rows)
     px, py = rows % W_, rows // W_
     keys_r, radius_r = keys[rows], np.take(radius, rows).astype(np.float32)
-    # Per neighbour slot j: 1-D arrays over the rows (contiguous scatters), stacked for combine.
+    # Per neighbour slot j: 1-D arrays over the rows (reservoir.columns), as combine takes them.
     # Offsets in float32 (exact for pixel coordinates; numpy's float32 sin/cos are vectorised).
     px32, py32 = px.astype(np.float32), py.astype(np.float32)
     nb = []
@@ -116,7 +117,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
             pc[v] *= visible(ctx.tracer, rn, np.take(c_xs, v, axis=0), np.take(c_ns, v, axis=0), v)
             cols["p_i_yc"][j][live] = pc * Jc
     u = rng_mod.uniform(keys_r, "restir_select", 16 + pass_index, 1)[:, 0].astype(np.float64)
-    choice, W, M, w = combine(np.take(res.M, rows), p_c, np.take(res.W, rows), *(
+    choice, W, M, p_sel, w = combine(np.take(res.M, rows), p_c, np.take(res.W, rows), *(
         cols[name] for name in ("c_i", "p_q_yi", "W_i", "J_i", "p_i_own", "p_i_yc")), u, s.restir_unbiased)
     took = np.flatnonzero(choice >= 0)
     src = pick(nb, choice)[took]
@@ -125,7 +126,6 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
         getattr(out, name)[o] = np.take(getattr(res, name), src, axis=0)
     out.W[rows - a] = W
     out.M[rows - a] = np.minimum(M, SPATIAL_M_CAP)
-    p_sel = pick([p_c] + cols["p_q_yi"], choice + 1)
     out.wsum[rows - a] = W * p_sel
     out.p_hat[rows - a] = p_sel
     out.jterm[rows - a] = pick([term_q] + cols["term"], choice + 1)

@@ -13,7 +13,7 @@ import numpy as np
 
 from . import geometry as g
 from .camera import project
-from .reservoir import Reservoirs, columns, contribution_weight, pick, select_categorical
+from .reservoir import Reservoirs, columns, contribution_weight, pick, select_clean
 from .resampling import jacobian_from_terms, jacobian_ok, pairwise_weights, reconnection, visible
 from .tracer import Surface
 
@@ -47,8 +47,8 @@ def combine(c_c, p_c, W_c, c_i, p_q_yi, W_i, J_i, p_i_own, p_i_yc, u, unbiased: 
     All arrays are per pixel; the *_i ones are (N, k) arrays or lists of k (N,) columns.  p_q_yi:
     target at q of candidate i shifted to q; p_i_own: candidate i's target in its own domain; p_i_yc:
     domain i's target of the canonical sample shifted there, times that shift's Jacobian.  Returns
-    (choice (N,) with -1 = canonical, W (N,), M (N,), the k + 1 resampling weights as (N,) columns,
-    the canonical first).
+    (choice (N,) with -1 = canonical, W (N,), M (N,), the chosen candidate's target at q (N,), the
+    k + 1 resampling weights as (N,) columns, the canonical first).
     """
     c_i, p_q_yi, W_i, J_i, p_i_own, p_i_yc = (columns(a) for a in (c_i, p_q_yi, W_i, J_i, p_i_own, p_i_yc))
     k = len(c_i)
@@ -64,11 +64,11 @@ def combine(c_c, p_c, W_c, c_i, p_q_yi, W_i, J_i, p_i_own, p_i_yc, u, unbiased: 
     else:
         w = [c_c * p_c * W_c] + [c_i[j] * p_q_yi[j] * W_i[j] * J_i[j] for j in range(k)]
     w = [np.where(np.isfinite(x) & (x > 0), x, 0.0) for x in w]
-    idx, wsum = select_categorical(w, u)
+    idx, wsum = select_clean(w, u)
     p_sel = pick([p_c] + p_q_yi, idx)
-    M = c_c + sum(c_i) if k else np.array(c_c, dtype=np.float64, copy=True)
+    M = c_c + sum(c_i)
     W = contribution_weight(wsum, p_sel, None if unbiased else M)
-    return idx - 1, W, M, w
+    return idx - 1, W, M, p_sel, w
 
 
 def hash_rows(rows: np.ndarray, hist_seed: int) -> np.ndarray:
@@ -230,7 +230,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
                 pt[live] *= visible(hist.tracer, rp, np.take(xs_cp, live, axis=0), np.take(ns_cp, live, axis=0), live)
             p_t_yc[have] = pt
     c_t = np.minimum(R.M, s.restir_m_cap)
-    choice, W, M, _w = combine(C.M, p_c, C.W, c_t[:, None], p_q_yt[:, None], R.W[:, None], J_t[:, None],
+    choice, W, M, p_sel, _w = combine(C.M, p_c, C.W, c_t[:, None], p_q_yt[:, None], R.W[:, None], J_t[:, None],
                                p_t_own[:, None], p_t_yc[:, None], u[rows], s.restir_unbiased)
     took = np.flatnonzero(choice == 0)
     stats.reused_temporal += len(took)
@@ -252,7 +252,6 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     out.age[o] = R.age[took] + 1
     out.W[rows] = W
     out.M[rows] = np.minimum(M, s.restir_m_cap)
-    p_sel = np.where(choice == 0, p_q_yt, p_c)
     out.wsum[rows] = W * p_sel
     out.p_hat[rows], out.jterm[rows] = p_sel, np.where(choice == 0, term_q, term_c)
     return out
