@@ -2,11 +2,14 @@
 
 numpy releases the GIL inside its loops, so a stage run over contiguous pixel ranges on two threads
 uses both cores for the array work, not only for Embree (performance reference: a spatial pass in
-32 k-pixel chunks on 2 threads took 0.6x the time of one whole-frame pass).  64 k-pixel chunks were
-fastest for whole ReSTIR GI frames here (640x360: 2.4 s against 2.7 s with 32 k and 3.2 s with 16 k;
-short numpy calls gain little from the second thread).  Inside a chunk the tracer runs on the calling
-thread (`in_worker`), so the two levels never nest.  Every random number is keyed by pixel
-(rng.py), so the image does not depend on the chunking.
+32 k-pixel chunks on 2 threads took 0.6x the time of one whole-frame pass).  Chunk sizes, measured on
+whole 640x360 ReSTIR GI frames here: one thread is fastest with 64 k-pixel chunks (2.0 s against
+2.2 s with 115 k: a chunk's arrays stay in cache); two threads with the frame in as many chunks as
+threads, up to 128 k pixels each (1.22-1.26 s against 1.26-1.28 s with 64 k; fewer numpy calls,
+so fewer hand-offs of the GIL, which short numpy calls hold most of the time), and never in a
+chunk count that leaves a thread idle at the end (3 chunks: 1.46-1.52 s).  Inside a chunk the
+tracer runs on the calling thread (`in_worker`), so the two levels never nest.  Every random number
+is keyed by pixel (rng.py), so the image does not depend on the chunking.
 """
 from __future__ import annotations
 
@@ -16,7 +19,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-CHUNK_PIXELS = 65536
+CHUNK_PIXELS = 65536              # one thread
+THREADED_CHUNK_PIXELS = 131072    # several threads: the largest chunk, in a multiple of threads chunks
 MIN_SPLIT_PIXELS = 16384      # smaller frames run as one chunk (thread hand-offs would cost more)
 _local = threading.local()
 _runners: dict = {}
@@ -39,16 +43,22 @@ def chunk_bounds(n: int, chunk: int = CHUNK_PIXELS) -> list[tuple[int, int]]:
 class ChunkRunner:
     """Runs fn(a, b) over pixel ranges on a small thread pool and returns the results in order."""
 
-    def __init__(self, threads: int, chunk: int = CHUNK_PIXELS):
+    def __init__(self, threads: int, chunk: int | None = None):
         self.threads = max(1, int(threads))
-        self.chunk = chunk
+        self.chunk = chunk or (CHUNK_PIXELS if self.threads == 1 else THREADED_CHUNK_PIXELS)
         self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
 
+    def bounds(self, n: int) -> list[tuple[int, int]]:
+        """The chunks of 0..n: at most self.chunk pixels; on several threads, a multiple of the
+        thread count of them (one each on mid-sized frames), so no thread idles at the end."""
+        if self._pool is None or n < MIN_SPLIT_PIXELS:
+            return chunk_bounds(n, self.chunk)
+        parts = self.threads * max(1, -(-n // (self.threads * self.chunk)))
+        edges = np.linspace(0, n, parts + 1).astype(int)
+        return list(zip(edges[:-1].tolist(), edges[1:].tolist()))
+
     def map(self, fn, n: int) -> list:
-        chunk = self.chunk
-        if self._pool is not None and n >= MIN_SPLIT_PIXELS:
-            chunk = min(chunk, -(-n // self.threads))     # every thread gets work on mid-sized frames
-        bounds = chunk_bounds(n, chunk)
+        bounds = self.bounds(n)
         if self._pool is None or len(bounds) == 1 or in_worker():
             return [fn(a, b) for a, b in bounds]
 

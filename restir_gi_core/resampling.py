@@ -54,12 +54,18 @@ class Receivers:
                            ("xv", "xv_err", "ng", "ns", "t", "b", "wo_local", "material", "valid")))
 
 
+def radiance_term(Lo: np.ndarray) -> np.ndarray:
+    """The radiance factor of the target function, lum(L_o) + delta, from (N, 3) L_o."""
+    return np.maximum(luminance(Lo), 0) + RADIANCE_FLOOR
+
+
 def reconnection(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, radiance_only: bool = False,
                  ns: np.ndarray | None = None, want_fcos: bool = True):
     """p_hat of samples (xs, Lo) at receivers, without visibility (see target), f*cos (RGB, zero where
     p_hat is; None unless want_fcos) and the receiver's half of the reconnection Jacobian, cos phi /
     d^2 at x_s (0 where grazing, back-facing or without ns); one connection vector serves all three.
-    f*cos is formed channel by channel: the resampling passes need only its luminance."""
+    f*cos is formed channel by channel: the resampling passes need only its luminance.  Lo: (N, 3)
+    RGB, or (N,) radiance_term(L_o) when the caller has it already."""
     d = xs - recv.xv.astype(np.float64)
     d2 = g.dot(d, d)
     dist = np.sqrt(d2)
@@ -86,7 +92,7 @@ def reconnection(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bo
             term = np.where((d2 > 0) & (cos_s > 0), cos_s / np.where(d2 > 0, d2, 1), 0.0)
     else:
         term = np.zeros(len(d2))
-    lum_L = np.maximum(luminance(Lo), 0) + RADIANCE_FLOOR
+    lum_L = Lo if Lo.ndim == 1 else radiance_term(Lo)
     p = lum_L if radiance_only else lum_L * np.maximum(TARGET_FLOOR, 0.2126 * fc[0] + 0.7152 * fc[1] + 0.0722 * fc[2])
     p = np.where(ok & np.isfinite(p), p, 0.0)
     fcos = None

@@ -334,8 +334,7 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
                 out = temporal_pass(ctx, rows_of(gbuf, a, b), rows_of(canon, a, b), history, prev, maps, u,
                                     refresh, st, a, change)
                 return out, st
-            parts = ctx.runner.map(temporal, n)
-            res = concat([p[0] for p in parts], ctx.runner)
+            parts = ctx.runner.map(temporal, n)    # updates res in place, chunk by chunk
             for _, st in parts:
                 stats.reused_temporal += st.reused_temporal
                 stats.replays += st.replays

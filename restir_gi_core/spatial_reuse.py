@@ -10,7 +10,7 @@ from . import geometry as g
 from . import rng as rng_mod
 from .parallel import concat
 from .reservoir import Reservoirs, pick
-from .resampling import jacobian_from_terms, jacobian_ok, reconnection, visible
+from .resampling import jacobian_from_terms, jacobian_ok, radiance_term, reconnection, visible
 from .temporal_reuse import NORMAL_COS, REL_DEPTH, combine
 
 MIN_RADIUS = 3.0
@@ -25,13 +25,15 @@ def spatial_reuse(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_ind
     # that sample away from it), as the stage that gave the pixel its sample computed them.
     p_own = res.p_hat * (res.has_sample & gbuf.valid)
     term_own = res.jterm
-    parts = ctx.runner.map(lambda a, b: spatial_pass(ctx, gbuf, res, p_own, term_own, radius, keys, pass_index, a, b), n)
+    lum_own = radiance_term(res.Lo)
+    parts = ctx.runner.map(lambda a, b: spatial_pass(ctx, gbuf, res, p_own, term_own, lum_own, radius, keys,
+                                                     pass_index, a, b), n)
     stats.reused_spatial += sum(reused for _, reused in parts)
     return concat([r for r, _ in parts], ctx.runner)
 
 
-def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.ndarray, radius: np.ndarray, keys,
-                 pass_index: int, a: int, b: int):
+def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.ndarray, lum_own: np.ndarray,
+                 radius: np.ndarray, keys, pass_index: int, a: int, b: int):
     """The reservoirs of pixels a..b-1 after one spatial pass, and how many took a neighbour's sample.
 
     p_own, term_own: every pixel's target of its own sample and its Jacobian term (the stored
@@ -74,8 +76,10 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
     radiance_only = s.restir_target == "radiance"
     glossy = ctx.plan.glossy
     recv_q = gbuf.recv.take(rows, lean=not glossy)
-    # Only the fields the shifts read are gathered (whole reservoirs would be 14 arrays each time).
-    C_xs, C_ns, C_Lo = (np.take(f, rows, axis=0) for f in (res.xs, res.ns, res.Lo))
+    # Only the fields the shifts read are gathered (whole reservoirs would be 14 arrays each time);
+    # L_o only through its luminance (radiance_term, one column instead of three).
+    C_xs, C_ns = (np.take(f, rows, axis=0) for f in (res.xs, res.ns))
+    C_lum = np.take(lum_own, rows)
     C_has = (np.take(res.s_inst, rows) >= 0) & (np.take(res.W, rows) > 0)
     C_shiftable = C_has & np.take(res.s_rough, rows)
     # A neighbour's target of its own sample is its canonical target: look it up by pixel.
@@ -88,13 +92,14 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
         if len(live) == 0:
             continue
         src = nb[j][live]
-        n_xs, n_ns, n_Lo = (np.take(f, src, axis=0) for f in (res.xs, res.ns, res.Lo))
+        n_xs, n_ns = (np.take(f, src, axis=0) for f in (res.xs, res.ns))
         rn = gbuf.recv.take(src, lean=not glossy)
         rq = recv_q.take(live, lean=not glossy)
         W_src = np.take(res.W, src)
         cols["c_i"][j][live] = np.take(res.M, src)
         # Neighbour's sample shifted to q.
-        p, _, term = reconnection(ctx.mt, rq, n_xs, n_Lo, glossy, radiance_only, n_ns, want_fcos=False)
+        p, _, term = reconnection(ctx.mt, rq, n_xs, np.take(lum_own, src), glossy, radiance_only, n_ns,
+                                  want_fcos=False)
         J = jacobian_from_terms(term, np.take(term_own, src))
         okj = (np.take(res.s_inst, src) >= 0) & (W_src > 0) & np.take(res.s_rough, src) & jacobian_ok(J)
         p *= okj
@@ -109,7 +114,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
         if s.restir_unbiased:
             # Canonical sample shifted to the neighbour, for the canonical MIS weight.
             c_xs, c_ns = np.take(C_xs, live, axis=0), np.take(C_ns, live, axis=0)
-            pc, _, term_c = reconnection(ctx.mt, rn, c_xs, np.take(C_Lo, live, axis=0), glossy, radiance_only, c_ns,
+            pc, _, term_c = reconnection(ctx.mt, rn, c_xs, np.take(C_lum, live), glossy, radiance_only, c_ns,
                                          want_fcos=False)
             Jc = jacobian_from_terms(term_c, np.take(term_q, live))
             pc *= np.take(C_shiftable, live) & jacobian_ok(Jc)

@@ -116,7 +116,10 @@ def replay_needed(ctx, change, store: Reservoirs, idx, tri, b1, b2, side, xs, re
 
 def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refresh: bool, stats, first_pixel: int = 0,
                   change=None):
-    """Returns the temporal reservoirs of this frame (the canonical ones where nothing is reused).
+    """The temporal reservoirs of this frame, written over ``canon`` (returned): the canonical
+    reservoir stays where nothing is reused.  In place because nothing reads a pixel's canonical
+    reservoir after its temporal pass, and a copy plus the join of the chunks' copies moved the
+    path records (most of a reservoir's bytes) twice per frame.
 
     gbuf, canon and u may be a range of the frame's pixels starting at first_pixel (parallel.py);
     the previous frame's buffers are always whole frames.  change: the path_record.SceneChange
@@ -124,7 +127,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     from .restir_gi import refresh_lo
     s = ctx.settings
     frame = hist.frame + 1
-    out = canon.copy()
+    out = canon
     c2p, p2c = maps
     pg = hist.geom
     W_, H_ = s.width, s.height

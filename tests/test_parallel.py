@@ -67,6 +67,19 @@ def test_chunked_frames_with_the_static_bvh_split_equal_one_chunk(monkeypatch):
         np.testing.assert_array_equal(one.passes[k], many.passes[k], err_msg=k)
 
 
+def test_threaded_chunk_counts_are_a_multiple_of_the_threads():
+    from restir_gi_core.parallel import ChunkRunner
+    r = ChunkRunner(2, chunk=1000)
+    try:
+        for n in (16384, 16385, 20001, 230400):
+            b = r.bounds(n)
+            assert len(b) % 2 == 0 and b[0][0] == 0 and b[-1][1] == n
+            assert all(x[1] == y[0] for x, y in zip(b[:-1], b[1:]))
+            assert max(y - x for x, y in b) <= 1000
+    finally:
+        r.close()
+
+
 def test_mid_sized_frames_are_split_between_threads():
     from restir_gi_core.parallel import MIN_SPLIT_PIXELS, ChunkRunner
     r = ChunkRunner(2, chunk=10 ** 6)
