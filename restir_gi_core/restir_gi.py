@@ -184,10 +184,10 @@ def suffix_vertices(ctx) -> int:
     return ctx.settings.max_bounces + 1
 
 
-def refresh_lo(ctx, xv: np.ndarray, xs, tri, b1, b2, keys):
+def refresh_lo(ctx, xv: np.ndarray, xs, tri, b1, b2, keys, record: bool = True):
     """Replay the suffix path from x_s (triangle `tri` of ctx's geometry) with its stored random key,
     in ctx's scene: a deterministic shift of the sample.  xv: the receivers the rays arrive from.
-    Returns (L_o, the replayed paths' PathRecord)."""
+    Returns (L_o, the replayed paths' PathRecord, None when not record)."""
     d = xs - xv.astype(np.float64)
     dist = np.sqrt(g.dot(d, d))
     dirs = (d / np.where(dist > 0, dist, 1)[:, None]).astype(np.float32)
@@ -197,7 +197,7 @@ def refresh_lo(ctx, xv: np.ndarray, xs, tri, b1, b2, keys):
     rays.z_per_t = np.ones(len(xs), np.float32)
     rays.z_offset = 0.0
     first = Hits(tri.astype(np.int32), dist.astype(np.float32), b1.astype(np.float32), b2.astype(np.float32))
-    path = PathRecord.empty(len(xs), suffix_vertices(ctx))
+    path = PathRecord.empty(len(xs), suffix_vertices(ctx)) if record else None
     L = trace_paths(ctx, rays, keys, first_bounce=1, first_hits=first, skip_first_emission=True,
                     want_aovs=False, prev_pdf=np.zeros(len(xs)), prev_p=xv, path=path).radiance
     return L, path

@@ -49,14 +49,26 @@ def path_keys(seed: int, sample: int, n: int, first: int = 0) -> np.ndarray:
 
 
 def uniform(keys: np.ndarray, purpose: str, bounce: int, dims: int) -> np.ndarray:
-    """(len(keys), dims) float32 uniforms in [0, 1) for these path keys."""
+    """(len(keys), dims) float32 uniforms in [0, 1) for these path keys.
+
+    One SplitMix64 hash gives two dimensions, bits 40-63 and 16-39 (24 bits each: every float32 in
+    [0, 1) on the 2^-24 grid); SplitMix64's output bits are independent to the statistical tests'
+    precision (tests/test_sampling.py).  A 64-bit hash costs ~2 ns per row in numpy (no vectorised
+    64-bit multiply), half of it saved this way on the 2- and 3-dimensional draws."""
     tag = (np.uint64(PURPOSES[purpose]) << np.uint64(56)) ^ (np.uint64(bounce & 0xFFFF) << np.uint64(40))
     out = np.empty((len(keys), dims), np.float32)
+    scale = np.float32(1.0 / (1 << 24))
     with np.errstate(over="ignore"):
         k = mix64(keys ^ tag)
+        x = k
         for d in range(dims):
-            x = mix64(k + np.uint64(d + 1) * _GOLDEN)
-            out[:, d] = (x >> np.uint64(40)).astype(np.float32) * np.float32(1.0 / (1 << 24))
+            if d % 2 == 0:
+                if d:
+                    x = mix64(k + np.uint64(d // 2) * _GOLDEN)
+                bits = x >> np.uint64(40)
+            else:
+                bits = (x >> np.uint64(16)) & np.uint64(0xFFFFFF)
+            np.multiply(bits.astype(np.float32), scale, out=out[:, d])
     return out
 
 

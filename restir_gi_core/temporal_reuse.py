@@ -223,7 +223,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
                 if len(todo):
                     g.put_rows(L_cp, todo, refresh_lo(hist.context, np.take(rp.xv, todo, axis=0), np.take(xs_cp, todo, axis=0),
                                                       cp_tri[have[todo]], C.s_b1[have[todo]], C.s_b2[have[todo]],
-                                                      C.s_key[have[todo]])[0])
+                                                      C.s_key[have[todo]], record=False)[0])
             pt, _, term_cp = reconnection(hist.context.mt if hist.context is not None else ctx.mt, rp, xs_cp, L_cp,
                                           ctx.plan.glossy, radiance_only, ns_cp, want_fcos=False)
             J_c = jacobian_from_terms(term_cp, term_c[have], ar)

@@ -193,3 +193,27 @@ def test_stratified_light_choice_covers_every_stratum_and_each_sample_is_uniform
     # The phase differs between pixels and seeds.
     assert stats.kstest(phase, "uniform").pvalue > 0.001
     assert not np.array_equal(phase, rng.pixel_phase(12, n))
+
+
+def test_counter_based_uniforms_are_uniform_and_independent():
+    """rng.uniform: each dimension uniform, and no dependence between the dimensions of one draw
+    (two of them share a 64-bit hash), between purposes, between bounces, or between neighbouring
+    pixels (chi-square on 16 x 16 joint histograms)."""
+    from scipy import stats
+    from restir_gi_core import rng
+    n = 65_536
+    keys = rng.path_keys(5, 0, n)
+    u = rng.uniform(keys, "bsdf", 1, 4)
+    assert u.dtype == np.float32 and (u >= 0).all() and (u < 1).all()
+    pairs = [(u[:, 0], u[:, 1]), (u[:, 1], u[:, 2]), (u[:, 2], u[:, 3]), (u[:, 0], u[:, 3]),
+             (u[:, 0], rng.uniform(keys, "light_sample", 1, 1)[:, 0]),
+             (u[:, 0], rng.uniform(keys, "bsdf", 2, 1)[:, 0]),
+             (u[:-1, 0], u[1:, 0])]
+    level = sidak(ALPHA, 4 + len(pairs))
+    for d in range(4):
+        assert stats.kstest(u[:, d], "uniform").pvalue > level, d
+    for i, (a, b) in enumerate(pairs):
+        h, _, _ = np.histogram2d(a, b, bins=16, range=[[0, 1], [0, 1]])
+        assert stats.chisquare(h.ravel()).pvalue > level, i
+    # The first dimensions do not depend on how many are drawn (a stage may draw fewer).
+    np.testing.assert_array_equal(rng.uniform(keys, "bsdf", 1, 2), u[:, :2])
