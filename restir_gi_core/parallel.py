@@ -7,7 +7,10 @@ whole 640x360 ReSTIR GI frames here: one thread is fastest with 64 k-pixel chunk
 2.2 s with 115 k: a chunk's arrays stay in cache); two threads with the frame in as many chunks as
 threads, up to 128 k pixels each (1.22-1.26 s against 1.26-1.28 s with 64 k; fewer numpy calls,
 so fewer hand-offs of the GIL, which short numpy calls hold most of the time), and never in a
-chunk count that leaves a thread idle at the end (3 chunks: 1.46-1.52 s).  Inside a chunk the
+chunk count that leaves a thread idle at the end (3 chunks: 1.46-1.52 s).  The chunk edges of each
+stage follow the cost its chunks took in the previous frame (balanced_bounds): on the bundled
+animation the threads' idle time at the stage joins fell from 0.16-0.21 s to 0.09-0.15 s per frame
+(4 alternating 6-frame runs).  Inside a chunk the
 tracer runs on the calling thread (`in_worker`), so the two levels never nest.  Every random number
 is keyed by pixel (rng.py), so the image does not depend on the chunking.
 """
@@ -15,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import threading
+import time
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -47,33 +51,64 @@ class ChunkRunner:
         self.threads = max(1, int(threads))
         self.chunk = chunk or (CHUNK_PIXELS if self.threads == 1 else THREADED_CHUNK_PIXELS)
         self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
+        self._last = {}     # call site -> (n, bounds, seconds per chunk) of its last threaded run
 
-    def bounds(self, n: int) -> list[tuple[int, int]]:
+    def bounds(self, n: int, site=None) -> list[tuple[int, int]]:
         """The chunks of 0..n: at most self.chunk pixels; on several threads, a multiple of the
-        thread count of them (one each on mid-sized frames), so no thread idles at the end."""
+        thread count of them (one each on mid-sized frames), so no thread idles at the end, and
+        balanced by the cost the same call site measured per chunk last time (balanced_bounds)."""
         if self._pool is None or n < MIN_SPLIT_PIXELS:
             return chunk_bounds(n, self.chunk)
         parts = self.threads * max(1, -(-n // (self.threads * self.chunk)))
+        last = self._last.get(site) if site is not None else None
+        if last is not None and last[0] == n and len(last[1]) == parts:
+            return balanced_bounds(last[1], last[2], self.chunk)
         edges = np.linspace(0, n, parts + 1).astype(int)
         return list(zip(edges[:-1].tolist(), edges[1:].tolist()))
 
     def map(self, fn, n: int) -> list:
-        bounds = self.bounds(n)
+        site = getattr(fn, "__code__", None)   # the same stage of every frame shares its code object
+        bounds = self.bounds(n, site)
         if self._pool is None or len(bounds) == 1 or in_worker():
             return [fn(a, b) for a, b in bounds]
+        seconds = [0.0] * len(bounds)
 
-        def run(ab):
+        def run(i):
             _local.worker = True
+            t0 = time.perf_counter()
             try:
-                return fn(*ab)
+                return fn(*bounds[i])
             finally:
+                seconds[i] = time.perf_counter() - t0
                 _local.worker = False
-        return list(self._pool.map(run, bounds))
+        out = list(self._pool.map(run, range(len(bounds))))
+        if site is not None:
+            self._last[site] = (n, bounds, seconds)
+        return out
 
     def close(self):
         if self._pool is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
+
+
+def balanced_bounds(bounds: list, seconds: list, max_chunk: int, step: float = 0.5) -> list[tuple[int, int]]:
+    """Chunk bounds moved towards equal cost, from the seconds each chunk of `bounds` took: cost is
+    taken as even within each old chunk, and each inner edge moves `step` of the way to where the
+    cumulative cost reaches its share (half steps: one frame's timing noise moves an edge only half
+    as far).  The image does not depend on the chunking (tests/test_parallel.py); only the finish
+    times of the threads do, which differ by up to 15 % on halves of a frame (the bottom half of
+    the bundled animation holds more path vertices)."""
+    edges = np.array([a for a, _ in bounds] + [bounds[-1][1]], np.float64)
+    cost = np.concatenate([[0.0], np.cumsum(np.maximum(np.asarray(seconds, np.float64), 1e-9))])
+    parts = len(bounds)
+    target = np.interp(cost[-1] * np.arange(1, parts) / parts, cost, edges)
+    inner = edges[1:-1] + step * (target - edges[1:-1])
+    new = np.concatenate([[edges[0]], np.rint(inner), [edges[-1]]]).astype(int)
+    new = np.maximum.accumulate(new)
+    if np.diff(new).max() > max_chunk or np.diff(new).min() <= 0:
+        return [tuple(b) for b in bounds]
+    return list(zip(new[:-1].tolist(), new[1:].tolist()))
 
 
 def runner(threads: int) -> ChunkRunner:

@@ -89,3 +89,43 @@ def test_mid_sized_frames_are_split_between_threads():
         assert len(r.map(lambda a, b: (a, b), MIN_SPLIT_PIXELS - 1)) == 1
     finally:
         r.close()
+
+
+def test_balanced_bounds_move_towards_equal_cost():
+    from restir_gi_core.parallel import balanced_bounds
+    bounds = [(0, 500), (500, 1000)]
+    # The second half cost three times the first: the equal-cost edge is at 2/3 (full step), the
+    # default half step goes half way there.
+    new = balanced_bounds(bounds, [1.0, 3.0], max_chunk=10 ** 6, step=1.0)
+    assert new == [(0, 666), (666, 1000)] or new == [(0, 667), (667, 1000)]
+    half = balanced_bounds(bounds, [1.0, 3.0], max_chunk=10 ** 6)
+    assert half[0][1] == round(500 + 0.5 * (2000 / 3 - 500))
+    assert balanced_bounds(bounds, [2.0, 2.0], max_chunk=10 ** 6) == bounds
+    # Four chunks cover the range in order; a move that would exceed the largest chunk is not made.
+    b4 = [(0, 250), (250, 500), (500, 750), (750, 1000)]
+    new4 = balanced_bounds(b4, [4.0, 1.0, 1.0, 1.0], max_chunk=10 ** 6)
+    assert new4[0] == (0, new4[0][1]) and new4[-1][1] == 1000 and new4[0][1] < 250
+    assert all(x[1] == y[0] and x[0] < x[1] for x, y in zip(new4[:-1], new4[1:]))
+    assert balanced_bounds(bounds, [1.0, 3.0], max_chunk=520) == bounds
+
+
+def test_cost_balanced_chunks_leave_the_image_unchanged():
+    """Frames large enough to be split between threads, rendered several times in a row so the
+    chunk edges move with the measured costs: every frame equals the one-chunk render."""
+    from restir_gi_core.parallel import MIN_SPLIT_PIXELS
+    s = RenderSettings(128, 130, samples=1, max_bounces=2, integrator="restir", seed=4, threads=2)
+    assert s.width * s.height >= MIN_SPLIT_PIXELS
+    r = parallel.runner(2)
+    r._last.clear()
+    hist = None
+    moved = set()
+    for f in range(1, 5):
+        sc = moving_block_box(f)
+        sc.frame = f
+        out = render_frame(sc, s, history=hist)
+        hist = out.history
+        moved |= {tuple(v[1]) for v in r._last.values()}
+    one = _render(10 ** 9, s, moving_block_box, 4)
+    assert len(moved) > 1            # the edges did move
+    for k in one.passes:
+        np.testing.assert_array_equal(one.passes[k], out.passes[k], err_msg=k)
