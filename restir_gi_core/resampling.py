@@ -66,34 +66,39 @@ def reconnection(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bo
     d^2 at x_s (0 where grazing, back-facing or without ns); one connection vector serves all three.
     f*cos is formed channel by channel: the resampling passes need only its luminance.  Lo: (N, 3)
     RGB, or (N,) radiance_term(L_o) when the caller has it already."""
-    d = xs - recv.xv.astype(np.float64)
+    # float32 throughout (the difference of two float32 points is correctly rounded, so d keeps 24
+    # bits relative to its own length however close the points); float64 from the Jacobian term on.
+    one = np.float32(1)
+    xs = np.asarray(xs, np.float32)
+    d = xs - recv.xv
     d2 = g.dot(d, d)
     dist = np.sqrt(d2)
-    wi = g.scale(d, 1 / np.where(dist > 0, dist, 1))
-    wi32 = wi.astype(np.float32)
+    wi = g.scale(d, one / np.where(dist > 0, dist, one))
     if glossy:
-        wi_l = g.to_local(wi32, recv.t, recv.b, recv.ns)
+        wi_l = g.to_local(wi, recv.t, recv.b, recv.ns)
         f, _ = bsdf.evaluate(mt, recv.material, recv.wo_local, wi_l, glossy)
         cos_i = wi_l[:, 2]
         f_rgb = [f[:, k] for k in range(3)]
     else:   # Lambertian only: the cosine is all the frame is needed for (Receivers.take lean)
-        cos_i = g.dot(wi32, recv.ns)
+        cos_i = g.dot(wi, recv.ns)
         # bsdf.evaluate_diffuse's value, channel by channel and without its pdf
         lobe = bsdf.diffuse_lobe(recv.wo_local[:, -1], cos_i)
         albedo = np.take(mt.diffuse, recv.material, axis=0)
         f_rgb = [albedo[:, k] * lobe for k in range(3)]
-    c = np.maximum(cos_i, 0).astype(np.float64)
+    c = np.maximum(cos_i, 0)
     fc = [f_k * c for f_k in f_rgb]
-    ok = recv.valid & (dist > 0) & (g.dot(wi32, recv.ng) > 0) & (cos_i > 0)
+    ok = recv.valid & (dist > 0) & (g.dot(wi, recv.ng) > 0) & (cos_i > 0)
     if ns is not None:
-        cos_s = -g.dot(wi, ns)      # at x_s, towards the receiver
+        cos_s = -g.dot(wi, np.asarray(ns, np.float32))      # at x_s, towards the receiver
         ok &= cos_s > 0
+        d2_64 = d2.astype(np.float64)
         with np.errstate(divide="ignore", invalid="ignore"):
-            term = np.where((d2 > 0) & (cos_s > 0), cos_s / np.where(d2 > 0, d2, 1), 0.0)
+            term = np.where((d2_64 > 0) & (cos_s > 0), cos_s / np.where(d2_64 > 0, d2_64, 1), 0.0)
     else:
         term = np.zeros(len(d2))
     lum_L = Lo if Lo.ndim == 1 else radiance_term(Lo)
-    p = lum_L if radiance_only else lum_L * np.maximum(TARGET_FLOOR, 0.2126 * fc[0] + 0.7152 * fc[1] + 0.0722 * fc[2])
+    p = lum_L if radiance_only else lum_L * np.maximum(
+        TARGET_FLOOR, (0.2126 * fc[0] + 0.7152 * fc[1] + 0.0722 * fc[2]).astype(np.float64))
     p = np.where(ok & np.isfinite(p), p, 0.0)
     fcos = None
     if want_fcos:
@@ -160,19 +165,20 @@ def visible(tracer, recv: Receivers, xs: np.ndarray, ns: np.ndarray, rows=None) 
         xv, xv_err, ng = recv.xv, recv.xv_err, recv.ng
     else:   # only what the ray needs, not the whole receiver
         xv, xv_err, ng = np.take(recv.xv, rows, axis=0), recv.xv_err[rows], np.take(recv.ng, rows, axis=0)
-    xs32 = xs.astype(np.float32)
-    d64 = xs - xv.astype(np.float64)
-    d = d64.astype(np.float32)
+    # float32 as in reconnection: differences of float32 points are correctly rounded.
+    one = np.float32(1)
+    xs32, ns32 = np.asarray(xs, np.float32), np.asarray(ns, np.float32)
+    d = xs32 - xv
     # A receiver behind the sample's side cannot see it (x_s is only offset towards its own side).
-    front = g.dot(d64, ns) < 0
+    front = g.dot(d, ns32) < 0
     o = g.offset_ray_origin(xv, xv_err, ng, d)
-    err_s = (g.gamma(7) * g.row_max(np.abs(xs32))).astype(np.float32)
-    q = g.offset_ray_origin(xs32, err_s, ns.astype(np.float32), (o - xs32).astype(np.float32))
-    seg = q.astype(np.float64) - o.astype(np.float64)
+    err_s = g.gamma(7) * g.row_max(np.abs(xs32))
+    q = g.offset_ray_origin(xs32, err_s, ns32, o - xs32)
+    seg = q - o
     L = np.sqrt(g.dot(seg, seg))
     ok = (L > 0) & front
-    dirs = g.scale(seg, 1 / np.where(L > 0, L, 1)).astype(np.float32)
-    tmax = (L * (1 - SHADOW_EPSILON)).astype(np.float32)
+    dirs = g.scale(seg, one / np.where(L > 0, L, one))
+    tmax = L * (one - SHADOW_EPSILON)
     if ok.all():
         return ~tracer.occluded(o, dirs, tmax)
     cast = np.flatnonzero(ok)

@@ -115,8 +115,8 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     Lo = suffix.radiance
     # Orient n_s towards x_v: L_o is the radiance leaving that side.
     side = np.where(g.dot(surf.ng, (rec["vertex"][hit] - surf.p).astype(np.float32)) >= 0, 1, -1).astype(np.int8)
-    ns = surf.ng.astype(np.float64) * side[:, None]
-    p, fcos, term = reconnection(ctx.mt, gbuf.recv.take(rows_h, lean=not ctx.plan.glossy), surf.p.astype(np.float64),
+    ns = g.scale(surf.ng, side)
+    p, fcos, term = reconnection(ctx.mt, gbuf.recv.take(rows_h, lean=not ctx.plan.glossy), surf.p,
                                  Lo, ctx.plan.glossy, ctx.settings.restir_target == "radiance", ns)
     pdf = rec["pdf"][hit]
     with np.errstate(divide="ignore", invalid="ignore"):

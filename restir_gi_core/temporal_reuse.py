@@ -165,8 +165,8 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     ptri_s = pg.flat_index(R.s_inst, R.s_prim)
     movable = R.has_sample & R.s_rough & (ctri >= 0) & (ptri_s >= 0)
     ctri_safe = np.where(movable, ctri, 0)
-    xs_t = np.where(movable[:, None], interpolate(ctx.geom, ctri_safe, R.s_b1, R.s_b2), R.xs)
-    ns_t = np.where(movable[:, None], g.scale(np.take(ctx.geom.ng, ctri_safe, axis=0).astype(np.float64), R.s_side), R.ns)
+    xs_t = np.where(movable[:, None], interpolate(ctx.geom, ctri_safe, R.s_b1, R.s_b2).astype(np.float32), R.xs)
+    ns_t = np.where(movable[:, None], g.scale(np.take(ctx.geom.ng, ctri_safe, axis=0), R.s_side), R.ns)
     area_ratio = np.where(movable, ctx.geom.area[ctri_safe] / np.maximum(pg.area[np.maximum(ptri_s, 0)], 1e-300), 1.0)
     recv_q = gbuf.recv.take(rows, lean=not ctx.plan.glossy)
     recv_p = pgb.recv.take(pp, lean=not ctx.plan.glossy)
@@ -205,8 +205,8 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
         cc_tri = ctx.geom.flat_index(C.s_inst, C.s_prim)
         have = np.flatnonzero(C.has_sample & C.s_rough & (cp_tri >= 0) & (cc_tri >= 0))
         if len(have):
-            xs_cp = interpolate(pg, cp_tri[have], C.s_b1[have], C.s_b2[have])
-            ns_cp = g.scale(np.take(pg.ng, cp_tri[have], axis=0).astype(np.float64), C.s_side[have])
+            xs_cp = interpolate(pg, cp_tri[have], C.s_b1[have], C.s_b2[have]).astype(np.float32)
+            ns_cp = g.scale(np.take(pg.ng, cp_tri[have], axis=0), C.s_side[have])
             ar = pg.area[cp_tri[have]] / np.maximum(ctx.geom.area[cc_tri[have]], 1e-300)
             rp = recv_p.take(have, lean=not ctx.plan.glossy)
             # The canonical sample's radiance in the previous frame: replay its suffix in the previous
