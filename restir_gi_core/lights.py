@@ -257,7 +257,7 @@ class LightSet:
         for e in np.flatnonzero(np.bincount(k, minlength=self.count)):   # the entries chosen (no sort)
             idx = np.flatnonzero(k == e)
             if e == self.emitter_group:
-                p_i = np.take(p, idx, axis=0).astype(np.float64)
+                p_i = np.take(p, idx, axis=0)
                 r, (t_i, q_i, qe_i) = self._sample_emitters(p_i, u0[idx], u[idx, 1], u[idx, 2])
                 tri[idx], perr[idx] = t_i, qe_i
                 g.put_rows(point, idx, q_i)
@@ -286,6 +286,8 @@ class LightSet:
                 np.full(n, 1 / (4 * np.pi), np.float32), np.zeros(n, bool))
 
     def _sample_emitters(self, p, u0, u1, u2):
+        """p: (N, 3) float32 shading points.  The connection is float32 (the difference of two float32
+        points is correctly rounded), its pdf float64."""
         n = len(p)
         j = _pick(self.emitter_cdf, u0)
         tri = self.emitter_tris[j]
@@ -295,18 +297,17 @@ class LightSet:
         p0, p1, p2 = (np.take(v, tri, axis=0) for v in (geo.v0, geo.v1, geo.v2))
         q32 = g.lincomb(b0, p0, b1, p1, b2, p2).astype(np.float32, copy=False)
         q_err = g.point_error_bound(b0, b1, b2, p0, p1, p2).astype(np.float32)
-        q = q32.astype(np.float64)
-        d = q - p
+        one = np.float32(1)
+        d = q32 - np.asarray(p, np.float32)
         d2 = g.dot(d, d)
         dl = np.sqrt(d2)
-        wi = g.scale(d, 1 / np.where(dl > 0, dl, 1))
+        wi = g.scale(d, one / np.where(dl > 0, dl, one))
         cos_l = np.abs(g.dot(wi, np.take(geo.ng, tri, axis=0)))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            pdf = self.emitter_pmf_full[tri] * d2 / (geo.area[tri] * cos_l)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            pdf = self.emitter_pmf_full[tri] * d2.astype(np.float64) / (geo.area[tri] * cos_l.astype(np.float64))
         ok = (dl > 0) & (cos_l > 1e-7) & np.isfinite(pdf)
         Le = g.scale(np.take(self.mt.emission, np.take(geo.material, tri), axis=0), ok)
-        return ((wi.astype(np.float32), dl.astype(np.float32), Le, np.where(ok, pdf, 0), np.zeros(n, bool)),
-                (tri.astype(np.int32), q32, q_err))
+        return ((wi, dl, Le, np.where(ok, pdf, 0), np.zeros(n, bool)), (tri.astype(np.int32), q32, q_err))
 
     def _sample_analytic(self, L: _AnalyticLight, p, u1, u2):
         """p: (N, 3) float64 shading points (None for a sun, which does not need them)."""

@@ -118,11 +118,12 @@ def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator
         pt_l, o_s = np.take(ls.point, rows, axis=0), np.take(o, on_surface, axis=0)
         q = g.offset_ray_origin(pt_l, ls.point_error[rows], np.take(ctx.geom.ng, ls.tri[rows], axis=0),
                                 (o_s - pt_l).astype(np.float32))
-        seg = (q.astype(np.float64) - o_s.astype(np.float64))
+        seg = q - o_s      # float32: the difference of two float32 points is correctly rounded
         seg_len = np.sqrt(g.dot(seg, seg))
         wi = wi.copy()
-        wi[on_surface] = g.scale(seg, 1 / np.where(seg_len > 0, seg_len, 1)).astype(np.float32)
-        tmax[on_surface] = (seg_len * (1 - SHADOW_EPSILON)).astype(np.float32)
+        one = np.float32(1)
+        wi[on_surface] = g.scale(seg, one / np.where(seg_len > 0, seg_len, one))
+        tmax[on_surface] = seg_len * (one - SHADOW_EPSILON)
     blocked = ctx.tracer.occluded(o, wi, tmax)
     keep = live[~blocked]
     acc.add(pix[keep], np.take(contrib, keep, axis=0))
