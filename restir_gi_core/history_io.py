@@ -21,7 +21,7 @@ from .restir_gi import ChainState, History
 from .scene import Camera, FlatGeometry
 
 FORMAT = 5   # 2: isotropic error bounds stored as (N,); 3: suffix path records and the lighting signature;
-             # 4: each reservoir's target and Jacobian term at its holder; 5: float32 sample points
+             # 4: each reservoir's target and Jacobian term at its holder; 5: float32 sample points and L_o
 _GEOM = ("v0", "v1", "v2", "ng", "area", "corner_normals", "smooth", "material", "instance", "primitive",
          "inst_tri_count", "tri_lookup")
 _GBUF = ("valid", "tri", "inst", "prim", "b1", "b2", "depth")

@@ -154,36 +154,54 @@ def jacobian_ok(J: np.ndarray) -> np.ndarray:
     return (J >= J_MIN) & (J <= J_MAX)
 
 
-def visible(tracer, recv: Receivers, xs: np.ndarray, ns: np.ndarray, rows=None) -> np.ndarray:
-    """Is x_s visible from x_v?  Both ends are offset by their error bounds (pbrt-v4 SpawnRayTo).
-    rows: the receivers (of recv) the samples xs belong to; None = all, in order."""
-    n = len(xs)
-    out = np.zeros(n, bool)
-    if n == 0:
-        return out
-    if rows is None:
-        xv, xv_err, ng = recv.xv, recv.xv_err, recv.ng
-    else:   # only what the ray needs, not the whole receiver
-        xv, xv_err, ng = np.take(recv.xv, rows, axis=0), recv.xv_err[rows], np.take(recv.ng, rows, axis=0)
-    # float32 as in reconnection: differences of float32 points are correctly rounded.
-    one = np.float32(1)
+def receiver_origins(recv: Receivers) -> np.ndarray:
+    """The start of every visibility ray from these receivers: x_v moved off its surface by its error
+    bound to the side its camera-facing geometric normal points to (pbrt-v4 OffsetRayOrigin), which
+    is the side of every sample the target accepts (reconnection requires wi . n_g > 0)."""
+    return g.offset_ray_origin(recv.xv, recv.xv_err, recv.ng, recv.ng)
+
+
+def sample_origins(xs: np.ndarray, ns: np.ndarray) -> np.ndarray:
+    """The far end of every visibility ray to these samples: x_s moved off its surface to the side of
+    its oriented normal n_s (the side L_o leaves from, where every receiver that can see it lies).
+    x_s is re-evaluated from barycentrics (float32): its error bound is gamma(7) max |x_s,i|."""
     xs32, ns32 = np.asarray(xs, np.float32), np.asarray(ns, np.float32)
-    d = xs32 - xv
-    # A receiver behind the sample's side cannot see it (x_s is only offset towards its own side).
-    front = g.dot(d, ns32) < 0
-    o = g.offset_ray_origin(xv, xv_err, ng, d)
-    err_s = g.gamma(7) * g.row_max(np.abs(xs32))
-    q = g.offset_ray_origin(xs32, err_s, ns32, o - xs32)
+    return g.offset_ray_origin(xs32, g.gamma(7) * g.row_max(np.abs(xs32)), ns32, ns32)
+
+
+def clear_between(tracer, o: np.ndarray, q: np.ndarray, ok: np.ndarray | None = None) -> np.ndarray:
+    """(N,) bool: nothing lies between the offset points o and q (pbrt-v4 SpawnRayTo: the ray stops
+    short of q by the shadow epsilon); False where o = q or ok is False.  float32 throughout:
+    the difference of two float32 points is correctly rounded."""
+    one = np.float32(1)
     seg = q - o
     L = np.sqrt(g.dot(seg, seg))
-    ok = (L > 0) & front
+    ok = (L > 0) if ok is None else ok & (L > 0)
     dirs = g.scale(seg, one / np.where(L > 0, L, one))
     tmax = L * (one - SHADOW_EPSILON)
     if ok.all():
         return ~tracer.occluded(o, dirs, tmax)
+    out = np.zeros(len(o), bool)
     cast = np.flatnonzero(ok)
     out[cast] = ~tracer.occluded(np.take(o, cast, axis=0), np.take(dirs, cast, axis=0), tmax[cast])
     return out
+
+
+def visible(tracer, recv: Receivers, xs: np.ndarray, ns: np.ndarray, rows=None) -> np.ndarray:
+    """Is x_s visible from x_v?  Both ends are offset by their error bounds (pbrt-v4 SpawnRayTo).
+    rows: the receivers (of recv) the samples xs belong to; None = all, in order.  The resampling
+    passes, which test only samples their target accepts, use receiver_origins / sample_origins
+    computed once per pass and clear_between instead."""
+    if len(xs) == 0:
+        return np.zeros(0, bool)
+    if rows is None:
+        xv, xv_err, ng = recv.xv, recv.xv_err, recv.ng
+    else:   # only what the ray needs, not the whole receiver
+        xv, xv_err, ng = np.take(recv.xv, rows, axis=0), recv.xv_err[rows], np.take(recv.ng, rows, axis=0)
+    d = np.asarray(xs, np.float32) - xv
+    # A receiver behind the sample's side cannot see it (x_s is only offset towards its own side).
+    front = g.dot(d, np.asarray(ns, np.float32)) < 0
+    return clear_between(tracer, g.offset_ray_origin(xv, xv_err, ng, d), sample_origins(xs, ns), front)
 
 
 def pairwise_weights(c_c, c_i: list, canonical=None, neighbour=None):

@@ -7,7 +7,7 @@ reservoir (restir reference §1.2).  x_s is also stored as (instance, primitive,
 can be re-posed on the next frame, and with the random key of its path suffix so L_o can be replayed.
 Weights are float64; the sample point and its normal are float32 like every surface point (the
 difference of two float32 points is exact to float32 rounding, and the shifts run 2x faster in
-float32: resampling.reconnection).
+float32: resampling.reconnection), and so is L_o, a stored result that is never accumulated into.
 """
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ _PATH_FIELDS = ("path_pt", "path_kind", "path_tri")
 class Reservoirs:
     xs: np.ndarray        # (N, 3) float32 sample point (a surface point, like the hits and x_v it meets)
     ns: np.ndarray        # (N, 3) float32 unit geometric normal at x_s, facing the side it was seen from
-    Lo: np.ndarray        # (N, 3) float64 radiance leaving x_s towards the holder
+    Lo: np.ndarray        # (N, 3) float32 radiance leaving x_s towards the holder (a path tracer's result)
     s_inst: np.ndarray    # (N,) int32 instance of x_s (-1: no sample)
     s_prim: np.ndarray    # (N,) int32 triangle of x_s within its mesh
     s_b1: np.ndarray      # (N,) float32 barycentrics of x_s
@@ -53,7 +53,7 @@ class Reservoirs:
     def empty(cls, n: int, path_vertices: int = 0) -> "Reservoirs":
         z3 = np.zeros((n, 3), np.float32)
         rec = PathRecord.empty(n, path_vertices)
-        return cls(z3, z3.copy(), np.zeros((n, 3)), np.full(n, -1, np.int32), np.full(n, -1, np.int32),
+        return cls(z3, z3.copy(), z3.copy(), np.full(n, -1, np.int32), np.full(n, -1, np.int32),
                    np.zeros(n, np.float32), np.zeros(n, np.float32), np.zeros(n, np.uint64), np.zeros(n, bool),
                    np.ones(n, np.int8), np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n, np.int32),
                    np.zeros(n), np.zeros(n), rec.pt, rec.kind, rec.tri)

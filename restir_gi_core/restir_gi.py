@@ -112,7 +112,7 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
                          want_aovs=False, prev_pdf=rec["pdf"][hit], prev_p=rec["vertex"][hit], path=path, record=rec_s)
     # x_s's surface as the suffix computed it (every first hit is a surface hit).
     surf = rec_s["frame"][1] if "frame" in rec_s and len(rec_s["frame"][0]) == len(hit) else ctx.tracer.surface(first)
-    Lo = suffix.radiance
+    Lo = suffix.radiance.astype(np.float32)    # as the reservoir stores it, so targets match later ones
     # Orient n_s towards x_v: L_o is the radiance leaving that side.
     side = np.where(g.dot(surf.ng, (rec["vertex"][hit] - surf.p).astype(np.float32)) >= 0, 1, -1).astype(np.int8)
     ns = g.scale(surf.ng, side)

@@ -10,7 +10,8 @@ from . import geometry as g
 from . import rng as rng_mod
 from .parallel import concat
 from .reservoir import Reservoirs, pick
-from .resampling import jacobian_from_terms, jacobian_ok, radiance_term, reconnection, visible
+from .resampling import (clear_between, jacobian_from_terms, jacobian_ok, radiance_term, receiver_origins,
+                         reconnection, sample_origins)
 from .temporal_reuse import NORMAL_COS, REL_DEPTH, combine
 
 MIN_RADIUS = 3.0
@@ -26,19 +27,23 @@ def spatial_reuse(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_ind
     p_own = res.p_hat * (res.has_sample & gbuf.valid)
     term_own = res.jterm
     lum_own = radiance_term(res.Lo)
+    # Both ends of every visibility ray, once per pass: a shift is tested only where its target
+    # accepted the sample, so the ray leaves x_v on its normal's side and reaches x_s on its own.
+    ends = (receiver_origins(gbuf.recv), sample_origins(res.xs, res.ns)) if ctx.settings.restir_unbiased else None
     parts = ctx.runner.map(lambda a, b: spatial_pass(ctx, gbuf, res, p_own, term_own, lum_own, radius, keys,
-                                                     pass_index, a, b), n)
+                                                     pass_index, a, b, ends), n)
     stats.reused_spatial += sum(reused for _, reused in parts)
     return concat([r for r, _ in parts], ctx.runner)
 
 
 def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.ndarray, lum_own: np.ndarray,
-                 radius: np.ndarray, keys, pass_index: int, a: int, b: int):
+                 radius: np.ndarray, keys, pass_index: int, a: int, b: int, ends=None):
     """The reservoirs of pixels a..b-1 after one spatial pass, and how many took a neighbour's sample.
 
     p_own, term_own: every pixel's target of its own sample and its Jacobian term (the stored
     Reservoirs.p_hat / jterm), looked up for the neighbours: J of a shift = the destination's term /
-    the source's."""
+    the source's.  lum_own: every pixel's radiance_term of its sample's L_o; ends: every pixel's
+    (receiver_origins, sample_origins), the two ends of its visibility rays (unbiased mode)."""
     s = ctx.settings
     k = s.restir_neighbours
     # The spatial result is only shaded (the history keeps the temporal reservoirs): no path records.
@@ -105,7 +110,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
         p *= okj
         if s.restir_unbiased:
             v = np.flatnonzero(p > 0)
-            p[v] *= visible(ctx.tracer, rq, np.take(n_xs, v, axis=0), np.take(n_ns, v, axis=0), v)
+            p[v] *= clear_between(ctx.tracer, np.take(ends[0], rows[live[v]], axis=0), np.take(ends[1], src[v], axis=0))
         cols["p_q_yi"][j][live] = p
         cols["term"][j][live] = term
         cols["W_i"][j][live] = W_src
@@ -119,7 +124,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
             Jc = jacobian_from_terms(term_c, np.take(term_q, live))
             pc *= np.take(C_shiftable, live) & jacobian_ok(Jc)
             v = np.flatnonzero(pc > 0)
-            pc[v] *= visible(ctx.tracer, rn, np.take(c_xs, v, axis=0), np.take(c_ns, v, axis=0), v)
+            pc[v] *= clear_between(ctx.tracer, np.take(ends[0], src[v], axis=0), np.take(ends[1], rows[live[v]], axis=0))
             cols["p_i_yc"][j][live] = pc * Jc
     u = rng_mod.uniform(keys_r, "restir_select", 16 + pass_index, 1)[:, 0].astype(np.float64)
     choice, W, M, p_sel, w = combine(np.take(res.M, rows), p_c, np.take(res.W, rows), *(

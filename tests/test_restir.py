@@ -125,7 +125,7 @@ def test_thin_wall_test_can_fail(monkeypatch):
     import restir_gi_core.spatial_reuse as sp
     always = lambda tracer, recv, xs, ns, rows=None: np.ones(len(xs), bool)  # noqa: E731
     monkeypatch.setattr(rg, "visible", always)
-    monkeypatch.setattr(sp, "visible", always)
+    monkeypatch.setattr(sp, "clear_between", lambda tracer, o, q, ok=None: np.ones(len(o), bool))
     res = animate(lambda f: thin_wall(), restir(32, 32, samples=2, seed=4, restir_neighbours=8, restir_radius=0.5), 2)
     assert img(res[-1])[:, :15].max() > 0.0
 
