@@ -22,10 +22,13 @@ REL_DEPTH = 0.1        # |d - d_prev| <= 0.1 max(d, d_prev) (RTXDI)
 
 
 def interpolate(geom, tri, b1, b2):
-    b1 = b1.astype(np.float64)
-    b2 = b2.astype(np.float64)
-    return g.lincomb(1 - b1 - b2, np.take(geom.v0, tri, axis=0), b1, np.take(geom.v1, tri, axis=0),
-                     b2, np.take(geom.v2, tri, axis=0))
+    """The float32 point at barycentrics (b1, b2) of flat triangles tri, evaluated as the tracer
+    evaluates its hits (tracer.Surface.at), so a re-posed point is the one a ray would find."""
+    b1 = b1.astype(np.float32, copy=False)
+    b2 = b2.astype(np.float32, copy=False)
+    b0 = (np.float32(1) - b1 - b2).astype(np.float32, copy=False)
+    return g.lincomb(b0, np.take(geom.v0, tri, axis=0), b1, np.take(geom.v1, tri, axis=0),
+                     b2, np.take(geom.v2, tri, axis=0)).astype(np.float32, copy=False)
 
 
 def instance_maps(prev_keys, cur_keys, prev_geom, cur_geom):
@@ -165,7 +168,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     ptri_s = pg.flat_index(R.s_inst, R.s_prim)
     movable = R.has_sample & R.s_rough & (ctri >= 0) & (ptri_s >= 0)
     ctri_safe = np.where(movable, ctri, 0)
-    xs_t = np.where(movable[:, None], interpolate(ctx.geom, ctri_safe, R.s_b1, R.s_b2).astype(np.float32), R.xs)
+    xs_t = np.where(movable[:, None], interpolate(ctx.geom, ctri_safe, R.s_b1, R.s_b2), R.xs)
     ns_t = np.where(movable[:, None], g.scale(np.take(ctx.geom.ng, ctri_safe, axis=0), R.s_side), R.ns)
     area_ratio = np.where(movable, ctx.geom.area[ctri_safe] / np.maximum(pg.area[np.maximum(ptri_s, 0)], 1e-300), 1.0)
     recv_q = gbuf.recv.take(rows, lean=not ctx.plan.glossy)
@@ -205,7 +208,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
         cc_tri = ctx.geom.flat_index(C.s_inst, C.s_prim)
         have = np.flatnonzero(C.has_sample & C.s_rough & (cp_tri >= 0) & (cc_tri >= 0))
         if len(have):
-            xs_cp = interpolate(pg, cp_tri[have], C.s_b1[have], C.s_b2[have]).astype(np.float32)
+            xs_cp = interpolate(pg, cp_tri[have], C.s_b1[have], C.s_b2[have])
             ns_cp = g.scale(np.take(pg.ng, cp_tri[have], axis=0), C.s_side[have])
             ar = pg.area[cp_tri[have]] / np.maximum(ctx.geom.area[cc_tri[have]], 1e-300)
             rp = recv_p.take(have, lean=not ctx.plan.glossy)

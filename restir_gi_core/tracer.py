@@ -172,6 +172,14 @@ class Tracer:
         o = np.ascontiguousarray(origins, np.float32)
         d = np.ascontiguousarray(dirs, np.float32)
         dist = np.full(n, RAY_TMAX, np.float32) if tmax is None else np.array(tmax, np.float32)
+        if len(self._parts) == 1 and self._parts[0][1] is None:
+            # One BVH: Embree's arrays are the answer (no merging of parts).
+            scene = self._parts[0][0]
+            parts = self._split(lambda a, b: scene.run(o[a:b], d[a:b], dists=dist[a:b], output=1), n)
+            cat = (lambda k: parts[0][k]) if len(parts) == 1 else (lambda k: np.concatenate([p[k] for p in parts]))
+            hit = cat("geomID") >= 0
+            return Hits(np.where(hit, cat("primID"), -1).astype(np.int32), np.where(hit, cat("tfar"), np.inf).astype(np.float32),
+                        np.where(hit, cat("u"), 0).astype(np.float32), np.where(hit, cat("v"), 0).astype(np.float32))
         for scene, rows in self._parts:
             def run(a, b, scene=scene):
                 # embreex overwrites the dists it is given: each part gets its own copy.
