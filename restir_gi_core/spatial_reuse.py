@@ -1,7 +1,18 @@
 """Spatial reuse (paper Alg. 4, restir reference §4): k neighbours in an adaptive radius (start at a
 fraction of the image, halve when nothing is reused, at least 3 px), scale-free similarity tests, the
 reconnection Jacobian on each shift (rejected outside [1/10, 10] in both directions), and pairwise
-MIS with visibility in unbiased mode, 1/M without visibility rays in biased mode."""
+MIS with visibility in unbiased mode, 1/M without visibility rays in biased mode.
+
+Unbiased mode casts k + 1 visibility rays per pixel, not 2k.  The k rays from each neighbour's x_v
+to the canonical sample are part of the MIS weights: a neighbour's technique can only produce
+samples its own x_v sees.  The neighbours' samples shifted to this pixel are resampled with a target
+without visibility, and one ray tests the chosen one (W = 0 when it is hidden).  That is unbiased:
+at every sample this pixel sees, the weights are the ones a visibility-tested target gives (so
+they still sum to 1 there); a hidden sample has zero integrand, so its weight is irrelevant; and a
+stored target then includes visibility, as the next pass's MIS weights need.  It only costs
+variance where neighbours' samples are often hidden from this pixel (a chosen hidden sample
+leaves the pixel without indirect light).  The chosen sample's ray doubles as the final
+visibility ray (shading casts none in unbiased mode)."""
 from __future__ import annotations
 
 import numpy as np
@@ -107,10 +118,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
                                   want_fcos=False)
         J = jacobian_from_terms(term, np.take(term_own, src))
         okj = (np.take(res.s_inst, src) >= 0) & (W_src > 0) & np.take(res.s_rough, src) & jacobian_ok(J)
-        p *= okj
-        if s.restir_unbiased:
-            v = np.flatnonzero(p > 0)
-            p[v] *= clear_between(ctx.tracer, np.take(ends[0], rows[live[v]], axis=0), np.take(ends[1], src[v], axis=0))
+        p *= okj      # without visibility: the chosen sample's ray follows the selection (module doc)
         cols["p_q_yi"][j][live] = p
         cols["term"][j][live] = term
         cols["W_i"][j][live] = W_src
@@ -131,6 +139,14 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
         cols[name] for name in ("c_i", "p_q_yi", "W_i", "J_i", "p_i_own", "p_i_yc")), u, s.restir_unbiased)
     took = np.flatnonzero(choice >= 0)
     src = pick(nb, choice)[took]
+    if s.restir_unbiased and len(took):
+        # The chosen neighbour sample's visibility from this pixel (the canonical one was tested).
+        seen = clear_between(ctx.tracer, np.take(ends[0], rows[took], axis=0), np.take(ends[1], src, axis=0))
+        W[took] *= seen
+        p_sel[took] *= seen
+        hidden = int(len(took) - seen.sum())
+    else:
+        hidden = 0
     o = rows[took] - a
     for name in res.sample_fields(paths=False):
         getattr(out, name)[o] = np.take(getattr(res, name), src, axis=0)
@@ -142,4 +158,4 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
     # Adaptive radius: halve where no neighbour could contribute, down to 3 px.
     reused_any = np.logical_or.reduce([x > 0 for x in w[1:]])
     radius[rows] = np.where(reused_any, radius[rows], np.maximum(MIN_RADIUS, radius[rows] * 0.5))
-    return out, len(took)
+    return out, len(took) - hidden
