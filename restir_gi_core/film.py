@@ -19,14 +19,20 @@ class Film:
         self.extra = {}   # extra per-pixel passes (n,) or (n, c), already averaged
 
     def add(self, radiance, alpha, depth, normal):
-        r = np.where(np.isfinite(radiance), radiance, 0.0)
-        self.radiance += r
-        lum = 0.2126 * r[:, 0] + 0.7152 * r[:, 1] + 0.0722 * r[:, 2]
-        self.radiance_sq += lum * lum
-        self.alpha += alpha
-        self.normal += normal
-        self.depth = np.minimum(self.depth, depth)
+        """One sample of every pixel."""
+        self.add_rows(0, len(self.alpha), radiance, alpha, depth, normal)
         self.samples += 1
+
+    def add_rows(self, a: int, b: int, radiance, alpha, depth, normal):
+        """Pixels a..b-1 of one sample (the caller counts the sample once all rows are in: chunks
+        of a frame add their rows from their own threads)."""
+        r = np.where(np.isfinite(radiance), radiance, 0.0)
+        self.radiance[a:b] += r
+        lum = 0.2126 * r[:, 0] + 0.7152 * r[:, 1] + 0.0722 * r[:, 2]
+        self.radiance_sq[a:b] += lum * lum
+        self.alpha[a:b] += alpha
+        self.normal[a:b] += normal
+        np.minimum(self.depth[a:b], depth, out=self.depth[a:b])
 
     def _img(self, a, c):
         return a.reshape(self.height, self.width, c).astype(np.float32)

@@ -121,7 +121,7 @@ def runner(threads: int) -> ChunkRunner:
 
 def rows_of(obj, a: int, b: int):
     """Rows a..b-1 of a dataclass of per-pixel arrays (nested ones too), as views."""
-    return type(obj)(**{f.name: rows_of(v, a, b) if dataclasses.is_dataclass(v) else v[a:b]
+    return type(obj)(**{f.name: rows_of(v, a, b) if dataclasses.is_dataclass(v) else None if v is None else v[a:b]
                         for f in dataclasses.fields(obj) for v in (getattr(obj, f.name),)})
 
 

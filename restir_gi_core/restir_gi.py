@@ -351,7 +351,8 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
         t0 = time.perf_counter()
 
         def final(a, b, res=res):
-            """Final shading and the passes of pixels a..b-1: (radiance, Diffuse Indirect, Diffuse Color)."""
+            """Final shading of pixels a..b-1, added to the film and the passes (each chunk writes
+            only its own rows); returns the number of non-finite pixels zeroed."""
             gb = rows_of(gbuf, a, b)
             indirect = shade(ctx, gb, rows_of(res, a, b))
             wr = reuse_weight(ctx.mt, gb.recv.material)[:, None] * gb.valid[:, None]
@@ -360,18 +361,18 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
             # Col + emission).  Direct: per direct-light path, with that path's own surface
             # (diffuse_direct); indirect belongs to the chain's G-buffer surface.
             col, _emitted, inv = surface_colour(ctx, gb.tri)
-            return direct.radiance[a:b] + mixed, mixed * inv, col
-        parts = ctx.runner.map(final, n)
-        radiance = np.concatenate([p[0] for p in parts])
-        bad = ~np.isfinite(radiance).all(axis=1)
-        stats.nonfinite += int(bad.sum())
-        radiance[bad] = 0
-        film.add(radiance, direct.alpha, direct.depth, direct.normal)
-        m_pass += res.M
-        reused += res.has_sample & (res.s_key != initial_keys)
-        diff_direct += direct_pass
-        diff_indirect += np.concatenate([p[1] for p in parts])
-        diff_color += np.concatenate([p[2] for p in parts])
+            radiance = direct.radiance[a:b] + mixed
+            bad = ~np.isfinite(radiance[:, 0] + radiance[:, 1] + radiance[:, 2])
+            radiance[bad] = 0
+            film.add_rows(a, b, radiance, direct.alpha[a:b], direct.depth[a:b], direct.normal[a:b])
+            m_pass[a:b] += res.M[a:b]
+            reused[a:b] += res.has_sample[a:b] & (res.s_key[a:b] != initial_keys[a:b])
+            diff_direct[a:b] += direct_pass[a:b]
+            diff_indirect[a:b] += mixed * inv
+            diff_color[a:b] += col
+            return int(bad.sum())
+        stats.nonfinite += sum(ctx.runner.map(final, n))
+        film.samples += 1
         tick("shade", t0)
         # History for the next frame: the temporal reservoirs (the paper's layout).  Carrying the final,
         # spatially reused ones (RTXDI) measured only ~3 % lower relMSE here and lets samples migrate

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import geometry as g
 from . import rng as rng_mod
-from .parallel import concat
+from .parallel import concat, rows_of
 from .reservoir import Reservoirs, pick
 from .resampling import (clear_between, jacobian_from_terms, jacobian_ok, radiance_term, receiver_origins,
                          reconnection, sample_origins)
@@ -35,12 +35,20 @@ def spatial_reuse(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_ind
     n = len(res)
     # Each pixel's target of its own sample and its Jacobian term (the denominator of every shift of
     # that sample away from it), as the stage that gave the pixel its sample computed them.
-    p_own = res.p_hat * (res.has_sample & gbuf.valid)
     term_own = res.jterm
-    lum_own = radiance_term(res.Lo)
+    p_own, lum_own = np.empty(n), np.empty(n)
     # Both ends of every visibility ray, once per pass: a shift is tested only where its target
     # accepted the sample, so the ray leaves x_v on its normal's side and reaches x_s on its own.
-    ends = (receiver_origins(gbuf.recv), sample_origins(res.xs, res.ns)) if ctx.settings.restir_unbiased else None
+    unbiased = ctx.settings.restir_unbiased
+    ends = (np.empty((n, 3), np.float32), np.empty((n, 3), np.float32)) if unbiased else None
+
+    def per_pixel(a, b):     # every chunk fills its own rows
+        p_own[a:b] = res.p_hat[a:b] * (res.has_sample[a:b] & gbuf.valid[a:b])
+        lum_own[a:b] = radiance_term(res.Lo[a:b])
+        if unbiased:
+            ends[0][a:b] = receiver_origins(rows_of(gbuf.recv, a, b))
+            ends[1][a:b] = sample_origins(res.xs[a:b], res.ns[a:b])
+    ctx.runner.map(per_pixel, n)
     parts = ctx.runner.map(lambda a, b: spatial_pass(ctx, gbuf, res, p_own, term_own, lum_own, radius, keys,
                                                      pass_index, a, b, ends), n)
     stats.reused_spatial += sum(reused for _, reused in parts)
