@@ -47,6 +47,12 @@ class PathRecord:
     pt: np.ndarray
     kind: np.ndarray
     tri: np.ndarray
+    # Storage row of each path (None: path i is row i); lets a tracer write its paths straight into
+    # a larger record, such as a chunk's reservoirs, without a temporary record and a copy.
+    rows: np.ndarray | None = None
+
+    def _at(self, paths: np.ndarray) -> np.ndarray:
+        return paths if self.rows is None else np.take(self.rows, paths)
 
     @classmethod
     def empty(cls, n: int, k: int) -> "PathRecord":
@@ -61,16 +67,19 @@ class PathRecord:
         return self.tri.shape[1]
 
     def vertex(self, k: int, rows: np.ndarray, tri: np.ndarray, p: np.ndarray):
+        rows = self._at(rows)
         self.pt[rows, k] = p
         self.kind[rows, k] = POINT
         self.tri[rows, k] = tri
 
     def escape(self, k: int, rows: np.ndarray, d: np.ndarray):
+        rows = self._at(rows)
         self.pt[rows, k] = d
         self.kind[rows, k] = DIRECTION
 
     def shadow(self, k: int, rows: np.ndarray, p: np.ndarray, wi: np.ndarray, dist: np.ndarray):
         """The shadow ray from vertex k of paths `rows` towards wi over dist (inf: a direction)."""
+        rows = self._at(rows)
         far = np.isfinite(dist)
         j = self.vertices + k
         # far: p + dist wi; else wi alone (column products, no (N, 1) broadcast)

@@ -106,7 +106,8 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
                           np.ones(len(hit), np.float32))
     sub_rays.z_offset = 0.0
     first = Hits(nh.tri[hit], nh.t[hit], nh.u[hit], nh.v[hit])
-    path = PathRecord.empty(len(hit), suffix_vertices(ctx))
+    # The suffixes are recorded straight into the reservoirs' path fields (row rows_h[i] for path i).
+    path = PathRecord(res.path_pt, res.path_kind, res.path_tri, rows=rows_h)
     rec_s = {}
     suffix = trace_paths(ctx, sub_rays, keys[rows_h], first_bounce=1, first_hits=first, skip_first_emission=True,
                          want_aovs=False, prev_pdf=rec["pdf"][hit], prev_p=rec["vertex"][hit], path=path, record=rec_s)
@@ -131,7 +132,6 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     res.s_b1[rows_h], res.s_b2[rows_h] = surf.b1, surf.b2
     res.s_key[rows_h] = keys[rows_h]
     res.s_rough[rows_h] = material_rough_enough(ctx.mt, surf.material)
-    res.set_path(rows_h, path)
     res.W[rows_h] = W
     res.wsum[rows_h] = np.where(W > 0, p * W, 0.0)
     res.p_hat[rows_h], res.jterm[rows_h] = p, term
