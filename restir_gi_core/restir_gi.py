@@ -61,7 +61,7 @@ def reuse_weight(mt, mat: np.ndarray) -> np.ndarray:
     return 1 - spec * (1 - s)
 
 
-def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aovs=True):
+def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aovs=True, out=None):
     """Direct light at x_v and one BSDF-sampled reconnection candidate per pixel (paper Alg. 2).
 
     Direct light (which ReSTIR GI does not resample) is the mean of 1 + len(direct_paths) camera
@@ -73,7 +73,8 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     carry stratified light choices (rng.stratum).
 
     Returns (direct SampleResult, G-buffer, initial reservoirs, own path-sample contribution,
-    the Diffuse Direct pass of the direct paths).
+    the Diffuse Direct pass of the direct paths).  out: empty Reservoirs to fill (rows of a
+    frame-wide set, so chunks need no join); None: new ones.
     """
     n = len(rays.origin)
     rec = {}
@@ -91,7 +92,7 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
         direct.radiance = total / (1 + len(direct_paths))
         diff_direct /= 1 + len(direct_paths)
     gbuf = GBuffer.from_hits(ctx, rays, rec["hits"], rec.get("frame"))
-    res = Reservoirs.empty(n, suffix_vertices(ctx))
+    res = Reservoirs.empty(n, suffix_vertices(ctx)) if out is None else out
     res.M[gbuf.valid] = 1.0          # every visible pixel made one candidate, even a zero one
     own = np.zeros((n, 3))
     rows = rec.get("rows", np.zeros(0, np.int64))
@@ -308,17 +309,18 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
         # Direct light: D camera paths per chain, light choice stratified over all N x D of the pixel.
         D = settings.restir_direct_samples
 
+        res = Reservoirs.empty(n, suffix_vertices(ctx))     # filled chunk by chunk
+
         def initial(a, b):
             # Every stage runs over pixel chunks on all threads (parallel.py); chunk results are joined.
             u0 = [rng_mod.stratum(phase[a:b], c * D + j, settings.samples * D) for j in range(D)]
             _k, rays = sample_rays(scene.camera, settings, seed, c, (a, b))
             extra = [sample_rays(scene.camera, settings, seed, rng_mod.DIRECT_STREAM + c * D + j, (a, b))[::-1]
                      + (u0[j],) for j in range(1, D)]
-            return initial_candidates(ctx, rays, keys[a:b], u0[0], extra)
+            return initial_candidates(ctx, rays, keys[a:b], u0[0], extra, out=rows_of(res, a, b))
         parts = ctx.runner.map(initial, n)
         direct = SampleResult.concat([p[0] for p in parts])
         gbuf = concat([p[1] for p in parts], ctx.runner)
-        res = concat([p[2] for p in parts], ctx.runner)
         own = np.concatenate([p[3] for p in parts])
         direct_pass = np.concatenate([p[4] for p in parts])
         initial_keys = res.s_key.copy()
