@@ -5,8 +5,8 @@ uses both cores for the array work, not only for Embree (performance reference: 
 32 k-pixel chunks on 2 threads took 0.6x the time of one whole-frame pass).  Chunk sizes, measured on
 whole 640x360 ReSTIR GI frames here: one thread is fastest with 64 k-pixel chunks (2.0 s against
 2.2 s with 115 k: a chunk's arrays stay in cache); two threads with the frame in as many chunks as
-threads, up to 128 k pixels each (1.22-1.26 s against 1.26-1.28 s with 64 k; fewer numpy calls,
-so fewer hand-offs of the GIL, which short numpy calls hold most of the time), and never in a
+threads, up to 128 k pixels each (1.22-1.26 s against 1.26-1.28 s with 64 k; fewer, longer numpy
+calls and 2 000-4 000 instead of 8 000 thread switches per frame), and never in a
 chunk count that leaves a thread idle at the end (3 chunks: 1.46-1.52 s).  The chunk edges of each
 stage follow the cost its chunks took in the previous frame (balanced_bounds): on the bundled
 animation the threads' idle time at the stage joins fell from 0.16-0.21 s to 0.09-0.15 s per frame

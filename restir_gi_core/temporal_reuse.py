@@ -194,10 +194,9 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     # The previous domain's target of its own sample is what that frame resampled it with (stored).
     p_t_own, term_p = R.p_hat * R.has_sample, R.jterm
     J_t = jacobian_from_terms(term_q, term_p, area_ratio) * movable
+    # Without visibility at this pixel: one ray tests the temporal sample if it is chosen (as in
+    # spatial reuse, whose module doc says why that stays unbiased).
     p_q_yt *= jacobian_ok(J_t)
-    if s.restir_unbiased:
-        live = np.flatnonzero(p_q_yt > 0)
-        p_q_yt[live] *= visible(ctx.tracer, recv_q, np.take(xs_t, live, axis=0), np.take(ns_t, live, axis=0), live)
     # The canonical sample shifted into the previous frame's domain (for its MIS weight).
     C = canon.take(rows, paths=False)
     p_c, term_c = C.p_hat * C.has_sample, C.jterm
@@ -239,7 +238,13 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     choice, W, M, p_sel, _w = combine(C.M, p_c, C.W, c_t[:, None], p_q_yt[:, None], R.W[:, None], J_t[:, None],
                                p_t_own[:, None], p_t_yc[:, None], u[rows], s.restir_unbiased)
     took = np.flatnonzero(choice == 0)
-    stats.reused_temporal += len(took)
+    if s.restir_unbiased and len(took):
+        seen = visible(ctx.tracer, recv_q, np.take(xs_t, took, axis=0), np.take(ns_t, took, axis=0), took)
+        W[took] *= seen
+        p_sel[took] *= seen
+        stats.reused_temporal += int(seen.sum())
+    else:
+        stats.reused_temporal += len(took)
     o = rows[took]
     for dst, src in ((out.xs, xs_t), (out.ns, ns_t), (out.Lo, Lo)):
         g.put_rows(dst, o, np.take(src, took, axis=0))
