@@ -117,7 +117,6 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
             continue
         src = nb[j][live]
         n_xs, n_ns = (np.take(f, src, axis=0) for f in (res.xs, res.ns))
-        rn = gbuf.recv.take(src, lean=not glossy)
         rq = recv_q.take(live, lean=not glossy)
         W_src = np.take(res.W, src)
         cols["c_i"][j][live] = np.take(res.M, src)
@@ -134,6 +133,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
         cols["p_i_own"][j][live] = np.take(p_own, src)
         if s.restir_unbiased:
             # Canonical sample shifted to the neighbour, for the canonical MIS weight.
+            rn = gbuf.recv.take(src, lean=not glossy)
             c_xs, c_ns = np.take(C_xs, live, axis=0), np.take(C_ns, live, axis=0)
             pc, _, term_c = reconnection(ctx.mt, rn, c_xs, np.take(C_lum, live), glossy, radiance_only, c_ns,
                                          want_fcos=False)

@@ -15,20 +15,15 @@ from . import geometry as g
 from .camera import project
 from .reservoir import Reservoirs, columns, contribution_weight, pick, select_clean
 from .resampling import jacobian_from_terms, jacobian_ok, pairwise_weights, reconnection, visible
-from .tracer import Surface
+from .tracer import Surface, barycentric_point
 
 NORMAL_COS = 0.9       # 25 degrees, the paper's threshold, on geometric normals
 REL_DEPTH = 0.1        # |d - d_prev| <= 0.1 max(d, d_prev) (RTXDI)
 
 
 def interpolate(geom, tri, b1, b2):
-    """The float32 point at barycentrics (b1, b2) of flat triangles tri, evaluated as the tracer
-    evaluates its hits (tracer.Surface.at), so a re-posed point is the one a ray would find."""
-    b1 = b1.astype(np.float32, copy=False)
-    b2 = b2.astype(np.float32, copy=False)
-    b0 = (np.float32(1) - b1 - b2).astype(np.float32, copy=False)
-    return g.lincomb(b0, np.take(geom.v0, tri, axis=0), b1, np.take(geom.v1, tri, axis=0),
-                     b2, np.take(geom.v2, tri, axis=0)).astype(np.float32, copy=False)
+    """The float32 point at barycentrics (b1, b2) of flat triangles tri (tracer.barycentric_point)."""
+    return barycentric_point(geom, tri, b1, b2)[0]
 
 
 def instance_maps(prev_keys, cur_keys, prev_geom, cur_geom):

@@ -233,6 +233,19 @@ class Tracer:
                           hits.u if idx is None else hits.u[idx], hits.v if idx is None else hits.v[idx])
 
 
+def barycentric_point(geom: FlatGeometry, tri: np.ndarray, b1: np.ndarray, b2: np.ndarray):
+    """The float32 point at barycentrics (b1, b2) of flat triangles tri, as every hit is evaluated
+    (so a point re-posed from its barycentrics is the one a ray finds), with the float32
+    barycentrics (b0, b1, b2) and corners (p0, p1, p2) it came from."""
+    b1 = b1.astype(np.float32)
+    b2 = b2.astype(np.float32)
+    b0 = (np.float32(1) - b1 - b2).astype(np.float32)
+    p0 = np.take(geom.v0, tri, axis=0)
+    p1 = np.take(geom.v1, tri, axis=0)
+    p2 = np.take(geom.v2, tri, axis=0)
+    return g.lincomb(b0, p0, b1, p1, b2, p2).astype(np.float32, copy=False), (b0, b1, b2), (p0, p1, p2)
+
+
 @dataclass
 class Surface:
     """Geometry at a set of surface points (all rows valid)."""
@@ -247,13 +260,7 @@ class Surface:
 
     @classmethod
     def at(cls, geom: FlatGeometry, tri: np.ndarray, b1: np.ndarray, b2: np.ndarray) -> "Surface":
-        b1 = b1.astype(np.float32)
-        b2 = b2.astype(np.float32)
-        b0 = (np.float32(1) - b1 - b2).astype(np.float32)
-        p0 = np.take(geom.v0, tri, axis=0)
-        p1 = np.take(geom.v1, tri, axis=0)
-        p2 = np.take(geom.v2, tri, axis=0)
-        p = g.lincomb(b0, p0, b1, p1, b2, p2).astype(np.float32, copy=False)
+        p, (b0, b1, b2), (p0, p1, p2) = barycentric_point(geom, tri, b1, b2)
         err = g.point_error_bound(b0, b1, b2, p0, p1, p2).astype(np.float32)
         ng = np.take(geom.ng, tri, axis=0)
         smooth = np.take(geom.smooth, tri)
