@@ -1,8 +1,9 @@
 """The RenderEngine: a thin facade over export (``export.py``) and the core renderer.
 
-One frame: ``render()`` -> ``export_scene`` -> ``core.render_frame`` (samples, with progressive
-``update_result``) -> passes written with ``foreach_set``.  Errors reach the user through
-``report()`` and ``error_set()``; cancelling keeps the samples finished so far.
+One frame: ``render()`` -> ``export_scene`` -> ``HISTORY.render_frame`` (the core's HistoryCache:
+ReSTIR GI history, warm-up frames, ``core.render_frame`` with progressive ``update_result``) ->
+passes written with ``foreach_set``.  Errors reach the user through ``report()`` and
+``error_set()``; cancelling keeps the samples finished so far.
 """
 from __future__ import annotations
 
@@ -20,9 +21,8 @@ from .properties import to_render_settings
 # Per-frame statistics of renders in this session, read by the batch renderer for stats.json.
 FRAME_STATS: list = []
 # ReSTIR GI history between the frames of an animation, kept at module level because Blender makes
-# a new engine per frame unless Persistent Data is on.  Keyed by (scene, view layer); the history
-# itself checks resolution, settings, frame continuity and camera before it is reused.
-HISTORY: dict = {}
+# a new engine per frame unless Persistent Data is on.  Keyed by (scene, view layer).
+HISTORY = core.HistoryCache()
 LAST_ERRORS: list = []   # messages of failed frames, for the batch renderer
 REFRESH_SECONDS = 1.0
 
@@ -82,17 +82,15 @@ class RestirGIRenderEngine(bpy.types.RenderEngine):
             return
 
         hist_key = (scene.name, depsgraph.view_layer.name)
-        history = HISTORY.get(hist_key) if settings.integrator == "restir" else None
         props = scene.restir_gi
-        if settings.integrator == "restir" and props.history_dir and history is None:
-            from . import history_store
-            history = history_store.load(props.history_dir, hist_key, cs.frame - 1, settings, self.report)
-        if (settings.integrator == "restir" and settings.restir_temporal and props.warmup_frames > 0
-                and not core.restir_gi.history_usable(history, settings, cs.frame, getattr(cs.camera, "name", ""))):
-            history = self._warm_up(depsgraph, settings, cs.frame, props.warmup_frames)
-            if history is False:
-                return
-            cs = export_scene(depsgraph, camera_override=self.camera_override)
+        warmed = []
+
+        def scene_at(frame):
+            """A preceding frame, exported for warm-up (Blender's frame is restored afterwards)."""
+            warmed.append(frame)
+            self.update_stats("", f"Warm-up frame {frame} for frame {cs.frame}")
+            self.frame_set(frame, 0.0)
+            return export_scene(depsgraph, camera_override=self.camera_override)
 
         result = self.begin_result(0, 0, w, h, layer=depsgraph.view_layer.name)
         last = [time.perf_counter()]
@@ -107,8 +105,11 @@ class RestirGIRenderEngine(bpy.types.RenderEngine):
                 last[0] = now
 
         try:
-            fr = core.render_frame(cs, settings, on_sample=on_sample, should_cancel=self.should_cancel,
-                                   history=history)
+            folder = bpy.path.abspath(props.history_dir) if props.history_dir else None
+            fr = HISTORY.render_frame(hist_key, cs, settings, folder=folder,
+                                      warmup_frames=props.warmup_frames, scene_at=scene_at,
+                                      warn=lambda m: self.report({"WARNING"}, f"ReSTIR GI: {m}"),
+                                      on_sample=on_sample, should_cancel=self.should_cancel)
         except core.RenderError as e:
             self.end_result(result, cancel=True)
             self._fail(str(e))
@@ -118,16 +119,11 @@ class RestirGIRenderEngine(bpy.types.RenderEngine):
             self.end_result(result, cancel=True)
             self._fail(f"render failed: {e}")
             return
+        finally:
+            if warmed:
+                self.frame_set(cs.frame, 0.0)
         write_passes(result, fr.passes)
         self.end_result(result)
-        if settings.integrator == "restir":
-            if fr.history is not None:
-                HISTORY[hist_key] = fr.history
-                if props.history_dir:
-                    from . import history_store
-                    history_store.save(props.history_dir, hist_key, fr.history, self.report)
-            else:
-                HISTORY.pop(hist_key, None)
         stats = dict(fr.stats)
         stats["export_seconds"] = export_seconds
         stats["cancelled"] = fr.cancelled
@@ -136,21 +132,6 @@ class RestirGIRenderEngine(bpy.types.RenderEngine):
             self.report({"WARNING"}, f"{stats['nonfinite']} non-finite samples were zeroed")
         self.update_stats("", f"Frame {cs.frame} | {fr.film.samples} samples | {stats['seconds']:.2f} s | "
                               f"effects: {', '.join(stats['effects']) or 'none'}")
-
-    def _warm_up(self, depsgraph, settings, frame, count):
-        """Render `count` frames before `frame` without output so temporal reuse has a history."""
-        history = None
-        for f in range(frame - count, frame):
-            if self.should_cancel():
-                self.frame_set(frame, 0.0)
-                return False
-            self.update_stats("", f"Warm-up frame {f} for frame {frame}")
-            self.frame_set(f, 0.0)
-            cs = export_scene(depsgraph, camera_override=self.camera_override)
-            cs.frame = f
-            history = core.render_frame(cs, settings, history=history, should_cancel=self.should_cancel).history
-        self.frame_set(frame, 0.0)
-        return history
 
     def should_cancel(self) -> bool:
         """Blender's Esc / cancel button (one place, so tests can simulate it)."""

@@ -1,16 +1,33 @@
 """restir_gi_core: a numpy + embreex renderer that converges to what Cycles converges to.
 
-Import hierarchy (lower never imports higher; nothing here imports bpy):
-``geometry, rng, sampling, parallel < scene < tracer, bsdf, camera < lights < effects < film,
-settings < path_tracer, path_record < reservoir, resampling, gbuffer < restir_gi, temporal_reuse, spatial_reuse,
-history_io < renderer`` (restir_gi and the two reuse passes import each other inside functions).
-One frame: ``renderer.render_frame(scene, settings)``.
+Import hierarchy, one layer per line, lowest first: a module imports only modules of lower layers,
+at the top of the file (tests/test_structure.py checks it).  Nothing here imports bpy.
+
+    geometry, rng, sampling, parallel, settings, effects
+    scene
+    tracer, bsdf, camera, lights, film
+    path_record
+    path_tracer
+    gbuffer
+    reservoir, resampling, shift
+    history
+    temporal_reuse, spatial_reuse
+    restir_gi
+    renderer
+    history_io
+    history_cache
+
+One frame: ``renderer.render_frame(scene, settings)`` builds the frame's geometry, BVH, lights and
+effects plan (``RenderContext``) and runs one integrator: ``path_tracer.render_samples`` or
+``restir_gi.render_chains`` (initial candidates -> ``temporal_reuse`` -> ``spatial_reuse`` ->
+shading), which write ``film.Film``.  Across the frames of an animation,
+``history_cache.HistoryCache`` owns the ReSTIR GI history.
 """
 from .scene import Camera, Instance, Light, Material, Mesh, Scene, World
 from .settings import RenderSettings
 from .renderer import FrameResult, RenderError, render_frame
-from . import restir_gi  # noqa: F401  (history checks used by the add-on)
+from .history_cache import HistoryCache
 
 __all__ = ["Camera", "Instance", "Light", "Material", "Mesh", "Scene", "World", "RenderSettings",
-           "FrameResult", "RenderError", "render_frame"]
+           "FrameResult", "RenderError", "render_frame", "HistoryCache"]
 __version__ = "0.1.0"

@@ -17,17 +17,17 @@ from .scene import Camera
 
 
 @dataclass
-class CameraRays:
+class Rays:
+    """A batch of rays (camera rays, or the rays of path suffixes) with what the Depth pass needs."""
     origin: np.ndarray     # (N, 3) float32
     dir: np.ndarray        # (N, 3) float32 unit
     tmax: np.ndarray       # (N,) float32 (clip end, along the ray)
     z_per_t: np.ndarray    # (N,) float32 view-axis depth per unit ray length (for the Depth pass)
+    z_offset: float = 0.0  # view-axis depth at t = 0 (the clip start); depth = z_offset + t z_per_t
 
-    def rows(self, a: int, b: int) -> "CameraRays":
+    def rows(self, a: int, b: int) -> "Rays":
         """The rays of pixels a..b-1 (views, no copy)."""
-        r = CameraRays(self.origin[a:b], self.dir[a:b], self.tmax[a:b], self.z_per_t[a:b])
-        r.z_offset = getattr(self, "z_offset", 0.0)
-        return r
+        return Rays(self.origin[a:b], self.dir[a:b], self.tmax[a:b], self.z_per_t[a:b], self.z_offset)
 
 
 def view_plane(cam: Camera, width: int, height: int, pixel_aspect: float = 1.0):
@@ -50,7 +50,7 @@ def view_plane(cam: Camera, width: int, height: int, pixel_aspect: float = 1.0):
 
 
 def generate_rays(cam: Camera, width: int, height: int, jitter: np.ndarray | None,
-                  pixel_aspect: float = 1.0, pixels: tuple | None = None) -> CameraRays:
+                  pixel_aspect: float = 1.0, pixels: tuple | None = None) -> Rays:
     """One ray per pixel, row-major with row 0 at the top of the image.
 
     jitter: (H*W, 2) uniforms inside each pixel (box filter of width 1), or None for pixel centres.
@@ -92,10 +92,8 @@ def generate_rays(cam: Camera, width: int, height: int, jitter: np.ndarray | Non
         tmax = (cam.clip_end - cam.clip_start) / cos
         z_per_t = cos
         zoff = cam.clip_start
-    rays = CameraRays(origin.astype(np.float32), d.astype(np.float32), tmax.astype(np.float32),
-                      z_per_t.astype(np.float32))
-    rays.z_offset = zoff
-    return rays
+    return Rays(origin.astype(np.float32), d.astype(np.float32), tmax.astype(np.float32),
+                      z_per_t.astype(np.float32), zoff)
 
 
 def project(cam: Camera, width: int, height: int, points: np.ndarray, pixel_aspect: float = 1.0):

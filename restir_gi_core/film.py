@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .geometry import luminance
+
 BACKGROUND_DEPTH = 1e10  # what Cycles writes into the Depth pass where nothing was hit
 
 
@@ -18,21 +20,20 @@ class Film:
         self.samples = 0
         self.extra = {}   # extra per-pixel passes (n,) or (n, c), already averaged
 
-    def add(self, radiance, alpha, depth, normal):
-        """One sample of every pixel."""
-        self.add_rows(0, len(self.alpha), radiance, alpha, depth, normal)
-        self.samples += 1
-
     def add_rows(self, a: int, b: int, radiance, alpha, depth, normal):
-        """Pixels a..b-1 of one sample (the caller counts the sample once all rows are in: chunks
-        of a frame add their rows from their own threads)."""
+        """Pixels a..b-1 of one sample.  Both integrators write a sample this way, chunk by chunk from
+        the chunks' own threads, and count it with end_sample once all rows are in."""
         r = np.where(np.isfinite(radiance), radiance, 0.0)
         self.radiance[a:b] += r
-        lum = 0.2126 * r[:, 0] + 0.7152 * r[:, 1] + 0.0722 * r[:, 2]
+        lum = luminance(r)
         self.radiance_sq[a:b] += lum * lum
         self.alpha[a:b] += alpha
         self.normal[a:b] += normal
         np.minimum(self.depth[a:b], depth, out=self.depth[a:b])
+
+    def end_sample(self):
+        """Every pixel of one more sample is in."""
+        self.samples += 1
 
     def _img(self, a, c):
         return a.reshape(self.height, self.width, c).astype(np.float32)
@@ -53,6 +54,6 @@ class Film:
         k = self.samples
         if k < 2:
             return np.zeros((self.height, self.width), np.float32)
-        lum = (0.2126 * self.radiance[:, 0] + 0.7152 * self.radiance[:, 1] + 0.0722 * self.radiance[:, 2]) / k
+        lum = luminance(self.radiance) / k
         var = np.maximum(self.radiance_sq / k - lum * lum, 0) * k / (k - 1) / k
         return var.reshape(self.height, self.width).astype(np.float32)

@@ -1,4 +1,9 @@
-"""The per-frame G-buffer of ReSTIR GI: what each pixel's camera ray sees (restir reference §1.2)."""
+"""The per-frame G-buffer of ReSTIR GI: what each pixel's camera ray sees (its visible point x_v).
+
+ReSTIR GI resamples at x_v (Ouyang et al. 2021, Alg. 2): a *receiver* is the visible point of a pixel in
+some frame, with everything the target function needs (``Receivers``).  ``similar`` is the one test
+of whether two receivers may reuse each other's samples, shared by temporal and spatial reuse.
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -7,7 +12,46 @@ import numpy as np
 
 from . import geometry as g
 from .path_tracer import shading_frame
-from .resampling import Receivers
+
+# Similarity of two receivers: normals within 25 degrees (the paper's Alg. 4 geometric test) and a
+# relative depth difference of at most 10 % (RTXDI's default).  Both are scale-free.
+NORMAL_COS = 0.9
+REL_DEPTH = 0.1
+
+
+def similar(ng_a: np.ndarray, depth_a: np.ndarray, mat_a: np.ndarray,
+            ng_b: np.ndarray, depth_b: np.ndarray, mat_b: np.ndarray) -> np.ndarray:
+    """(N,) bool: receivers a and b may reuse each other's samples: the same material, oriented
+    geometric normals within 25 degrees (facing the same side: the two sides of a two-sided surface
+    see different light), and view depths within 10 % of the larger.  Depends on the G-buffers only,
+    so it can choose the MIS technique set (never the samples)."""
+    return ((mat_a == mat_b) & (g.dot(ng_a, ng_b) >= NORMAL_COS)
+            & (np.abs(depth_a - depth_b) <= REL_DEPTH * np.maximum(depth_a, depth_b)))
+
+
+@dataclass
+class Receivers:
+    """Visible points of a set of pixels: everything the target function needs."""
+    xv: np.ndarray       # (N, 3) float32
+    xv_err: np.ndarray   # (N,) float32 isotropic error bound of xv
+    ng: np.ndarray       # (N, 3) float32 geometric normal facing the camera
+    ns: np.ndarray       # (N, 3) float32 shading normal facing the camera
+    t: np.ndarray        # shading frame tangents
+    b: np.ndarray
+    wo_local: np.ndarray  # (N, 3) float32 direction to the camera in the shading frame
+    material: np.ndarray  # (N,) int32
+    valid: np.ndarray     # (N,) bool: the pixel sees a surface
+
+    def take(self, idx, lean: bool = False) -> "Receivers":
+        """Rows idx; lean: without the tangent frame (t, b = None) and with only the cosine of wo_local
+        ((N, 1)), enough for the target function of a scene without glossy materials (reconnection
+        with glossy=False)."""
+        if lean:
+            return Receivers(np.take(self.xv, idx, axis=0), np.take(self.xv_err, idx), np.take(self.ng, idx, axis=0),
+                             np.take(self.ns, idx, axis=0), None, None, np.take(self.wo_local[:, -1], idx)[:, None],
+                             np.take(self.material, idx), np.take(self.valid, idx))
+        return Receivers(*(np.take(getattr(self, k), idx, axis=0) for k in
+                           ("xv", "xv_err", "ng", "ns", "t", "b", "wo_local", "material", "valid")))
 
 
 @dataclass

@@ -144,9 +144,11 @@ def offset_ray_origin(p: np.ndarray, p_error: np.ndarray, ng: np.ndarray, w: np.
     return (p + scale(ng, d)).astype(np.float32, copy=False)
 
 
-def luminance(rgb: np.ndarray) -> np.ndarray:
-    """Rec.709 luminance, Blender's default scene-linear space."""
-    return 0.2126 * rgb[..., 0] + 0.7152 * rgb[..., 1] + 0.0722 * rgb[..., 2]
+def luminance(rgb) -> np.ndarray:
+    """Rec.709 luminance, Blender's default scene-linear space, of an (..., 3) array or of a sequence
+    of its three channel arrays (the resampling passes keep f cos as separate columns)."""
+    r, gr, b = (rgb[..., 0], rgb[..., 1], rgb[..., 2]) if isinstance(rgb, np.ndarray) else rgb
+    return 0.2126 * r + 0.7152 * gr + 0.0722 * b
 
 
 def transform_points(m: np.ndarray, p: np.ndarray) -> np.ndarray:

@@ -14,11 +14,11 @@ import tempfile
 
 import numpy as np
 
-from .gbuffer import GBuffer
+from .gbuffer import GBuffer, Receivers
+from .history import ChainState, History
 from .reservoir import Reservoirs
-from .resampling import Receivers
-from .restir_gi import ChainState, History
 from .scene import Camera, FlatGeometry
+from .tracer import Tracer
 
 FORMAT = 5   # 2: isotropic error bounds stored as (N,); 3: suffix path records and the lighting signature;
              # 4: each reservoir's target and Jacobian term at its holder; 5: float32 sample points and L_o
@@ -65,7 +65,6 @@ def save(directory: str, key, hist: History) -> str:
 
 def load(directory: str, key, frame: int, settings, threads=None):
     """The saved history if it belongs to `frame` and these settings, else None."""
-    from .tracer import Tracer
     path = path_for(directory, key)
     if not os.path.exists(path):
         return None

@@ -1,7 +1,7 @@
 """What a path suffix touched, and whether a scene change since then can alter it.
 
 A temporal shift replays the suffix from x_s with its stored random key in the other frame's scene
-(``restir_gi.refresh_lo``).  The replay is deterministic, so it reproduces the stored path exactly
+(``path_tracer.replay_suffix``).  The replay is deterministic, so it reproduces the stored path exactly
 unless that path meets something that differs between the two frames.  Where only some objects
 move (the common animation: a camera and a few objects in a static set), most suffixes never come
 near them: measured on the bundled animation, 89 % of the replays returned bit-identical radiance.
@@ -87,24 +87,6 @@ class PathRecord:
         end += g.scale(wi, np.where(far, dist, 1).astype(np.float32))
         self.pt[rows, j] = end
         self.kind[rows, j] = np.where(far, POINT, DIRECTION)
-
-
-def lighting_signature(ctx, scene) -> bytes:
-    """Everything besides geometry that a path's course depends on."""
-    import hashlib
-    h = hashlib.sha1()
-    for l in scene.lights:
-        h.update(repr((l.type, l.strength, l.radius, l.spot_size, l.spot_blend, l.angle, l.shape, l.size,
-                       l.size_y, l.spread, l.normalize, l.visible_camera)).encode())
-        h.update(np.asarray(l.matrix, np.float64).tobytes())
-    h.update(np.asarray(scene.world.color, np.float64).tobytes())
-    for a in vars(ctx.mt).values():
-        h.update(np.ascontiguousarray(a).tobytes())
-    p = ctx.plan
-    h.update(repr((p.analytic_lights, p.emitter_sampling, p.world_lighting, p.glossy, p.indirect,
-                   p.russian_roulette, ctx.settings.max_bounces)).encode())
-    h.update(np.float64(ctx.radius).tobytes())
-    return h.digest()
 
 
 def _blocks(geom):

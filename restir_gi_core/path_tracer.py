@@ -8,6 +8,7 @@ baseline that ReSTIR GI must reproduce.
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,7 +16,9 @@ import numpy as np
 from . import bsdf
 from . import geometry as g
 from . import rng as rng_mod
-from .tracer import RAY_TMAX, SHADOW_EPSILON, Surface
+from .camera import Rays, sample_rays
+from .path_record import PathRecord
+from .tracer import RAY_TMAX, SHADOW_EPSILON, Hits, Surface
 
 RR_START_BOUNCE = 3  # Russian roulette from the 4th surface on, as in Cycles' default min bounces
 NEE_ONLY_MIN_ROUGHNESS = 0.5  # nee_only keeps the BSDF ray on smoother specular lobes
@@ -277,3 +280,59 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
         pix, beta, keys = pix[keep], np.take(beta, keep, axis=0), keys[keep]
         # prev_p is indexed by the next iteration's hit rows, which index the kept paths.
     return SampleResult(acc.L, alpha, depth_aov, normal_aov, acc.nonfinite)
+
+
+def render_samples(ctx, camera, film, seed: int, on_sample=None, should_cancel=None, timer=None):
+    """The path tracer's samples of one frame, added to `film`: ``settings.samples`` paths per pixel,
+    each sample traced over pixel chunks on all threads (parallel.py).  The first vertex's light
+    choice is stratified over the pixel's samples (rng.stratum).  should_cancel() is polled before
+    every sample, on_sample(k, film) runs after each.  Returns (non-finite contributions zeroed,
+    cancelled)."""
+    s = ctx.settings
+    n = s.width * s.height
+    phase = rng_mod.pixel_phase(seed, n)
+    nonfinite = 0
+    for k in range(s.samples):
+        if should_cancel is not None and should_cancel():
+            return nonfinite, True
+        t0 = time.perf_counter()
+        keys, rays = sample_rays(camera, s, seed, k)
+        u0 = rng_mod.stratum(phase, k, s.samples)
+        if timer is not None:
+            timer.add("camera_rays", time.perf_counter() - t0)
+        t0 = time.perf_counter()
+
+        def sample_rows(a, b):
+            r = trace_paths(ctx, rays.rows(a, b), keys[a:b], light_u0=u0[a:b])
+            film.add_rows(a, b, r.radiance, r.alpha, r.depth, r.normal)
+            return r.nonfinite
+        nonfinite += sum(ctx.runner.map(sample_rows, n))
+        film.end_sample()
+        if timer is not None:
+            timer.add("path_tracing", time.perf_counter() - t0)
+        if on_sample is not None:
+            on_sample(k + 1, film)
+    return nonfinite, False
+
+
+def suffix_vertices(max_bounces: int) -> int:
+    """Vertices of a suffix path from x_s (depths 1 .. max_bounces + 1), as path records hold them."""
+    return max_bounces + 1
+
+
+def replay_suffix(ctx, xv: np.ndarray, xs, tri, b1, b2, keys, record: bool = True):
+    """Trace again the suffix path that leaves x_s (triangle `tri` of ctx's geometry, barycentrics
+    b1, b2) with its stored random key, in ctx's scene: ReSTIR GI's deterministic shift of a sample
+    into another frame (the random numbers ReSTIR PT stores with its samples, rng.py).  xv: the
+    receivers the rays arrive from, which set the direction into x_s.  Returns (L_o, the replayed
+    paths' PathRecord or None when not record)."""
+    d = xs - xv.astype(np.float64)
+    dist = np.sqrt(g.dot(d, d))
+    dirs = (d / np.where(dist > 0, dist, 1)[:, None]).astype(np.float32)
+    n = len(xs)
+    rays = Rays(xv.astype(np.float32), dirs, np.full(n, RAY_TMAX), np.ones(n, np.float32))
+    first = Hits(tri.astype(np.int32), dist.astype(np.float32), b1.astype(np.float32), b2.astype(np.float32))
+    path = PathRecord.empty(n, suffix_vertices(ctx.settings.max_bounces)) if record else None
+    L = trace_paths(ctx, rays, keys, first_bounce=1, first_hits=first, skip_first_emission=True,
+                    want_aovs=False, prev_pdf=np.zeros(n), prev_p=xv, path=path).radiance
+    return L, path

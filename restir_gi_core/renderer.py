@@ -1,6 +1,8 @@
 """One frame, end to end: Scene -> flat geometry + BVH -> effects plan -> samples -> film -> passes.
 
-This is the entry point the add-on's engine calls (``addon/engine.py``) and the tests use.
+``render_frame`` is the entry point the add-on (through ``history_cache.HistoryCache``) and the tests
+use.  It builds the frame's RenderContext and dispatches to one integrator's sample loop,
+``path_tracer.render_samples`` or ``restir_gi.render_chains``; both write the film the same way.
 """
 from __future__ import annotations
 
@@ -11,13 +13,14 @@ from typing import Callable, Optional
 import numpy as np
 
 from . import bsdf
-from .camera import sample_rays
+from . import rng as rng_mod
 from .effects import EffectsPlan
 from .film import Film
+from .history import History
 from .lights import LightSet
 from .parallel import runner
-from .path_tracer import SampleResult, trace_paths
-from . import rng as rng_mod
+from .path_tracer import render_samples
+from .restir_gi import render_chains
 from .scene import Scene
 from .settings import RenderSettings
 from .tracer import STATIC_CACHE, Tracer
@@ -63,7 +66,7 @@ class RenderContext:
                                      temporal_available, settings.restir_spatial_passes > 0 and settings.restir_neighbours > 0)
         self.auto_plan = auto
         self.plan = EffectsPlan.everything() if settings.force_all_effects else auto.forcing(settings.force_effects)
-        self.radius = self.scene_radius(scene)     # also part of path_record.lighting_signature
+        self.radius = self.scene_radius(scene)     # also part of history.lighting_signature
         self.lights = LightSet(scene.lights, self.geom, self.mt, scene.world.color, self.radius,
                                use_lights=self.plan.analytic_lights, use_emitters=self.plan.emitter_sampling,
                                use_world=self.plan.world_lighting)
@@ -83,63 +86,49 @@ class RenderContext:
 
 def render_frame(scene: Scene, settings: RenderSettings,
                  on_sample: Optional[Callable[[int, Film], None]] = None,
-                 should_cancel: Optional[Callable[[], bool]] = None, history=None) -> FrameResult:
+                 should_cancel: Optional[Callable[[], bool]] = None, history: Optional[History] = None) -> FrameResult:
     """Render one frame. on_sample(k, film) runs after every sample (progress, partial results);
     should_cancel() is polled between samples: a cancelled frame keeps the samples done so far.
-    history: the previous frame's ``FrameResult.history`` (ReSTIR GI reuses it when it fits)."""
+    history: the previous frame's ``FrameResult.history``; ReSTIR GI reuses it when it fits
+    (History.usable_for).  The caller owns it: it stays valid whatever happens here, so a frame
+    that raises can be rendered again with it (history_cache.HistoryCache closes it once replaced)."""
     settings.validate()
     if scene.camera is None:
         raise RenderError("the scene has no camera: add one or set Scene > Camera")
-    from .restir_gi import history_usable, render_chains
     timer = StageTimer()
     t_start = time.perf_counter()
     restir = settings.integrator == "restir"
-    temporal = restir and history_usable(history, settings, scene.frame, getattr(scene.camera, "name", ""))
-    ctx = RenderContext(scene, settings, timer, temporal)
+    if not (restir and history is not None and history.usable_for(settings, scene.frame, scene.camera.name)):
+        history = None
+    ctx = RenderContext(scene, settings, timer, temporal_available=history is not None)
     film = Film(settings.width, settings.height)
     seed = rng_mod.frame_seed(settings.seed, scene.frame, settings.animated_seed)
-    nonfinite = 0
-    cancelled = False
     new_history = None
     stats_extra = {}
     try:
         if restir:
-            new_history, rstats, cancelled = render_chains(ctx, scene, settings, film, seed, history,
-                                                           on_sample, should_cancel, timer)
-            nonfinite += rstats.nonfinite
+            new_history, rstats, cancelled = render_chains(ctx, scene, film, seed, history, on_sample, should_cancel,
+                                                           timer)
+            nonfinite = rstats.nonfinite
             stats_extra = {"reused_temporal": rstats.reused_temporal, "reused_spatial": rstats.reused_spatial,
                            "replays": rstats.replays, "replays_skipped": rstats.replays_skipped}
-        phase = None if restir else rng_mod.pixel_phase(seed, settings.width * settings.height)
-        for k in range(0 if restir else settings.samples):
-            if should_cancel is not None and should_cancel():
-                cancelled = True
-                break
-            t0 = time.perf_counter()
-            keys, rays = sample_rays(scene.camera, settings, seed, k)
-            # The first vertex's light choice is stratified over the pixel's samples (rng.stratum).
-            u0 = rng_mod.stratum(phase, k, settings.samples)
-            timer.add("camera_rays", time.perf_counter() - t0)
-            t0 = time.perf_counter()
-            res = SampleResult.concat(ctx.runner.map(
-                lambda a, b: trace_paths(ctx, rays.rows(a, b), keys[a:b], light_u0=u0[a:b]), len(keys)))
-            timer.add("path_tracing", time.perf_counter() - t0)
-            nonfinite += res.nonfinite
-            film.add(res.radiance, res.alpha, res.depth, res.normal)
-            if on_sample is not None:
-                on_sample(k + 1, film)
+        else:
+            nonfinite, cancelled = render_samples(ctx, scene.camera, film, seed, on_sample, should_cancel, timer)
     finally:
-        if history is not None and history is not new_history:
-            history.close()       # the previous frame's context and tracer are no longer needed
         if new_history is None:
-            ctx.close()           # the history keeps this frame's context alive otherwise
+            ctx.close()           # the new history keeps this frame's context alive otherwise
     seconds = time.perf_counter() - t_start
+    # Render time: what the integrator took, without building the frame's geometry and BVH (export
+    # happens before render_frame).  The study, the benchmark and rays_per_second all use this one.
+    render_seconds = seconds - timer.seconds.get("flatten", 0.0) - timer.seconds.get("bvh_build", 0.0)
     stats = {
         "frame": int(scene.frame),
         "seconds": seconds,
+        "render_seconds": render_seconds,
         "stages": {k: round(v, 6) for k, v in timer.seconds.items()},
         "rays": int(ctx.tracer.rays_traced),
-        "rays_per_second": ctx.tracer.rays_traced / max(sum(v for k, v in timer.seconds.items()
-                                                            if k not in ("flatten", "bvh_build")), 1e-9),
+        "occlusion_rays": int(ctx.tracer.occlusion_rays),
+        "rays_per_second": ctx.tracer.rays_traced / max(render_seconds, 1e-9),
         "nonfinite": int(nonfinite),
         "effects": ctx.plan.names(),
         "samples": film.samples,

@@ -1,13 +1,13 @@
-"""GI reservoirs (structure of arrays) and the resampling primitives of RIS.
+"""GI reservoirs: the per-pixel storage of ReSTIR GI (a structure of arrays).
 
 A reservoir holds one sample, the reconnection vertex x_s with its outgoing radiance L_o, and the
-state of resampled importance sampling (paper Alg. 1, Eq. 7): w_sum, M (a float, the confidence)
-and the contribution weight W, which lives in the solid-angle measure of the pixel that holds the
-reservoir (restir reference §1.2).  x_s is also stored as (instance, primitive, barycentrics) so it
+state of resampled importance sampling (Ouyang et al. 2021, Alg. 1): w_sum, M (a float, the
+confidence) and the contribution weight W = w_sum / (M p_hat) (Eq. 7), which lives in the solid-angle
+measure of the pixel that holds the reservoir (its estimate is f W, Eq. 8).  x_s is also stored as (instance, primitive, barycentrics) so it
 can be re-posed on the next frame, and with the random key of its path suffix so L_o can be replayed.
 Weights are float64; the sample point and its normal are float32 like every surface point (the
 difference of two float32 points is exact to float32 rounding, and the shifts run 2x faster in
-float32: resampling.reconnection), and so is L_o, a stored result that is never accumulated into.
+float32: shift.reconnection), and so is L_o, a stored result that is never accumulated into.
 """
 from __future__ import annotations
 
@@ -109,74 +109,3 @@ class Reservoirs:
 
     def all_finite(self) -> bool:
         return all(np.isfinite(a).all() for k, a in self.arrays().items() if a.dtype.kind == "f")
-
-
-def columns(a) -> list:
-    """An (N, k) array or a list of k (N,) arrays as a list of (N,) columns.  The resampling
-    primitives work column by column: numpy reductions over a short last axis, and arithmetic on
-    its strided columns, cost several times what contiguous (N,) arrays do."""
-    return [a[:, j] for j in range(a.shape[1])] if isinstance(a, np.ndarray) else list(a)
-
-
-def pick(cols: list, idx: np.ndarray) -> np.ndarray:
-    """cols[idx[r]][r] for every row r (a gather across a list of (N,) columns)."""
-    out = np.array(cols[0], copy=True)
-    for j in range(1, len(cols)):
-        np.copyto(out, cols[j], where=idx == j)
-    return out
-
-
-def select_categorical(weights, u: np.ndarray):
-    """Pick one column per row with probability weights / sum (one draw on the running sum).
-
-    weights: (N, K) >= 0, or a list of K (N,) columns; u: (N,) uniforms.  Returns (index (N,),
-    wsum (N,)); rows with wsum = 0 return index K - 1 and must be treated as empty.
-    """
-    return select_clean([np.where(np.isfinite(c) & (c > 0), c, 0.0) for c in columns(weights)], u)
-
-
-def select_clean(w: list, u: np.ndarray):
-    """select_categorical of weight columns already finite and >= 0."""
-    k = len(w)
-    running, total = [], None
-    for c in w:
-        total = c.copy() if total is None else total + c
-        running.append(total)
-    target = u * total
-    idx = np.zeros(len(u), np.int64)
-    for c in running:
-        idx += c <= target
-    idx = np.minimum(idx, k - 1)
-    # Never land on a zero-weight column because of rounding at the top of the range.
-    bad = pick(w, idx) <= 0
-    if bad.any():
-        last_pos = np.zeros(len(u), np.int64)
-        for j in range(1, k):
-            np.copyto(last_pos, j, where=w[j] > 0)
-        idx = np.where(bad, last_pos, idx)
-    return idx, total
-
-
-def select_streaming(weights: np.ndarray, u: np.ndarray):
-    """The same choice by streaming updates (Alg. 1 Update), one uniform per candidate: (N, K) u.
-
-    Kept for the test that streaming and categorical selection have the same distribution.
-    """
-    n, k = weights.shape
-    wsum = np.zeros(n)
-    idx = np.zeros(n, np.int64)
-    for j in range(k):
-        w = np.where(np.isfinite(weights[:, j]) & (weights[:, j] > 0), weights[:, j], 0.0)
-        wsum += w
-        with np.errstate(invalid="ignore", divide="ignore"):
-            take = u[:, j] * wsum < w
-        idx = np.where(take, j, idx)
-    return idx, wsum
-
-
-def contribution_weight(wsum: np.ndarray, p_hat_selected: np.ndarray, normaliser=None) -> np.ndarray:
-    """W = w_sum / (normaliser * p_hat(y)) (Eq. 7 with normaliser = M; MIS-weighted w_sum: 1)."""
-    den = p_hat_selected if normaliser is None else normaliser * p_hat_selected
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        W = np.where(den > 0, wsum / np.where(den > 0, den, 1), 0.0)
-    return np.where(np.isfinite(W) & (W > 0), W, 0.0)

@@ -8,6 +8,7 @@ Split of the pixel estimate (so that "reuse off" is exactly the path tracer):
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -16,23 +17,18 @@ from . import geometry as g
 from . import rng as rng_mod
 from .camera import sample_rays
 from .gbuffer import GBuffer
+from .history import ChainState, History, instance_keys, instance_maps, lighting_signature, scene_signature
 from .parallel import concat, rows_of
-from .path_record import PathRecord, SceneChange, lighting_signature
-from .path_tracer import SampleResult, trace_paths
+from .path_record import PathRecord, SceneChange
+from .path_tracer import SampleResult, suffix_vertices, trace_paths
 from .reservoir import Reservoirs
-from .resampling import reconnection, target, visible
+from .shift import reconnection, target, visible
+from .spatial_reuse import spatial_reuse
+from .temporal_reuse import temporal_pass
 from .tracer import Hits
 
 ROUGH_ENOUGH = 0.5     # x_s roughness needed to reconnect (RTXDI minSecondaryRoughness): Lambertian L_o
 GLOSSY_BLEND = (0.2, 0.4)  # x_v roughness range over which ReSTIR fades in over the pixel's own sample
-
-
-@dataclass
-class ChainState:
-    """One reservoir chain's frame: its G-buffer and its temporal-pass reservoirs (the history)."""
-    gbuf: GBuffer
-    temporal: Reservoirs
-    radius: np.ndarray     # (N,) adaptive spatial radius in pixels
 
 
 @dataclass
@@ -92,7 +88,7 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
         direct.radiance = total / (1 + len(direct_paths))
         diff_direct /= 1 + len(direct_paths)
     gbuf = GBuffer.from_hits(ctx, rays, rec["hits"], rec.get("frame"))
-    res = Reservoirs.empty(n, suffix_vertices(ctx)) if out is None else out
+    res = Reservoirs.empty(n, suffix_vertices(ctx.settings.max_bounces)) if out is None else out
     res.M[gbuf.valid] = 1.0          # every visible pixel made one candidate, even a zero one
     own = np.zeros((n, 3))
     rows = rec.get("rows", np.zeros(0, np.int64))
@@ -180,95 +176,16 @@ def shade(ctx, gbuf: GBuffer, res: Reservoirs) -> np.ndarray:
     return out
 
 
-def suffix_vertices(ctx) -> int:
-    """Vertices of a suffix path from x_s (depths 1 .. max_bounces + 1), as path records hold them."""
-    return ctx.settings.max_bounces + 1
-
-
-def refresh_lo(ctx, xv: np.ndarray, xs, tri, b1, b2, keys, record: bool = True):
-    """Replay the suffix path from x_s (triangle `tri` of ctx's geometry) with its stored random key,
-    in ctx's scene: a deterministic shift of the sample.  xv: the receivers the rays arrive from.
-    Returns (L_o, the replayed paths' PathRecord, None when not record)."""
-    d = xs - xv.astype(np.float64)
-    dist = np.sqrt(g.dot(d, d))
-    dirs = (d / np.where(dist > 0, dist, 1)[:, None]).astype(np.float32)
-    rays = type("Rays", (), {})()
-    rays.origin, rays.dir = xv.astype(np.float32), dirs
-    rays.tmax = np.full(len(xs), np.float32(1e30))
-    rays.z_per_t = np.ones(len(xs), np.float32)
-    rays.z_offset = 0.0
-    first = Hits(tri.astype(np.int32), dist.astype(np.float32), b1.astype(np.float32), b2.astype(np.float32))
-    path = PathRecord.empty(len(xs), suffix_vertices(ctx)) if record else None
-    L = trace_paths(ctx, rays, keys, first_bounce=1, first_hits=first, skip_first_emission=True,
-                    want_aovs=False, prev_pdf=np.zeros(len(xs)), prev_p=xv, path=path).radiance
-    return L, path
-
-
-@dataclass
-class History:
-    """What one frame leaves for the next: reservoirs and G-buffers per chain, the geometry (and its
-    tracer, for visibility in the previous frame) and the camera."""
-    key: tuple
-    frame: int
-    camera: object
-    camera_name: str
-    geom: object
-    tracer: object
-    inst_keys: list
-    chains: list
-    scene_signature: bytes
-    stale: bool = False   # the scene changed since the stored L_o were last replayed
-    context: object = None  # the previous frame's RenderContext (replays in the previous scene); None from disk
-    lighting: bytes | None = None  # path_record.lighting_signature of that frame
-
-    def close(self):
-        if self.context is not None:
-            self.context.close()
-            self.context = None
-        if self.tracer is not None:
-            self.tracer.close()
-            self.tracer = None
-
-
-def scene_signature(geom, lights, world) -> bytes:
-    """Changes whenever geometry, materials or lights change (a static scene needs no L_o replay)."""
-    import hashlib
-    h = hashlib.sha1()
-    for a in (geom.v0, geom.v1, geom.v2, geom.material):
-        h.update(np.ascontiguousarray(a).tobytes())
-    for l in lights:
-        h.update(np.asarray(l.matrix).tobytes())
-        h.update(np.asarray(l.strength).tobytes())
-    h.update(np.asarray(world.color, float).tobytes())
-    return h.digest()
-
-
-def instance_keys(instances) -> list:
-    """Identity of each instance across frames: (name, persistent id, occurrence of that pair)."""
-    seen = {}
-    keys = []
-    for i in instances:
-        k = (i.name, tuple(i.persistent_id))
-        seen[k] = seen.get(k, -1) + 1
-        keys.append(k + (seen[k],))
-    return keys
-
-
-def history_usable(history, settings, frame, camera_name) -> bool:
-    return (history is not None and settings.restir_temporal and history.key == settings.history_key()
-            and history.frame == frame - 1 and history.camera_name == camera_name)
-
-
-def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, should_cancel=None, timer=None):
-    """All reservoir chains of one frame; returns (history for the next frame, FrameStats, cancelled)."""
-    import time
-    from .temporal_reuse import instance_maps, temporal_pass
-    from .spatial_reuse import spatial_reuse
+def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel=None, timer=None):
+    """All reservoir chains of one frame, added to `film`; returns (history for the next frame,
+    FrameStats, cancelled).  history: the previous frame's, already found usable for this frame
+    (History.usable_for), or None."""
+    settings = ctx.settings
     n = settings.width * settings.height
     stats = FrameStats()
     inst_keys = instance_keys(scene.instances)
     cam_name = getattr(scene.camera, "name", "")
-    use_hist = history_usable(history, settings, scene.frame, cam_name)
+    use_hist = history is not None
     sig = scene_signature(ctx.geom, scene.lights, scene.world)
     lighting = lighting_signature(ctx, scene)
     refresh = False
@@ -309,7 +226,7 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
         # Direct light: D camera paths per chain, light choice stratified over all N x D of the pixel.
         D = settings.restir_direct_samples
 
-        res = Reservoirs.empty(n, suffix_vertices(ctx))     # filled chunk by chunk
+        res = Reservoirs.empty(n, suffix_vertices(settings.max_bounces))     # filled chunk by chunk
 
         def initial(a, b):
             # Every stage runs over pixel chunks on all threads (parallel.py); chunk results are joined.
@@ -374,7 +291,7 @@ def render_chains(ctx, scene, settings, film, seed, history, on_sample=None, sho
             diff_color[a:b] += col
             return int(bad.sum())
         stats.nonfinite += sum(ctx.runner.map(final, n))
-        film.samples += 1
+        film.end_sample()
         tick("shade", t0)
         # History for the next frame: the temporal reservoirs (the paper's layout).  Carrying the final,
         # spatially reused ones (RTXDI) measured only ~3 % lower relMSE here and lets samples migrate

@@ -1,5 +1,5 @@
-"""Spatial reuse (paper Alg. 4, restir reference §4): k neighbours in an adaptive radius (start at a
-fraction of the image, halve when nothing is reused, at least 3 px), scale-free similarity tests, the
+"""Spatial reuse (Ouyang et al. 2021, Alg. 4): k neighbours in an adaptive radius (start at a
+fraction of the image, halve when nothing is reused, at least 3 px) that pass gbuffer.similar, the
 reconnection Jacobian on each shift (rejected outside [1/10, 10] in both directions), and pairwise
 MIS with visibility in unbiased mode, 1/M without visibility rays in biased mode.
 
@@ -17,13 +17,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import geometry as g
 from . import rng as rng_mod
+from .gbuffer import similar
 from .parallel import concat, rows_of
-from .reservoir import Reservoirs, pick
-from .resampling import (clear_between, jacobian_from_terms, jacobian_ok, radiance_term, receiver_origins,
-                         reconnection, sample_origins)
-from .temporal_reuse import NORMAL_COS, REL_DEPTH, combine
+from .reservoir import Reservoirs
+from .resampling import combine, pick
+from .shift import (clear_between, jacobian_from_terms, jacobian_ok, radiance_term, receiver_origins, reconnection,
+                    sample_origins)
 
 MIN_RADIUS = 3.0
 SPATIAL_M_CAP = 500.0  # the paper's spatial cap
@@ -94,9 +94,8 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
     for j in range(k):
         nbc = np.maximum(nb[j], 0)
         dn = np.take(gbuf.depth, nbc)
-        sim.append((nb[j] >= 0) & np.take(gbuf.valid, nbc) & (np.take(gbuf.recv.material, nbc) == mat_q)
-                   & (g.dot(np.take(gbuf.recv.ng, nbc, axis=0), ng_q) >= NORMAL_COS)
-                   & (np.abs(dn - dq) <= REL_DEPTH * np.maximum(dn, dq)))
+        sim.append((nb[j] >= 0) & np.take(gbuf.valid, nbc)
+                   & similar(np.take(gbuf.recv.ng, nbc, axis=0), dn, np.take(gbuf.recv.material, nbc), ng_q, dq, mat_q))
     radiance_only = s.restir_target == "radiance"
     glossy = ctx.plan.glossy
     recv_q = gbuf.recv.take(rows, lean=not glossy)

@@ -1,8 +1,9 @@
-"""Temporal reuse across animation frames (paper Alg. 3, restir reference §3).
+"""Temporal reuse across animation frames (Ouyang et al. 2021, Alg. 3).
 
 The previous frame's reservoir is found by exact motion: the current visible point's
 (instance, primitive, barycentrics) is evaluated on the previous frame's geometry and projected with
-the previous camera.  Disocclusion tests (normal, relative depth, material) are scale-free.  The
+the previous camera.  Disocclusion is tested with gbuffer.similar (normal, relative depth, material,
+all scale-free).  The
 stored sample point x_s is re-posed onto the current geometry the same way, its L_o optionally
 replayed, and the two candidates are combined with pairwise MIS (unbiased: visibility in each
 frame's own geometry) or 1/M (biased).
@@ -13,12 +14,13 @@ import numpy as np
 
 from . import geometry as g
 from .camera import project
-from .reservoir import Reservoirs, columns, contribution_weight, pick, select_clean
-from .resampling import jacobian_from_terms, jacobian_ok, pairwise_weights, reconnection, visible
+from .gbuffer import similar
+from .path_tracer import replay_suffix
+from .reservoir import Reservoirs
+from .resampling import combine
+from .rng import mix64
+from .shift import jacobian_from_terms, jacobian_ok, reconnection, visible
 from .tracer import Surface, barycentric_point
-
-NORMAL_COS = 0.9       # 25 degrees, the paper's threshold, on geometric normals
-REL_DEPTH = 0.1        # |d - d_prev| <= 0.1 max(d, d_prev) (RTXDI)
 
 
 def interpolate(geom, tri, b1, b2):
@@ -26,52 +28,8 @@ def interpolate(geom, tri, b1, b2):
     return barycentric_point(geom, tri, b1, b2)[0]
 
 
-def instance_maps(prev_keys, cur_keys, prev_geom, cur_geom):
-    """cur instance -> prev instance and back, for instances present in both with the same topology."""
-    where = {k: i for i, k in enumerate(prev_keys)}
-    c2p = np.full(len(cur_keys), -1, np.int64)
-    p2c = np.full(len(prev_keys), -1, np.int64)
-    for ci, k in enumerate(cur_keys):
-        pi = where.get(k)
-        if pi is not None and prev_geom.inst_tri_count[pi] == cur_geom.inst_tri_count[ci]:
-            c2p[ci] = pi
-            p2c[pi] = ci
-    return c2p, p2c
-
-
-def combine(c_c, p_c, W_c, c_i, p_q_yi, W_i, J_i, p_i_own, p_i_yc, u, unbiased: bool):
-    """Resample the canonical candidate and k shifted candidates.
-
-    All arrays are per pixel; the *_i ones are (N, k) arrays or lists of k (N,) columns.  p_q_yi:
-    target at q of candidate i shifted to q; p_i_own: candidate i's target in its own domain; p_i_yc:
-    domain i's target of the canonical sample shifted there, times that shift's Jacobian.  Returns
-    (choice (N,) with -1 = canonical, W (N,), M (N,), the chosen candidate's target at q (N,), the
-    k + 1 resampling weights as (N,) columns, the canonical first).
-    """
-    c_i, p_q_yi, W_i, J_i, p_i_own, p_i_yc = (columns(a) for a in (c_i, p_q_yi, W_i, J_i, p_i_own, p_i_yc))
-    k = len(c_i)
-    if unbiased:
-        p_i_in_c = []
-        for j in range(k):
-            q = np.zeros(len(u))
-            with np.errstate(divide="ignore", invalid="ignore"):
-                np.divide(p_i_own[j], J_i[j], out=q, where=J_i[j] > 0)
-            p_i_in_c.append(q)
-        m_c, m_i = pairwise_weights(c_c, c_i, canonical=(p_c, p_i_yc), neighbour=(p_q_yi, p_i_in_c))
-        w = [m_c * p_c * W_c] + [m_i[j] * p_q_yi[j] * W_i[j] * J_i[j] for j in range(k)]
-    else:
-        w = [c_c * p_c * W_c] + [c_i[j] * p_q_yi[j] * W_i[j] * J_i[j] for j in range(k)]
-    w = [np.where(np.isfinite(x) & (x > 0), x, 0.0) for x in w]
-    idx, wsum = select_clean(w, u)
-    p_sel = pick([p_c] + p_q_yi, idx)
-    M = c_c + sum(c_i)
-    W = contribution_weight(wsum, p_sel, None if unbiased else M)
-    return idx - 1, W, M, p_sel, w
-
-
 def hash_rows(rows: np.ndarray, hist_seed: int) -> np.ndarray:
     """A fixed per-pixel phase in [0, 2^16) for staggering history restarts."""
-    from .rng import mix64
     with np.errstate(over="ignore"):
         return (mix64(rows.astype(np.uint64) ^ np.uint64(hist_seed * 0x9E3779B1 & 0xFFFFFFFF)) >> np.uint64(48)).astype(np.int64)
 
@@ -122,7 +80,6 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     gbuf, canon and u may be a range of the frame's pixels starting at first_pixel (parallel.py);
     the previous frame's buffers are always whole frames.  change: the path_record.SceneChange
     between the two frames (None: replay every suffix when refreshing)."""
-    from .restir_gi import refresh_lo
     s = ctx.settings
     frame = hist.frame + 1
     out = canon
@@ -142,10 +99,12 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     rows, ptri, dexp = rows[inside], ptri[inside], dexp[inside]
     pp = (np.floor(row[inside]).astype(np.int64) * W_ + np.floor(col[inside]).astype(np.int64))
     pgb = chain_prev.gbuf
-    ok = pgb.valid[pp] & (pgb.recv.material[pp] == gbuf.recv.material[rows])
-    ok &= np.abs(g.dot(np.take(pg.ng, ptri, axis=0), np.take(pgb.recv.ng, pp, axis=0))) >= NORMAL_COS
-    dprev = pgb.depth[pp]
-    ok &= np.abs(dprev - dexp) <= REL_DEPTH * np.maximum(dprev, dexp)
+    # The point's previous-frame normal, turned to the side this pixel sees (recv.ng faces the camera).
+    side = np.where(g.dot(np.take(ctx.geom.ng, np.take(gbuf.tri, rows), axis=0),
+                          np.take(gbuf.recv.ng, rows, axis=0)) < 0, np.float32(-1), np.float32(1))
+    ng_prev = g.scale(np.take(pg.ng, ptri, axis=0), side)
+    ok = pgb.valid[pp] & similar(ng_prev, dexp, np.take(gbuf.recv.material, rows),
+                                 np.take(pgb.recv.ng, pp, axis=0), pgb.depth[pp], pgb.recv.material[pp])
     rows, pp = rows[ok], pp[ok]
     prev_res = chain_prev.temporal
     # The MIS technique set may depend on geometry only, never on the stored sample: a previous
@@ -180,11 +139,11 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
         stats.replays += len(mv)
         stats.replays_skipped += int(movable.sum()) - len(mv)
         if len(mv):
-            L_mv, replayed_paths = refresh_lo(ctx, np.take(recv_q.xv, mv, axis=0), np.take(xs_t, mv, axis=0), ctri[mv],
+            L_mv, replayed_paths = replay_suffix(ctx, np.take(recv_q.xv, mv, axis=0), np.take(xs_t, mv, axis=0), ctri[mv],
                                               R.s_b1[mv], R.s_b2[mv], R.s_key[mv])
             g.put_rows(Lo, mv, L_mv)
     radiance_only = s.restir_target == "radiance"
-    # The Jacobian's two terms come with the targets at either receiver (resampling.reconnection).
+    # The Jacobian's two terms come with the targets at either receiver (shift.reconnection).
     p_q_yt, _, term_q = reconnection(ctx.mt, recv_q, xs_t, Lo, ctx.plan.glossy, radiance_only, ns_t, want_fcos=False)
     # The previous domain's target of its own sample is what that frame resampled it with (stored).
     p_t_own, term_p = R.p_hat * R.has_sample, R.jterm
@@ -218,7 +177,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
                 stats.replays += len(todo)
                 stats.replays_skipped += len(have) - len(todo)
                 if len(todo):
-                    g.put_rows(L_cp, todo, refresh_lo(hist.context, np.take(rp.xv, todo, axis=0), np.take(xs_cp, todo, axis=0),
+                    g.put_rows(L_cp, todo, replay_suffix(hist.context, np.take(rp.xv, todo, axis=0), np.take(xs_cp, todo, axis=0),
                                                       cp_tri[have[todo]], C.s_b1[have[todo]], C.s_b2[have[todo]],
                                                       C.s_key[have[todo]], record=False)[0])
             pt, _, term_cp = reconnection(hist.context.mt if hist.context is not None else ctx.mt, rp, xs_cp, L_cp,

@@ -7,12 +7,14 @@ threads on halves of a batch nearly double throughput.
 """
 from __future__ import annotations
 
+import hashlib
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
+from embreex import mesh_construction, rtcore_scene
 
 from . import geometry as g
 from .parallel import in_worker
@@ -47,7 +49,6 @@ STATIC_SPLIT_MIN_TRIANGLES = 20000
 
 
 def _build_scene(v0, v1, v2, robust: bool):
-    from embreex import rtcore_scene, mesh_construction
     scene = rtcore_scene.EmbreeScene(robust=robust)
     mesh_construction.TriangleMesh(scene, np.ascontiguousarray(np.stack([v0, v1, v2], axis=1), np.float32))
     # Commit now, single-threaded: embreex's lazy commit is not thread-safe.
@@ -77,7 +78,6 @@ STATIC_CACHE = StaticGeometryCache()
 
 def _instance_hashes(geom: FlatGeometry):
     """(start, end, digest) of each instance's contiguous block of flat triangles."""
-    import hashlib
     if geom.count == 0:
         return []
     cut = np.flatnonzero(np.diff(geom.instance)) + 1
@@ -100,7 +100,8 @@ class Tracer:
                  static_cache: StaticGeometryCache | None = None, split_min: int | None = None):
         self.geom = geom
         self.threads = threads or default_threads()
-        self.rays_traced = 0
+        self.rays_traced = 0            # closest-hit and occlusion rays
+        self.occlusion_rays = 0         # occlusion rays alone (shadow and visibility rays)
         self.static_triangles = 0       # triangles in the static BVH (0: no split)
         self.static_reused = False      # the static BVH came from the previous frame
         self._lock = threading.Lock()
@@ -206,6 +207,7 @@ class Tracer:
         n = len(origins)
         with self._lock:
             self.rays_traced += n
+            self.occlusion_rays += n
         blocked = np.zeros(n, bool)
         if not self._parts or n == 0:
             return blocked

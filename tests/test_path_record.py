@@ -7,10 +7,10 @@ from scipy import stats
 from restir_gi_core import Camera, Instance, Light, Material, Mesh, RenderSettings, Scene, render_frame
 from restir_gi_core.bsdf import MaterialTable
 from restir_gi_core.camera import sample_rays
-from restir_gi_core.path_record import DIRECTION, POINT, PathRecord, SceneChange, lighting_signature
+from restir_gi_core.history import instance_keys, lighting_signature
+from restir_gi_core.path_record import DIRECTION, POINT, PathRecord, SceneChange
 from restir_gi_core.path_tracer import nee_alone_suffices, trace_paths
 from restir_gi_core.renderer import RenderContext, StageTimer
-from restir_gi_core.restir_gi import instance_keys
 from scenes import cornell_box, glossy_box, moving_block_box, translate
 
 

@@ -1,63 +1,109 @@
-"""Reconnection Jacobian, pairwise MIS and reuse-from-neighbours unbiasedness (restir reference T4-T6)."""
+"""RIS and its MIS weights (restir_gi_core/resampling.py): resampling is unbiased for any M, fails
+without support, selection and merging have the right distribution, pairwise MIS weights are a
+partition of unity, and empty candidates change nothing."""
 import numpy as np
-import pytest
+from scipy import stats
 
-from restir_gi_core import sampling as s
-from restir_gi_core.resampling import jacobian, pairwise_mis
+from restir_gi_core.resampling import columns, combine, contribution_weight, pairwise_weights, select_clean
 
+TRIALS = 200_000
 rng = np.random.default_rng(0)
 
 
-def unit(v):
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+def select_categorical(weights, u):
+    """select_clean of raw (N, K) weights: non-finite and negative weights count as 0."""
+    return select_clean([np.where(np.isfinite(c) & (c > 0), c, 0.0) for c in columns(weights)], u)
 
 
-def random_config(n=1000):
-    xs = rng.normal(size=(n, 3))
-    ns = unit(rng.normal(size=(n, 3)))
-    a = xs + unit(rng.normal(size=(n, 3))) * rng.uniform(0.5, 3, (n, 1))
-    b = xs + unit(rng.normal(size=(n, 3))) * rng.uniform(0.5, 3, (n, 1))
-    ns = np.where((np.sum((a - xs) * ns, axis=1) < 0)[:, None], -ns, ns)   # oriented towards a
-    return xs, ns, a, b
+def select_streaming(weights, u):
+    """The same choice made by streaming the candidates through Alg. 1's Update, one uniform each."""
+    n, k = weights.shape
+    wsum = np.zeros(n)
+    idx = np.zeros(n, np.int64)
+    for j in range(k):
+        w = np.where(np.isfinite(weights[:, j]) & (weights[:, j] > 0), weights[:, j], 0.0)
+        wsum += w
+        with np.errstate(invalid="ignore", divide="ignore"):
+            take = u[:, j] * wsum < w
+        idx = np.where(take, j, idx)
+    return idx, wsum
 
 
-def test_identity_and_inverse():
-    xs, ns, a, b = random_config()
-    assert np.all(jacobian(xs, ns, a, xs, ns, a) == 1.0)
-    jab = jacobian(xs, ns, a, xs, ns, b)
-    jba = jacobian(xs, ns, b, xs, ns, a)
-    front_b = np.sum((b - xs) * ns, axis=1) > 0
-    assert np.all(jab[~front_b] == 0) and np.all(jba[~front_b] == 0)      # b behind x_s: no shift
-    ok = front_b
-    assert ok.mean() > 0.3 and np.allclose(jab[ok] * jba[ok], 1.0, rtol=1e-12)
+def ris_estimate(M, target, seed=0):
+    """E[f(y) W] for f(x) = x^2 on [0, 1] (integral 1/3), uniform source pdf, target p_hat != f."""
+    r = np.random.default_rng(seed)
+    x = r.random((TRIALS, M))
+    w = target(x) / 1.0                                  # w = p_hat / p_source
+    idx, wsum = select_categorical(w, r.random(TRIALS))
+    y = x[np.arange(TRIALS), idx]
+    W = contribution_weight(wsum, target(y[:, None])[:, 0], M)
+    est = y * y * W
+    return est.mean(), est.std() / np.sqrt(TRIALS)
 
 
-def test_matches_finite_difference_solid_angle_ratio():
-    """J = (solid angle of a tiny patch around x_s seen from dst) / (seen from src)."""
-    xs = np.array([[0.2, -0.1, 0.0]])
-    ns = np.array([[0.0, 0.0, 1.0]])
-    src = np.array([[1.0, 0.5, 2.0]])
-    dst = np.array([[-1.5, 0.3, 0.8]])
-    h = 1e-3
-    tri = xs[0] + np.array([[0, 0, 0], [h, 0, 0], [0, h, 0]])
-
-    def solid_angle(p):
-        a, b, c = (tri - p)
-        la, lb, lc = np.linalg.norm(a), np.linalg.norm(b), np.linalg.norm(c)
-        num = abs(np.dot(a, np.cross(b, c)))
-        den = la * lb * lc + np.dot(a, b) * lc + np.dot(a, c) * lb + np.dot(b, c) * la
-        return 2 * np.arctan2(num, den)   # Van Oosterom & Strackee
-    expect = solid_angle(dst[0]) / solid_angle(src[0])
-    assert jacobian(xs, ns, src, xs, ns, dst)[0] == pytest.approx(expect, rel=1e-3)
+def test_ris_is_unbiased_for_several_M():
+    for M in (1, 4, 32):
+        mean, se = ris_estimate(M, lambda x: 0.2 + x, seed=M)
+        assert abs(mean - 1 / 3) < 4 * se, (M, mean, se)
 
 
-def test_grazing_and_degenerate_give_zero_not_nan():
-    xs = np.zeros((4, 3))
-    ns = np.tile([0, 0, 1.0], (4, 1))
-    src = np.array([[0, 0, 1.0], [0, 0, 1.0], [0, 0, 0], [0, 0, 1.0]])       # 3rd: receiver on the sample
-    dst = np.array([[1.0, 0, 0], [0, 0, 1e-300], [0, 0, 1.0], [0, 0, -1.0]])  # grazing, ~coincident, fine, behind
-    J = jacobian(xs, ns, src, xs, ns, dst)
-    assert np.all(np.isfinite(J)) and J[0] == 0 and J[2] == 0 and J[3] == 0
+def test_ris_with_missing_support_is_biased():
+    """Negative control: p_hat = 0 on [0, 0.5) loses the integral there (7/24 instead of 1/3)."""
+    mean, se = ris_estimate(8, lambda x: np.where(x >= 0.5, x, 0.0), seed=9)
+    assert abs(mean - 7 / 24) < 4 * se and abs(mean - 1 / 3) > 10 * se
+
+
+def test_streaming_equals_categorical_selection():
+    w = np.array([0.5, 2.0, 0.0, 1.0, 3.5])
+    n = 100_000
+    r = np.random.default_rng(1)
+    a, _ = select_categorical(np.tile(w, (n, 1)), r.random(n))
+    b, _ = select_streaming(np.tile(w, (n, 1)), r.random((n, len(w))))
+    exp = w / w.sum() * n
+    for idx in (a, b):
+        counts = np.bincount(idx, minlength=len(w))
+        assert counts[2] == 0
+        assert stats.chisquare(counts[w > 0], exp[w > 0]).pvalue > 0.001
+    table = np.stack([np.bincount(a, minlength=5)[w > 0], np.bincount(b, minlength=5)[w > 0]])
+    assert stats.chi2_contingency(table).pvalue > 0.001
+
+
+def test_merge_equals_streaming_all_candidates():
+    """Merging reservoir A (candidates 0-2) and B (3-5) with weight p_hat(y) W M = w_sum picks each
+    candidate with probability w_j / sum(w), as streaming all six would."""
+    w = np.array([1.0, 0.5, 2.0, 0.25, 3.0, 1.25])
+    n = 120_000
+    r = np.random.default_rng(2)
+    ia, sa = select_categorical(np.tile(w[:3], (n, 1)), r.random(n))
+    ib, sb = select_categorical(np.tile(w[3:], (n, 1)), r.random(n))
+    p_hat = w                          # take p_hat = w (uniform source): W = w_sum / (M p_hat(y))
+    Wa = contribution_weight(sa, p_hat[ia], 3)
+    Wb = contribution_weight(sb, p_hat[3 + ib], 3)
+    merged = np.stack([p_hat[ia] * Wa * 3, p_hat[3 + ib] * Wb * 3], axis=1)
+    pick, _ = select_categorical(merged, r.random(n))
+    final = np.where(pick == 0, ia, 3 + ib)
+    counts = np.bincount(final, minlength=6)
+    assert stats.chisquare(counts, w / w.sum() * n).pvalue > 0.001
+
+
+def test_single_candidate_has_w_equal_one_over_pdf():
+    pdf = np.array([0.25, 2.0, 7.5])
+    p_hat = np.array([3.0, 0.1, 5.0])
+    _, wsum = select_categorical((p_hat / pdf)[:, None], np.full(3, 0.3))
+    assert np.allclose(contribution_weight(wsum, p_hat, 1), 1 / pdf)
+
+
+def test_empty_candidates_change_nothing():
+    n = 5
+    r = np.random.default_rng(3)
+    p_c, W_c = r.random(n) + 0.1, r.random(n) + 0.1
+    u = r.random(n)
+    base = combine(np.ones(n), p_c, W_c, np.zeros((n, 0)), np.zeros((n, 0)), np.zeros((n, 0)), np.zeros((n, 0)),
+                   np.zeros((n, 0)), np.zeros((n, 0)), u, True)
+    z = np.zeros((n, 2))
+    with_empty = combine(np.ones(n), p_c, W_c, z, z, z, z, z, z, u, True)
+    assert np.allclose(base[1], with_empty[1]) and np.all(with_empty[0] == -1)
+    assert np.allclose(base[1], W_c)
 
 
 def test_pairwise_mis_is_a_partition_of_unity():
@@ -66,54 +112,9 @@ def test_pairwise_mis_is_a_partition_of_unity():
     c_i = rng.uniform(0, 20, (n, k)) * (rng.random((n, k)) > 0.2)   # some empty neighbours
     pc = rng.uniform(0.01, 3, n)
     pi = rng.uniform(0, 3, (n, k)) * (rng.random((n, k)) > 0.3)     # rejected shifts: p = 0
-    m_c = pairwise_mis(c_c, c_i, pc, pi, "canonical")
-    m_i = pairwise_mis(c_c, c_i, np.repeat(pc[:, None], k, 1), pi, "neighbour")
+    # Every technique's weight at the same point x: the canonical one at x (pc, pi), and each
+    # neighbour's at x taken as its own sample (p_c(x) = pc, p_i(x) = pi).
+    m_c = pairwise_weights(c_c, columns(c_i), canonical=(pc, columns(pi)))[0]
+    m_i = np.stack(pairwise_weights(c_c, columns(c_i), neighbour=([pc] * k, columns(pi)))[1], axis=1)
     assert np.allclose(m_c + m_i.sum(axis=1), 1.0)
     assert np.all(m_i[pi == 0] == 0) and np.all((m_c >= 0) & (m_c <= 1 + 1e-12))
-
-
-def _neighbour_only_estimate(jacobian_mode, n=400_000, seed=1):
-    """Irradiance/pi at receiver A (origin, normal +z) from a unit-radiance square at z = 1, estimated
-    only from samples generated at receiver B (tilted, elsewhere) and shifted to A."""
-    r = np.random.default_rng(seed)
-    A, nA = np.array([0.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])
-    B = np.array([0.6, -0.3, 0.2])
-    nB = unit(np.array([0.3, 0.1, 1.0]))
-    t, b = s_basis(nB)
-    local = s.cosine_hemisphere(r.random(n), r.random(n))
-    d = local[:, :1] * t + local[:, 1:2] * b + local[:, 2:3] * nB
-    pdf = local[:, 2] / np.pi
-    with np.errstate(divide="ignore", invalid="ignore"):
-        tt = (1.0 - B[2]) / d[:, 2]
-    xs = B + tt[:, None] * d
-    on = (d[:, 2] > 0) & (np.abs(xs[:, 0]) <= 0.5) & (np.abs(xs[:, 1]) <= 0.5)
-    ns = np.tile([0, 0, -1.0], (n, 1))
-    W_B = np.where(on, 1 / np.where(pdf > 0, pdf, 1), 0)
-    J = jacobian(xs, ns, np.tile(B, (n, 1)), xs, ns, np.tile(A, (n, 1)))
-    J = {"right": J, "none": np.ones(n), "inverted": np.where(J > 0, 1 / np.where(J > 0, J, 1), 0)}[jacobian_mode]
-    wA = unit(xs - A)
-    cosA = np.maximum(wA @ nA, 0)
-    est = np.where(on, (1 / np.pi) * cosA * 1.0 * W_B * J, 0)
-    return est.mean(), est.std() / np.sqrt(n)
-
-
-def s_basis(n):
-    t = unit(np.cross(n, [1.0, 0, 0]))
-    return t, np.cross(n, t)
-
-
-def test_reuse_from_neighbours_only_is_unbiased_and_needs_the_jacobian():
-    # Analytic value: Lambert's polygon formula for the square seen from A, over pi.
-    corners = np.array([[-0.5, -0.5, 1], [0.5, -0.5, 1], [0.5, 0.5, 1], [-0.5, 0.5, 1]])
-    r = unit(corners)
-    total = 0.0
-    for i in range(4):
-        a, b = r[i], r[(i + 1) % 4]
-        c = np.cross(a, b)
-        total += np.arccos(np.clip(a @ b, -1, 1)) * c[2] / np.linalg.norm(c)
-    expect = abs(total) / 2 / np.pi
-    m, se = _neighbour_only_estimate("right")
-    assert abs(m - expect) < 4 * se
-    for wrong in ("none", "inverted"):
-        mw, sew = _neighbour_only_estimate(wrong)
-        assert abs(mw - expect) > 10 * max(se, sew), wrong

@@ -159,10 +159,10 @@ def test_stored_targets_match_the_targets_at_their_holders(monkeypatch, builder)
     """Each reservoir's stored p_hat and Jacobian term (set by whichever stage gave it its sample)
     equal the target and term re-evaluated at its pixel, at the entry of every spatial pass (after
     temporal reuse and after a first spatial pass)."""
-    import restir_gi_core.spatial_reuse as sp
-    from restir_gi_core.resampling import reconnection
+    import restir_gi_core.restir_gi as rg
+    from restir_gi_core.shift import reconnection
     checked = []
-    spatial = sp.spatial_reuse
+    spatial = rg.spatial_reuse
 
     def checking(ctx, gbuf, res, *a, **k):
         rows = np.flatnonzero(res.has_sample & gbuf.valid)
@@ -172,7 +172,7 @@ def test_stored_targets_match_the_targets_at_their_holders(monkeypatch, builder)
         np.testing.assert_array_equal(res.jterm[rows], term)
         checked.append(len(rows))
         return spatial(ctx, gbuf, res, *a, **k)
-    monkeypatch.setattr(sp, "spatial_reuse", checking)
+    monkeypatch.setattr(rg, "spatial_reuse", checking)
     res = animate(builder, restir(restir_spatial_passes=2, seed=21), 4)
     assert res[-1].stats["reused_temporal"] > 0 and res[-1].stats["reused_spatial"] > 0
     assert len(checked) == 8 and min(checked) > 0

@@ -1,0 +1,168 @@
+"""The reconnection shift of ReSTIR GI: what a sample (x_s, L_o) is worth at a receiver, the Jacobian
+of moving it from one receiver to another, and whether a receiver sees it.
+
+A shift moves a sample from one receiver (a pixel's visible point x_v in some frame, gbuffer.Receivers)
+to another by reconnecting to the same x_s (Ouyang et al. 2021, Eq. 11).  Everything here runs in
+float32 up to the Jacobian term: the difference of two float32 points is correctly rounded, so a
+connection vector keeps 24 bits relative to its own length however close the points are.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import bsdf
+from . import geometry as g
+from .geometry import luminance
+from .gbuffer import Receivers
+from .tracer import SHADOW_EPSILON
+
+# p_hat = (lum(L_o) + delta) * max(eps, lum(f cos)).  eps = 0: a floor on f cos keeps p_hat up at grazing
+# angles where the BSDF's sampling pdf (~ cos) goes to 0, so p_hat / pdf -- and W -- is unbounded there;
+# with confidence-weighted MIS such a sample, reused, lit a pixel at 400x the scene's level (measured in
+# the study's 4-chain animation run).  Without the floor p_hat / pdf = (lum(L_o) + delta) * albedo is
+# bounded, and nothing is lost: the integrand f cos L_o is 0 wherever f cos is.
+TARGET_FLOOR = 0.0
+# delta = 0: support comes from the canonical (fresh) candidate, and the temporal MIS weight uses the previous
+# frame's own radiance (replayed there when the scene changed).  A positive delta let zero-radiance samples
+# win with W ~ sum(w) / delta, which exploded into fireflies once a replay gave them radiance (measured).
+RADIANCE_FLOOR = 0.0
+J_MIN, J_MAX = 0.1, 10.0   # reconnection Jacobians outside this range are rejected (both directions)
+
+
+def radiance_term(Lo: np.ndarray) -> np.ndarray:
+    """The radiance factor of the target function, lum(L_o) + delta, from (N, 3) L_o."""
+    return np.maximum(luminance(Lo), 0) + RADIANCE_FLOOR
+
+
+def reconnection(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, radiance_only: bool = False,
+                 ns: np.ndarray | None = None, want_fcos: bool = True):
+    """p_hat of samples (xs, Lo) at receivers, without visibility (see target), f*cos (RGB, zero where
+    p_hat is; None unless want_fcos) and the receiver's half of the reconnection Jacobian, cos phi /
+    d^2 at x_s (0 where grazing, back-facing or without ns); one connection vector serves all three.
+    f*cos is formed channel by channel: the resampling passes need only its luminance.  Lo: (N, 3)
+    RGB, or (N,) radiance_term(L_o) when the caller has it already."""
+    # float32 throughout (the difference of two float32 points is correctly rounded, so d keeps 24
+    # bits relative to its own length however close the points); float64 from the Jacobian term on.
+    one = np.float32(1)
+    xs = np.asarray(xs, np.float32)
+    d = xs - recv.xv
+    d2 = g.dot(d, d)
+    dist = np.sqrt(d2)
+    wi = g.scale(d, one / np.where(dist > 0, dist, one))
+    if glossy:
+        wi_l = g.to_local(wi, recv.t, recv.b, recv.ns)
+        f, _ = bsdf.evaluate(mt, recv.material, recv.wo_local, wi_l, glossy)
+        cos_i = wi_l[:, 2]
+        f_rgb = [f[:, k] for k in range(3)]
+    else:   # Lambertian only: the cosine is all the frame is needed for (Receivers.take lean)
+        cos_i = g.dot(wi, recv.ns)
+        # bsdf.evaluate_diffuse's value, channel by channel and without its pdf
+        lobe = bsdf.diffuse_lobe(recv.wo_local[:, -1], cos_i)
+        albedo = np.take(mt.diffuse, recv.material, axis=0)
+        f_rgb = [albedo[:, k] * lobe for k in range(3)]
+    c = np.maximum(cos_i, 0)
+    fc = [f_k * c for f_k in f_rgb]
+    ok = recv.valid & (dist > 0) & (g.dot(wi, recv.ng) > 0) & (cos_i > 0)
+    if ns is not None:
+        cos_s = -g.dot(wi, np.asarray(ns, np.float32))      # at x_s, towards the receiver
+        ok &= cos_s > 0
+        d2_64 = d2.astype(np.float64)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            term = np.where((d2_64 > 0) & (cos_s > 0), cos_s / np.where(d2_64 > 0, d2_64, 1), 0.0)
+    else:
+        term = np.zeros(len(d2))
+    lum_L = Lo if Lo.ndim == 1 else radiance_term(Lo)
+    p = lum_L if radiance_only else lum_L * np.maximum(
+        TARGET_FLOOR, luminance(fc).astype(np.float64))
+    p = np.where(ok & np.isfinite(p), p, 0.0)
+    fcos = None
+    if want_fcos:
+        fcos = np.empty((len(p), 3))
+        for k in range(3):
+            np.multiply(fc[k], ok, out=fcos[:, k])
+    return p, fcos, term
+
+
+def target(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, radiance_only: bool = False,
+           ns: np.ndarray | None = None):
+    """p_hat of samples (xs, Lo) at receivers, without visibility; also returns f*cos (RGB).
+
+    Default (issue 3): p_hat = (lum(L_o) + delta) * max(eps, lum(f cos)); radiance_only gives the
+    paper's Eq. 10, p_hat = lum(L_o) + delta.  Zero outside the receiver's hemisphere, for invalid
+    rows, and (given the sample's oriented normal ns) for receivers behind x_s: L_o belongs to one side.
+    """
+    p, fcos, _term = reconnection(mt, recv, xs, Lo, glossy, radiance_only, ns)
+    return p, fcos
+
+
+def jacobian_from_terms(num, den, area_ratio=None) -> np.ndarray:
+    """|J| of the reconnection shift from the receiver with term `den` to the one with term `num`
+    (the terms reconnection returns), paper Eq. 11:
+
+        J = (cos phi_dst / d_dst^2) / (cos phi_src / d_src^2)   [x (A_dst / A_src) if x_s moved]
+
+    phi is the angle at x_s between its oriented geometric normal and the direction to the receiver.
+    It multiplies the reused contribution weight (W_dst = W_src * J).  0 where undefined (grazing,
+    back-facing, degenerate)."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        J = np.where(den > 0, num / np.where(den > 0, den, 1), 0.0)
+    if area_ratio is not None:
+        J = J * area_ratio
+    return np.where(np.isfinite(J) & (J > 0), J, 0.0)
+
+
+def jacobian_ok(J: np.ndarray) -> np.ndarray:
+    """Shifts with J outside [J_MIN, J_MAX] are rejected, in both directions so that the MIS
+    technique set stays symmetric (RTXDI rejects outside [1/10, 10] too): such a shift concentrates
+    or spreads the sample's density so far that reusing it adds variance rather than removing it."""
+    return (J >= J_MIN) & (J <= J_MAX)
+
+
+def receiver_origins(recv: Receivers) -> np.ndarray:
+    """The start of every visibility ray from these receivers: x_v moved off its surface by its error
+    bound to the side its camera-facing geometric normal points to (pbrt-v4 OffsetRayOrigin), which
+    is the side of every sample the target accepts (reconnection requires wi . n_g > 0)."""
+    return g.offset_ray_origin(recv.xv, recv.xv_err, recv.ng, recv.ng)
+
+
+def sample_origins(xs: np.ndarray, ns: np.ndarray) -> np.ndarray:
+    """The far end of every visibility ray to these samples: x_s moved off its surface to the side of
+    its oriented normal n_s (the side L_o leaves from, where every receiver that can see it lies).
+    x_s is re-evaluated from barycentrics (float32): its error bound is gamma(7) max |x_s,i|."""
+    xs32, ns32 = np.asarray(xs, np.float32), np.asarray(ns, np.float32)
+    return g.offset_ray_origin(xs32, g.gamma(7) * g.row_max(np.abs(xs32)), ns32, ns32)
+
+
+def clear_between(tracer, o: np.ndarray, q: np.ndarray, ok: np.ndarray | None = None) -> np.ndarray:
+    """(N,) bool: nothing lies between the offset points o and q (pbrt-v4 SpawnRayTo: the ray stops
+    short of q by the shadow epsilon); False where o = q or ok is False.  float32 throughout:
+    the difference of two float32 points is correctly rounded."""
+    one = np.float32(1)
+    seg = q - o
+    L = np.sqrt(g.dot(seg, seg))
+    ok = (L > 0) if ok is None else ok & (L > 0)
+    dirs = g.scale(seg, one / np.where(L > 0, L, one))
+    tmax = L * (one - SHADOW_EPSILON)
+    if ok.all():
+        return ~tracer.occluded(o, dirs, tmax)
+    out = np.zeros(len(o), bool)
+    cast = np.flatnonzero(ok)
+    out[cast] = ~tracer.occluded(np.take(o, cast, axis=0), np.take(dirs, cast, axis=0), tmax[cast])
+    return out
+
+
+def visible(tracer, recv: Receivers, xs: np.ndarray, ns: np.ndarray, rows=None) -> np.ndarray:
+    """Is x_s visible from x_v?  Both ends are offset by their error bounds (pbrt-v4 SpawnRayTo).
+    rows: the receivers (of recv) the samples xs belong to; None = all, in order.  The resampling
+    passes, which test only samples their target accepts, use receiver_origins / sample_origins
+    computed once per pass and clear_between instead."""
+    if len(xs) == 0:
+        return np.zeros(0, bool)
+    if rows is None:
+        xv, xv_err, ng = recv.xv, recv.xv_err, recv.ng
+    else:   # only what the ray needs, not the whole receiver
+        xv, xv_err, ng = np.take(recv.xv, rows, axis=0), recv.xv_err[rows], np.take(recv.ng, rows, axis=0)
+    d = np.asarray(xs, np.float32) - xv
+    # A receiver behind the sample's side cannot see it (x_s is only offset towards its own side).
+    front = g.dot(d, np.asarray(ns, np.float32)) < 0
+    return clear_between(tracer, g.offset_ray_origin(xv, xv_err, ng, d), sample_origins(xs, ns), front)
