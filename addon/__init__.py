@@ -1,7 +1,20 @@
 """ReSTIR GI render engine for Blender (4.2 LTS - 5.0).
 
-Import hierarchy, lowest first (a module imports only those before it; ``restir_gi_core`` never
-imports bpy or anything here): ``_core < passes < properties < materials < export < engine < ui``.
+Import hierarchy, one layer per line, lowest first: a module imports only modules of lower layers,
+at the top of the file (tests/test_structure.py checks it).  ``restir_gi_core`` is the renderer (a
+sub-package inside the extension, the top-level package in a checkout: ``_core`` finds it); it never
+imports bpy or anything here.
+
+    restir_gi_core
+    _core
+    passes, properties, materials
+    export
+    engine
+    ui
+    devtools
+
+``devtools`` (the batch renderer, benchmark, study and bpy test helpers that ``build.py`` runs) is
+not part of the extension: ``build.py package`` ships the runtime modules above it only.
 """
 import bpy
 

@@ -18,6 +18,6 @@ def passes_for(integrator: str):
 
 
 def register_passes(engine, scene, view_layer):
-    integrator = scene.restir_gi.integrator if hasattr(scene, "restir_gi") else "PT"
+    integrator = scene.restir_gi.integrator if hasattr(scene, "restir_gi") else "RESTIR"
     for name, channels, chan_id, kind, _ in passes_for(integrator):
         engine.register_pass(scene, view_layer, name, channels, chan_id, kind)

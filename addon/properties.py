@@ -2,6 +2,8 @@
 import bpy
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
+from ._core import core
+
 # Explicit item numbers so the enum can be reordered later without breaking saved files.
 INTEGRATOR_ITEMS = (
     ("PT", "Path Tracing", "Unidirectional path tracer with next-event estimation and MIS", 0),
@@ -18,7 +20,7 @@ class RestirGISceneSettings(bpy.types.PropertyGroup):
                                     default=True)
     max_bounces: IntProperty(name="Max Bounces", description="Total maximum number of bounces",
                              default=4, min=0, max=1024)
-    integrator: EnumProperty(name="Integrator", items=INTEGRATOR_ITEMS, default="PT")
+    integrator: EnumProperty(name="Integrator", items=INTEGRATOR_ITEMS, default="RESTIR")
     # ReSTIR GI
     use_temporal: BoolProperty(name="Temporal Reuse", default=True,
                                description="Reuse reservoirs from the previous frame of an animation")
@@ -63,7 +65,6 @@ class RestirGISceneSettings(bpy.types.PropertyGroup):
 
 def to_render_settings(props, width, height, film_transparent=False):
     """The core's RenderSettings from scene.restir_gi (the only place the two are mapped)."""
-    from ._core import core
     return core.RenderSettings(width=width, height=height, samples=props.samples, seed=props.seed,
                                animated_seed=props.use_animated_seed, max_bounces=props.max_bounces,
                                integrator=props.integrator.lower(), force_all_effects=props.force_all_effects,

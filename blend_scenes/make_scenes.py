@@ -6,7 +6,8 @@ Every scene uses only Diffuse BSDF and Emission materials, so Cycles can serve a
 * cornell_box.blend  - a Cornell box lit by an area light; black world.
 * sun_room.blend     - a closed room lit only by a sun through a window: indirect light dominates.
 * animation.blend    - the sun room with a moving box and a moving camera, frames 1-8, plus a small
-                       emissive panel (mesh light); the default scene of ``build.py render``.
+                       emissive panel (mesh light), rendered with ReSTIR GI at 640 x 360 (one
+                       reservoir chain per pixel): the default scene of ``build.py render``.
 * light_types.blend  - point, spot, disk, rectangle and sun lights on a floor and a wall.
 """
 import math
@@ -105,6 +106,7 @@ def camera(location, rotation_deg, lens=35.0):
 
 def set_render(sc, w, h, samples, bounces):
     sc.render.resolution_x, sc.render.resolution_y = w, h
+    sc.restir_gi.integrator = "PT"
     sc.restir_gi.samples = samples
     sc.restir_gi.max_bounces = bounces
     sc.cycles.max_bounces = bounces
@@ -184,6 +186,9 @@ def animation():
         for fc in ob.animation_data.action.fcurves if hasattr(ob.animation_data.action, "fcurves") else []:
             for kp in fc.keyframe_points:
                 kp.interpolation = "LINEAR"
+    sc.render.resolution_x, sc.render.resolution_y = 640, 360
+    sc.restir_gi.integrator = "RESTIR"
+    sc.restir_gi.samples = 1
     sc.frame_set(1)
     return sc
 
@@ -223,6 +228,7 @@ SCENES = {"cornell_box": cornell_box, "sun_room": sun_room, "animation": animati
 def main(names=None):
     for name in names or SCENES:
         SCENES[name]()
+        bpy.context.preferences.filepaths.save_version = 0     # no .blend1 backups (after the factory reset)
         path = os.path.join(HERE, f"{name}.blend")
         bpy.ops.wm.save_as_mainfile(filepath=path, compress=True)
         print("wrote", path)

@@ -6,9 +6,12 @@ import os
 import numpy as np
 import pytest
 
-bpy = pytest.importorskip("bpy")
+import bpy
 
-import blender_harness as bh  # noqa: E402
+from addon.devtools import harness as bh
+from addon.devtools.images import read_exr
+
+pytestmark = pytest.mark.bpy
 
 SCENES = sorted(f[:-6] for f in os.listdir(bh.SCENES_DIR) if f.endswith(".blend"))
 
@@ -261,7 +264,7 @@ def test_restir_history_carries_across_animation_frames(tmp_path, persistent):
     bpy.ops.render.render(animation=True)
     reused = [f["reused_temporal"] for f in engine.FRAME_STATS]
     assert reused[0] == 0 and reused[1] > 0 and reused[2] > 0
-    passes = bh.read_exr(str(tmp_path / "f_0003.exr"))
+    passes = read_exr(str(tmp_path / "f_0003.exr"))
     assert {"Diffuse Direct", "Diffuse Indirect", "Diffuse Color", "ReSTIR M", "ReSTIR Reused"} <= set(passes)
     assert passes["ReSTIR M"].max() > 1 and all(np.isfinite(v).all() for v in passes.values())
 
@@ -313,5 +316,5 @@ def test_every_bundled_scene_renders_with_restir(name, tmp_path):
     bpy.ops.render.render(animation=True)
     assert len(engine.FRAME_STATS) == 2 and engine.FRAME_STATS[1]["reused_temporal"] > 0
     for f in os.listdir(tmp_path):
-        p = bh.read_exr(str(tmp_path / f))
+        p = read_exr(str(tmp_path / f))
         assert all(np.isfinite(v).all() for v in p.values()) and p["Combined"][..., :3].mean() > 0

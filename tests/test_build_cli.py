@@ -6,6 +6,8 @@ import sys
 
 import pytest
 
+pytestmark = [pytest.mark.bpy, pytest.mark.slow]
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
@@ -15,7 +17,7 @@ def build(*args, timeout=600):
 
 
 def test_render_writes_exrs_and_stats(tmp_path):
-    r = build("render", "--frames", "2-3", "--resolution", "32x18", "--samples", "2", "--seed", "4",
+    r = build("render", "--integrator", "pt", "--frames", "2-3", "--resolution", "32x18", "--samples", "2", "--seed", "4",
               "--bounces", "2", "--out", str(tmp_path))
     assert r.returncode == 0, r.stderr
     assert sorted(f for f in os.listdir(tmp_path) if f.endswith(".exr")) == ["frame_0002.exr", "frame_0003.exr"]
@@ -28,8 +30,8 @@ def test_render_writes_exrs_and_stats(tmp_path):
     for f in frames:
         assert f["seconds"] > 0 and f["export_seconds"] >= 0 and f["rays"] > 0 and f["nonfinite"] == 0
         assert "path_tracing" in f["stages"] and "emitter_sampling" in f["effects"]
-    import blender_harness as bh
-    img = bh.read_exr(str(tmp_path / "frame_0002.exr"))
+    from addon.devtools.images import read_exr
+    img = read_exr(str(tmp_path / "frame_0002.exr"))
     assert img["Combined"].shape == (18, 32, 4)
 
 
@@ -47,6 +49,16 @@ def test_bad_input_is_one_clear_line(args, message):
     assert r.returncode != 0
     assert message in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_the_default_render_is_restir_gi_across_the_frames(tmp_path):
+    """Without options, the bundled animation renders with ReSTIR GI and reuses across its frames."""
+    r = build("render", "--frames", "1-3", "--resolution", "32x18", "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    with open(tmp_path / "stats.json") as f:
+        stats = json.load(f)
+    assert stats["settings"]["integrator"] == "restir" and stats["settings"]["samples"] == 1
+    assert [f["reused_temporal"] > 0 for f in stats["frames"]] == [False, True, True]
 
 
 def test_restir_render_reuses_across_frames(tmp_path):

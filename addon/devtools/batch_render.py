@@ -2,7 +2,7 @@
 settings, render the frames with ``bpy.ops.render.render(animation=True)`` (what ``blender -b -a``
 runs) through this add-on, and write one multilayer EXR per frame plus ``stats.json``.
 
-Usage: python -m addon.batch_render '<json job>'  (build.py writes the job; see build.py render -h).
+Usage: python -m addon.devtools.batch_render '<json job>'  (build.py writes the job; see build.py render -h).
 """
 from __future__ import annotations
 
@@ -10,14 +10,15 @@ import json
 import os
 import sys
 
+import bpy
+
+from .. import engine
+from ..properties import to_render_settings
+from .harness import ensure_addon
+
 
 def main(job: dict) -> int:
-    import bpy
-    import addon
-    from addon import engine
-    from addon.properties import to_render_settings
-
-    addon.register()
+    ensure_addon()
     try:
         bpy.ops.wm.open_mainfile(filepath=job["scene"])
     except RuntimeError as e:

@@ -7,7 +7,7 @@ with the path tracer, on the bundled indirect-lit animation (blend_scenes/animat
               and relMSE against a high-spp path-traced reference of frame F are compared with the
               path tracer's at the smallest number of samples whose measured time is at least
               that, for several seeds.
-Render time excludes export and BVH build (reported separately), as in stats.json.
+Render time is stats["render_seconds"] (export, flatten and BVH build apart), as everywhere.
 """
 from __future__ import annotations
 
@@ -18,15 +18,14 @@ import statistics
 import sys
 import time
 
+from restir_gi_core import RenderSettings, render_frame
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-
-from addon.study import export_frames, rel_mse  # noqa: E402  (one implementation, shared)
+from .harness import ROOT
+from .images import rel_mse
+from .study.methods import export_frames
 
 
 def speed(scenes, width, height, repeats, direct_samples=4):
-    from restir_gi_core import RenderSettings, render_frame
     s = RenderSettings(width, height, samples=1, max_bounces=4, integrator="restir", restir_spatial_passes=1,
                        restir_neighbours=5, restir_unbiased=True, restir_direct_samples=direct_samples)
     frame_times, stages, replays = [], {}, {"replays": [], "replays_skipped": []}
@@ -37,8 +36,7 @@ def speed(scenes, width, height, repeats, direct_samples=4):
             hist = r.history
             if i == 0:
                 continue
-            build = r.stats["stages"].get("bvh_build", 0) + r.stats["stages"].get("flatten", 0)
-            frame_times.append(r.stats["seconds"] - build)
+            frame_times.append(r.stats["render_seconds"])
             for k, v in r.stats["stages"].items():
                 stages.setdefault(k, []).append(v)
             for k in replays:
@@ -54,14 +52,13 @@ def speed(scenes, width, height, repeats, direct_samples=4):
 
 
 def equal_time(scenes, width, height, seeds, ref_spp, direct_samples=4):
-    from restir_gi_core import RenderSettings, render_frame
     last = scenes[-1]
     t0 = time.perf_counter()
     ref = render_frame(last, RenderSettings(width, height, samples=ref_spp, max_bounces=4, seed=12345)).passes["Combined"]
     print(f"  reference: {ref_spp} spp in {time.perf_counter() - t0:.1f} s", flush=True)
     # Path tracer cost per sample on this frame (median of a short run).
     probe = render_frame(last, RenderSettings(width, height, samples=4, max_bounces=4, seed=1))
-    per_spp = (probe.stats["seconds"] - probe.stats["stages"].get("bvh_build", 0)) / 4
+    per_spp = probe.stats["render_seconds"] / 4
     rows = []
     for seed in range(seeds):
         s = RenderSettings(width, height, samples=1, max_bounces=4, integrator="restir", seed=100 + seed,
@@ -70,14 +67,14 @@ def equal_time(scenes, width, height, seeds, ref_spp, direct_samples=4):
         for sc in scenes:
             r = render_frame(sc, s, history=hist)
             hist = r.history
-        t_restir = r.stats["seconds"] - r.stats["stages"].get("bvh_build", 0) - r.stats["stages"].get("flatten", 0)
+        t_restir = r.stats["render_seconds"]
         e_restir = rel_mse(r.passes["Combined"], ref)
         # The path tracer gets the smallest spp whose measured time is at least ReSTIR GI's (a timing
         # estimate alone is noisy here), so the comparison never favours ReSTIR GI.
         spp = max(1, int(t_restir / per_spp))
         while True:
             p = render_frame(last, RenderSettings(width, height, samples=spp, max_bounces=4, seed=200 + seed))
-            t_pt = p.stats["seconds"] - p.stats["stages"].get("bvh_build", 0) - p.stats["stages"].get("flatten", 0)
+            t_pt = p.stats["render_seconds"]
             if t_pt >= t_restir or spp >= 64:
                 break
             spp += 1

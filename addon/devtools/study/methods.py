@@ -1,0 +1,81 @@
+"""The methods the study compares, and the scenes it renders them on."""
+from __future__ import annotations
+
+import os
+import time
+
+import bpy
+import numpy as np
+from restir_gi_core import RenderSettings, render_frame
+
+from ...export import export_scene
+from ..harness import ROOT, ensure_addon
+
+SCENES = ("cornell_box", "sun_room", "animation")
+EXPORT_SECONDS = {}   # scene name -> median export seconds per frame (reported apart from render time)
+
+
+def scene_path(name_or_path: str) -> str:
+    if name_or_path.endswith(".blend"):
+        return os.path.abspath(name_or_path)
+    return os.path.join(ROOT, "blend_scenes", name_or_path + ".blend")
+
+
+def scene_order(rows) -> list:
+    """The scenes of study rows, the bundled ones first in their usual order."""
+    return sorted({r["scene"] for r in rows}, key=lambda s: SCENES.index(s) if s in SCENES else 99)
+
+
+def export_frames(path: str, frames) -> list:
+    """The core Scene of each frame of a .blend, exported through the add-on."""
+    ensure_addon()
+    bpy.ops.wm.open_mainfile(filepath=path)
+    sc = bpy.context.scene
+    out, secs = [], []
+    for f in frames:
+        sc.frame_set(f)
+        t0 = time.perf_counter()
+        cs = export_scene(bpy.context.evaluated_depsgraph_get())
+        secs.append(time.perf_counter() - t0)
+        cs.frame = f
+        out.append(cs)
+    EXPORT_SECONDS[os.path.splitext(os.path.basename(path))[0]] = float(np.median(secs))
+    return out
+
+
+def pt_budgets(quick: bool) -> list:
+    return [1, 2, 4, 8] if quick else [1, 2, 4, 8, 16, 32]
+
+
+def path_trace(scene, w, h, spp, seed, bounces):
+    return render_frame(scene, RenderSettings(w, h, samples=spp, max_bounces=bounces, seed=seed))
+
+
+def restir_sequence(frames, w, h, seed, bounces, **kw) -> list:
+    """ReSTIR GI over consecutive frames (history carried); returns the FrameResults."""
+    s = RenderSettings(w, h, samples=kw.pop("samples", 1), max_bounces=bounces, integrator="restir", seed=seed, **kw)
+    out, hist = [], None
+    for sc in frames:
+        r = render_frame(sc, s, history=hist)
+        if hist is not None:
+            hist.close()
+        hist = r.history
+        out.append(r)
+    if hist is not None:
+        hist.close()
+    return out
+
+
+def restir_variants(quick: bool) -> list:
+    """(label, RenderSettings overrides) of the ReSTIR GI variants."""
+    m = [("ReSTIR GI", dict()),
+         ("ReSTIR GI biased", dict(restir_unbiased=False)),
+         ("ReSTIR GI initial only", dict(restir_temporal=False, restir_spatial_passes=0)),
+         ("ReSTIR GI temporal only", dict(restir_spatial_passes=0)),
+         ("ReSTIR GI spatial only", dict(restir_temporal=False))]
+    if not quick:
+        m += [("ReSTIR GI M cap 5", dict(restir_m_cap=5)), ("ReSTIR GI M cap 50", dict(restir_m_cap=50)),
+              ("ReSTIR GI 2 neighbours", dict(restir_neighbours=2)), ("ReSTIR GI 10 neighbours", dict(restir_neighbours=10)),
+              ("ReSTIR GI 2 spatial passes", dict(restir_spatial_passes=2)),
+              ("ReSTIR GI 2 chains", dict(samples=2)), ("ReSTIR GI 4 chains", dict(samples=4))]
+    return m
