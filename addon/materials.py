@@ -2,8 +2,9 @@
 
 Supported: Diffuse BSDF, Emission, Principled BSDF (Base Color, Metallic, Roughness, IOR, Specular IOR
 Level, Emission Color x Strength), Glossy BSDF, Mix Shader, Add Shader, Reroute.  Fallbacks, as Cycles
-does them: no node tree -> Diffuse with ``diffuse_color``; no material -> the default grey surface;
-world without nodes -> ``world.color``.  Anything else (an unsupported node, a texture plugged into an
+does them (``blender/shader.cpp``): a material without nodes (no node tree, or ``use_nodes`` off,
+which Blender 4.x allows) -> Diffuse with its viewport colour ``diffuse_color``; no material -> the
+default grey surface; a world without nodes -> ``world.color``.  Anything else (an unsupported node, a texture plugged into an
 input) uses the documented fallback below and records one warning per material, never an error:
 
 * unsupported shader node -> Diffuse with its "Color"/"Base Color" input if it has one, else grey 0.8;
@@ -12,6 +13,8 @@ input) uses the documented fallback below and records one warning per material, 
 from __future__ import annotations
 
 import math
+
+import bpy
 
 from ._core import core
 
@@ -115,7 +118,8 @@ def convert_material(mat) -> tuple:
     """bpy Material (or None) -> (core.Material, [warning strings])."""
     if mat is None:
         return core.scene.DEFAULT_MATERIAL, []
-    nt = mat.node_tree
+    # Blender 5.0 always uses nodes (use_nodes is deprecated and stays True); 4.x may turn them off.
+    nt = mat.node_tree if _uses_nodes(mat) else None
     if nt is None:
         return core.Material(mat.name, diffuse=tuple(mat.diffuse_color)[:3]), []
     out = nt.get_output_node("CYCLES") or nt.get_output_node("ALL")
@@ -134,7 +138,7 @@ def convert_world(world) -> tuple:
     """bpy World (or None) -> (core.World, [warnings]). Background Color x Strength, else world.color."""
     if world is None:
         return core.World((0.0, 0.0, 0.0)), []
-    nt = world.node_tree
+    nt = world.node_tree if _uses_nodes(world) else None
     if nt is None:
         return core.World(tuple(world.color)[:3]), []
     out = nt.get_output_node("CYCLES") or nt.get_output_node("ALL")
@@ -151,6 +155,13 @@ def convert_world(world) -> tuple:
         color = tuple(world.color)[:3]
     warnings = [f"world '{world.name}': " + "; ".join(reader.problems)] if reader.problems else []
     return core.World(color), warnings
+
+
+def _uses_nodes(id_data) -> bool:
+    """use_nodes of a material or world, without touching the property where it is deprecated."""
+    if bpy.app.version >= (5, 0, 0):
+        return True
+    return bool(getattr(id_data, "use_nodes", True))
 
 
 def light_strength(light) -> tuple:

@@ -184,3 +184,19 @@ def deforming_block_box(frame: int) -> Scene:
         inst.name = inst.mesh
     sc.frame = frame
     return sc
+
+
+def panel_before_a_wall() -> Scene:
+    """An orange wall lit by a sharp sun, and an emissive panel (black, emission 1) standing 0.3 in
+    front of it; an orthographic camera looks straight at both, so many pixels straddle the
+    panel's edge (half emitter, half wall)."""
+    wall = quad_mesh(4.0)
+    panel = quad_mesh(1.3)
+    sun = look_at((0.5, 1.0, 2.0), (0, 0, 0))
+    cam = look_at((0.0, 0.0, 5.0), (0, 0, 0), up=(0, 1, 0))
+    return Scene(meshes={"wall": wall, "panel": panel},
+                 instances=[Instance("wall", np.eye(4), [0], "wall"), Instance("panel", translate(0.1, 0.05, 0.3), [1], "panel")],
+                 materials=[Material("orange", diffuse=(0.8, 0.4, 0.1)),
+                            Material("panel", diffuse=(0, 0, 0), emission=(1.0, 1.0, 1.0))],
+                 lights=[Light("SUN", (3.0, 3.0, 3.0), sun)],
+                 camera=Camera(matrix=cam, type="ORTHO", ortho_scale=2.0, clip_start=0.1, clip_end=100))

@@ -62,3 +62,37 @@ def chi2_directions(dirs, pdf_fn, axis=(0, 0, 1), cos_min=-1.0, n_theta=20, n_ph
     o, e = np.array(o), np.array(e)
     e *= o.sum() / e.sum()   # the pdf integral over the grid is ~1; renormalise the quadrature error
     return float(stats.chisquare(o, e).pvalue)
+
+
+# -- unbiasedness tests with a power control ----------------------------------------------------
+POWER_BIAS = 0.02   # every unbiasedness test must be able to see a bias this large
+
+
+def t_test_p(x) -> float:
+    """p-value of the one-sample t-test that the mean of x is 0."""
+    return float(stats.ttest_1samp(np.asarray(x, np.float64), 0.0).pvalue)
+
+
+def assert_unbiased(rel_errors, alpha: float = ALPHA, power_bias: float = POWER_BIAS):
+    """One-sample t-test that independent relative errors (estimate / reference - 1, one per seed)
+    have mean 0, with its power control: the same estimates made `power_bias` brighter, and as much
+    darker, must both be rejected at the same level -- otherwise a bias that large could pass."""
+    rel = np.asarray(rel_errors, np.float64)
+    for sign in (1, -1):
+        shifted = (1 + rel) * (1 + sign * power_bias) - 1
+        assert t_test_p(shifted) < alpha, (f"no power: a {sign * power_bias:+.0%} bias passes this test (p = "
+                                       f"{t_test_p(shifted):.3f}, mean {rel.mean():+.4f}, sd {rel.std(ddof=1):.4f}, "
+                                       f"n = {len(rel)})")
+    assert t_test_p(rel) > alpha, (f"biased: mean relative error {rel.mean():+.4f} (p = {t_test_p(rel):.4f}, "
+                               f"sd {rel.std(ddof=1):.4f}, n = {len(rel)})")
+
+
+def assert_same_mean(a, b, alpha: float = ALPHA, power_bias: float = POWER_BIAS):
+    """Welch's two-sample t-test that two sets of independent estimates have the same mean, with its
+    power control: b made `power_bias` brighter, and as much darker, must both be rejected."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    p = lambda x, y: float(stats.ttest_ind(x, y, equal_var=False).pvalue)  # noqa: E731
+    for sign in (1, -1):
+        assert p(a, b * (1 + sign * power_bias)) < alpha, (
+            f"no power: a {sign * power_bias:+.0%} difference passes (means {a.mean():.5g} / {b.mean():.5g})")
+    assert p(a, b) > alpha, f"means differ: {a.mean():.6g} / {b.mean():.6g} (p = {p(a, b):.4f})"

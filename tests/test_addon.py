@@ -111,7 +111,8 @@ def test_instances_share_geometry_and_modifiers_are_applied(empty_scene):
 
 def node_material(name, build):
     m = bpy.data.materials.new(name)
-    m.use_nodes = True
+    if bpy.app.version < (5, 0, 0):          # 5.0 always uses nodes (use_nodes is deprecated)
+        m.use_nodes = True
     nt = m.node_tree
     nt.nodes.clear()
     out = nt.nodes.new("ShaderNodeOutputMaterial")
@@ -160,14 +161,33 @@ def test_material_conversion():
     m, w = convert_material(node_material("Tex", textured))
     assert len(w) == 1 and "linked" in w[0]
 
-    plain = bpy.data.materials.new("Plain")
-    plain.use_nodes = False
-    plain.diffuse_color = (0.1, 0.2, 0.3, 1)
-    m, _ = convert_material(plain)
-    if plain.node_tree is None:
-        assert m.diffuse == pytest.approx((0.1, 0.2, 0.3))
     m, _ = convert_material(None)
     assert m.diffuse == pytest.approx((0.8, 0.8, 0.8))
+
+
+def test_a_material_without_nodes_uses_its_viewport_colour(monkeypatch):
+    """Cycles renders a material without nodes as Diffuse with its viewport colour.  bpy 5.0 always
+    gives materials a node tree, so the two ways 4.x has to lose them are stand-ins here: no node
+    tree, and a node tree with use_nodes off (then the tree must be ignored)."""
+    from types import SimpleNamespace
+
+    from addon import materials
+    bh.ensure_addon()
+    red = node_material("Red", lambda nt: _diffuse(nt, (1.0, 0.0, 0.0)))
+    nodes = SimpleNamespace(name="Nodes", node_tree=red.node_tree, diffuse_color=(0.4, 0.5, 0.6, 1.0), use_nodes=True)
+    no_tree = SimpleNamespace(name="NoTree", node_tree=None, diffuse_color=(0.1, 0.2, 0.3, 1.0), use_nodes=False)
+    nodes_off = SimpleNamespace(name="NodesOff", node_tree=red.node_tree, diffuse_color=(0.4, 0.5, 0.6, 1.0),
+                                use_nodes=False)
+    assert materials.convert_material(no_tree)[0].diffuse == pytest.approx((0.1, 0.2, 0.3))
+    monkeypatch.setattr(materials, "bpy", SimpleNamespace(app=SimpleNamespace(version=(4, 2, 0))))   # as in 4.x
+    assert materials.convert_material(nodes_off)[0].diffuse == pytest.approx((0.4, 0.5, 0.6))
+    assert materials.convert_material(nodes)[0].diffuse == pytest.approx((1.0, 0.0, 0.0))
+
+
+def _diffuse(nt, color):
+    d = nt.nodes.new("ShaderNodeBsdfDiffuse")
+    d.inputs["Color"].default_value = (*color, 1)
+    return d.outputs[0]
 
 
 def test_world_conversion():
@@ -175,7 +195,8 @@ def test_world_conversion():
     bh.ensure_addon()
     assert convert_world(None)[0].color == (0, 0, 0)
     w = bpy.data.worlds.new("W")
-    w.use_nodes = True
+    if bpy.app.version < (5, 0, 0):
+        w.use_nodes = True
     bg = w.node_tree.nodes["Background"]
     bg.inputs["Color"].default_value = (0.5, 0.25, 1.0, 1)
     bg.inputs["Strength"].default_value = 2.0

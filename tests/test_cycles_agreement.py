@@ -52,6 +52,7 @@ def test_every_scene_has_a_reference():
     assert REFS == scenes
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", REFS)
 def test_path_tracer_agrees_with_cycles(name):
     meta, ref = reference(name)
@@ -60,6 +61,7 @@ def test_path_tracer_agrees_with_cycles(name):
     assert fails == []
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scale,caught_by", [(1.03, "mean ratio"), (math.pi / 4, "relMSE")])
 def test_the_gate_rejects_a_light_unit_error(monkeypatch, scale, caught_by):
     """Negative control: the Cornell box rendered the same way with its area light exported 3 % too

@@ -47,10 +47,15 @@ def test_parity_check_can_fail():
     assert not np.array_equal(a.passes["Combined"], b.passes["Combined"])
 
 
-def test_stages_cost_less_when_absent():
-    """A scene without lights skips NEE entirely: no shadow rays are traced."""
-    sc = cornell_box("area")
-    sc.lights = []
-    r = render_frame(sc, RenderSettings(16, 16, samples=1, max_bounces=2))
-    forced = render_frame(cornell_box("area"), RenderSettings(16, 16, samples=1, max_bounces=2))
-    assert r.stats["effects"] == ["indirect"] and r.stats["rays"] < forced.stats["rays"]
+def test_a_scene_without_lights_traces_no_shadow_rays():
+    """A scene without lights skips NEE entirely: not one shadow ray (occlusion query) is traced.
+    Negative control: a light far too dim to see still switches NEE on, and its shadow rays count."""
+    s = RenderSettings(16, 16, samples=1, max_bounces=2)
+    dark = cornell_box("area")
+    dark.lights = []
+    r = render_frame(dark, s)
+    assert r.stats["effects"] == ["indirect"] and r.stats["occlusion_rays"] == 0 and r.stats["rays"] > 0
+    dim = cornell_box("area")
+    dim.lights[0].strength = (1e-30, 1e-30, 1e-30)
+    d = render_frame(dim, s)
+    assert "analytic_lights" in d.stats["effects"] and d.stats["occlusion_rays"] > 0

@@ -109,23 +109,31 @@ def test_balanced_bounds_move_towards_equal_cost():
     assert balanced_bounds(bounds, [1.0, 3.0], max_chunk=520) == bounds
 
 
-def test_cost_balanced_chunks_leave_the_image_unchanged():
-    """Frames large enough to be split between threads, rendered several times in a row so the
-    chunk edges move with the measured costs: every frame equals the one-chunk render."""
+def test_moving_chunk_edges_leave_the_image_unchanged(monkeypatch):
+    """Chunk edges that differ from stage to stage and from frame to frame -- what cost balancing
+    (balanced_bounds) does with measured times -- leave every pass equal to the one-chunk render.
+    The edges come from a seeded generator instead of timings, so the test does not depend on the
+    machine's speed."""
     from restir_gi_core.parallel import MIN_SPLIT_PIXELS
     s = RenderSettings(128, 130, samples=1, max_bounces=2, integrator="restir", seed=4, threads=2)
     assert s.width * s.height >= MIN_SPLIT_PIXELS
     r = parallel.runner(2)
-    r._last.clear()
-    hist = None
-    moved = set()
-    for f in range(1, 5):
-        sc = moving_block_box(f)
-        sc.frame = f
-        out = render_frame(sc, s, history=hist)
-        hist = out.history
-        moved |= {tuple(v[1]) for v in r._last.values()}
-    one = _render(10 ** 9, s, moving_block_box, 4)
-    assert len(moved) > 1            # the edges did move
+    rng = np.random.default_rng(5)
+    seen = set()
+
+    def random_bounds(n, site=None):
+        if n < MIN_SPLIT_PIXELS:
+            return [(0, n)]
+        parts = int(rng.integers(2, 5))
+        edges = [0, *sorted(rng.choice(np.arange(1, n), parts - 1, replace=False).tolist()), n]
+        seen.add(tuple(edges))
+        return list(zip(edges[:-1], edges[1:]))
+    with monkeypatch.context() as m:
+        m.setattr(r, "bounds", random_bounds)
+        moved = _render(r.chunk, s, moving_block_box, 4)
+    with monkeypatch.context() as m:
+        m.setattr(r, "bounds", lambda n, site=None: [(0, n)])
+        one = _render(r.chunk, s, moving_block_box, 4)
+    assert len(seen) > 10
     for k in one.passes:
-        np.testing.assert_array_equal(one.passes[k], out.passes[k], err_msg=k)
+        np.testing.assert_array_equal(one.passes[k], moved.passes[k], err_msg=k)

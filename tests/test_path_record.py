@@ -12,6 +12,7 @@ from restir_gi_core.path_record import DIRECTION, POINT, PathRecord, SceneChange
 from restir_gi_core.path_tracer import nee_alone_suffices, trace_paths
 from restir_gi_core.renderer import RenderContext, StageTimer
 from scenes import cornell_box, glossy_box, moving_block_box, translate
+from stats_helpers import assert_same_mean
 
 
 def restir(**kw):
@@ -224,8 +225,10 @@ def _direct_images(sc, nee_only, samples=48, seed=3, size=12):
     return np.array(out)
 
 
-def _direct_means(sc, nee_only, samples=48, seed=3):
-    return _direct_images(sc, nee_only, samples, seed).mean(axis=1)
+def _direct_means(sc, nee_only, samples=192, seed=3, size=48):
+    """Image means of independent one-sample direct-light images (enough of them, and large enough,
+    that the comparisons below can see a 2 % difference)."""
+    return _direct_images(sc, nee_only, samples, seed, size).mean(axis=1)
 
 
 def _lit_everything(sc):
@@ -250,7 +253,7 @@ def test_direct_light_from_light_samples_alone_has_the_same_expectation(builder)
     a = _direct_means(builder(), nee_only=True, seed=3)
     b = _direct_means(builder(), nee_only=False, seed=103)
     for c in range(3):
-        assert stats.ttest_ind(a[:, c], b[:, c], equal_var=False).pvalue > 0.01, (a[:, c].mean(), b[:, c].mean())
+        assert_same_mean(a[:, c], b[:, c])
 
 
 def test_light_sample_alone_test_can_fail(monkeypatch):

@@ -8,8 +8,7 @@ from scipy import stats
 from restir_gi_core import RenderSettings, render_frame
 from restir_gi_core.effects import EffectsPlan
 from scenes import cornell_box, furnace_sphere, moving_block_box, thin_wall
-
-ALPHA = 0.01
+from stats_helpers import ALPHA, assert_same_mean, assert_unbiased, t_test_p
 
 
 def restir(w=16, h=16, **kw):
@@ -49,56 +48,60 @@ def test_reuse_off_equals_the_path_tracer_with_emitters_and_world():
     assert np.allclose(img(a), img(b), rtol=1e-4, atol=1e-6)
 
 
+# The unbiasedness tests compare image means over independent seeds with a path-traced reference.
+# Per frame the cost is mostly fixed, so larger images buy precision cheaply: at this size every
+# test below can see a 2 % bias (stats_helpers.assert_unbiased checks that it could).
+SIZE = 48
+REF_SPP = 256
+
+
 @pytest.fixture(scope="module")
 def cornell_reference():
-    r = render_frame(cornell_box("area"), RenderSettings(16, 16, samples=2048, max_bounces=2, seed=1000))
+    r = render_frame(cornell_box("area"), RenderSettings(SIZE, SIZE, samples=REF_SPP, max_bounces=2, seed=1000))
     return img(r)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("spatial,direct", [(0, 1), (1, 1), (1, 4)])
 def test_frame_averaged_restir_converges_to_the_path_tracer(cornell_reference, spatial, direct):
     """K independent seeds x F frames of a static scene: the per-seed frame average's image mean
-    matches the path-traced reference (one-sample t-test over the seeds)."""
-    K, F = 6, 8
+    matches the path-traced reference (one-sample t-test over the seeds, with its power control)."""
+    K, F = 20, 8
     means = []
     for k in range(K):
-        res = animate(lambda f: cornell_box("area"), restir(seed=100 + k, restir_spatial_passes=spatial,
+        res = animate(lambda f: cornell_box("area"), restir(SIZE, SIZE, seed=100 + k, restir_spatial_passes=spatial,
                                                             restir_direct_samples=direct), F)
         assert res[-1].stats["reused_temporal"] > 0
         means.append(np.mean([img(r).mean() for r in res]))
-    ref = cornell_reference.mean()
-    t = stats.ttest_1samp(np.array(means) / ref - 1, 0.0)
-    assert t.pvalue > ALPHA, (np.mean(means) / ref - 1, t.pvalue)
+    assert_unbiased(np.array(means) / cornell_reference.mean() - 1)
 
 
 def test_diffuse_direct_pass_has_the_same_expectation_for_any_number_of_direct_paths():
     """Each direct-light path splits its own light by its own surface's colour; several paths per
-    chain must average to the same Diffuse Direct as one (next to a visible emitter too)."""
-    sc = lambda: cornell_box("mesh")  # noqa: E731
+    chain must average to the same Diffuse Direct as one.  The scene puts many pixels on the edge of
+    a camera-visible emitter in front of a coloured wall, where a path can land on either."""
+    from scenes import panel_before_a_wall
 
     def mean_pass(direct, seed):
-        s = restir(32, 32, max_bounces=1, restir_temporal=False, restir_spatial_passes=0, seed=seed,
+        s = restir(48, 48, max_bounces=0, restir_temporal=False, restir_spatial_passes=0, seed=seed,
                    restir_direct_samples=direct)
-        return render_frame(sc(), s).passes["Diffuse Direct"][..., :3].astype(np.float64)
-    one = np.array([mean_pass(1, 300 + k) for k in range(12)])
-    four = np.array([mean_pass(4, 400 + k) for k in range(12)])
-    # Per-image means agree (two-sample t-test), and so do the pixels next to the lamp.
-    t = stats.ttest_ind(one.mean(axis=(1, 2, 3)), four.mean(axis=(1, 2, 3)))
-    assert t.pvalue > ALPHA, (one.mean(), four.mean(), t.pvalue)
-    top = (slice(None), slice(0, 10))   # the rows around the lamp
-    t = stats.ttest_ind(one[top].mean(axis=(1, 2, 3)), four[top].mean(axis=(1, 2, 3)))
-    assert t.pvalue > ALPHA, (one[top].mean(), four[top].mean(), t.pvalue)
+        return render_frame(panel_before_a_wall(), s).passes["Diffuse Direct"][..., :3].astype(np.float64).mean()
+    one = [mean_pass(1, 300 + k) for k in range(24)]
+    four = [mean_pass(4, 400 + k) for k in range(24)]
+    assert_same_mean(one, four)
 
 
+@pytest.mark.slow
 def test_biased_mode_bias_is_measured(cornell_reference):
-    """The 1/M mode without visibility rays is biased; the figure is reported, not hidden: it must be
-    small (< 5 %) and this test prints it."""
+    """The 1/M mode without visibility rays is biased: the t-test of the unbiasedness test above, at
+    the same sample count, rejects it (a power control that is not a synthetic shift); the bias it
+    prints is the figure the README quotes."""
     rel = [np.mean([img(r).mean() for r in animate(lambda f: cornell_box("area"),
-                                                    restir(seed=200 + k, restir_unbiased=False), 8)])
-           / cornell_reference.mean() - 1 for k in range(6)]
+                                                    restir(SIZE, SIZE, seed=100 + k, restir_unbiased=False), 8)])
+           / cornell_reference.mean() - 1 for k in range(20)]
     bias, se = np.mean(rel), np.std(rel, ddof=1) / np.sqrt(len(rel))
     print(f"biased mode: relative bias of the image mean {bias:+.4f} +- {se:.4f}")
-    assert abs(bias) < 0.05
+    assert t_test_p(rel) < ALPHA and -0.05 < bias < 0
 
 
 def test_furnace_holds_with_reuse():
@@ -178,16 +181,17 @@ def test_stored_targets_match_the_targets_at_their_holders(monkeypatch, builder)
     assert len(checked) == 8 and min(checked) > 0
 
 
+@pytest.mark.slow
 def test_moving_object_matches_the_path_tracer_on_each_frame():
-    K, F = 5, 5
-    refs = [img(render_frame(moving_block_box(f), RenderSettings(16, 16, samples=1024, max_bounces=2, seed=50 + f))).mean()
-            for f in range(1, F + 1)]
+    K, F = 10, 5
+    refs = [img(render_frame(moving_block_box(f), RenderSettings(SIZE, SIZE, samples=REF_SPP, max_bounces=2,
+                                                                 seed=50 + f))).mean() for f in range(1, F + 1)]
     rel = []
     for k in range(K):
-        res = animate(moving_block_box, restir(seed=300 + k), F)
+        res = animate(moving_block_box, restir(SIZE, SIZE, seed=300 + k), F)
         assert res[-1].stats["reused_temporal"] > 0
         rel.append(np.mean([img(r).mean() / ref - 1 for r, ref in zip(res, refs)]))
-    assert stats.ttest_1samp(rel, 0.0).pvalue > ALPHA, np.mean(rel)
+    assert_unbiased(rel)
 
 
 def _light_off(frame, off_at=4):
@@ -253,6 +257,7 @@ def test_history_resets_on_non_consecutive_frames_and_settings():
     assert r.stats["reused_temporal"] == 0
 
 
+@pytest.mark.slow
 def test_long_static_run_stays_within_caps_and_finite():
     s = restir(8, 8, seed=13, restir_m_cap=20, restir_max_age=30)
     hist = None
@@ -276,28 +281,31 @@ def test_forcing_every_effect_on_gives_the_same_restir_image():
     assert np.array_equal(a.passes["Combined"], b.passes["Combined"])
 
 
-def _per_frame_unbiased(builder, frames, seeds, ref_spp=1024, **kw):
-    refs = [img(render_frame(builder(f), RenderSettings(16, 16, samples=ref_spp, max_bounces=2, seed=70 + f))).mean()
+def _per_frame_unbiased(builder, frames, seeds, size=SIZE, **kw):
+    refs = [img(render_frame(builder(f), RenderSettings(size, size, samples=REF_SPP, max_bounces=2, seed=70 + f))).mean()
             for f in range(1, frames + 1)]
     rel = []
     for k in range(seeds):
-        res = animate(builder, restir(seed=600 + k, **kw), frames)
+        res = animate(builder, restir(size, size, seed=600 + k, **kw), frames)
         rel.append(np.mean([img(r).mean() / ref - 1 for r, ref in zip(res, refs)]))
     return rel, res
 
 
+@pytest.mark.slow
 def test_glossy_scene_stays_unbiased():
     """Reconnection only onto rough x_s and the fade to the pixel's own sample on glossy x_v keep it unbiased."""
-    rel, res = _per_frame_unbiased(lambda f: __import__("scenes").glossy_box(), 4, 5)
+    rel, res = _per_frame_unbiased(lambda f: __import__("scenes").glossy_box(), 4, 10)
     assert "glossy" in res[-1].stats["effects"]
-    assert stats.ttest_1samp(rel, 0.0).pvalue > ALPHA, np.mean(rel)
+    assert_unbiased(rel)
 
 
+@pytest.mark.slow
 def test_deforming_mesh_matches_the_path_tracer():
     from scenes import deforming_block_box
-    rel, res = _per_frame_unbiased(deforming_block_box, 4, 5)
+    # The stretching block's light varies more between seeds: a larger image keeps the power.
+    rel, res = _per_frame_unbiased(deforming_block_box, 4, 12, size=64)
     assert res[-1].stats["reused_temporal"] > 0
-    assert stats.ttest_1samp(rel, 0.0).pvalue > ALPHA, np.mean(rel)
+    assert_unbiased(rel)
 
 
 def test_camera_cut_resets_history():

@@ -1,5 +1,8 @@
-"""Ray-origin robustness: zero self-hits for geometry 1e-3..1e3 in size up to 1e5 from the origin
-(pbrt-v4 ``Triangle.Reintersect`` style; testing reference §2.1), plus embreex query semantics."""
+"""Ray-origin robustness: zero self-hits for geometry 1e-3..1e3 in size up to 1e5 from the origin,
+wherever float32 can hold it (pbrt-v4's offset-origin rule, ``OffsetRayOrigin``), plus embreex
+query semantics."""
+import zlib
+
 import numpy as np
 import pytest
 
@@ -37,8 +40,6 @@ def self_hits(geom, tracer, rng, center, size):
     d = g.safe_normalize((target - o).astype(np.float64)).astype(np.float32)
     h = tracer.intersect(o.astype(np.float32), d)
     k = np.flatnonzero(h.hit)
-    if len(k) < RAYS // 10:
-        return 0, len(k)
     surf = tracer.surface(h, k)
     ng = surf.ng.copy()
     back = g.dot(ng, -d[k]) < 0
@@ -56,27 +57,42 @@ def self_hits(geom, tracer, rng, center, size):
     return int(same.sum()), len(k)
 
 
-@pytest.mark.parametrize("center", [(0, 0, 0), (1e3, 1e3, 1e3), (1e5, -1e5, 3e4), (1e5, 0, 0)])
-@pytest.mark.parametrize("size", [1e-3, 1.0, 1e3])
-@pytest.mark.parametrize("shape", ["quad", "axis_quad", "sphere"])
-def test_no_self_hits(center, size, shape):
-    rng = np.random.default_rng(hash((center, size, shape)) & 0xFFFF)
+CENTERS = [(0, 0, 0), (1e3, 1e3, 1e3), (1e5, -1e5, 3e4), (1e5, 0, 0)]
+SIZES = [1e-3, 1.0, 1e3]
+# float32 holds a shape only if it spans many steps of the float grid at its position: size at least
+# 1e-6 of its distance from the origin (at 1e5 the grid step is 0.0078, so a 1 mm shape collapses).
+REPRESENTABLE = [(c, s) for c in CENTERS for s in SIZES if s >= 1e-6 * max(abs(x) for x in c)]
+
+
+def shape_mesh(shape, rng):
     if shape == "sphere":
         p, f = icosphere(2)
-        rot = random_rotation(rng)
-    else:
-        p = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], float)
-        f = np.array([[0, 1, 2], [0, 2, 3]])
-        rot = np.eye(3) if shape == "axis_quad" else random_rotation(rng)
+        return p, f, random_rotation(rng)
+    p = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], float)
+    f = np.array([[0, 1, 2], [0, 2, 3]])
+    return p, f, np.eye(3) if shape == "axis_quad" else random_rotation(rng)
+
+
+@pytest.mark.parametrize("center,size", REPRESENTABLE)
+@pytest.mark.parametrize("shape", ["quad", "axis_quad", "sphere"])
+def test_no_self_hits(center, size, shape):
+    rng = np.random.default_rng(zlib.crc32(repr((center, size, shape)).encode()))
+    p, f, rot = shape_mesh(shape, rng)
     geom, tracer = build(p, f, np.array(center, float), size, rot)
-    if geom.count == 0:
-        pytest.skip("geometry collapses to zero area in float32 at this position")
     try:
         hits, n = self_hits(geom, tracer, rng, np.array(center, float), size)
     finally:
         tracer.close()
+    assert n >= 0.9 * RAYS, f"only {n} of {RAYS} primary rays hit: the check would be vacuous"
     # A ray leaving a planar triangle can only hit that same triangle again through float error.
     assert hits == 0, f"{hits} self-hits out of {n} spawned rays"
+
+
+def test_the_grid_covers_every_size_and_position_float32_can_hold():
+    """12 (position, size) pairs, of which float32 cannot hold the 1 mm shapes 1e5 from the origin
+    (camera-relative rendering will lift that limit); each runs for three shapes."""
+    assert len(REPRESENTABLE) == 10 and {s for _, s in REPRESENTABLE} == set(SIZES)
+    assert {c for c, _ in REPRESENTABLE} == set(CENTERS)
 
 
 def test_offset_is_needed():

@@ -3,7 +3,7 @@
     .venv/bin/python tests/references/make_cycles_references.py [scene ...]
 
 Cycles runs with denoising, adaptive sampling, clamps, light threshold and Filter Glossy off, a 1 px
-box filter and every bounce limit equal to ours (blender_harness.configure_cycles).  Each reference
+box filter and every bounce limit equal to ours (addon/devtools/harness.configure_cycles).  Each reference
 is written as <scene>.exr (Combined RGBA) with <scene>.json recording how it was made.
 """
 import json
@@ -12,11 +12,12 @@ import sys
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))
+sys.path.insert(0, os.path.dirname(os.path.dirname(HERE)))     # the checkout's root: addon.devtools
 
-import numpy as np  # noqa: E402
+import bpy  # noqa: E402
 
-import blender_harness as bh  # noqa: E402
+from addon.devtools import harness as bh  # noqa: E402
+from addon.devtools.images import write_exr  # noqa: E402
 
 # scene: (width, height, frame, bounces, cycles samples)
 REFERENCES = {
@@ -27,14 +28,7 @@ REFERENCES = {
 }
 
 
-def write_exr(path, rgba):
-    import OpenEXR
-    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    OpenEXR.File(header, {"RGBA": np.ascontiguousarray(rgba, np.float32)}).write(path)
-
-
 def main(names):
-    import bpy
     for name in names or REFERENCES:
         w, h, frame, bounces, spp = REFERENCES[name]
         sc = bh.open_scene(name)
