@@ -213,6 +213,20 @@ def render_job(args) -> dict:
         restir["history_dir"] = os.path.abspath(args.history_dir)
     if restir:
         job["restir"] = restir
+    if args.preview and not args.preview.lower().endswith(".png"):
+        raise UsageError(f"--preview must name a .png file (got {args.preview!r})")
+    for folder, what in ((job["out"], "output folder"),
+                         (os.path.dirname(os.path.abspath(args.preview)) if args.preview else None, "preview's folder")):
+        if folder is None:
+            continue
+        try:
+            os.makedirs(folder, exist_ok=True)
+        except OSError as e:
+            raise UsageError(f"cannot create the {what} {folder}: {e.strerror or e}")
+        if not os.access(folder, os.W_OK):
+            raise UsageError(f"cannot write into the {what} {folder}")
+    if args.preview:
+        job["preview"] = os.path.abspath(args.preview)
     return job
 
 
@@ -344,6 +358,7 @@ def main(argv=None) -> int:
     g.add_argument("--warmup", type=int, help="frames rendered before the first one to build history")
     g.add_argument("--history-dir", help="keep reservoir history on disk here (resume interrupted renders)")
     r.add_argument("--out", default=os.path.join(ROOT, "out"), help="output directory (default: out/)")
+    r.add_argument("--preview", help="also write the frames, tiled, as a PNG through the scene's colour management")
     r.set_defaults(fn=cmd_render)
     pk = sub.add_parser("package", help="build the extension zips (one per platform)")
     pk.add_argument("--out", default=os.path.join(ROOT, "dist"), help="output directory (default: dist/)")

@@ -1,6 +1,6 @@
 """Evaluated depsgraph -> ``core.Scene`` (meshes, instances, materials, lights, world, camera).
 
-Fast paths from the Blender reference (§3.1-3.2): iterate ``depsgraph.object_instances`` once, copy
+Fast paths: iterate ``depsgraph.object_instances`` once, copy
 each instance's matrix on the spot, read meshes with ``foreach_get`` on the attribute API, and key
 geometry by the evaluated data pointer (never by object name: Geometry Nodes instances all carry the
 instancer's name).  Modifiers are already applied in the evaluated mesh.
@@ -72,6 +72,18 @@ def camera_to_core(cam_ob) -> "core.Camera":
                        sensor_width=cd.sensor_width, sensor_height=cd.sensor_height, sensor_fit=cd.sensor_fit,
                        shift_x=cd.shift_x, shift_y=cd.shift_y, ortho_scale=cd.ortho_scale,
                        clip_start=cd.clip_start, clip_end=cd.clip_end, name=cam_ob.name)
+
+
+def unsupported_camera_effects(cam_ob, scene) -> list:
+    """Warnings for what a scene asks of the camera that the renderer does not do yet: it renders
+    without them (in focus, no blur), as if they were off."""
+    out = []
+    dof = getattr(cam_ob.data, "dof", None)
+    if dof is not None and dof.use_dof:
+        out.append(f"camera '{cam_ob.name}': depth of field is not supported yet (rendered in focus)")
+    if scene.render.use_motion_blur:
+        out.append("motion blur is not supported yet (rendered without it)")
+    return out
 
 
 def light_to_core(ob, matrix) -> tuple:
@@ -147,6 +159,7 @@ def export_scene(depsgraph, camera_override=None, progress=None, should_cancel=N
     cam = camera_override or scene.camera
     if cam is not None:
         out.camera = camera_to_core(cam.evaluated_get(depsgraph))
+        warnings.extend(unsupported_camera_effects(cam, scene))
     world, w = convert_world(scene.world)
     out.world = world
     warnings.extend(w)

@@ -44,10 +44,6 @@ class MaterialTable:
         p_spec = np.where(tot > 0, ws / np.where(tot > 0, tot, 1), 0).astype(np.float32)
         return cls(dif, spe, has, alpha.astype(np.float32), emi, p_spec)
 
-    @property
-    def any_glossy(self) -> bool:
-        return bool(self.has_spec.any())
-
 
 def _fresnel_schlick(f0: np.ndarray, cos_d: np.ndarray) -> np.ndarray:
     m = np.clip(1 - cos_d, 0, 1)

@@ -1,7 +1,7 @@
 """The effects plan: which stages a scene calls for (the analogue of Cycles' kernel features).
 
 Cycles ORs feature bits from the shaders, objects, lights and integrator settings a scene actually
-uses and compiles only those kernels (testing reference §5.1); pbrt-v4's wavefront integrator runs
+uses and compiles only those kernels (``scene/scene.cpp`` ``update_kernel_features``); pbrt-v4's wavefront integrator runs
 only the queues for material types present.  We do the same for numpy stages: the plan is derived from
 the exported scene, the integrator consults it, and it is reported (stats.json ``effects``, Blender's
 stats line).  ``EffectsPlan.everything()`` turns every stage on; that must not change the image, which

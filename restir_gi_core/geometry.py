@@ -2,10 +2,10 @@
 
 embreex fixes ``tnear = 0`` and takes float32 rays, so every spawned ray must start strictly on the
 correct side of the surface it leaves.  We use pbrt-v4's conservative error bound for a point
-re-evaluated from barycentrics (pbrt-v4 ``shapes.h`` / ``ray.h`` ``OffsetRayOrigin``; see the
-testing reference, section 2.1): the error box is ``gamma(7) * (|b0 p0| + |b1 p1| + |b2 p2|)``, the
-origin moves by ``dot(|n|, err)`` along the geometric normal towards the side the ray leaves on, and
-each coordinate is then rounded one ulp further away.
+re-evaluated from barycentrics (pbrt-v4 ``src/pbrt/shapes.h``, Triangle, and ``src/pbrt/ray.h``,
+``OffsetRayOrigin``): the error box is ``gamma(7) * (|b0 p0| + |b1 p1| + |b2 p2|)``, the origin moves
+by ``dot(|n|, err)`` along the geometric normal towards the side the ray leaves on, and each
+coordinate is then rounded one ulp further away.
 """
 from __future__ import annotations
 
@@ -20,15 +20,15 @@ def gamma(n: int) -> np.float32:
 
 
 def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise dot product of (N, 3) arrays: one contiguous product, then two column sums (1.3-1.5x
-    faster than three strided column products, and than einsum; measured at 57 k rows)."""
+    """Row-wise dot product of (N, 3) arrays: one contiguous product, then two column sums (faster
+    than three strided column products, and than einsum)."""
     p = a * b
     return p[:, 0] + p[:, 1] + p[:, 2]
 
 
 def scale(v: np.ndarray, s: np.ndarray) -> np.ndarray:
     """v * s[:, None] for (N, 3) v and (N,) s, one column at a time: numpy's broadcast over a
-    length-3 last axis runs ~2.5x slower than three column products (measured, 32 k rows)."""
+    length-3 last axis runs several times slower than three column products."""
     o = np.empty(v.shape, np.result_type(v, s))
     for k in range(3):
         np.multiply(v[:, k], s, out=o[:, k])
@@ -36,7 +36,7 @@ def scale(v: np.ndarray, s: np.ndarray) -> np.ndarray:
 
 
 def put_rows(dst: np.ndarray, idx: np.ndarray, src: np.ndarray):
-    """dst[idx] = src for (N, 3) arrays, one column at a time (2x faster than a row scatter)."""
+    """dst[idx] = src for (N, 3) arrays, one column at a time (faster than a row scatter)."""
     for k in range(3):
         dst[:, k][idx] = src[:, k]
 
@@ -54,7 +54,7 @@ def lincomb(a: np.ndarray, x: np.ndarray, b: np.ndarray, y: np.ndarray, c: np.nd
 
 def matvec(a: np.ndarray, v) -> np.ndarray:
     """a @ v for (N, 3) a and one 3-vector v, without BLAS: numpy's OpenBLAS starts threads for
-    (N, 3) products, which then compete with the frame's own chunk threads (measured: 10 % CPU)."""
+    (N, 3) products, which then compete with the frame's own chunk threads."""
     v = np.asarray(v)
     a = a.astype(np.result_type(a, v), copy=False)   # numpy 1.26 keeps float32 x float64-scalar in float32
     return a[:, 0] * v[0] + a[:, 1] * v[1] + a[:, 2] * v[2]

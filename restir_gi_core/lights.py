@@ -1,6 +1,6 @@
 """Light sources in Cycles' units, sampled for next-event estimation and hit by BSDF rays for MIS.
 
-Unit conversions (Cycles 5.0 ``scene/light.cpp`` and ``kernel/light/*.h``; lights reference §3.4),
+Unit conversions (Cycles 5.0 ``scene/light.cpp``, ``blender/light.cpp`` and ``kernel/light/*.h``),
 with P = colour * energy * 2^exposure:
 
 * point / spot, radius 0: intensity I = P / (4 pi) W/sr (irradiance I cos / d^2);

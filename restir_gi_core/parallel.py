@@ -1,18 +1,14 @@
 """Pixel-chunk parallelism for the frame stages.
 
 numpy releases the GIL inside its loops, so a stage run over contiguous pixel ranges on two threads
-uses both cores for the array work, not only for Embree (performance reference: a spatial pass in
-32 k-pixel chunks on 2 threads took 0.6x the time of one whole-frame pass).  Chunk sizes, measured on
-whole 640x360 ReSTIR GI frames here: one thread is fastest with 64 k-pixel chunks (2.0 s against
-2.2 s with 115 k: a chunk's arrays stay in cache); two threads with the frame in as many chunks as
-threads, up to 128 k pixels each (1.22-1.26 s against 1.26-1.28 s with 64 k; fewer, longer numpy
-calls and 2 000-4 000 instead of 8 000 thread switches per frame), and never in a
-chunk count that leaves a thread idle at the end (3 chunks: 1.46-1.52 s).  The chunk edges of each
-stage follow the cost its chunks took in the previous frame (balanced_bounds): on the bundled
-animation the threads' idle time at the stage joins fell from 0.16-0.21 s to 0.09-0.15 s per frame
-(4 alternating 6-frame runs).  Inside a chunk the
-tracer runs on the calling thread (`in_worker`), so the two levels never nest.  Every random number
-is keyed by pixel (rng.py), so the image does not depend on the chunking.
+uses both cores for the array work, not only for Embree.  Chunk sizes: one thread works in chunks
+small enough that a chunk's arrays stay in cache; several threads split the frame into a multiple of
+their number of chunks, as few and as long as the cache allows (fewer, longer numpy calls and fewer
+thread switches), and never into a count that leaves a thread idle at the end.  The chunk edges of
+each stage follow the cost its chunks took in the previous frame (balanced_bounds), so the threads
+reach the stage joins together.  Inside a chunk the tracer runs on the calling thread
+(`in_worker`), so the two levels never nest.  Every random number is keyed by pixel (rng.py), so the
+image does not depend on the chunking.
 """
 from __future__ import annotations
 
@@ -97,8 +93,7 @@ def balanced_bounds(bounds: list, seconds: list, max_chunk: int, step: float = 0
     taken as even within each old chunk, and each inner edge moves `step` of the way to where the
     cumulative cost reaches its share (half steps: one frame's timing noise moves an edge only half
     as far).  The image does not depend on the chunking (tests/test_parallel.py); only the finish
-    times of the threads do, which differ by up to 15 % on halves of a frame (the bottom half of
-    the bundled animation holds more path vertices)."""
+    times of the threads do: halves of a frame can hold very different numbers of path vertices."""
     edges = np.array([a for a, _ in bounds] + [bounds[-1][1]], np.float64)
     cost = np.concatenate([[0.0], np.cumsum(np.maximum(np.asarray(seconds, np.float64), 1e-9))])
     parts = len(bounds)

@@ -4,7 +4,7 @@ A temporal shift replays the suffix from x_s with its stored random key in the o
 (``path_tracer.replay_suffix``).  The replay is deterministic, so it reproduces the stored path exactly
 unless that path meets something that differs between the two frames.  Where only some objects
 move (the common animation: a camera and a few objects in a static set), most suffixes never come
-near them: measured on the bundled animation, 89 % of the replays returned bit-identical radiance.
+near them, and their replays return bit-identical radiance.
 This module lets the temporal pass skip those replays without changing the estimator:
 
 * ``PathRecord`` -- filled by ``path_tracer.trace_paths`` -- keeps, per path, the surface vertex of

@@ -6,7 +6,7 @@ confidence) and the contribution weight W = w_sum / (M p_hat) (Eq. 7), which liv
 measure of the pixel that holds the reservoir (its estimate is f W, Eq. 8).  x_s is also stored as (instance, primitive, barycentrics) so it
 can be re-posed on the next frame, and with the random key of its path suffix so L_o can be replayed.
 Weights are float64; the sample point and its normal are float32 like every surface point (the
-difference of two float32 points is exact to float32 rounding, and the shifts run 2x faster in
+difference of two float32 points is exact to float32 rounding, and the shifts run faster in
 float32: shift.reconnection), and so is L_o, a stored result that is never accumulated into.
 """
 from __future__ import annotations
@@ -106,6 +106,3 @@ class Reservoirs:
 
     def arrays(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}
-
-    def all_finite(self) -> bool:
-        return all(np.isfinite(a).all() for k, a in self.arrays().items() if a.dtype.kind == "f")

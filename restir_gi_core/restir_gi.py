@@ -64,7 +64,7 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     paths of length 0 -- the first with NEE and a BSDF ray with MIS (that ray is also the chain's
     candidate), the others NEE only (trace_paths nee_only) -- each through its own jittered pixel
     position: one camera position with several light samples left the edges of visible emitters aliased
-    (measured: 89 % of the remaining direct error on the bundled animation).  The chain's G-buffer
+    (most of the remaining direct-light error of the bundled animation).  The chain's G-buffer
     and candidate come from the first path.  light_u0 / direct_paths = [(rays, keys, light_u0)]
     carry stratified light choices (rng.stratum).
 
@@ -294,8 +294,8 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
         film.end_sample()
         tick("shade", t0)
         # History for the next frame: the temporal reservoirs (the paper's layout).  Carrying the final,
-        # spatially reused ones (RTXDI) measured only ~3 % lower relMSE here and lets samples migrate
-        # between pixels, which would break the per-pixel age bound.
+        # spatially reused ones (as RTXDI does) would let samples migrate between pixels, which breaks
+        # the per-pixel age bound.
         chains.append(ChainState(gbuf, temporal, radius))
         if on_sample is not None:
             on_sample(c + 1, film)

@@ -60,14 +60,6 @@ class Material:
     roughness: float = 0.5
     emission: tuple = (0.0, 0.0, 0.0)
 
-    @property
-    def is_emissive(self) -> bool:
-        return max(self.emission) > 0.0
-
-    @property
-    def is_glossy(self) -> bool:
-        return max(self.specular) > 0.0
-
 
 # Cycles' surface for objects without a material (intern/cycles/scene/shader.cpp default surface).
 DEFAULT_MATERIAL = Material(name="(default surface)", diffuse=(0.8, 0.8, 0.8))

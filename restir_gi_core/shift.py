@@ -17,14 +17,13 @@ from .gbuffer import Receivers
 from .tracer import SHADOW_EPSILON
 
 # p_hat = (lum(L_o) + delta) * max(eps, lum(f cos)).  eps = 0: a floor on f cos keeps p_hat up at grazing
-# angles where the BSDF's sampling pdf (~ cos) goes to 0, so p_hat / pdf -- and W -- is unbounded there;
-# with confidence-weighted MIS such a sample, reused, lit a pixel at 400x the scene's level (measured in
-# the study's 4-chain animation run).  Without the floor p_hat / pdf = (lum(L_o) + delta) * albedo is
-# bounded, and nothing is lost: the integrand f cos L_o is 0 wherever f cos is.
+# angles where the BSDF's sampling pdf (~ cos) goes to 0, so p_hat / pdf -- and W -- is unbounded there,
+# and a reused grazing sample becomes a firefly.  Without the floor p_hat / pdf = (lum(L_o) + delta) *
+# albedo is bounded, and nothing is lost: the integrand f cos L_o is 0 wherever f cos is.
 TARGET_FLOOR = 0.0
 # delta = 0: support comes from the canonical (fresh) candidate, and the temporal MIS weight uses the previous
-# frame's own radiance (replayed there when the scene changed).  A positive delta let zero-radiance samples
-# win with W ~ sum(w) / delta, which exploded into fireflies once a replay gave them radiance (measured).
+# frame's own radiance (replayed there when the scene changed).  A positive delta lets zero-radiance samples
+# win with W ~ sum(w) / delta, which turns into fireflies once a replay gives them radiance.
 RADIANCE_FLOOR = 0.0
 J_MIN, J_MAX = 0.1, 10.0   # reconnection Jacobians outside this range are rejected (both directions)
 
@@ -87,7 +86,7 @@ def target(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, ra
            ns: np.ndarray | None = None):
     """p_hat of samples (xs, Lo) at receivers, without visibility; also returns f*cos (RGB).
 
-    Default (issue 3): p_hat = (lum(L_o) + delta) * max(eps, lum(f cos)); radiance_only gives the
+    Default: p_hat = (lum(L_o) + delta) * max(eps, lum(f cos)) (the paper's Eq. 9 in luminance); radiance_only gives the
     paper's Eq. 10, p_hat = lum(L_o) + delta.  Zero outside the receiver's hemisphere, for invalid
     rows, and (given the sample's oriented normal ns) for receivers behind x_s: L_o belongs to one side.
     """

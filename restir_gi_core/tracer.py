@@ -1,6 +1,6 @@
 """Closest-hit and occlusion queries on embreex, plus hit reconstruction.
 
-embreex facts this module is built around (performance reference): geometry must be complete before
+embreex facts this module is built around: geometry must be complete before
 the first ``run()`` (lazy commit), float32 only, ``tnear`` is 0, a ``dists`` array is overwritten in
 place, OCCLUDED returns 0 for blocked and -1 for clear, and ``run()`` releases the GIL, so two
 threads on halves of a batch nearly double throughput.
@@ -43,8 +43,7 @@ class Hits:
 
 
 # A static part is split off only when it is big enough: below this, building it again costs less
-# than tracing every ray against a second BVH (TriangleMesh copies ~1.4 us per triangle, performance
-# reference; a second BVH adds a full query per ray).
+# than tracing every ray against a second BVH (every ray then runs a full query in each).
 STATIC_SPLIT_MIN_TRIANGLES = 20000
 
 
@@ -57,8 +56,8 @@ def _build_scene(v0, v1, v2, robust: bool):
 
 
 class StaticGeometryCache:
-    """Keeps the BVH of the geometry that did not change between frames (issue 3: avoid rebuilding
-    static geometry every frame).  An instance is static when its world-space triangles are bitwise
+    """Keeps the BVH of the geometry that did not change between frames, so static geometry is
+    not rebuilt every frame.  An instance is static when its world-space triangles are bitwise
     the same as some instance's in the previous frame; the static BVH is reused while the static set
     stays the same.  One entry: the last frame's."""
 
@@ -277,10 +276,6 @@ class Surface:
     def take(self, idx: np.ndarray) -> "Surface":
         return Surface(*(np.take(getattr(self, k), idx, axis=0) for k in
                          ("tri", "b1", "b2", "p", "p_error", "ng", "ns", "material")))
-
-    def spawn(self, w: np.ndarray) -> np.ndarray:
-        """Offset origins for rays leaving these points in directions w."""
-        return g.offset_ray_origin(self.p, self.p_error, self.ng, w)
 
     def spawn_rows(self, rows: np.ndarray, w: np.ndarray) -> np.ndarray:
         """Offset origins for rays leaving the points ``rows`` in directions w."""

@@ -1,4 +1,5 @@
-"""Chi-square goodness of fit for direction samplers (pbrt-v4 / Mitsuba recipe, testing reference §1.3)."""
+"""Statistics of the tests: chi-square goodness of fit of direction samplers (the pbrt-v4 and
+Mitsuba 3 recipe), unbiasedness t-tests with their power controls, and reservoir sanity."""
 from __future__ import annotations
 
 import numpy as np
@@ -96,3 +97,8 @@ def assert_same_mean(a, b, alpha: float = ALPHA, power_bias: float = POWER_BIAS)
         assert p(a, b * (1 + sign * power_bias)) < alpha, (
             f"no power: a {sign * power_bias:+.0%} difference passes (means {a.mean():.5g} / {b.mean():.5g})")
     assert p(a, b) > alpha, f"means differ: {a.mean():.6g} / {b.mean():.6g} (p = {p(a, b):.4f})"
+
+
+def reservoirs_finite(res) -> bool:
+    """Every float field of a Reservoirs (restir_gi_core.reservoir) is finite."""
+    return all(np.isfinite(a).all() for a in vars(res).values() if isinstance(a, np.ndarray) and a.dtype.kind == "f")

@@ -219,6 +219,17 @@ def test_light_units_exported(empty_scene):
     assert cs.lights[0].visible_camera is False
 
 
+def test_depth_of_field_and_motion_blur_warn(empty_scene):
+    from addon.export import export_scene
+    sc = empty_scene
+    cam = add_camera(sc)
+    assert not [w for w in export_scene(bpy.context.evaluated_depsgraph_get()).warnings if "not supported" in w]
+    cam.data.dof.use_dof = True
+    sc.render.use_motion_blur = True
+    warnings = export_scene(bpy.context.evaluated_depsgraph_get()).warnings
+    assert any("depth of field" in w for w in warnings) and any("motion blur" in w for w in warnings)
+
+
 def test_no_camera_is_a_clear_error(empty_scene):
     add_mesh(empty_scene, "Quad", [(-1, 0, 0), (1, 0, 0), (1, 0, 1)], [(0, 1, 2)])
     with pytest.raises(RuntimeError, match="(?i)camera"):

@@ -43,6 +43,8 @@ def test_render_writes_exrs_and_stats(tmp_path):
     (["render", "--resolution", "big"], "WxH"),
     (["render", "--samples", "0"], "at least 1"),
     (["render", "--neighbours", "-1"], "0 or more"),
+    (["render", "--out", "/proc/x"], "cannot create the output folder"),
+    (["render", "--preview", "sheet.jpg"], "must name a .png"),
 ])
 def test_bad_input_is_one_clear_line(args, message):
     r = build(*args, timeout=60)
@@ -52,13 +54,18 @@ def test_bad_input_is_one_clear_line(args, message):
 
 
 def test_the_default_render_is_restir_gi_across_the_frames(tmp_path):
-    """Without options, the bundled animation renders with ReSTIR GI and reuses across its frames."""
-    r = build("render", "--frames", "1-3", "--resolution", "32x18", "--out", str(tmp_path))
+    """Without options, the bundled animation renders with ReSTIR GI and reuses across its frames;
+    --preview tiles the frames into one PNG through the scene's colour management."""
+    r = build("render", "--frames", "1-3", "--resolution", "32x18", "--out", str(tmp_path / "out"),
+              "--preview", str(tmp_path / "sheet.png"))
     assert r.returncode == 0, r.stderr
-    with open(tmp_path / "stats.json") as f:
+    with open(tmp_path / "out" / "stats.json") as f:
         stats = json.load(f)
     assert stats["settings"]["integrator"] == "restir" and stats["settings"]["samples"] == 1
     assert [f["reused_temporal"] > 0 for f in stats["frames"]] == [False, True, True]
+    import matplotlib.image
+    sheet = matplotlib.image.imread(str(tmp_path / "sheet.png"))
+    assert sheet.shape[:2] == (9, 48) and 0.02 < sheet[..., :3].mean() < 0.98     # 3 tiles of 16x9
 
 
 def test_restir_render_reuses_across_frames(tmp_path):

@@ -1,4 +1,4 @@
-"""pbrt-v4's closed-sphere furnace (testing reference §1.1), with Cycles' bounce counting:
+"""pbrt-v4's closed-sphere furnace (pbrt-v4 ``cpu/integrators_test.cpp``), with Cycles' bounce counting:
 ``max_bounces = N`` keeps paths with up to N scattering events before the emitted light counts, so an
 emissive sphere (Le, albedo a) gives Le * sum_{k=0}^{N+1} a^k and a point light of intensity pi at the
 centre gives sum_{k=0}^{N} a^{k+1}.  Checked against Cycles itself by the agreement tests."""

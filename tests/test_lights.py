@@ -1,4 +1,4 @@
-"""Closed-form irradiance from each light type in Cycles' units (lights reference §3.4).
+"""Closed-form irradiance from each light type in Cycles' units (Cycles ``scene/light.cpp``).
 
 The estimate is E = mean(Le cos / pdf) over NEE samples at an unoccluded point: it checks the
 sampling, the pdf and the unit conversion together against formulas derived independently here.

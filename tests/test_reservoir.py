@@ -2,6 +2,7 @@
 import numpy as np
 
 from restir_gi_core.reservoir import Reservoirs
+from stats_helpers import reservoirs_finite
 
 
 def test_reservoir_storage_roundtrip():
@@ -11,8 +12,8 @@ def test_reservoir_storage_roundtrip():
     r.path_tri[:, 0] = [5, 6, 7, 8]
     assert r.has_sample.tolist() == [True, False, False, False]
     t = r.take(np.array([3, 0]))
-    assert t.W.tolist() == [0, 1] and t.path_tri[:, 0].tolist() == [8, 5] and r.all_finite()
+    assert t.W.tolist() == [0, 1] and t.path_tri[:, 0].tolist() == [8, 5] and reservoirs_finite(r)
     lean = r.take(np.array([3, 0]), paths=False)
     assert lean.path_tri.shape == (2, 0) and lean.W.tolist() == [0, 1]
     r.W[1] = np.nan
-    assert not r.all_finite()
+    assert not reservoirs_finite(r)

@@ -8,7 +8,7 @@ from scipy import stats
 from restir_gi_core import RenderSettings, render_frame
 from restir_gi_core.effects import EffectsPlan
 from scenes import cornell_box, furnace_sphere, moving_block_box, thin_wall
-from stats_helpers import ALPHA, assert_same_mean, assert_unbiased, t_test_p
+from stats_helpers import ALPHA, assert_same_mean, assert_unbiased, reservoirs_finite, t_test_p
 
 
 def restir(w=16, h=16, **kw):
@@ -268,7 +268,7 @@ def test_long_static_run_stays_within_caps_and_finite():
         hist = r.history
         for ch in hist.chains:
             t = ch.temporal
-            assert t.M.max() <= 20 and t.age.max() <= 30 and t.all_finite() and np.all(t.W >= 0)
+            assert t.M.max() <= 20 and t.age.max() <= 30 and reservoirs_finite(t) and np.all(t.W >= 0)
         assert np.isfinite(r.passes["Combined"]).all()
     assert r.stats["reused_temporal"] > 0
 

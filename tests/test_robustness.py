@@ -5,6 +5,7 @@ import pytest
 
 from restir_gi_core import Camera, Instance, Light, Material, Mesh, RenderError, RenderSettings, Scene, render_frame
 from scenes import cornell_box, furnace_sphere, look_at, quad_mesh
+from stats_helpers import reservoirs_finite
 
 
 def finite(r):
@@ -182,7 +183,7 @@ def test_restir_hard_cases_stay_finite():
         for r in _frames(builder, RenderSettings(16, 16, samples=2, max_bounces=3, **RESTIR)):
             assert finite(r) and r.stats["nonfinite"] == 0
             if r.history is not None:
-                assert all(ch.temporal.all_finite() and np.all(ch.temporal.W >= 0) for ch in r.history.chains)
+                assert all(reservoirs_finite(ch.temporal) and np.all(ch.temporal.W >= 0) for ch in r.history.chains)
 
 
 @pytest.mark.parametrize("scale,offset", [(1e-3, 0.0), (1e3, 0.0), (10.0, 1e5)])

@@ -50,7 +50,7 @@ def self_hits(geom, tracer, rng, center, size):
     local[::4, 2] = 1e-4
     local[::4] /= np.linalg.norm(local[::4], axis=1, keepdims=True)
     w = g.to_world(local.astype(np.float32), t, b, ng).astype(np.float32)
-    origin = surf.spawn(w)
+    origin = g.offset_ray_origin(surf.p, surf.p_error, surf.ng, w)
     h2 = tracer.intersect(origin, w)
     same = h2.hit & (h2.tri == surf.tri)
     # A convex or planar surface can never be hit again after leaving it outward.

@@ -2,6 +2,9 @@
 settings, render the frames with ``bpy.ops.render.render(animation=True)`` (what ``blender -b -a``
 runs) through this add-on, and write one multilayer EXR per frame plus ``stats.json``.
 
+With a "preview" path in the job it also writes the frames, tiled, as one PNG through the scene's
+colour management (view transform, look, exposure), as Blender saves a render for display.
+
 Usage: python -m addon.devtools.batch_render '<json job>'  (build.py writes the job; see build.py render -h).
 """
 from __future__ import annotations
@@ -9,8 +12,10 @@ from __future__ import annotations
 import json
 import os
 import sys
+import tempfile
 
 import bpy
+import numpy as np
 
 from .. import engine
 from ..properties import to_render_settings
@@ -48,7 +53,6 @@ def main(job: dict) -> int:
     for name, value in job.get("restir", {}).items():
         setattr(props, name, value)
     out = job["out"]
-    os.makedirs(out, exist_ok=True)
     if hasattr(r.image_settings, "media_type"):      # Blender 5.0 gates file_format on it; 4.2 has none
         r.image_settings.media_type = "MULTI_LAYER_IMAGE"
     r.image_settings.file_format = "OPEN_EXR_MULTILAYER"
@@ -67,7 +71,7 @@ def main(job: dict) -> int:
         print(f"error: {str(e).strip().removeprefix('Error: ')}", file=sys.stderr)
         return 1
     stats = {"settings": settings, "frames": [
-        {k: f[k] for k in ("frame", "seconds", "export_seconds", "stages", "rays", "rays_per_second",
+        {k: f[k] for k in ("frame", "seconds", "render_seconds", "export_seconds", "stages", "rays", "rays_per_second",
                            "nonfinite", "effects", "samples", "cancelled", "warnings", "reused_temporal",
                            "reused_spatial") if k in f}
         for f in engine.FRAME_STATS]}
@@ -78,10 +82,38 @@ def main(job: dict) -> int:
         msg = engine.LAST_ERRORS[-1] if engine.LAST_ERRORS else f"only {len(engine.FRAME_STATS)} of {expected} frames rendered"
         print(f"error: {msg}", file=sys.stderr)
         return 1
-    total = sum(f["seconds"] for f in engine.FRAME_STATS)
+    if "preview" in job:
+        write_preview(sc, [os.path.join(out, f"frame_{f:04d}.exr") for f in range(sc.frame_start, sc.frame_end + 1)],
+                      job["preview"])
+    total = sum(f["render_seconds"] for f in engine.FRAME_STATS)
     print(f"rendered {expected} frame(s) into {out} in {total:.2f} s render time "
           f"({total / expected:.2f} s per frame); stats in stats.json")
     return 0
+
+
+def write_preview(scene, exrs: list, path: str, columns: int = 4, scale: int = 2):
+    """The frames' Combined passes as display images (the scene's view transform and display device,
+    through Blender's own image saving), each 1/scale of its size, in rows of `columns`."""
+    import matplotlib.image
+    s = scene.render.image_settings
+    if hasattr(s, "media_type"):
+        s.media_type = "IMAGE"
+    s.file_format, s.color_mode, s.color_depth = "PNG", "RGB", "8"
+    tiles = []
+    with tempfile.TemporaryDirectory() as d:
+        for i, exr in enumerate(exrs):
+            img = bpy.data.images.load(exr)
+            png = os.path.join(d, f"{i}.png")
+            img.save_render(png, scene=scene)
+            bpy.data.images.remove(img)
+            tiles.append(matplotlib.image.imread(png)[::scale, ::scale, :3])
+    h, w = tiles[0].shape[:2]
+    rows = -(-len(tiles) // columns)
+    sheet = np.ones((rows * h, min(columns, len(tiles)) * w, 3), np.float32)
+    for i, t in enumerate(tiles):
+        r, c = divmod(i, columns)
+        sheet[r * h:(r + 1) * h, c * w:(c + 1) * w] = t
+    matplotlib.image.imsave(path, sheet)
 
 
 if __name__ == "__main__":

@@ -103,7 +103,8 @@ def main(argv=None):
     ap.add_argument("--skip-equal-time", action="store_true")
     ap.add_argument("--out", default=os.path.join(ROOT, "out", "benchmark.json"))
     a = ap.parse_args(argv)
-    report = {"machine_cores": os.cpu_count()}
+    command = ("python3 build.py benchmark " + " ".join(argv if argv is not None else sys.argv[1:])).strip()
+    report = {"command": command, "machine_cores": os.cpu_count()}
     if not a.skip_speed:
         frames = export_frames(a.scene, range(1, a.frames + 1))
         # The default settings, then with one direct-light path (the frame the target describes:
