@@ -81,11 +81,9 @@ def scaled_furnace(scale, offset):
 
 @pytest.mark.parametrize("scale,offset", [(1e-3, 0.0), (1e3, 0.0), (1.0, 1e4), (10.0, 1e5), (1e3, 1e5)])
 def test_scene_scale_and_position_do_not_change_the_image(scale, offset):
-    """The furnace at any scale and far from the origin gives the same radiance.
-
-    Limit (documented in the README): an object only ~100 float32 steps wide (radius 1 at 1e5) has
-    its vertices quantised into bumps; the furnace then loses about 1.5 % (measured).
-    """
+    """The furnace at any scale and far from the origin gives the same radiance.  Not covered: an
+    object only a few hundred float32 steps wide (radius 1 at 1e5) has its vertices quantised into
+    bumps, which the README lists as a limitation."""
     r = render_frame(scaled_furnace(scale, offset), RenderSettings(10, 10, samples=64, max_bounces=3))
     assert finite(r) and r.stats["nonfinite"] == 0
     assert abs(r.passes["Combined"][..., :3].mean() - 0.5 * sum(0.5 ** k for k in range(5))) < 0.025
