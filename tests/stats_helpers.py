@@ -76,27 +76,30 @@ def t_test_p(x) -> float:
 
 def assert_unbiased(rel_errors, alpha: float = ALPHA, power_bias: float = POWER_BIAS):
     """One-sample t-test that independent relative errors (estimate / reference - 1, one per seed)
-    have mean 0, with its power control: the same estimates made `power_bias` brighter, and as much
-    darker, must both be rejected at the same level -- otherwise a bias that large could pass."""
+    have mean 0, with its power control: with this spread and count, a mean error of `power_bias`
+    would be rejected at the same level (t_crit x standard error < power_bias).  Otherwise a bias
+    that large could pass unseen."""
     rel = np.asarray(rel_errors, np.float64)
-    for sign in (1, -1):
-        shifted = (1 + rel) * (1 + sign * power_bias) - 1
-        assert t_test_p(shifted) < alpha, (f"no power: a {sign * power_bias:+.0%} bias passes this test (p = "
-                                       f"{t_test_p(shifted):.3f}, mean {rel.mean():+.4f}, sd {rel.std(ddof=1):.4f}, "
-                                       f"n = {len(rel)})")
+    n = len(rel)
+    se = rel.std(ddof=1) / np.sqrt(n)
+    resolution = stats.t.ppf(1 - alpha / 2, n - 1) * se
+    assert resolution < power_bias, (f"no power: only a mean error beyond {resolution:.4f} is rejected, not "
+                                     f"{power_bias} (sd {rel.std(ddof=1):.4f}, n = {n})")
     assert t_test_p(rel) > alpha, (f"biased: mean relative error {rel.mean():+.4f} (p = {t_test_p(rel):.4f}, "
-                               f"sd {rel.std(ddof=1):.4f}, n = {len(rel)})")
+                                   f"sd {rel.std(ddof=1):.4f}, n = {n})")
 
 
 def assert_same_mean(a, b, alpha: float = ALPHA, power_bias: float = POWER_BIAS):
     """Welch's two-sample t-test that two sets of independent estimates have the same mean, with its
-    power control: b made `power_bias` brighter, and as much darker, must both be rejected."""
+    power control: a relative difference of `power_bias` would be rejected at the same level."""
     a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
-    p = lambda x, y: float(stats.ttest_ind(x, y, equal_var=False).pvalue)  # noqa: E731
-    for sign in (1, -1):
-        assert p(a, b * (1 + sign * power_bias)) < alpha, (
-            f"no power: a {sign * power_bias:+.0%} difference passes (means {a.mean():.5g} / {b.mean():.5g})")
-    assert p(a, b) > alpha, f"means differ: {a.mean():.6g} / {b.mean():.6g} (p = {p(a, b):.4f})"
+    va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
+    df = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (len(b) - 1))     # Welch-Satterthwaite
+    resolution = stats.t.ppf(1 - alpha / 2, df) * np.sqrt(va + vb) / abs(b.mean())
+    assert resolution < power_bias, (f"no power: only a relative difference beyond {resolution:.4f} is "
+                                     f"rejected, not {power_bias} (means {a.mean():.5g} / {b.mean():.5g})")
+    p = float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+    assert p > alpha, f"means differ: {a.mean():.6g} / {b.mean():.6g} (p = {p:.4f})"
 
 
 def reservoirs_finite(res) -> bool:

@@ -101,7 +101,7 @@ def test_biased_mode_bias_is_measured(cornell_reference):
            / cornell_reference.mean() - 1 for k in range(20)]
     bias, se = np.mean(rel), np.std(rel, ddof=1) / np.sqrt(len(rel))
     print(f"biased mode: relative bias of the image mean {bias:+.4f} +- {se:.4f}")
-    assert t_test_p(rel) < ALPHA and -0.05 < bias < 0
+    assert t_test_p(rel) < ALPHA and -0.03 < bias < -0.005     # about 2 % darker
 
 
 def test_furnace_holds_with_reuse():
