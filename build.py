@@ -9,6 +9,7 @@
     python3 build.py benchmark  ReSTIR GI speed per stage, and equal-time error against path tracing
     python3 build.py study      accuracy versus time for every method (plots, tables, CSV)
     python3 build.py lock       re-resolve requirements.in into the lock file (pip-tools)
+    python3 build.py versions   install the extension into every supported Blender and render with it
 
 Run any command with -h for its options.
 
@@ -26,6 +27,7 @@ import re
 import shutil
 import subprocess
 import sys
+import tempfile
 import venv
 
 ROOT = os.path.dirname(os.path.abspath(__file__))
@@ -39,6 +41,11 @@ PLATFORMS = (("linux-x64", "manylinux_2_28_x86_64"), ("windows-x64", "win_amd64"
 # (numpy comes with Blender and must not be shipped).
 EXTENSION_PACKAGES = ("embreex",)
 EXTENSION_WHEELS = os.path.join(VENV, "extension_wheels")
+# The Blender versions `build.py versions` checks the extension in: the oldest and the newest 4.2 LTS,
+# the current 4.5 LTS and 5.0, each as the bpy module from PyPI with the numpy Blender ships.
+SUPPORTED_BLENDER = ("4.2.0", "4.2.23", "4.5.17", "5.0.1")
+BLENDER_NUMPY = "numpy==1.26.4"
+VERSIONS_DIR = os.path.join(ROOT, "build", "bpy-versions")   # one cached venv per version
 
 
 class UsageError(Exception):
@@ -310,6 +317,77 @@ def cmd_package(args) -> int:
     return rc
 
 
+# -- versions ----------------------------------------------------------------------------------
+def version_env(version: str) -> str:
+    """The cached venv holding only bpy `version` and Blender's numpy (made on first use)."""
+    env = os.path.join(VERSIONS_DIR, version)
+    py = os.path.join(env, "Scripts" if os.name == "nt" else "bin", "python")
+    marker = os.path.join(env, "installed.txt")
+    want = f"bpy=={version} {BLENDER_NUMPY}"
+    if os.path.exists(marker):
+        with open(marker) as f:
+            if f.read().strip() == want:
+                return py
+    print(f"versions: installing bpy {version} into {os.path.relpath(env, ROOT)}", flush=True)
+    if os.path.exists(env):
+        shutil.rmtree(env)
+    venv.EnvBuilder(with_pip=True).create(env)
+    if run([py, "-m", "pip", "install", "--disable-pip-version-check", "-q", "--only-binary=:all:",
+            f"bpy=={version}", BLENDER_NUMPY]) != 0:
+        raise RuntimeError(f"could not install bpy {version}")
+    with open(marker, "w") as f:
+        f.write(want + "\n")
+    return py
+
+
+def cmd_versions(args) -> int:
+    """Install the extension into a clean bpy of each supported Blender version and render a frame
+    with each integrator through bpy.ops.render.render(animation=True); each must write its EXR,
+    render non-black and exit with code 0."""
+    versions = args.versions or list(SUPPORTED_BLENDER)
+    unknown = [v for v in versions if v not in SUPPORTED_BLENDER]
+    if unknown:
+        print(f"error: not a checked version: {', '.join(unknown)} (checked: {', '.join(SUPPORTED_BLENDER)})",
+              file=sys.stderr)
+        return 2
+    rc = cmd_setup()
+    if rc:
+        return rc
+    dist = os.path.join(ROOT, "build", "versions-dist")
+    shutil.rmtree(dist, ignore_errors=True)
+    rc = cmd_package(argparse.Namespace(out=dist))
+    if rc:
+        return rc
+    zip_path = os.path.join(dist, next(f for f in os.listdir(dist) if "linux_x64" in f))
+    script = os.path.join(ROOT, "tests", "blender_scripts", "install_and_render.py")
+    rows, failed = [], 0
+    for version in versions:
+        try:
+            py = version_env(version)
+        except (RuntimeError, OSError) as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 1
+        for integrator in ("restir", "pt"):
+            with tempfile.TemporaryDirectory() as tmp:
+                out = os.path.join(tmp, "out")
+                os.makedirs(out)
+                env = dict(os.environ, BLENDER_USER_RESOURCES=os.path.join(tmp, "user"))
+                p = subprocess.run([py, script, zip_path, out, integrator], cwd=tmp, env=env, capture_output=True,
+                                   text=True)
+            line = next((l for l in p.stdout.splitlines() if l.startswith("RENDERED")), "")
+            mean = float(line.split()[2]) if line else float("nan")
+            packaged = "bl_ext." in p.stdout
+            ok = p.returncode == 0 and mean > 0 and packaged
+            failed += not ok
+            rows.append((version, integrator, p.returncode, mean, "ok" if ok else "FAILED"))
+            if not ok:
+                print((p.stdout + p.stderr)[-2000:], file=sys.stderr)
+    print("| bpy | integrator | exit code | displayed mean | result |\n|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r[0]} | {r[1]} | {r[2]} | {r[3]:.3f} | {r[4]} |")
+    return 1 if failed else 0
+
+
 def cmd_benchmark(args) -> int:
     rc = cmd_setup()
     if rc:
@@ -364,6 +442,9 @@ def main(argv=None) -> int:
     pk.add_argument("--out", default=os.path.join(ROOT, "dist"), help="output directory (default: dist/)")
     pk.set_defaults(fn=cmd_package)
     sub.add_parser("lock", help="re-resolve requirements.in into requirements.txt (pip-tools)").set_defaults(fn=cmd_lock)
+    vs = sub.add_parser("versions", help="install the extension into each supported Blender (bpy) and render")
+    vs.add_argument("versions", nargs="*", help=f"versions to check (default: all of {', '.join(SUPPORTED_BLENDER)})")
+    vs.set_defaults(fn=cmd_versions)
     sub.add_parser("scenes", help="regenerate blend_scenes/*.blend").set_defaults(fn=cmd_scenes)
     sub.add_parser("study", help="accuracy versus time: plots and tables into docs/study/ "
                                  "(options: build.py study --help)", add_help=False).set_defaults(fn=cmd_study)

@@ -28,10 +28,12 @@ def _classes():
 def register():
     for cls in _classes():
         bpy.utils.register_class(cls)
+    properties.register()
     ui.register()
 
 
 def unregister():
     ui.unregister()
+    properties.unregister()
     for cls in reversed(_classes()):
         bpy.utils.unregister_class(cls)

@@ -54,13 +54,6 @@ class RestirGISceneSettings(bpy.types.PropertyGroup):
         description="Run every stage even if the scene does not need it (debugging; the image stays the same)",
         default=False)
 
-    @classmethod
-    def register(cls):
-        bpy.types.Scene.restir_gi = bpy.props.PointerProperty(type=cls, name="ReSTIR GI Settings")
-
-    @classmethod
-    def unregister(cls):
-        del bpy.types.Scene.restir_gi
 
 
 def to_render_settings(props, width, height, film_transparent=False):
@@ -76,3 +69,14 @@ def to_render_settings(props, width, height, film_transparent=False):
 
 
 classes = (RestirGISceneSettings,)
+
+
+def register():
+    """Attach the settings to every scene, once their class is registered.  Not from the class's own
+    register() classmethod, as Cycles does: with that, Blender 4.2 keeps a Python class alive past
+    the interpreter's end and its exit handlers crash in bpy_class_free (segmentation fault at exit)."""
+    bpy.types.Scene.restir_gi = bpy.props.PointerProperty(type=RestirGISceneSettings, name="ReSTIR GI Settings")
+
+
+def unregister():
+    del bpy.types.Scene.restir_gi

@@ -45,6 +45,7 @@ def test_render_writes_exrs_and_stats(tmp_path):
     (["render", "--neighbours", "-1"], "0 or more"),
     (["render", "--out", "/proc/x"], "cannot create the output folder"),
     (["render", "--preview", "sheet.jpg"], "must name a .png"),
+    (["versions", "3.6.0"], "not a checked version"),
 ])
 def test_bad_input_is_one_clear_line(args, message):
     r = build(*args, timeout=60)
