@@ -6,7 +6,7 @@ at the top of the file (tests/test_structure.py checks it).  Nothing here import
     geometry, rng, sampling, parallel, settings, effects
     scene
     tracer, bsdf, camera, lights, film
-    path_record
+    path_record, shading
     path_tracer
     gbuffer
     reservoir, resampling, shift

@@ -1,4 +1,4 @@
-"""Surface scattering: a Lambertian lobe plus an optional GGX specular lobe, per material.
+"""Surface scattering: a Lambertian lobe plus an optional GGX specular lobe, per shading point.
 
 All directions are in the local shading frame (+Z = shading normal, already flipped to the side of
 wo, so surfaces are two-sided as in Cycles).  The specular lobe is single-scattering GGX with
@@ -45,14 +45,56 @@ class MaterialTable:
         return cls(dif, spe, has, alpha.astype(np.float32), emi, p_spec)
 
 
+@dataclass
+class Lobes:
+    """The BSDF at a set of shading points, one row each: what their materials' inputs evaluate to
+    there (shading.lobes).  Without the glossy stage only the diffuse albedo is kept (the other
+    fields are None)."""
+    diffuse: np.ndarray                  # (N, 3) float32 Lambertian albedo
+    specular: np.ndarray | None = None   # (N, 3) float32 F0 tint of the GGX lobe
+    has_spec: np.ndarray | None = None   # (N,) float32 0/1 lobe mask
+    alpha: np.ndarray | None = None      # (N,) float32 GGX alpha
+    p_spec: np.ndarray | None = None     # (N,) float32 probability of sampling the GGX lobe
+
+    @classmethod
+    def of_materials(cls, mt: MaterialTable, mat: np.ndarray, glossy: bool = True) -> "Lobes":
+        """The constant lobes of materials mat."""
+        d = np.take(mt.diffuse, mat, axis=0)
+        if not glossy:
+            return cls(d)
+        return cls(d, np.take(mt.specular, mat, axis=0), mt.has_spec[mat], mt.alpha[mat], mt.p_spec[mat])
+
+    @classmethod
+    def zeros(cls, n: int, glossy: bool = True) -> "Lobes":
+        """n rows of no scattering at all (black, no GGX lobe)."""
+        z3 = np.zeros((n, 3), np.float32)
+        if not glossy:
+            return cls(z3)
+        z = np.zeros(n, np.float32)
+        return cls(z3, z3.copy(), z, np.ones(n, np.float32), z.copy())
+
+    def take(self, idx, lean: bool = False) -> "Lobes":
+        """Rows idx; lean: the diffuse albedo only."""
+        if lean or self.specular is None:
+            return Lobes(np.take(self.diffuse, idx, axis=0))
+        return Lobes(np.take(self.diffuse, idx, axis=0), np.take(self.specular, idx, axis=0), self.has_spec[idx],
+                     self.alpha[idx], self.p_spec[idx])
+
+    def roughness_at_least(self, roughness: float) -> np.ndarray:
+        """(N,) bool: no GGX lobe, or one at least this rough (Blender roughness, alpha = r^2)."""
+        if self.has_spec is None:
+            return np.ones(len(self.diffuse), bool)
+        return (self.has_spec == 0) | (self.alpha >= roughness ** 2)
+
+
 def _fresnel_schlick(f0: np.ndarray, cos_d: np.ndarray) -> np.ndarray:
     m = np.clip(1 - cos_d, 0, 1)
     m5 = (m * m) * (m * m) * m
     return f0 + (1 - f0) * m5[:, None]
 
 
-def _spec_eval(mt: MaterialTable, mat, wo, wi):
-    alpha = mt.alpha[mat]
+def _spec_eval(lobes: Lobes, wo, wi):
+    alpha = lobes.alpha
     h = wo + wi
     hl = np.linalg.norm(h, axis=1)
     h = h / np.where(hl > 0, hl, 1)[:, None]
@@ -61,11 +103,11 @@ def _spec_eval(mt: MaterialTable, mat, wo, wi):
     ok = (cos_o > 0) & (cos_i > 0) & (hl > 0)
     d = s.ggx_d(h[:, 2], alpha)
     g2 = s.ggx_g2(cos_o, cos_i, alpha)
-    f = _fresnel_schlick(np.take(mt.specular, mat, axis=0), np.sum(wo * h, axis=1))
+    f = _fresnel_schlick(lobes.specular, np.sum(wo * h, axis=1))
     with np.errstate(divide="ignore", invalid="ignore"):
         val = (d * g2 / (4 * cos_o * cos_i))
     val = np.where(ok & np.isfinite(val), val, 0).astype(np.float32)
-    fs = scale(f, val * mt.has_spec[mat])
+    fs = scale(f, val * lobes.has_spec)
     pdf = s.ggx_reflect_pdf(wo, wi, alpha).astype(np.float32)
     return fs, pdf
 
@@ -75,46 +117,46 @@ def diffuse_lobe(cos_o: np.ndarray, cos_i: np.ndarray) -> np.ndarray:
     return ((cos_i > 0) & (cos_o > 0)) * np.float32(s.INV_PI)
 
 
-def evaluate_diffuse(mt: MaterialTable, mat: np.ndarray, cos_o: np.ndarray, cos_i: np.ndarray):
+def evaluate_diffuse(lobes: Lobes, cos_o: np.ndarray, cos_i: np.ndarray):
     """evaluate() of the diffuse lobe alone (no glossy material in the scene), from the two cosines
     to the shading normal: no local frame needed."""
     lobe = diffuse_lobe(cos_o, cos_i)
     above = lobe > 0
-    fd = scale(np.take(mt.diffuse, mat, axis=0), lobe)
+    fd = scale(lobes.diffuse, lobe)
     pdf_d = s.cosine_hemisphere_pdf(cos_i).astype(np.float32) * above
     return fd.astype(np.float32), pdf_d.astype(np.float32)
 
 
-def evaluate(mt: MaterialTable, mat: np.ndarray, wo: np.ndarray, wi: np.ndarray, glossy: bool = True):
+def evaluate(lobes: Lobes, wo: np.ndarray, wi: np.ndarray, glossy: bool = True):
     """BSDF value f (N, 3) and the sampling pdf of wi (solid angle, N) for local wo, wi."""
     cos_i = wi[:, 2]
     if not glossy:
-        return evaluate_diffuse(mt, mat, wo[:, 2], cos_i)
+        return evaluate_diffuse(lobes, wo[:, 2], cos_i)
     lobe = diffuse_lobe(wo[:, 2], cos_i)
     above = lobe > 0
-    fd = scale(np.take(mt.diffuse, mat, axis=0), lobe)
+    fd = scale(lobes.diffuse, lobe)
     pdf_d = s.cosine_hemisphere_pdf(cos_i).astype(np.float32) * above
-    ps = mt.p_spec[mat]
-    fs, pdf_s = _spec_eval(mt, mat, wo, wi)
+    ps = lobes.p_spec
+    fs, pdf_s = _spec_eval(lobes, wo, wi)
     f = fd + scale(fs, above)
     pdf = (1 - ps) * pdf_d + ps * pdf_s * above
     return f.astype(np.float32), pdf.astype(np.float32)
 
 
-def sample(mt: MaterialTable, mat: np.ndarray, wo: np.ndarray, u: np.ndarray, glossy: bool = True):
+def sample(lobes: Lobes, wo: np.ndarray, u: np.ndarray, glossy: bool = True):
     """Sample wi from the lobe mixture. u: (N, 3) uniforms (lobe choice, 2D direction).
 
     Returns (wi local, f, pdf); rows with pdf 0 are dead paths.
     """
     wi = s.cosine_hemisphere(u[:, 1], u[:, 2]).astype(np.float32)
     if glossy:
-        pick_spec = u[:, 0] < mt.p_spec[mat]
+        pick_spec = u[:, 0] < lobes.p_spec
         if pick_spec.any():
             k = np.flatnonzero(pick_spec)
             wo_k = np.take(wo, k, axis=0)
-            m = s.ggx_sample_vndf(wo_k, mt.alpha[mat[k]], u[k, 1], u[k, 2])
+            m = s.ggx_sample_vndf(wo_k, lobes.alpha[k], u[k, 1], u[k, 2])
             put_rows(wi, k, s.reflect(wo_k, m).astype(np.float32))
-    f, pdf = evaluate(mt, mat, wo, wi, glossy)
+    f, pdf = evaluate(lobes, wo, wi, glossy)
     bad = ~(pdf > 0) | (wi[:, 2] <= 0)
     pdf = np.where(bad, 0, pdf).astype(np.float32)
     return wi, f, pdf

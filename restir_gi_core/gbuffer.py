@@ -11,6 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import geometry as g
+from . import shading
+from .bsdf import Lobes
 from .path_tracer import shading_frame
 
 # Similarity of two receivers: normals within 25 degrees (the paper's Alg. 4 geometric test) and a
@@ -41,17 +43,19 @@ class Receivers:
     wo_local: np.ndarray  # (N, 3) float32 direction to the camera in the shading frame
     material: np.ndarray  # (N,) int32
     valid: np.ndarray     # (N,) bool: the pixel sees a surface
+    lobes: Lobes          # the BSDF there
 
     def take(self, idx, lean: bool = False) -> "Receivers":
-        """Rows idx; lean: without the tangent frame (t, b = None) and with only the cosine of wo_local
-        ((N, 1)), enough for the target function of a scene without glossy materials (reconnection
-        with glossy=False)."""
+        """Rows idx; lean: without the tangent frame (t, b = None), with only the cosine of wo_local
+        ((N, 1)) and only the diffuse albedo, enough for the target function of a scene without
+        glossy materials (reconnection with glossy=False)."""
         if lean:
             return Receivers(np.take(self.xv, idx, axis=0), np.take(self.xv_err, idx), np.take(self.ng, idx, axis=0),
                              np.take(self.ns, idx, axis=0), None, None, np.take(self.wo_local[:, -1], idx)[:, None],
-                             np.take(self.material, idx), np.take(self.valid, idx))
+                             np.take(self.material, idx), np.take(self.valid, idx), self.lobes.take(idx, lean=True))
         return Receivers(*(np.take(getattr(self, k), idx, axis=0) for k in
-                           ("xv", "xv_err", "ng", "ns", "t", "b", "wo_local", "material", "valid")))
+                           ("xv", "xv_err", "ng", "ns", "t", "b", "wo_local", "material", "valid")),
+                         self.lobes.take(idx))
 
 
 @dataclass
@@ -67,8 +71,8 @@ class GBuffer:
 
     @classmethod
     def from_hits(cls, ctx, rays, hits, frame=None) -> "GBuffer":
-        """frame: (rows, Surface, ng, ns, t, b, wo_local) of the hits as trace_paths recorded them
-        (record["frame"]), instead of computing them again."""
+        """frame: (rows, Surface, ng, ns, t, b, wo_local, Lobes) of the hits as trace_paths recorded
+        them (record["frame"]), instead of computing them again."""
         n = len(rays.origin)
         idx = np.flatnonzero(hits.hit) if frame is None else frame[0]
         z3 = np.zeros((n, 3), np.float32)
@@ -81,14 +85,22 @@ class GBuffer:
         b1 = np.zeros(n, np.float32)
         b2 = np.zeros(n, np.float32)
         depth = np.full(n, np.inf)
+        lob = Lobes.zeros(n, ctx.plan.glossy)
         if len(idx):
             if frame is None:
                 surf = ctx.tracer.surface(hits, idx)
                 wo = -np.take(rays.dir, idx, axis=0)
                 ng_f, ns_f, t_f, b_f = shading_frame(surf, wo)
                 wol_f = g.to_local(wo, t_f, b_f, ns_f)
+                lob_f = shading.lobes(ctx, surf)
             else:
-                _rows, surf, ng_f, ns_f, t_f, b_f, wol_f = frame
+                _rows, surf, ng_f, ns_f, t_f, b_f, wol_f, lob_f = frame
+            for dst, src in zip((lob.diffuse, lob.specular), (lob_f.diffuse, lob_f.specular)):
+                if dst is not None:
+                    g.put_rows(dst, idx, src)
+            for dst, src in ((lob.has_spec, lob_f.has_spec), (lob.alpha, lob_f.alpha), (lob.p_spec, lob_f.p_spec)):
+                if dst is not None:
+                    dst[idx] = src
             for dst, src in ((xv, surf.p), (ng, ng_f), (ns, ns_f), (t, t_f), (b, b_f), (wol, wol_f)):
                 g.put_rows(dst, idx, src)
             err[idx] = surf.p_error
@@ -99,4 +111,4 @@ class GBuffer:
             b1[idx], b2[idx] = surf.b1, surf.b2
             depth[idx] = rays.z_offset + hits.t[idx].astype(np.float64) * rays.z_per_t[idx]
         valid = tri >= 0
-        return cls(valid, tri, inst, prim, b1, b2, depth, Receivers(xv, err, ng, ns, t, b, wol, mat, valid))
+        return cls(valid, tri, inst, prim, b1, b2, depth, Receivers(xv, err, ng, ns, t, b, wol, mat, valid, lob))

@@ -14,18 +14,21 @@ import tempfile
 
 import numpy as np
 
+from .bsdf import Lobes
 from .gbuffer import GBuffer, Receivers
 from .history import ChainState, History
 from .reservoir import Reservoirs
 from .scene import Camera, FlatGeometry
 from .tracer import Tracer
 
-FORMAT = 5   # 2: isotropic error bounds stored as (N,); 3: suffix path records and the lighting signature;
-             # 4: each reservoir's target and Jacobian term at its holder; 5: float32 sample points and L_o
+FORMAT = 6   # 2: isotropic error bounds stored as (N,); 3: suffix path records and the lighting signature;
+             # 4: each reservoir's target and Jacobian term at its holder; 5: float32 sample points and L_o;
+             # 6: each receiver's BSDF lobes
 _GEOM = ("v0", "v1", "v2", "ng", "area", "corner_normals", "smooth", "material", "instance", "primitive",
          "inst_tri_count", "tri_lookup")
 _GBUF = ("valid", "tri", "inst", "prim", "b1", "b2", "depth")
 _RECV = ("xv", "xv_err", "ng", "ns", "t", "b", "wo_local", "material", "valid")
+_LOBES = ("diffuse", "specular", "has_spec", "alpha", "p_spec")
 
 
 def path_for(directory: str, key) -> str:
@@ -41,6 +44,10 @@ def save(directory: str, key, hist: History) -> str:
             arrays[f"c{c}.gbuf.{k}"] = getattr(ch.gbuf, k)
         for k in _RECV:
             arrays[f"c{c}.recv.{k}"] = getattr(ch.gbuf.recv, k)
+        for k in _LOBES:
+            v = getattr(ch.gbuf.recv.lobes, k)
+            if v is not None:
+                arrays[f"c{c}.lobes.{k}"] = v
         for k, v in ch.temporal.arrays().items():
             arrays[f"c{c}.res.{k}"] = v
         arrays[f"c{c}.radius"] = ch.radius
@@ -75,7 +82,8 @@ def load(directory: str, key, frame: int, settings, threads=None):
         geom = FlatGeometry(**{k: z[f"geom.{k}"] for k in _GEOM}, materials=[])
         chains = []
         for c in range(meta["chains"]):
-            recv = Receivers(*(z[f"c{c}.recv.{k}"] for k in _RECV))
+            lobes = Lobes(**{k: z[f"c{c}.lobes.{k}"] for k in _LOBES if f"c{c}.lobes.{k}" in z.files})
+            recv = Receivers(*(z[f"c{c}.recv.{k}"] for k in _RECV), lobes=lobes)
             gb = GBuffer(*(z[f"c{c}.gbuf.{k}"] for k in _GBUF), recv=recv)
             res = Reservoirs(**{f.name: z[f"c{c}.res.{f.name}"] for f in dataclasses.fields(Reservoirs)})
             chains.append(ChainState(gb, res, z[f"c{c}.radius"]))

@@ -128,6 +128,9 @@ def _empty_like_joined(parts: list, jobs: list):
         if dataclasses.is_dataclass(vals[0]):
             out[f.name] = _empty_like_joined(vals, jobs)
             continue
+        if vals[0] is None:        # an absent field (e.g. the lobes of a scene without glossy materials)
+            out[f.name] = None
+            continue
         dst = np.empty((sum(len(v) for v in vals),) + vals[0].shape[1:], vals[0].dtype)
         start = 0
         for i, v in enumerate(vals):

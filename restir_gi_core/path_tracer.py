@@ -16,6 +16,7 @@ import numpy as np
 from . import bsdf
 from . import geometry as g
 from . import rng as rng_mod
+from . import shading
 from .camera import Rays, sample_rays
 from .path_record import PathRecord
 from .tracer import RAY_TMAX, SHADOW_EPSILON, Hits, Surface
@@ -24,9 +25,9 @@ RR_START_BOUNCE = 3  # Russian roulette from the 4th surface on, as in Cycles' d
 NEE_ONLY_MIN_ROUGHNESS = 0.5  # nee_only keeps the BSDF ray on smoother specular lobes
 
 
-def nee_alone_suffices(mt, mat: np.ndarray) -> np.ndarray:
-    """Materials whose direct light a light sample alone estimates well: no specular lobe, or a rough one."""
-    return (mt.has_spec[mat] == 0) | (mt.alpha[mat] >= NEE_ONLY_MIN_ROUGHNESS ** 2)
+def nee_alone_suffices(lobes) -> np.ndarray:
+    """Shading points whose direct light a light sample alone estimates well: no specular lobe, or a rough one."""
+    return lobes.roughness_at_least(NEE_ONLY_MIN_ROUGHNESS)
 
 
 def power_heuristic(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -84,8 +85,8 @@ class Accumulator:
         self.L[pix] += c
 
 
-def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator, pix, path=None, vertex: int = 0,
-               mis=True):
+def next_event(ctx, surf: Surface, lobes, ng, ns, t, b, wo_l, beta, u, acc: Accumulator, pix, path=None,
+               vertex: int = 0, mis=True):
     """One light sample at each surface point, with MIS against the BSDF (power heuristic); adds to acc.
     path (a PathRecord of the rows pix) receives the shadow rays as vertex `vertex`'s.  mis (bool or
     per row) False: the light sample is the only estimator of direct light there (no BSDF ray follows)."""
@@ -93,11 +94,11 @@ def next_event(ctx, surf: Surface, ng, ns, t, b, wo_l, beta, u, acc: Accumulator
     ls = lights.sample(surf.p, u)
     if ctx.plan.glossy:
         wi_l = g.to_local(ls.wi, t, b, ns)
-        f, bpdf = bsdf.evaluate(ctx.mt, surf.material, wo_l, wi_l, True)
+        f, bpdf = bsdf.evaluate(lobes, wo_l, wi_l, True)
         cos_i = np.maximum(wi_l[:, 2], 0)
     else:   # Lambertian only: cosines, no local frame (wo_l may be just (N, 1) with the cosine of wo)
         cos = g.dot(ls.wi, ns)
-        f, bpdf = bsdf.evaluate_diffuse(ctx.mt, surf.material, wo_l[:, -1], cos)
+        f, bpdf = bsdf.evaluate_diffuse(lobes, wo_l[:, -1], cos)
         cos_i = np.maximum(cos, 0)
     valid = (ls.pdf > 0) & (g.dot(ls.wi, ng) > 0) & (cos_i > 0)
     w = np.where(ls.delta | ~np.asarray(mis), 1.0, power_heuristic(ls.pdf.astype(np.float64), bpdf))
@@ -196,7 +197,7 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
             break
         last = depth == max_b + 1
         tri = hits.tri[idx]
-        em = np.take(ctx.mt.emission, np.take(ctx.geom.material, tri), axis=0)
+        em = shading.emission(ctx, tri, hits.u[idx], hits.v[idx])
         erows = np.flatnonzero(g.row_max(em) > 0)
         # The last vertex only collects emission: its full surface (error bound, smooth normal,
         # shading frame) is needed only where it continues.
@@ -220,11 +221,12 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
                 normal_aov[idx] = shading_frame(ctx.tracer.surface(hits, idx), -d[idx])[1]
             break
         wo = -np.take(d, idx, axis=0)
+        lob = shading.lobes(ctx, surf)
         # nee_only: smooth glossy surfaces and points close to an area-sampled emitter keep their BSDF
         # ray (a light sample alone is unbiased there too, but it finds the reflection of a light on a
         # near-mirror only by chance, and next to a large emitter its value varies without bound).
         solo = None if not (first and nee_only) else (
-            (np.ones(len(idx), bool) if not plan.glossy else nee_alone_suffices(ctx.mt, surf.material))
+            (np.ones(len(idx), bool) if not plan.glossy else nee_alone_suffices(lob))
             & ~lights.near_area_emitter(surf.p))
         # A light sample alone on Lambertian surfaces needs cosines only, not the tangent frame.
         basis = plan.glossy or solo is None
@@ -235,19 +237,19 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
         pix, beta, keys = pix[idx], np.take(beta, idx, axis=0), keys[idx]
         wo_l = g.to_local(wo, t, b, ns) if basis else g.dot(wo, ns)[:, None]
         if record is not None and first and basis:
-            record["frame"] = (idx, surf, ng, ns, t, b, wo_l)   # the G-buffer reuses the first vertex's frame
+            record["frame"] = (idx, surf, ng, ns, t, b, wo_l, lob)   # the G-buffer reuses the first vertex's
         if plan.next_event and not lights.empty:
             u = rng_mod.uniform(keys, "light_sample", depth, 3)
             if first and light_u0 is not None:
                 u[:, 0] = light_u0[pix]
-            next_event(ctx, surf, ng, ns, t, b, wo_l, beta, u, acc, pix, path, depth - first_bounce,
+            next_event(ctx, surf, lob, ng, ns, t, b, wo_l, beta, u, acc, pix, path, depth - first_bounce,
                        mis=True if solo is None else ~solo)
         if solo is not None:
             if solo.all():
                 break
             # Only the rows that keep their BSDF ray continue (solo ones are done).
             cont = np.flatnonzero(~solo)
-            surf, wo = surf.take(cont), np.take(wo, cont, axis=0)
+            surf, wo, lob = surf.take(cont), np.take(wo, cont, axis=0), lob.take(cont)
             ng, ns = np.take(ng, cont, axis=0), np.take(ns, cont, axis=0)
             pix, beta, keys = pix[cont], np.take(beta, cont, axis=0), keys[cont]
             if basis:
@@ -256,7 +258,7 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
                 t, b = g.orthonormal_basis(ns)
                 wo_l = g.to_local(wo, t, b, ns)
             solo = None
-        wi_l, f, pdf = bsdf.sample(ctx.mt, surf.material, wo_l, rng_mod.uniform(keys, "bsdf", depth, 3), plan.glossy)
+        wi_l, f, pdf = bsdf.sample(lob, wo_l, rng_mod.uniform(keys, "bsdf", depth, 3), plan.glossy)
         wi = g.to_world(wi_l, t, b, ns).astype(np.float32)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             w = np.where(pdf > 0, wi_l[:, 2] / np.where(pdf > 0, pdf, 1), 0).astype(np.float32)

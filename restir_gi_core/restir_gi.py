@@ -15,6 +15,7 @@ import numpy as np
 
 from . import geometry as g
 from . import rng as rng_mod
+from . import shading
 from .camera import sample_rays
 from .gbuffer import GBuffer
 from .history import ChainState, History, instance_keys, instance_maps, lighting_signature, scene_signature
@@ -40,20 +41,24 @@ class FrameStats:
     nonfinite: int = 0
 
 
-def material_rough_enough(mt, mat: np.ndarray) -> np.ndarray:
-    return (mt.has_spec[mat] == 0) | (mt.alpha[mat] >= ROUGH_ENOUGH ** 2)
+def rough_enough(lobes) -> np.ndarray:
+    """(N,) bool: shading points whose reflected light does not depend on the direction it is seen
+    from, so a reconnection onto them is a valid shift (no GGX lobe, or a rough one)."""
+    return lobes.roughness_at_least(ROUGH_ENOUGH)
 
 
-def reuse_weight(mt, mat: np.ndarray) -> np.ndarray:
+def reuse_weight(lobes) -> np.ndarray:
     """How much of x_v's estimate comes from ReSTIR rather than its own path sample (RTXDI final MIS).
 
     1 for rough and diffuse surfaces; fades to 0 for smooth specular lobes (mirrors stay path
     traced).  A fixed function of the material, so the blend of two unbiased estimates is unbiased.
     """
-    rough = np.sqrt(mt.alpha[mat])
+    if lobes.has_spec is None:
+        return np.ones(len(lobes.diffuse), np.float32)
+    rough = np.sqrt(lobes.alpha)
     lo, hi = GLOSSY_BLEND
     s = np.clip((rough - lo) / (hi - lo), 0, 1)
-    spec = mt.p_spec[mat] * mt.has_spec[mat]
+    spec = lobes.p_spec * lobes.has_spec
     return 1 - spec * (1 - s)
 
 
@@ -109,12 +114,16 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     suffix = trace_paths(ctx, sub_rays, keys[rows_h], first_bounce=1, first_hits=first, skip_first_emission=True,
                          want_aovs=False, prev_pdf=rec["pdf"][hit], prev_p=rec["vertex"][hit], path=path, record=rec_s)
     # x_s's surface as the suffix computed it (every first hit is a surface hit).
-    surf = rec_s["frame"][1] if "frame" in rec_s and len(rec_s["frame"][0]) == len(hit) else ctx.tracer.surface(first)
+    if "frame" in rec_s and len(rec_s["frame"][0]) == len(hit):
+        surf, lob_s = rec_s["frame"][1], rec_s["frame"][7]
+    else:
+        surf = ctx.tracer.surface(first)
+        lob_s = shading.lobes(ctx, surf)
     Lo = suffix.radiance.astype(np.float32)    # as the reservoir stores it, so targets match later ones
     # Orient n_s towards x_v: L_o is the radiance leaving that side.
     side = np.where(g.dot(surf.ng, (rec["vertex"][hit] - surf.p).astype(np.float32)) >= 0, 1, -1).astype(np.int8)
     ns = g.scale(surf.ng, side)
-    p, fcos, term = reconnection(ctx.mt, gbuf.recv.take(rows_h, lean=not ctx.plan.glossy), surf.p,
+    p, fcos, term = reconnection(gbuf.recv.take(rows_h, lean=not ctx.plan.glossy), surf.p,
                                  Lo, ctx.plan.glossy, ctx.settings.restir_target == "radiance", ns)
     pdf = rec["pdf"][hit]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -128,32 +137,17 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     res.s_prim[rows_h] = ctx.geom.primitive[surf.tri]
     res.s_b1[rows_h], res.s_b2[rows_h] = surf.b1, surf.b2
     res.s_key[rows_h] = keys[rows_h]
-    res.s_rough[rows_h] = material_rough_enough(ctx.mt, surf.material)
+    res.s_rough[rows_h] = rough_enough(lob_s)
     res.W[rows_h] = W
     res.wsum[rows_h] = np.where(W > 0, p * W, 0.0)
     res.p_hat[rows_h], res.jterm[rows_h] = p, term
     return direct, gbuf, res, own, diff_direct
 
 
-def surface_colour(ctx, tri):
-    """Diffuse colour, emission and 1 / colour (0 where the colour is 0) of flat triangles tri
-    (-1: nothing was hit, all 0)."""
-    valid = (tri >= 0)[:, None]
-    if ctx.geom.count == 0:
-        z = np.zeros((len(tri), 3))
-        return z, z, z
-    mat = np.take(ctx.geom.material, np.maximum(tri, 0))
-    col = np.take(ctx.mt.diffuse, mat, axis=0).astype(np.float64) * valid
-    emitted = np.take(ctx.mt.emission, mat, axis=0).astype(np.float64) * valid
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv = np.where(col > 0, 1 / np.where(col > 0, col, 1), 0)
-    return col, emitted, inv
-
-
 def diffuse_direct(ctx, radiance, hits) -> np.ndarray:
     """Cycles' Diffuse Direct of one camera path: its direct light without the emission it sees,
     divided by the diffuse colour of the surface that path hit."""
-    _col, emitted, inv = surface_colour(ctx, hits.tri)
+    _col, emitted, inv = shading.colour(ctx, hits.tri, hits.u, hits.v)
     return np.maximum(radiance - emitted, 0) * inv
 
 
@@ -170,7 +164,7 @@ def shade(ctx, gbuf: GBuffer, res: Reservoirs) -> np.ndarray:
         return out
     recv = gbuf.recv.take(rows, lean=not ctx.plan.glossy)
     xs, ns, Lo = (np.take(a, rows, axis=0) for a in (res.xs, res.ns, res.Lo))
-    _p, fcos = target(ctx.mt, recv, xs, Lo, ctx.plan.glossy, ns=ns)
+    _p, fcos = target(recv, xs, Lo, ctx.plan.glossy, ns=ns)
     vis = 1.0 if ctx.settings.restir_unbiased else visible(ctx.tracer, recv, xs, ns)
     g.put_rows(out, rows, fcos * Lo * (res.W[rows] * vis)[:, None])
     return out
@@ -274,12 +268,12 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
             only its own rows); returns the number of non-finite pixels zeroed."""
             gb = rows_of(gbuf, a, b)
             indirect = shade(ctx, gb, rows_of(res, a, b))
-            wr = reuse_weight(ctx.mt, gb.recv.material)[:, None] * gb.valid[:, None]
+            wr = reuse_weight(gb.recv.lobes)[:, None] * gb.valid[:, None]
             mixed = wr * indirect + (1 - wr) * own[a:b]
             # Cycles-style light passes: light divided by the diffuse colour (Combined = (Dir + Ind) *
             # Col + emission).  Direct: per direct-light path, with that path's own surface
             # (diffuse_direct); indirect belongs to the chain's G-buffer surface.
-            col, _emitted, inv = surface_colour(ctx, gb.tri)
+            col, _emitted, inv = shading.colour(ctx, gb.tri, gb.b1, gb.b2)
             radiance = direct.radiance[a:b] + mixed
             bad = ~np.isfinite(radiance[:, 0] + radiance[:, 1] + radiance[:, 2])
             radiance[bad] = 0

@@ -33,7 +33,7 @@ def radiance_term(Lo: np.ndarray) -> np.ndarray:
     return np.maximum(luminance(Lo), 0) + RADIANCE_FLOOR
 
 
-def reconnection(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, radiance_only: bool = False,
+def reconnection(recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, radiance_only: bool = False,
                  ns: np.ndarray | None = None, want_fcos: bool = True):
     """p_hat of samples (xs, Lo) at receivers, without visibility (see target), f*cos (RGB, zero where
     p_hat is; None unless want_fcos) and the receiver's half of the reconnection Jacobian, cos phi /
@@ -50,14 +50,14 @@ def reconnection(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bo
     wi = g.scale(d, one / np.where(dist > 0, dist, one))
     if glossy:
         wi_l = g.to_local(wi, recv.t, recv.b, recv.ns)
-        f, _ = bsdf.evaluate(mt, recv.material, recv.wo_local, wi_l, glossy)
+        f, _ = bsdf.evaluate(recv.lobes, recv.wo_local, wi_l, glossy)
         cos_i = wi_l[:, 2]
         f_rgb = [f[:, k] for k in range(3)]
     else:   # Lambertian only: the cosine is all the frame is needed for (Receivers.take lean)
         cos_i = g.dot(wi, recv.ns)
         # bsdf.evaluate_diffuse's value, channel by channel and without its pdf
         lobe = bsdf.diffuse_lobe(recv.wo_local[:, -1], cos_i)
-        albedo = np.take(mt.diffuse, recv.material, axis=0)
+        albedo = recv.lobes.diffuse
         f_rgb = [albedo[:, k] * lobe for k in range(3)]
     c = np.maximum(cos_i, 0)
     fc = [f_k * c for f_k in f_rgb]
@@ -82,7 +82,7 @@ def reconnection(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bo
     return p, fcos, term
 
 
-def target(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, radiance_only: bool = False,
+def target(recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, radiance_only: bool = False,
            ns: np.ndarray | None = None):
     """p_hat of samples (xs, Lo) at receivers, without visibility; also returns f*cos (RGB).
 
@@ -90,7 +90,7 @@ def target(mt, recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, ra
     paper's Eq. 10, p_hat = lum(L_o) + delta.  Zero outside the receiver's hemisphere, for invalid
     rows, and (given the sample's oriented normal ns) for receivers behind x_s: L_o belongs to one side.
     """
-    p, fcos, _term = reconnection(mt, recv, xs, Lo, glossy, radiance_only, ns)
+    p, fcos, _term = reconnection(recv, xs, Lo, glossy, radiance_only, ns)
     return p, fcos
 
 

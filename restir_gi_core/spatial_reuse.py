@@ -120,7 +120,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
         W_src = np.take(res.W, src)
         cols["c_i"][j][live] = np.take(res.M, src)
         # Neighbour's sample shifted to q.
-        p, _, term = reconnection(ctx.mt, rq, n_xs, np.take(lum_own, src), glossy, radiance_only, n_ns,
+        p, _, term = reconnection(rq, n_xs, np.take(lum_own, src), glossy, radiance_only, n_ns,
                                   want_fcos=False)
         J = jacobian_from_terms(term, np.take(term_own, src))
         okj = (np.take(res.s_inst, src) >= 0) & (W_src > 0) & np.take(res.s_rough, src) & jacobian_ok(J)
@@ -134,7 +134,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
             # Canonical sample shifted to the neighbour, for the canonical MIS weight.
             rn = gbuf.recv.take(src, lean=not glossy)
             c_xs, c_ns = np.take(C_xs, live, axis=0), np.take(C_ns, live, axis=0)
-            pc, _, term_c = reconnection(ctx.mt, rn, c_xs, np.take(C_lum, live), glossy, radiance_only, c_ns,
+            pc, _, term_c = reconnection(rn, c_xs, np.take(C_lum, live), glossy, radiance_only, c_ns,
                                          want_fcos=False)
             Jc = jacobian_from_terms(term_c, np.take(term_q, live))
             pc *= np.take(C_shiftable, live) & jacobian_ok(Jc)

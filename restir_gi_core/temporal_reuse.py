@@ -144,7 +144,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
             g.put_rows(Lo, mv, L_mv)
     radiance_only = s.restir_target == "radiance"
     # The Jacobian's two terms come with the targets at either receiver (shift.reconnection).
-    p_q_yt, _, term_q = reconnection(ctx.mt, recv_q, xs_t, Lo, ctx.plan.glossy, radiance_only, ns_t, want_fcos=False)
+    p_q_yt, _, term_q = reconnection(recv_q, xs_t, Lo, ctx.plan.glossy, radiance_only, ns_t, want_fcos=False)
     # The previous domain's target of its own sample is what that frame resampled it with (stored).
     p_t_own, term_p = R.p_hat * R.has_sample, R.jterm
     J_t = jacobian_from_terms(term_q, term_p, area_ratio) * movable
@@ -180,7 +180,7 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
                     g.put_rows(L_cp, todo, replay_suffix(hist.context, np.take(rp.xv, todo, axis=0), np.take(xs_cp, todo, axis=0),
                                                       cp_tri[have[todo]], C.s_b1[have[todo]], C.s_b2[have[todo]],
                                                       C.s_key[have[todo]], record=False)[0])
-            pt, _, term_cp = reconnection(hist.context.mt if hist.context is not None else ctx.mt, rp, xs_cp, L_cp,
+            pt, _, term_cp = reconnection(rp, xs_cp, L_cp,
                                           ctx.plan.glossy, radiance_only, ns_cp, want_fcos=False)
             J_c = jacobian_from_terms(term_cp, term_c[have], ar)
             pt *= jacobian_ok(J_c) * J_c

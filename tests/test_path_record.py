@@ -5,7 +5,7 @@ import pytest
 from scipy import stats
 
 from restir_gi_core import Camera, Instance, Light, Material, Mesh, RenderSettings, Scene, render_frame
-from restir_gi_core.bsdf import MaterialTable
+from restir_gi_core.bsdf import Lobes, MaterialTable
 from restir_gi_core.camera import sample_rays
 from restir_gi_core.history import instance_keys, lighting_signature
 from restir_gi_core.path_record import DIRECTION, POINT, PathRecord, SceneChange
@@ -316,6 +316,6 @@ def test_light_sample_alone_is_only_for_diffuse_and_rough_surfaces():
     sc = glossy_box()
     mt = MaterialTable.from_materials(sc.materials)
     names = [m.name for m in sc.materials]
-    ok = nee_alone_suffices(mt, np.arange(len(names)))
+    ok = nee_alone_suffices(Lobes.of_materials(mt, np.arange(len(names))))
     assert ok[names.index("white")] and ok[names.index("metal")]      # diffuse; roughness 0.6
     assert not ok[names.index("glossy floor")]                         # roughness 0.3 keeps its BSDF ray

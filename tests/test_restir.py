@@ -169,7 +169,7 @@ def test_stored_targets_match_the_targets_at_their_holders(monkeypatch, builder)
 
     def checking(ctx, gbuf, res, *a, **k):
         rows = np.flatnonzero(res.has_sample & gbuf.valid)
-        p, _, term = reconnection(ctx.mt, gbuf.recv.take(rows), res.xs[rows], res.Lo[rows], ctx.plan.glossy,
+        p, _, term = reconnection(gbuf.recv.take(rows), res.xs[rows], res.Lo[rows], ctx.plan.glossy,
                                   ctx.settings.restir_target == "radiance", res.ns[rows])
         np.testing.assert_array_equal(res.p_hat[rows], p)
         np.testing.assert_array_equal(res.jterm[rows], term)

@@ -6,7 +6,7 @@ import pytest
 from restir_gi_core import Material
 from restir_gi_core import geometry as g
 from restir_gi_core import sampling as s
-from restir_gi_core.bsdf import MaterialTable
+from restir_gi_core.bsdf import Lobes, MaterialTable
 from restir_gi_core.gbuffer import Receivers
 from restir_gi_core.shift import jacobian_from_terms, reconnection
 
@@ -25,8 +25,8 @@ def term(xs, ns, xv):
     xv32 = np.asarray(xv, np.float32)
     ng = g.safe_normalize(np.asarray(xs, np.float64) - xv).astype(np.float32)   # receivers facing x_s
     recv = Receivers(xv32, np.zeros(n, np.float32), ng, ng, None, None, np.ones((n, 1), np.float32),
-                     np.zeros(n, np.int32), np.ones(n, bool))
-    return reconnection(MT, recv, xs, np.ones(n), False, ns=np.asarray(ns, np.float32), want_fcos=False)[2]
+                     np.zeros(n, np.int32), np.ones(n, bool), Lobes.of_materials(MT, np.zeros(n, np.int32), False))
+    return reconnection(recv, xs, np.ones(n), False, ns=np.asarray(ns, np.float32), want_fcos=False)[2]
 
 
 def jacobian(xs, ns, xv_src, xv_dst):
