@@ -7,7 +7,9 @@ imports bpy or anything here.
 
     restir_gi_core
     _core
-    passes, properties, materials
+    passes, properties, images
+    shader_nodes
+    materials
     export
     engine
     ui

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._core import core
+from .images import Images
 from .materials import convert_material, convert_world, light_strength
 
 GEOMETRY_TYPES = {"MESH", "CURVE", "SURFACE", "FONT", "META"}
@@ -55,12 +56,16 @@ def mesh_to_core(me) -> "core.Mesh":
         cn = np.empty(nl * 3, np.float32)
         me.corner_normals.foreach_get("vector", cn)
         corner_normals = cn.reshape(-1, 3)[tris_loops.reshape(-1, 3)]
-    uvs = None
-    if me.uv_layers.active is not None and nl:
-        uv = np.empty(nl * 2, np.float32)
-        me.uv_layers.active.uv.foreach_get("vector", uv)
-        uvs = uv.reshape(-1, 2)[tris_loops.reshape(-1, 3)]
-    return core.Mesh(pos.reshape(-1, 3), tris, corner_normals=corner_normals, uvs=uvs, material_index=mat_index)
+    uvs, uv_maps = None, {}
+    if nl:
+        for layer in me.uv_layers:
+            uv = np.empty(nl * 2, np.float32)
+            layer.uv.foreach_get("vector", uv)
+            uv_maps[layer.name] = uv.reshape(-1, 2)[tris_loops.reshape(-1, 3)]
+            if layer.active_render:     # what a Texture Coordinate node's UV output reads, as in Cycles
+                uvs = uv_maps[layer.name]
+    return core.Mesh(pos.reshape(-1, 3), tris, corner_normals=corner_normals, uvs=uvs, material_index=mat_index,
+                     uv_maps=uv_maps)
 
 
 def camera_to_core(cam_ob) -> "core.Camera":
@@ -111,11 +116,12 @@ def export_scene(depsgraph, camera_override=None, progress=None, should_cancel=N
     warnings = []
     mat_ids = {}          # bpy material pointer (0 = none) -> index in out.materials
     mesh_keys = {}        # evaluated data pointer -> mesh key
+    images = Images(scene.frame_current, warnings)
 
     def material_id(mat):
         key = mat.as_pointer() if mat is not None else 0
         if key not in mat_ids:
-            m, w = convert_material(mat)
+            m, w = convert_material(mat, images)
             warnings.extend(w)
             mat_ids[key] = len(out.materials)
             out.materials.append(m)
@@ -160,6 +166,7 @@ def export_scene(depsgraph, camera_override=None, progress=None, should_cancel=N
     if cam is not None:
         out.camera = camera_to_core(cam.evaluated_get(depsgraph))
         warnings.extend(unsupported_camera_effects(cam, scene))
+    out.images = images.images
     world, w = convert_world(scene.world)
     out.world = world
     warnings.extend(w)

@@ -17,47 +17,99 @@ import math
 import bpy
 
 from ._core import core
+from .images import Images
+from .shader_nodes import NodeReader
+
+N = core.nodes
 
 FALLBACK_GREY = (0.8, 0.8, 0.8)
 
 
+def _is_expr(x) -> bool:
+    return isinstance(x, N.Expr)
+
+
+def _expr(x):
+    return x if _is_expr(x) else N.const(x)
+
+
+def _mul(a, b):
+    """a * b of floats, colours (tuples) or expressions; constants stay python numbers."""
+    if _is_expr(a) or _is_expr(b):
+        return N.arith("mul", _expr(a), _expr(b))
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)):
+        return a * b
+    if isinstance(a, (int, float)):
+        return tuple(a * c for c in b)
+    if isinstance(b, (int, float)):
+        return tuple(c * b for c in a)
+    return tuple(x * y for x, y in zip(a, b))
+
+
+def _add(a, b):
+    if _is_expr(a) or _is_expr(b):
+        return N.arith("add", _expr(a), _expr(b))
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)):
+        return a + b
+    return tuple(x + y for x, y in zip(a, b))
+
+
+def _one_minus(a):
+    return N.arith("sub", N.const(1.0), a) if _is_expr(a) else 1 - a
+
+
+def _clamp01(a):
+    if _is_expr(a):
+        return N.node("clamp", a, N.const(0.0), N.const(1.0), params=(("type", "MINMAX"),), kind="f")
+    return min(max(a, 0.0), 1.0)
+
+
+def _max_component(a):
+    return N.node("max_component", a, kind="f") if _is_expr(a) else max(a)
+
+
 class _Closure:
-    """Linear combination of lobes: diffuse, specular (F0 tint, with a roughness), emission."""
+    """Linear combination of lobes: diffuse, specular (F0 tint, with a roughness), emission.  Each
+    is a python value or, where a node tree drives it, a core node expression."""
 
     def __init__(self, diffuse=(0, 0, 0), specular=(0, 0, 0), roughness=0.5, emission=(0, 0, 0)):
-        self.diffuse = list(diffuse)
-        self.specular = list(specular)
+        self.diffuse = diffuse if _is_expr(diffuse) else tuple(diffuse)
+        self.specular = specular if _is_expr(specular) else tuple(specular)
         self.roughness = roughness
-        self.emission = list(emission)
+        self.emission = emission if _is_expr(emission) else tuple(emission)
 
     def scaled(self, k):
-        return _Closure([k * c for c in self.diffuse], [k * c for c in self.specular], self.roughness,
-                        [k * c for c in self.emission])
+        return _Closure(_mul(k, self.diffuse), _mul(k, self.specular), self.roughness, _mul(k, self.emission))
 
     def plus(self, other):
-        ws, wo = max(self.specular), max(other.specular)
-        rough = (self.roughness * ws + other.roughness * wo) / (ws + wo) if ws + wo > 0 else 0.5
-        return _Closure([a + b for a, b in zip(self.diffuse, other.diffuse)],
-                        [a + b for a, b in zip(self.specular, other.specular)], rough,
-                        [a + b for a, b in zip(self.emission, other.emission)])
+        ws, wo = _max_component(self.specular), _max_component(other.specular)
+        if any(_is_expr(x) for x in (ws, wo, self.roughness, other.roughness)):
+            rough = N.node("blend_roughness", _expr(self.roughness), _expr(ws), _expr(other.roughness), _expr(wo),
+                           kind="f")
+        else:
+            rough = (self.roughness * ws + other.roughness * wo) / (ws + wo) if ws + wo > 0 else 0.5
+        return _Closure(_add(self.diffuse, other.diffuse), _add(self.specular, other.specular), rough,
+                        _add(self.emission, other.emission))
 
 
 class _Reader:
-    def __init__(self, name):
+    def __init__(self, name, images: Images, tree=None):
         self.name = name
         self.problems = []
+        self.nodes = NodeReader(images, self.problems, tree)
 
     def value(self, node, name, default):
-        sock = node.inputs.get(name)
-        if sock is None:
-            return default
-        if sock.is_linked:
-            self.problems.append(f"input '{name}' of '{node.name}' is linked (textures are not supported yet)")
-        v = sock.default_value
-        try:
-            return tuple(v)[:3]
-        except TypeError:
-            return float(v)
+        """An input as a python value, or a node expression when it is linked."""
+        return self.nodes.input(node, name, default)
+
+    def constant(self, node, name, default):
+        """An input the core needs as a constant: linked, its socket's own value is used."""
+        v = self.value(node, name, default)
+        if _is_expr(v):
+            self.problems.append(f"input '{name}' of '{node.name}' cannot vary over the surface yet (its value is used)")
+            sock = node.inputs.get(name)
+            return _socket_value(sock) if sock is not None else default
+        return v
 
     def closure(self, socket, depth=0) -> _Closure:
         if socket is None or not socket.is_linked or depth > 64:
@@ -74,17 +126,17 @@ class _Reader:
         if t == "ShaderNodeEmission":
             c = self.value(node, "Color", (1, 1, 1))
             k = self.value(node, "Strength", 1.0)
-            return _Closure(emission=[k * x for x in c])
+            return _Closure(emission=_mul(k, c))
         if t == "ShaderNodeBsdfPrincipled":
             return self.principled(node)
         if t in ("ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic"):
             return _Closure(specular=self.value(node, "Color", FALLBACK_GREY),
                             roughness=self.value(node, "Roughness", 0.5))
         if t == "ShaderNodeMixShader":
-            fac = min(max(self.value(node, "Fac", 0.5), 0.0), 1.0)
+            fac = _clamp01(self.value(node, "Fac", 0.5))
             a = self.closure(node.inputs[1], depth + 1)
             b = self.closure(node.inputs[2], depth + 1)
-            return a.scaled(1 - fac).plus(b.scaled(fac))
+            return a.scaled(_one_minus(fac)).plus(b.scaled(fac))
         if t == "ShaderNodeAddShader":
             return self.closure(node.inputs[0], depth + 1).plus(self.closure(node.inputs[1], depth + 1))
         self.problems.append(f"node '{node.name}' ({t}) is not supported: rendered as a diffuse surface")
@@ -95,27 +147,50 @@ class _Reader:
 
     def principled(self, node) -> _Closure:
         base = self.value(node, "Base Color", FALLBACK_GREY)
-        metallic = min(max(self.value(node, "Metallic", 0.0), 0.0), 1.0)
-        rough = min(max(self.value(node, "Roughness", 0.5), 0.0), 1.0)
-        ior = max(self.value(node, "IOR", 1.5), 1.0)
-        level = max(self.value(node, "Specular IOR Level", 0.5), 0.0)
+        metallic = _clamp01(self.value(node, "Metallic", 0.0))
+        rough = _clamp01(self.value(node, "Roughness", 0.5))
+        ior = max(self.constant(node, "IOR", 1.5), 1.0)
+        level = max(self.constant(node, "Specular IOR Level", 0.5), 0.0)
         # Dielectric F0 from the IOR, scaled by Specular IOR Level (0.5 = physical), as in Principled v2.
         f0 = min(((ior - 1) / (ior + 1)) ** 2 * 2 * level, 1.0)
         ecol = self.value(node, "Emission Color", (1, 1, 1))
         estr = self.value(node, "Emission Strength", 0.0)
-        trans = self.value(node, "Transmission Weight", 0.0)
+        trans = self.constant(node, "Transmission Weight", 0.0)
         if trans > 0:
             self.problems.append(f"'{node.name}': transmission is not supported (rendered opaque)")
-        alpha = self.value(node, "Alpha", 1.0)
+        alpha = self.constant(node, "Alpha", 1.0)
         if alpha < 1:
             self.problems.append(f"'{node.name}': alpha is not supported (rendered opaque)")
-        spec = [metallic * b + (1 - metallic) * f0 for b in base]
-        diffuse = [(1 - metallic) * (1 - f0) * b for b in base]
-        return _Closure(diffuse=diffuse, specular=spec, roughness=rough, emission=[estr * c for c in ecol])
+        if _is_expr(base) or _is_expr(metallic):
+            spec = _add(_mul(metallic, base), _mul(_one_minus(metallic), f0))
+            diffuse = _mul(_mul(_one_minus(metallic), 1 - f0), base)
+        else:
+            spec = [metallic * b + (1 - metallic) * f0 for b in base]
+            diffuse = [(1 - metallic) * (1 - f0) * b for b in base]
+        return _Closure(diffuse=diffuse, specular=spec, roughness=rough, emission=_mul(estr, ecol))
 
 
-def convert_material(mat) -> tuple:
-    """bpy Material (or None) -> (core.Material, [warning strings])."""
+def _socket_value(sock):
+    v = sock.default_value
+    try:
+        return tuple(v)[:3]
+    except TypeError:
+        return float(v)
+
+
+def _final(x, lo, hi):
+    """A closure field as the core Material holds it: clamped constants, or the expression (the
+    core clamps those per shading point)."""
+    if _is_expr(x):
+        return x
+    if isinstance(x, (int, float)):
+        return float(x)
+    return tuple(min(max(lo, c), hi) for c in x)
+
+
+def convert_material(mat, images: Images | None = None) -> tuple:
+    """bpy Material (or None) -> (core.Material, [warning strings]); images: the export's image
+    collection that textured inputs add to (a throw-away one if None)."""
     if mat is None:
         return core.scene.DEFAULT_MATERIAL, []
     # Blender 5.0 always uses nodes (use_nodes is deprecated and stays True); 4.x may turn them off.
@@ -123,13 +198,12 @@ def convert_material(mat) -> tuple:
     if nt is None:
         return core.Material(mat.name, diffuse=tuple(mat.diffuse_color)[:3]), []
     out = nt.get_output_node("CYCLES") or nt.get_output_node("ALL")
-    reader = _Reader(mat.name)
+    reader = _Reader(mat.name, images if images is not None else Images(1, []), nt)
     if out is None:
         return core.Material(mat.name, diffuse=(0, 0, 0)), [f"material '{mat.name}': no Material Output node (black)"]
     c = reader.closure(out.inputs.get("Surface"))
-    clamp = [max(0.0, x) for x in c.diffuse]
-    m = core.Material(mat.name, diffuse=tuple(min(x, 1.0) for x in clamp), specular=tuple(max(0.0, min(x, 1.0)) for x in c.specular),
-                      roughness=float(c.roughness), emission=tuple(max(0.0, x) for x in c.emission))
+    m = core.Material(mat.name, diffuse=_final(c.diffuse, 0.0, 1.0), specular=_final(c.specular, 0.0, 1.0),
+                      roughness=_final(c.roughness, 0.0, 1.0), emission=_final(c.emission, 0.0, float("inf")))
     warnings = [f"material '{mat.name}': " + "; ".join(sorted(set(reader.problems)))] if reader.problems else []
     return m, warnings
 
@@ -145,10 +219,10 @@ def convert_world(world) -> tuple:
     if out is None or not out.inputs["Surface"].is_linked:
         return core.World((0.0, 0.0, 0.0)), []
     node = out.inputs["Surface"].links[0].from_node
-    reader = _Reader(world.name)
+    reader = _Reader(world.name, Images(1, []))
     if node.bl_idname in ("ShaderNodeBackground", "ShaderNodeEmission"):
-        c = reader.value(node, "Color", (0.05, 0.05, 0.05))
-        k = reader.value(node, "Strength", 1.0)
+        c = reader.constant(node, "Color", (0.05, 0.05, 0.05))
+        k = reader.constant(node, "Strength", 1.0)
         color = tuple(max(0.0, k * x) for x in c)
     else:
         reader.problems.append(f"node '{node.name}' ({node.bl_idname}) is not supported: world colour used")

@@ -8,41 +8,61 @@ not the glossy stage runs (the effects-plan parity test relies on that).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import sampling as s
+from .nodes import Expr
 from .geometry import luminance, put_rows, scale
 
 
 @dataclass
 class MaterialTable:
-    """Materials as arrays indexed by material id."""
+    """Materials as arrays indexed by material id.  An input that varies over the surface (a
+    nodes.Expr) is kept in `textured` instead and evaluated per shading point (shading.py); its
+    table entry is then a placeholder: 0, a GGX lobe that may exist (has_spec 1), roughness 0.5."""
     diffuse: np.ndarray    # (M, 3) float32
     specular: np.ndarray   # (M, 3) float32 F0 tint
-    has_spec: np.ndarray   # (M,) float32 0/1 lobe mask
+    has_spec: np.ndarray   # (M,) float32 0/1: the material may have a GGX lobe
     alpha: np.ndarray      # (M,) float32 GGX alpha
-    emission: np.ndarray   # (M, 3) float32 radiance
+    emission: np.ndarray   # (M, 3) float32 radiance (the constant part: what light sampling knows)
     p_spec: np.ndarray     # (M,) float32 probability of sampling the specular lobe
+    textured: dict = field(default_factory=dict)   # material id -> {input name: nodes.Expr}
+    can_emit: np.ndarray | None = None             # (M,) bool: constant or textured emission
 
     @classmethod
     def from_materials(cls, materials) -> "MaterialTable":
         if not materials:
             z = np.zeros((1, 3), np.float32)
-            return cls(z, z, np.zeros(1, np.float32), np.ones(1, np.float32), z, np.zeros(1, np.float32))
-        dif = np.array([m.diffuse for m in materials], np.float32).reshape(-1, 3)
-        spe = np.array([m.specular for m in materials], np.float32).reshape(-1, 3)
-        has = (spe.max(axis=1) > 0).astype(np.float32)
-        alpha = s.ggx_alpha(np.array([m.roughness for m in materials], np.float32))
-        emi = np.array([m.emission for m in materials], np.float32).reshape(-1, 3)
-        # Lobe selection in proportion to albedo (Fresnel at normal incidence stands in for the
-        # specular albedo); a sampling choice only, the estimator stays unbiased for any value.
-        wd = luminance(dif)
-        ws = luminance(spe) * has
-        tot = wd + ws
-        p_spec = np.where(tot > 0, ws / np.where(tot > 0, tot, 1), 0).astype(np.float32)
-        return cls(dif, spe, has, alpha.astype(np.float32), emi, p_spec)
+            return cls(z, z, np.zeros(1, np.float32), np.ones(1, np.float32), z, np.zeros(1, np.float32), {},
+                       np.zeros(1, bool))
+        textured = {}
+        for i, m in enumerate(materials):
+            exprs = {k: getattr(m, k) for k in ("diffuse", "specular", "roughness", "emission")
+                     if isinstance(getattr(m, k), Expr)}
+            if exprs:
+                textured[i] = exprs
+
+        def column(name, placeholder):
+            return [placeholder if isinstance(getattr(m, name), Expr) else getattr(m, name) for m in materials]
+        dif = np.array(column("diffuse", (0, 0, 0)), np.float32).reshape(-1, 3)
+        spe = np.array(column("specular", (0, 0, 0)), np.float32).reshape(-1, 3)
+        has = ((spe.max(axis=1) > 0) | np.array([isinstance(m.specular, Expr) for m in materials])).astype(np.float32)
+        alpha = s.ggx_alpha(np.array(column("roughness", 0.5), np.float32))
+        emi = np.array(column("emission", (0, 0, 0)), np.float32).reshape(-1, 3)
+        can_emit = (emi.max(axis=1) > 0) | np.array([isinstance(m.emission, Expr) for m in materials])
+        return cls(dif, spe, has, alpha.astype(np.float32), emi, lobe_choice(dif, spe, has), textured, can_emit)
+
+
+def lobe_choice(diffuse: np.ndarray, specular: np.ndarray, has_spec: np.ndarray) -> np.ndarray:
+    """Probability of sampling the GGX lobe: in proportion to albedo (Fresnel at normal incidence
+    stands in for the specular albedo).  A sampling choice only: the estimator stays unbiased for
+    any value."""
+    wd = luminance(diffuse)
+    ws = luminance(specular) * has_spec
+    tot = wd + ws
+    return np.where(tot > 0, ws / np.where(tot > 0, tot, 1), 0).astype(np.float32)
 
 
 @dataclass

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
 
+import numpy as np
+
 
 @dataclass(frozen=True)
 class EffectsPlan:
@@ -19,6 +21,7 @@ class EffectsPlan:
     emitter_sampling: bool = False   # NEE towards emissive triangles (needs emissive meshes)
     world_lighting: bool = False     # environment emission (hit and NEE); needs an emitting world
     glossy: bool = False             # GGX lobe evaluation and sampling
+    textures: bool = False           # material inputs evaluated per shading point (image textures, node trees)
     indirect: bool = False           # bounces beyond direct lighting (max_bounces > 0)
     russian_roulette: bool = False   # only useful once paths are long enough (max_bounces >= 3)
     temporal_reuse: bool = False     # ReSTIR GI with a usable previous frame (animations)
@@ -53,7 +56,8 @@ class EffectsPlan:
         has_lights = any(max(l.strength) > 0 for l in lights)
         # Glossy only if a material that some triangle uses has a specular lobe.
         glossy = bool(geom.count) and bool(materials_table.has_spec[geom.material].any())
+        textures = bool(geom.count) and bool(np.isin(geom.material, list(materials_table.textured)).any())
         return cls(analytic_lights=has_lights, emitter_sampling=has_emitters,
-                   world_lighting=world.emits, glossy=glossy, indirect=max_bounces > 0,
+                   world_lighting=world.emits, glossy=glossy, textures=textures, indirect=max_bounces > 0,
                    russian_roulette=max_bounces >= 3, temporal_reuse=restir and temporal and max_bounces > 0,
                    spatial_reuse=restir and spatial and max_bounces > 0)

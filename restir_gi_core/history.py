@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import nodes
 from .gbuffer import GBuffer
 from .reservoir import Reservoirs
 
@@ -84,8 +85,14 @@ def lighting_signature(ctx, scene) -> bytes:
                        l.size_y, l.spread, l.normalize, l.visible_camera)).encode())
         h.update(np.asarray(l.matrix, np.float64).tobytes())
     h.update(np.asarray(scene.world.color, np.float64).tobytes())
-    for a in vars(ctx.mt).values():
-        h.update(np.ascontiguousarray(a).tobytes())
+    for name, a in sorted(vars(ctx.mt).items()):
+        if name == "textured":
+            for m, inputs in sorted(a.items()):
+                h.update(repr((m, {k: nodes.describe(e) for k, e in sorted(inputs.items())})).encode())
+        elif a is not None:
+            h.update(np.ascontiguousarray(a).tobytes())
+    for img in getattr(ctx.geom, "images", []):
+        h.update(img.digest)
     p = ctx.plan
     h.update(repr((p.analytic_lights, p.emitter_sampling, p.world_lighting, p.glossy, p.indirect,
                    p.russian_roulette, ctx.settings.max_bounces)).encode())

@@ -195,7 +195,7 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
     change = None
     # Skipping needs stored L_o that belong to the previous frame's scene (not stale from an older one).
     if refresh and settings.restir_skip_unchanged_replays and not history.stale:
-        emissive = g.row_max(ctx.mt.emission) > 0
+        emissive = ctx.mt.can_emit
         change = SceneChange.between(history.geom, ctx.geom, history.inst_keys, inst_keys, history.lighting, lighting,
                                      emissive)
     chains = []

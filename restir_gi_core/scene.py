@@ -13,6 +13,7 @@ from typing import Optional
 import numpy as np
 
 from . import geometry as g
+from . import nodes
 
 
 @dataclass
@@ -22,7 +23,8 @@ class Mesh:
     positions: (V, 3) float32; triangles: (T, 3) int32 vertex indices;
     corner_normals: (T, 3, 3) float32 per-corner normals, or None for flat shading (every face flat);
     smooth: (T,) bool, which faces use corner_normals (Blender marks flat/smooth per face);
-    uvs: (T, 3, 2) float32 or None; material_index: (T,) int32 material slot per triangle.
+    uvs: (T, 3, 2) float32 or None, the active render UV map; uv_maps: every UV map by name, the
+    same layout; material_index: (T,) int32 material slot per triangle.
     """
     positions: np.ndarray
     triangles: np.ndarray
@@ -30,6 +32,7 @@ class Mesh:
     smooth: Optional[np.ndarray] = None
     uvs: Optional[np.ndarray] = None
     material_index: Optional[np.ndarray] = None
+    uv_maps: dict = field(default_factory=dict)
 
     def __post_init__(self):
         self.positions = np.ascontiguousarray(self.positions, dtype=np.float32).reshape(-1, 3)
@@ -44,6 +47,9 @@ class Mesh:
                 self.smooth = np.ones(t, bool)
         if self.smooth is not None:
             self.smooth = np.asarray(self.smooth, bool).reshape(t)
+        if self.uvs is not None:
+            self.uvs = np.asarray(self.uvs, np.float32).reshape(t, 3, 2)
+        self.uv_maps = {k: np.asarray(v, np.float32).reshape(t, 3, 2) for k, v in self.uv_maps.items()}
 
 
 @dataclass
@@ -52,13 +58,32 @@ class Material:
 
     diffuse: Lambertian albedo (RGB). specular: Schlick F0 tint of a GGX lobe (RGB, 0 = no lobe).
     roughness: Blender roughness (GGX alpha = roughness^2). emission: emitted radiance (RGB, W/m^2/sr,
-    Cycles' ``Emission Color * Strength``). Surfaces are two-sided, as in Cycles.
+    Cycles' ``Emission Color * Strength``). Surfaces are two-sided, as in Cycles.  Any of the four
+    may be a nodes.Expr instead of a constant: an input that varies over the surface (textures).
     """
     name: str = "Material"
     diffuse: tuple = (0.8, 0.8, 0.8)
     specular: tuple = (0.0, 0.0, 0.0)
     roughness: float = 0.5
     emission: tuple = (0.0, 0.0, 0.0)
+
+
+def material_attributes(m: "Material") -> set:
+    """The geometric attributes (nodes.Attribute names) a material's textured inputs read."""
+    out = set()
+    stack = [getattr(m, k) for k in MATERIAL_INPUTS]
+    while stack:
+        e = stack.pop()
+        if isinstance(e, nodes.Attribute):
+            out.add(e.name)
+        elif isinstance(e, nodes.ImageTexture):
+            stack.append(e.vector)
+        elif isinstance(e, nodes.Node):
+            stack.extend(e.args)
+    return out
+
+
+MATERIAL_INPUTS = ("diffuse", "specular", "roughness", "emission")
 
 
 # Cycles' surface for objects without a material (intern/cycles/scene/shader.cpp default surface).
@@ -147,6 +172,7 @@ class Scene:
     instances: list = field(default_factory=list)    # Instance
     materials: list = field(default_factory=list)    # Material
     lights: list = field(default_factory=list)       # Light
+    images: list = field(default_factory=list)       # textures.Image, indexed by nodes.ImageTexture
     world: World = field(default_factory=World)
     camera: Optional[Camera] = None
     frame: int = 1
@@ -177,6 +203,8 @@ class FlatGeometry:
     dropped: int = 0
     inst_tri_count: np.ndarray = None   # (I,) triangles each instance had before dropping
     tri_lookup: np.ndarray = None       # (sum counts,) flat index of (instance, primitive), -1 if dropped
+    uv: dict = field(default_factory=dict)   # UV map name ('' = each mesh's active one) -> (T, 3, 2) float32
+    images: list = field(default_factory=list)
 
     def flat_index(self, inst: np.ndarray, prim: np.ndarray) -> np.ndarray:
         """Flat triangle of (instance, primitive) pairs; -1 where it does not exist (or was dropped)."""
@@ -206,6 +234,9 @@ class FlatGeometry:
             return default_id
 
         parts = {k: [] for k in ("v", "cn", "sm", "mat", "inst", "prim")}
+        # Only the UV maps some material reads are flattened ('' = each mesh's active map).
+        uv_names = sorted({a[3:] for m in materials for a in material_attributes(m) if a.startswith("uv:")})
+        uv_parts = {name: [] for name in uv_names}
         for ii, inst in enumerate(scene.instances):
             mesh = scene.meshes[inst.mesh]
             if len(mesh.triangles) == 0:
@@ -233,6 +264,9 @@ class FlatGeometry:
             parts["mat"].append(mat)
             parts["inst"].append(np.full(len(tri), ii, np.int32))
             parts["prim"].append(np.arange(len(tri), dtype=np.int32))
+            for name in uv_names:
+                uv = mesh.uvs if name == "" else mesh.uv_maps.get(name)
+                uv_parts[name].append(uv if uv is not None else np.zeros((len(tri), 3, 2), np.float32))
         counts = np.zeros(len(scene.instances), np.int64)
         for ii, inst in enumerate(scene.instances):
             counts[ii] = len(scene.meshes[inst.mesh].triangles)
@@ -240,7 +274,8 @@ class FlatGeometry:
             e3 = np.zeros((0, 3), np.float32)
             return cls(e3, e3, e3, e3, np.zeros(0), np.zeros((0, 3, 3), np.float32), np.zeros(0, bool),
                        np.zeros(0, np.int32), np.zeros(0, np.int32), np.zeros(0, np.int32), materials,
-                       0, counts, np.full(int(counts.sum()), -1, np.int64))
+                       0, counts, np.full(int(counts.sum()), -1, np.int64),
+                       {name: np.zeros((0, 3, 2), np.float32) for name in uv_names}, list(scene.images))
         tri = np.concatenate(parts["v"])
         cn = np.concatenate(parts["cn"])
         sm = np.concatenate(parts["sm"])
@@ -257,6 +292,7 @@ class FlatGeometry:
             keep = np.isfinite(tri32).all(axis=(1, 2)) & np.isfinite(clen) & (clen > 0)
         dropped = int((~keep).sum())
         tri32, c, clen, cn, sm, mat, inst, prim = (a[keep] for a in (tri32, c, clen, cn, sm, mat, inst, prim))
+        uv = {name: np.ascontiguousarray(np.concatenate(p)[keep], np.float32) for name, p in uv_parts.items()}
         ng = (c / clen[:, None]).astype(np.float32)
         cn = cn.astype(np.float32)
         # Corner normals must be unit and finite; bad ones fall back to the face normal (flat).
@@ -270,4 +306,5 @@ class FlatGeometry:
         off = np.concatenate([[0], np.cumsum(counts)])
         lookup[off[inst] + prim] = np.arange(len(inst))
         return cls(tri32[:, 0].copy(), tri32[:, 1].copy(), tri32[:, 2].copy(), ng, 0.5 * clen,
-                   np.ascontiguousarray(cn), sm, mat, inst, prim, materials, dropped, counts, lookup)
+                   np.ascontiguousarray(cn), sm, mat, inst, prim, materials, dropped, counts, lookup, uv,
+                   list(scene.images))

@@ -1,0 +1,400 @@
+"""Textured material inputs against Cycles.
+
+Every supported node, image format, colour space, alpha mode, interpolation and extension gets a
+tile of one orthographic render whose surfaces only emit, so each tile shows the node's value
+directly; our path tracer and Cycles render the same file and every tile must agree.  Then files
+on disk (UDIM tiles, an image sequence), and textured BSDF inputs lit by a sun, which take the
+textured lobes through light sampling and bounces, with both integrators.
+"""
+import math
+import os
+
+import bpy
+import numpy as np
+import pytest
+
+from addon.devtools import harness as bh
+from addon.devtools.images import rel_mse
+
+pytestmark = [pytest.mark.bpy, pytest.mark.slow]
+
+TILE = 24          # pixels per tile
+COLUMNS = 10
+SPP = 128
+
+
+def pattern(w, h, seed):
+    """RGBA texels with colour gradients, a checker and an alpha ramp (values in 0..1)."""
+    y, x = np.mgrid[0:h, 0:w]
+    r = np.random.default_rng(seed).random((h, w))
+    return np.stack([x / (w - 1), y / (h - 1), 0.15 + 0.7 * ((x + y) % 2) * r, 0.2 + 0.8 * x / (w - 1)],
+                    axis=-1).astype(np.float32)
+
+
+def new_image(name, w=8, h=6, float_buffer=False, colorspace="sRGB", alpha_mode="STRAIGHT", seed=0, muted=False):
+    img = bpy.data.images.new(name, w, h, alpha=True, float_buffer=float_buffer)
+    img.colorspace_settings.name = colorspace      # before the pixels: a generated image regenerates on change
+    img.alpha_mode = alpha_mode
+    px = pattern(w, h, seed)
+    if muted:
+        px[..., :3] = 0.4 + 0.3 * px[..., :3]
+    img.pixels.foreach_set(px.ravel())
+    img.pack()
+    return img
+
+
+def tex(nt, img, interpolation="Linear", extension="REPEAT", vector=None):
+    t = nt.nodes.new("ShaderNodeTexImage")
+    t.image, t.interpolation, t.extension = img, interpolation, extension
+    if vector is not None:
+        nt.links.new(vector, t.inputs["Vector"])
+    return t
+
+
+def mapping(nt, kind="POINT", scale=(2.5, 1.7, 1.0), location=(0.2, -0.3, 0.0), rotation=(0.0, 0.0, 0.4),
+            uv_map=None):
+    if uv_map is None:
+        src = nt.nodes.new("ShaderNodeTexCoord").outputs["UV"]
+    else:
+        n = nt.nodes.new("ShaderNodeUVMap")
+        n.uv_map = uv_map
+        src = n.outputs["UV"]
+    m = nt.nodes.new("ShaderNodeMapping")
+    m.vector_type = kind
+    for name, value in (("Scale", scale), ("Location", location), ("Rotation", rotation)):
+        if name in m.inputs:           # a Vector mapping has no Location socket
+            m.inputs[name].default_value = value
+    nt.links.new(src, m.inputs["Vector"])
+    return m.outputs[0]
+
+
+def absolute(nt, sock):
+    """|x| of a float or vector output, as a colour (emission is never negative in our renderer)."""
+    if sock.type == "VALUE":
+        n = nt.nodes.new("ShaderNodeMath")
+        n.operation = "ABSOLUTE"
+    else:
+        n = nt.nodes.new("ShaderNodeVectorMath")
+        n.operation = "ABSOLUTE"
+    nt.links.new(sock, n.inputs[0])
+    return n.outputs[0]
+
+
+# -- the cases: each returns the output socket that drives the tile's Emission Color -------------
+def image_cases():
+    c = {}
+    for interp in ("Linear", "Closest", "Cubic", "Smart"):
+        c[f"interpolation {interp}"] = lambda nt, i, interp=interp: tex(nt, i["srgb"], interp).outputs["Color"]
+    for space in ("Non-Color", "Linear Rec.709", "ACEScg", "Linear Rec.2020"):
+        c[f"colour space {space}"] = lambda nt, i, space=space: tex(nt, i[space]).outputs["Color"]
+    c["float image"] = lambda nt, i: tex(nt, i["float"]).outputs["Color"]
+    c["alpha output, straight"] = lambda nt, i: tex(nt, i["srgb"]).outputs["Alpha"]
+    for mode in ("PREMUL", "CHANNEL_PACKED", "NONE"):
+        c[f"alpha mode {mode}, colour"] = lambda nt, i, mode=mode: tex(nt, i[mode]).outputs["Color"]
+        c[f"alpha mode {mode}, alpha"] = lambda nt, i, mode=mode: tex(nt, i[mode]).outputs["Alpha"]
+
+    def both_outputs(nt, i):
+        """Alpha linked too: the colour output is unassociated (then multiplied back here)."""
+        t = tex(nt, i["srgb"])
+        m = nt.nodes.new("ShaderNodeMix")
+        m.data_type, m.blend_type = "RGBA", "MULTIPLY"
+        [x for x in m.inputs if x.identifier == "Factor_Float"][0].default_value = 1.0
+        nt.links.new(t.outputs["Color"], [s for s in m.inputs if s.identifier == "A_Color"][0])
+        nt.links.new(t.outputs["Alpha"], [s for s in m.inputs if s.identifier == "B_Color"][0])
+        return [s for s in m.outputs if s.identifier == "Result_Color"][0]
+    c["colour with the alpha output linked"] = both_outputs
+    for ext in ("REPEAT", "EXTEND", "CLIP", "MIRROR"):
+        for interp in ("Linear", "Closest", "Cubic"):
+            c[f"extension {ext} {interp}"] = lambda nt, i, ext=ext, interp=interp: tex(
+                nt, i["srgb"], interp, ext, mapping(nt)).outputs["Color"]
+    for kind in ("POINT", "TEXTURE", "VECTOR"):
+        c[f"mapping {kind}"] = lambda nt, i, kind=kind: tex(nt, i["srgb"], "Linear", "REPEAT",
+                                                          mapping(nt, kind)).outputs["Color"]
+    c["UV Map node, second map"] = lambda nt, i: tex(nt, i["srgb"], "Linear", "REPEAT",
+                                                    mapping(nt, uv_map="Second", scale=(1, 1, 1), location=(0, 0, 0),
+                                                            rotation=(0, 0, 0))).outputs["Color"]
+    return c
+
+
+def mix_cases():
+    c = {}
+    blends = ("MIX", "ADD", "MULTIPLY", "SCREEN", "OVERLAY", "SUBTRACT", "DIVIDE", "DIFFERENCE", "EXCLUSION",
+              "DARKEN", "LIGHTEN", "DODGE", "BURN", "SOFT_LIGHT", "LINEAR_LIGHT", "HUE", "SATURATION", "VALUE",
+              "COLOR")
+    for blend in blends:
+        def build(nt, i, blend=blend, clamp=blend in ("ADD", "LINEAR_LIGHT")):
+            m = nt.nodes.new("ShaderNodeMix")
+            m.data_type, m.blend_type, m.clamp_result = "RGBA", blend, clamp
+            [x for x in m.inputs if x.identifier == "Factor_Float"][0].default_value = 0.7
+            ins = {s.identifier: s for s in m.inputs}
+            nt.links.new(tex(nt, i["srgb"]).outputs["Color"], ins["A_Color"])
+            nt.links.new(tex(nt, i["second"], "Closest").outputs["Color"], ins["B_Color"])
+            return absolute(nt, [s for s in m.outputs if s.identifier == "Result_Color"][0])
+        c[f"mix {blend}"] = build
+
+    def legacy(nt, i):
+        m = nt.nodes.new("ShaderNodeMixRGB")
+        m.blend_type = "OVERLAY"
+        nt.links.new(tex(nt, i["srgb"]).outputs["Alpha"], m.inputs["Fac"])
+        nt.links.new(tex(nt, i["srgb"]).outputs["Color"], m.inputs["Color1"])
+        m.inputs["Color2"].default_value = (0.9, 0.2, 0.4, 1)
+        return m.outputs[0]
+    c["MixRGB (legacy), textured factor"] = legacy
+    for dt in ("FLOAT", "VECTOR"):
+        def mixdt(nt, i, dt=dt):
+            m = nt.nodes.new("ShaderNodeMix")
+            m.data_type = dt
+            ins = {s.identifier: s for s in m.inputs}
+            suffix = "Float" if dt == "FLOAT" else "Vector"
+            nt.links.new(tex(nt, i["srgb"]).outputs["Alpha"], ins["Factor_Float"])
+            nt.links.new(tex(nt, i["srgb"]).outputs["Color"], ins[f"A_{suffix}"])
+            nt.links.new(tex(nt, i["second"]).outputs["Color"], ins[f"B_{suffix}"])
+            return [s for s in m.outputs if s.identifier == f"Result_{suffix}"][0]
+        c[f"mix {dt}"] = mixdt
+    return c
+
+
+MATH_OPS = ("ADD", "SUBTRACT", "MULTIPLY", "DIVIDE", "MULTIPLY_ADD", "POWER", "LOGARITHM", "SQRT", "INVERSE_SQRT",
+            "ABSOLUTE", "EXPONENT", "MINIMUM", "MAXIMUM", "LESS_THAN", "GREATER_THAN", "SIGN", "COMPARE",
+            "SMOOTH_MIN", "SMOOTH_MAX", "ROUND", "FLOOR", "CEIL", "TRUNC", "FRACT", "MODULO", "FLOORED_MODULO",
+            "WRAP", "SNAP", "PINGPONG", "SINE", "COSINE", "TANGENT", "ARCSINE", "ARCCOSINE", "ARCTANGENT",
+            "SINH", "COSH", "TANH", "ARCTAN2", "RADIANS", "DEGREES")
+VECTOR_OPS = ("ADD", "SUBTRACT", "MULTIPLY", "DIVIDE", "MULTIPLY_ADD", "CROSS_PRODUCT", "PROJECT", "REFLECT",
+              "DOT_PRODUCT", "DISTANCE", "LENGTH", "SCALE", "NORMALIZE", "ABSOLUTE", "MINIMUM", "MAXIMUM", "FLOOR",
+              "CEIL", "FRACTION", "MODULO", "WRAP", "SNAP", "SINE", "COSINE", "TANGENT", "FACEFORWARD", "POWER",
+              "SIGN")
+
+
+def math_cases():
+    c = {}
+
+    def channel(nt, i, k, scale, offset):
+        sep = nt.nodes.new("ShaderNodeSeparateColor")
+        nt.links.new(tex(nt, i["srgb"]).outputs["Color"], sep.inputs[0])
+        mul = nt.nodes.new("ShaderNodeMath")
+        mul.operation = "MULTIPLY_ADD"
+        nt.links.new(sep.outputs[k], mul.inputs[0])
+        mul.inputs[1].default_value, mul.inputs[2].default_value = scale, offset
+        return mul.outputs[0]
+    # Inputs away from every operation's singularities (a in 0.1..1.1, b in 1.2..2.2): near one, the
+    # pixels' jitter alone would separate two correct renders.  Step functions get a wider a, so that
+    # their tiles hold several steps rather than a thin sliver of one.
+    steps = {"FLOOR", "CEIL", "ROUND", "TRUNC", "COMPARE", "SNAP", "LESS_THAN", "GREATER_THAN", "MODULO",
+             "FLOORED_MODULO", "WRAP", "PINGPONG", "FRACT"}
+    for op in MATH_OPS:
+        def build(nt, i, op=op):
+            n = nt.nodes.new("ShaderNodeMath")
+            n.operation = op
+            n.use_clamp = op in ("EXPONENT",)
+            nt.links.new(channel(nt, i, 0, 3.0 if op in steps else 1.0, 0.1), n.inputs[0])
+            nt.links.new(channel(nt, i, 1, 1.0, 1.2), n.inputs[1])
+            n.inputs[2].default_value = 0.3
+            return absolute(nt, n.outputs[0])
+        c[f"math {op}"] = build
+    for op in VECTOR_OPS:
+        def vbuild(nt, i, op=op):
+            n = nt.nodes.new("ShaderNodeVectorMath")
+            n.operation = op
+            wide = op in ("SNAP", "MODULO", "WRAP", "FLOOR", "CEIL", "FRACTION")
+            nt.links.new(mapping(nt, scale=(3.0, 2.4, 1.0) if wide else (1.0, 0.8, 1.0), location=(0.1, 0.1, 0.2),
+                                 rotation=(0, 0, 0.2)), n.inputs[0])
+            shifted = nt.nodes.new("ShaderNodeVectorMath")
+            shifted.operation = "ADD"
+            nt.links.new(tex(nt, i["srgb"]).outputs["Color"], shifted.inputs[0])
+            shifted.inputs[1].default_value = (1.2, 1.2, 1.2)
+            nt.links.new(shifted.outputs[0], n.inputs[1])
+            n.inputs[2].default_value = (0.3, -0.2, 0.5)
+            n.inputs[3].default_value = 0.7
+            out = n.outputs["Value"] if op in ("DOT_PRODUCT", "DISTANCE", "LENGTH") else n.outputs["Vector"]
+            return absolute(nt, out)
+        c[f"vector math {op}"] = vbuild
+    return c
+
+
+def other_cases():
+    c = {}
+
+    def simple(kind, setup=None, out=0, color_input="Color"):
+        def build(nt, i):
+            n = nt.nodes.new(kind)
+            if setup:
+                setup(n)
+            nt.links.new(tex(nt, i["srgb"]).outputs["Color"], n.inputs[color_input])
+            return absolute(nt, n.outputs[out])
+        return build
+    c["invert"] = simple("ShaderNodeInvert", lambda n: n.inputs["Fac"].__setattr__("default_value", 0.8))
+    c["gamma"] = simple("ShaderNodeGamma", lambda n: n.inputs["Gamma"].__setattr__("default_value", 2.2))
+    c["bright / contrast"] = simple("ShaderNodeBrightContrast", lambda n: (
+        n.inputs["Bright"].__setattr__("default_value", 0.1), n.inputs["Contrast"].__setattr__("default_value", 0.6)))
+    c["hue / saturation / value"] = simple("ShaderNodeHueSaturation", lambda n: (
+        n.inputs["Hue"].__setattr__("default_value", 0.3), n.inputs["Saturation"].__setattr__("default_value", 1.4),
+        n.inputs["Value"].__setattr__("default_value", 0.8)))
+    c["RGB to BW"] = simple("ShaderNodeRGBToBW", out=0)
+    for mode in ("RGB", "HSV", "HSL"):
+        def sep(nt, i, mode=mode):
+            s = nt.nodes.new("ShaderNodeSeparateColor")
+            s.mode = mode
+            nt.links.new(tex(nt, i["srgb"]).outputs["Color"], s.inputs[0])
+            comb = nt.nodes.new("ShaderNodeCombineColor")
+            comb.mode = mode
+            nt.links.new(s.outputs[0], comb.inputs[1])
+            nt.links.new(s.outputs[1], comb.inputs[2])
+            nt.links.new(s.outputs[2], comb.inputs[0])
+            return comb.outputs[0]
+        c[f"separate / combine colour {mode}"] = sep
+
+    def xyz(nt, i):
+        s = nt.nodes.new("ShaderNodeSeparateXYZ")
+        nt.links.new(mapping(nt), s.inputs[0])
+        comb = nt.nodes.new("ShaderNodeCombineXYZ")
+        nt.links.new(s.outputs["Y"], comb.inputs["X"])
+        nt.links.new(s.outputs["X"], comb.inputs["Z"])
+        return absolute(nt, comb.outputs[0])
+    c["separate / combine XYZ"] = xyz
+    for interp in ("LINEAR", "CONSTANT", "EASE", "B_SPLINE", "CARDINAL"):
+        def ramp(nt, i, interp=interp):
+            r = nt.nodes.new("ShaderNodeValToRGB")
+            r.color_ramp.interpolation = interp
+            r.color_ramp.elements[0].color = (0.1, 0.2, 0.9, 1)
+            r.color_ramp.elements.new(0.4).color = (0.9, 0.5, 0.1, 0.5)
+            r.color_ramp.elements[-1].color = (0.2, 0.9, 0.3, 1)
+            nt.links.new(tex(nt, i["srgb"]).outputs["Alpha"], r.inputs["Fac"])
+            return r.outputs["Color"]
+        c[f"colour ramp {interp}"] = ramp
+    for kind in ("MINMAX", "RANGE"):
+        def clamp(nt, i, kind=kind):
+            n = nt.nodes.new("ShaderNodeClamp")
+            n.clamp_type = kind
+            nt.links.new(tex(nt, i["srgb"]).outputs["Alpha"], n.inputs["Value"])
+            n.inputs["Min"].default_value, n.inputs["Max"].default_value = 0.7, 0.35
+            return n.outputs[0]
+        c[f"clamp {kind}"] = clamp
+    for kind in ("LINEAR", "STEPPED", "SMOOTHSTEP", "SMOOTHERSTEP"):
+        def map_range(nt, i, kind=kind):
+            n = nt.nodes.new("ShaderNodeMapRange")
+            n.interpolation_type = kind
+            ins = {s.identifier: s for s in n.inputs}
+            nt.links.new(tex(nt, i["srgb"]).outputs["Alpha"], ins["Value"])
+            ins["From Min"].default_value, ins["From Max"].default_value = 0.3, 0.9
+            ins["To Min"].default_value, ins["To Max"].default_value = 0.1, 0.8
+            ins["Steps"].default_value = 3
+            return n.outputs["Result"]
+        c[f"map range {kind}"] = map_range
+
+    def rgb_value(nt, i):
+        rgb = nt.nodes.new("ShaderNodeRGB")
+        rgb.outputs[0].default_value = (0.3, 0.6, 0.9, 1)
+        val = nt.nodes.new("ShaderNodeValue")
+        val.outputs[0].default_value = 0.5
+        m = nt.nodes.new("ShaderNodeMixRGB")
+        nt.links.new(val.outputs[0], m.inputs["Fac"])
+        nt.links.new(rgb.outputs[0], m.inputs["Color1"])
+        nt.links.new(tex(nt, i["srgb"]).outputs["Color"], m.inputs["Color2"])
+        return m.outputs[0]
+    c["RGB and Value nodes"] = rgb_value
+    return c
+
+
+CASES = {**image_cases(), **mix_cases(), **math_cases(), **other_cases()}
+
+
+def build_grid(cases):
+    """One plane per case in a grid, each with its own emission-only material; an orthographic
+    camera sees them all.  Returns the scene and each case's tile (row, column)."""
+    bh.ensure_addon()
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    sc = bpy.context.scene
+    rows = math.ceil(len(cases) / COLUMNS)
+    sc.render.resolution_x, sc.render.resolution_y = COLUMNS * TILE, rows * TILE
+    sc.render.resolution_percentage = 100
+    sc.world = None
+    images = {"srgb": new_image("srgb"), "second": new_image("second", 5, 7, seed=3), "float": new_image("float", float_buffer=True)}
+    for space in ("Non-Color", "Linear Rec.709", "ACEScg", "Linear Rec.2020"):
+        # Muted colours: a wide-gamut colour converted to Rec.709 can go negative, and our emission is
+        # never negative where Cycles' may be.
+        images[space] = new_image(space, colorspace=space, seed=1, muted=True)
+    for mode in ("PREMUL", "CHANNEL_PACKED", "NONE"):
+        images[mode] = new_image(mode, alpha_mode=mode, seed=2)
+    where = {}
+    for k, (name, build) in enumerate(cases.items()):
+        r, col = divmod(k, COLUMNS)
+        me = bpy.data.meshes.new(name)
+        # A plane slightly smaller than its tile, so no pixel straddles two tiles.
+        h = 0.45
+        me.from_pydata([(-h, -h, 0), (h, -h, 0), (h, h, 0), (-h, h, 0)], [], [(0, 1, 2, 3)])
+        for layer_name, uvs in (("UVMap", [(0, 0), (1, 0), (1, 1), (0, 1)]), ("Second", [(0.2, 0.1), (0.9, 0.3), (0.7, 1.1), (-0.1, 0.8)])):
+            layer = me.uv_layers.new(name=layer_name)
+            for loop, co in zip(me.loops, uvs):
+                layer.data[loop.index].uv = co
+        me.uv_layers["UVMap"].active_render = True
+        ob = bpy.data.objects.new(name, me)
+        ob.location = (col - (COLUMNS - 1) / 2, (rows - 1) / 2 - r, 0)
+        sc.collection.objects.link(ob)
+        m = bpy.data.materials.new(name)
+        nt = m.node_tree
+        nt.nodes.clear()
+        out = nt.nodes.new("ShaderNodeOutputMaterial")
+        em = nt.nodes.new("ShaderNodeEmission")
+        nt.links.new(em.outputs[0], out.inputs["Surface"])
+        nt.links.new(build(nt, images), em.inputs["Color"])
+        me.materials.append(m)
+        where[name] = (r, col)
+    cam = bpy.data.objects.new("camera", bpy.data.cameras.new("camera"))
+    cam.data.type, cam.data.ortho_scale, cam.data.sensor_fit = "ORTHO", float(COLUMNS), "HORIZONTAL"
+    cam.location = (0, 0, 5)
+    sc.collection.objects.link(cam)
+    sc.camera = cam
+    return sc, where
+
+
+def render_ours_and_cycles(sc, spp, bounces):
+    sc.render.engine = "RESTIR_GI"
+    sc.restir_gi.integrator, sc.restir_gi.samples, sc.restir_gi.max_bounces = "PT", spp, bounces
+    ours = bh.render_still(sc)["Combined"][..., :3].astype(np.float64)
+    bh.configure_cycles(sc, spp, bounces, seed=3)
+    cycles = bh.render_still(sc)["Combined"][..., :3].astype(np.float64)
+    return ours, cycles
+
+
+@pytest.fixture(scope="module")
+def grid():
+    sc, where = build_grid(CASES)
+    from addon.export import export_scene
+    warnings = export_scene(bpy.context.evaluated_depsgraph_get()).warnings
+    ours, cycles = render_ours_and_cycles(sc, SPP, 0)
+    return where, ours, cycles, warnings
+
+
+def test_no_node_of_the_grid_is_unsupported(grid):
+    assert grid[3] == []
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_node_matches_cycles(grid, case):
+    where, ours, cycles, _ = grid
+    r, c = where[case]
+    a, b = (img[r * TILE:(r + 1) * TILE, c * TILE:(c + 1) * TILE] for img in (ours, cycles))
+    # Compared in 3x3-pixel blocks: where a node steps (floor, compare, snap, closest texels) the
+    # pixels along the step are noisy in both renders (how many of their samples fall on each side).
+    a3, b3 = (x.reshape(TILE // 3, 3, TILE // 3, 3, 3).mean(axis=(1, 3)) for x in (a, b))
+    err = rel_mse(a3, b3) if b.mean() > 1e-4 else float(np.mean((a3 - b3) ** 2))
+    assert err < 2e-3, (case, err, a.mean(), b.mean())
+    assert abs(a.mean() - b.mean()) <= max(0.01 * b.mean(), 2e-3), (case, a.mean(), b.mean())
+
+
+def test_the_grid_check_sees_a_wrong_node(grid, monkeypatch):
+    """Negative control: the same comparison on a tile whose node is computed wrongly (gamma 2.4
+    instead of 2.2) fails."""
+    from restir_gi_core import nodes
+    gamma = nodes.OPS["gamma"]
+    monkeypatch.setitem(nodes.OPS, "gamma", lambda args, p: gamma([args[0], args[1] * 1.09], p))
+    sc, where = build_grid({"gamma": CASES["gamma"]})
+    sc.render.engine = "RESTIR_GI"
+    sc.restir_gi.integrator, sc.restir_gi.samples, sc.restir_gi.max_bounces = "PT", SPP, 0
+    ours = bh.render_still(sc)["Combined"][..., :3].astype(np.float64)
+    _, _, cycles, _ = grid
+    r, c = grid[0]["gamma"]
+    b = cycles[r * TILE:(r + 1) * TILE, c * TILE:(c + 1) * TILE]
+    a = ours[:TILE, :TILE]
+    a3, b3 = (x.reshape(TILE // 3, 3, TILE // 3, 3, 3).mean(axis=(1, 3)) for x in (a, b))
+    assert rel_mse(a3, b3) > 2e-3 or abs(a.mean() - b.mean()) > max(0.01 * b.mean(), 2e-3)
