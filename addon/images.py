@@ -76,19 +76,42 @@ def _pixels(img):
     return px.reshape(h, w, c)
 
 
-def _texels(img, warnings: list):
-    """(texels, srgb) as Cycles keeps them, from a loaded bpy image."""
+def _builtin(img) -> bool:
+    """Cycles reads packed, generated and movie images through Blender (its Blender image loader),
+    the others from their files (through OpenImageIO), which associates a straight alpha."""
+    return bool(img.packed_file) or img.source in ("GENERATED", "MOVIE")
+
+
+def _texels(img, warnings: list, builtin: bool | None = None):
+    """(texels, srgb) as Cycles keeps them, from a loaded bpy image.  builtin: how Cycles reads
+    the image (None: from the image itself; a sequence frame or UDIM tile loaded on its own is not)."""
     px = _pixels(img)
     if px is None:
-        warnings.append(f"image '{img.name}' has no pixels (missing file?): rendered black")
-        return np.zeros((1, 1, 4), np.float32), False
+        warnings.append(f"image '{img.name}' has no pixels (missing file?): rendered magenta, as Cycles does")
+        return core.textures.MISSING.reshape(1, 1, 4).copy(), False
     settings = img.colorspace_settings
     data = bool(getattr(settings, "is_data", False)) or settings.name in ("Non-Color", "Raw", "Generic Data")
     ignore = img.alpha_mode == "NONE"
     packed = img.alpha_mode == "CHANNEL_PACKED"
+    builtin = _builtin(img) if builtin is None else builtin
     if img.is_float:
         tex = core.textures.as_rgba(px)
         srgb = False
+        straight = not builtin and img.alpha_mode == "STRAIGHT" and not (data or ignore or packed)
+        if not builtin and settings.name in SRGB_SPACES and not data:
+            # Cycles' file loader keeps a 16-bit sRGB file encoded, associates its alpha there
+            # (c * a, as for bytes) and decodes after interpolation.  Blender's float pixels are
+            # decoded and premultiplied: recover the file's straight encoded values.
+            a = tex[..., 3:4]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                lin = np.where(a > 0, tex[..., :3] / a, 0.0) if not (ignore or packed) else tex[..., :3]
+            enc = core.textures.linear_to_srgb(lin)
+            if straight:
+                enc = enc * a
+            tex[..., :3] = enc
+            srgb = True
+        # Otherwise Blender's float pixels are already what Cycles keeps: scene linear and
+        # premultiplied (Blender associates a float file's alpha as it loads it).
     else:
         tex = core.textures.as_rgba(np.rint(px * 255).astype(np.uint8))
         del px
@@ -137,10 +160,10 @@ def image_to_core(img, frame: int, user, warnings: list):
             try:
                 other.colorspace_settings.name = img.colorspace_settings.name
                 other.alpha_mode = img.alpha_mode
-                tiles[tile.number], srgb = _texels(other, warnings)
+                tiles[tile.number], srgb = _texels(other, warnings, builtin=False)
             finally:
                 bpy.data.images.remove(other)
-        texels = tiles.get(1001, np.zeros((1, 1, 4), np.float32))
+        texels = tiles.get(1001, core.textures.MISSING.reshape(1, 1, 4).copy())
         srgb = not data and img.colorspace_settings.name in SRGB_SPACES and not img.is_float
     elif source == "SEQUENCE" and framenr:
         path = _frame_path(bpy.path.abspath(img.filepath_raw), framenr)
@@ -149,12 +172,12 @@ def image_to_core(img, frame: int, user, warnings: list):
             try:
                 other.colorspace_settings.name = img.colorspace_settings.name
                 other.alpha_mode = img.alpha_mode
-                texels, srgb = _texels(other, warnings)
+                texels, srgb = _texels(other, warnings, builtin=False)
             finally:
                 bpy.data.images.remove(other)
         else:
-            warnings.append(f"image '{img.name}': frame {framenr} not found ({path})")
-            texels, srgb = np.zeros((1, 1, 4), np.float32), False
+            warnings.append(f"image '{img.name}': frame {framenr} not found ({path}): rendered magenta")
+            texels, srgb = core.textures.MISSING.reshape(1, 1, 4).copy(), False
     else:
         if source == "MOVIE":
             warnings.append(f"image '{img.name}': movies are read at their first frame")

@@ -107,8 +107,8 @@ class NodeReader:
         e, c = self.expr, N.const
         if t == "ShaderNodeTexImage":
             img = node.image
-            if img is None:
-                return c((0.0, 0.0, 0.0)) if out == "Color" else c(0.0)
+            if img is None:         # Cycles shows its missing-texture magenta
+                return c((1.0, 0.0, 1.0)) if out == "Color" else c(1.0)
             if node.projection != "FLAT":
                 self.problems.append(f"node '{node.name}': {node.projection} projection is not supported (flat used)")
             vector = self.input(node, "Vector", None)

@@ -18,6 +18,8 @@ import numpy as np
 
 INTERPOLATIONS = ("Closest", "Linear", "Cubic", "Smart")
 EXTENSIONS = ("REPEAT", "EXTEND", "CLIP", "MIRROR")
+# What Cycles shows where an image is missing (util/texture.h TEX_IMAGE_MISSING_*): magenta.
+MISSING = np.array([1.0, 0.0, 1.0, 1.0], np.float32)
 
 
 @dataclass
@@ -78,6 +80,14 @@ def srgb_to_linear(c: np.ndarray) -> np.ndarray:
     lo = np.where(c < 0, np.float32(0), c * np.float32(1 / 12.92))
     hi = np.power(np.maximum(c + np.float32(0.055), 0) * np.float32(1 / 1.055), np.float32(2.4))
     return np.where(c < np.float32(0.04045), lo, hi).astype(np.float32)
+
+
+def linear_to_srgb(c: np.ndarray) -> np.ndarray:
+    """The sRGB encoding curve (Cycles util/color.h color_linear_to_srgb), inverse of srgb_to_linear."""
+    c = np.asarray(c, np.float32)
+    lo = np.where(c < 0, np.float32(0), c * np.float32(12.92))
+    hi = np.float32(1.055) * np.power(np.maximum(c, 0), np.float32(1 / 2.4)) - np.float32(0.055)
+    return np.where(c < np.float32(0.0031308), lo, hi).astype(np.float32)
 
 
 def _wrap(i: np.ndarray, n: int, extension: str) -> np.ndarray:
@@ -146,20 +156,27 @@ def lookup(img: Image, u: np.ndarray, v: np.ndarray, interpolation: str, extensi
     u = np.asarray(u, np.float32)
     v = np.asarray(v, np.float32)
     if img.tiles:
-        fu, fv = np.floor(u), np.floor(v)
-        tile = (1001 + fu + 10 * fv).astype(np.int64)
-        out = np.zeros((len(u), 4), np.float32)
+        # Cycles' svm_node_tex_image: the tile is 1001 + int(u) + 10 int(v), truncating toward
+        # zero, for 0 <= int(u) < 10 and int(v) >= 0; elsewhere, or where no tile is loaded, the
+        # missing-texture colour.
+        tu, tv = np.trunc(u), np.trunc(v)
+        tile = np.where((tu >= 0) & (tv >= 0) & (tu < 10), 1001 + tu + 10 * tv, -1).astype(np.int64)
+        out = np.tile(MISSING, (len(u), 1))
         for t in np.unique(tile):
-            rows = np.flatnonzero(tile == t)
             tex = img.tiles.get(int(t))
             if tex is not None:
-                out[rows] = interpolate(tex, u[rows] - fu[rows], v[rows] - fv[rows], interpolation, extension)
+                rows = np.flatnonzero(tile == t)
+                out[rows] = interpolate(tex, u[rows] - tu[rows], v[rows] - tv[rows], interpolation, extension)
+        found = np.isin(tile, list(img.tiles))
     else:
         out = interpolate(img.texels, u, v, interpolation, extension)
+        found = None
     if unassociate and img.unassociate:
         a = out[:, 3].copy()
         partial = (a != 0) & (a != 1)
         out[:, :3] /= np.where(partial, a, 1)[:, None]
     if img.srgb:
         out[:, :3] = srgb_to_linear(out[:, :3])
+    if found is not None:
+        out[~found] = MISSING       # returned as it is, before alpha and colour handling
     return out

@@ -398,3 +398,169 @@ def test_the_grid_check_sees_a_wrong_node(grid, monkeypatch):
     a = ours[:TILE, :TILE]
     a3, b3 = (x.reshape(TILE // 3, 3, TILE // 3, 3, 3).mean(axis=(1, 3)) for x in (a, b))
     assert rel_mse(a3, b3) > 2e-3 or abs(a.mean() - b.mean()) > max(0.01 * b.mean(), 2e-3)
+
+
+# -- textured BSDFs, lit -----------------------------------------------------------------------------
+def lit_scene():
+    """A floor whose Diffuse colour is an image through a Mapping node, a wall mixing two Diffuse
+    BSDFs by a Non-Color texture, a sun and an area light, a dim world, a perspective camera."""
+    bh.ensure_addon()
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    sc = bpy.context.scene
+    sc.render.resolution_x, sc.render.resolution_y, sc.render.resolution_percentage = 48, 32, 100
+    images = {"srgb": new_image("srgb"), "data": new_image("data", 6, 6, colorspace="Non-Color", seed=5)}
+
+    def plane(name, verts, build):
+        me = bpy.data.meshes.new(name)
+        me.from_pydata(verts, [], [(0, 1, 2, 3)])
+        layer = me.uv_layers.new(name="UVMap")
+        for loop, co in zip(me.loops, [(0, 0), (1, 0), (1, 1), (0, 1)]):
+            layer.data[loop.index].uv = co
+        m = bpy.data.materials.new(name)
+        nt = m.node_tree
+        nt.nodes.clear()
+        out = nt.nodes.new("ShaderNodeOutputMaterial")
+        nt.links.new(build(nt), out.inputs["Surface"])
+        me.materials.append(m)
+        ob = bpy.data.objects.new(name, me)
+        sc.collection.objects.link(ob)
+        return ob
+
+    def floor(nt):
+        d = nt.nodes.new("ShaderNodeBsdfDiffuse")
+        nt.links.new(tex(nt, images["srgb"], "Linear", "REPEAT", mapping(nt, scale=(3, 3, 1), rotation=(0, 0, 0.3))
+                         ).outputs["Color"], d.inputs["Color"])
+        return d.outputs[0]
+
+    def wall(nt):
+        a, b = nt.nodes.new("ShaderNodeBsdfDiffuse"), nt.nodes.new("ShaderNodeBsdfDiffuse")
+        a.inputs["Color"].default_value, b.inputs["Color"].default_value = (0.8, 0.2, 0.1, 1), (0.1, 0.3, 0.8, 1)
+        mix = nt.nodes.new("ShaderNodeMixShader")
+        sep = nt.nodes.new("ShaderNodeSeparateColor")
+        nt.links.new(tex(nt, images["data"], "Closest").outputs["Color"], sep.inputs[0])
+        nt.links.new(sep.outputs["Green"], mix.inputs["Fac"])
+        nt.links.new(a.outputs[0], mix.inputs[1])
+        nt.links.new(b.outputs[0], mix.inputs[2])
+        return mix.outputs[0]
+    plane("floor", [(-2, -2, 0), (2, -2, 0), (2, 2, 0), (-2, 2, 0)], floor)
+    plane("wall", [(-2, 1, 0), (2, 1, 0), (2, 1, 2), (-2, 1, 2)], wall)
+    sun = bpy.data.objects.new("sun", bpy.data.lights.new("sun", "SUN"))
+    sun.data.energy, sun.rotation_euler = 3.0, (0.6, 0.2, 0.4)
+    area = bpy.data.objects.new("area", bpy.data.lights.new("area", "AREA"))
+    area.data.energy, area.data.size = 30.0, 0.6
+    area.location, area.rotation_euler = (0.8, -0.5, 1.6), (0.3, -0.4, 0)
+    for ob in (sun, area):
+        sc.collection.objects.link(ob)
+    world = bpy.data.worlds.new("world")
+    world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.05, 0.06, 0.08, 1)
+    sc.world = world
+    cam = bpy.data.objects.new("camera", bpy.data.cameras.new("camera"))
+    cam.location, cam.rotation_euler = (0.3, -3.2, 1.3), (math.radians(78), 0, math.radians(5))
+    sc.collection.objects.link(cam)
+    sc.camera = cam
+    return sc
+
+
+def test_textured_bsdfs_lit_by_lights_match_cycles():
+    sc = lit_scene()
+    ours, cycles = render_ours_and_cycles(sc, 256, 3)
+    rel = rel_mse(ours, cycles)
+    means = ours.mean(axis=(0, 1)) / cycles.mean(axis=(0, 1))
+    assert rel < 0.01 and np.all(np.abs(means - 1) < 0.015), (rel, means)
+
+
+def test_restir_gi_with_textured_bsdfs_converges_to_the_path_tracer():
+    """Frame-averaged ReSTIR GI on the textured scene (history carried over 6 frames, 4 chains) has
+    the path tracer's image mean."""
+    from addon.export import export_scene
+    from restir_gi_core import RenderSettings, render_frame
+    sc = lit_scene()
+    cs = export_scene(bpy.context.evaluated_depsgraph_get())
+    assert "textures" in render_frame(cs, RenderSettings(8, 8, samples=1, max_bounces=3)).stats["effects"]
+    ref = render_frame(cs, RenderSettings(48, 32, samples=512, max_bounces=3, seed=9)).passes["Combined"][..., :3]
+    s = RenderSettings(48, 32, samples=4, max_bounces=3, integrator="restir", seed=21)
+    hist, means = None, []
+    for f in range(1, 7):
+        cs.frame = f
+        r = render_frame(cs, s, history=hist)
+        hist = r.history
+        means.append(r.passes["Combined"][..., :3].mean())
+    assert r.stats["reused_temporal"] > 0
+    assert abs(np.mean(means) / ref.mean() - 1) < 0.02, (np.mean(means), ref.mean())
+
+
+# -- image files: UDIM tiles, sequences, 8- and 16-bit files ---------------------------------------
+def write_png(path, w, h, seed, sixteen=False):
+    """A PNG with the test pattern, written by Blender (16-bit: through a float image)."""
+    img = bpy.data.images.new(os.path.basename(path), w, h, alpha=True, float_buffer=sixteen)
+    img.pixels.foreach_set(pattern(w, h, seed).ravel())
+    if sixteen:
+        sc = bpy.context.scene
+        sc.render.image_settings.file_format, sc.render.image_settings.color_depth = "PNG", "16"
+        sc.render.image_settings.color_mode = "RGBA"
+        img.save_render(path, scene=sc)
+    else:
+        img.filepath_raw, img.file_format = path, "PNG"
+        img.save()
+    bpy.data.images.remove(img)
+
+
+def file_cases(folder):
+    def on_disk(nt, i, name="disk8.png"):
+        return tex(nt, bpy.data.images.load(os.path.join(folder, name))).outputs["Color"]
+
+    def udim(nt, i, location=(0, 0, 0)):
+        img = bpy.data.images.load(os.path.join(folder, "tiles.1001.png"), check_existing=False)
+        img.source = "TILED"
+        return tex(nt, img, "Linear", "REPEAT", mapping(nt, scale=(2, 1, 1), location=location,
+                                                        rotation=(0, 0, 0))).outputs["Color"]
+
+    def missing_file(nt, i):
+        img = bpy.data.images.new("gone", 4, 4)
+        img.source, img.filepath = "FILE", os.path.join(folder, "not_there.png")
+        return tex(nt, img).outputs["Color"]
+
+    def sequence(nt, i):
+        img = bpy.data.images.load(os.path.join(folder, "seq_0001.png"))
+        img.source = "SEQUENCE"
+        t = tex(nt, img)
+        t.image_user.frame_duration, t.image_user.frame_start, t.image_user.frame_offset = 3, 1, 0
+        t.image_user.use_auto_refresh = True
+        return t.outputs["Color"]
+    def linear16(nt, i):
+        img = bpy.data.images.load(os.path.join(folder, "disk16.png"), check_existing=False)
+        img.colorspace_settings.name = "Linear Rec.709"
+        return tex(nt, img).outputs["Color"]
+    return {"8-bit PNG file": on_disk, "16-bit PNG file": lambda nt, i: on_disk(nt, i, "disk16.png"),
+            "16-bit PNG file, Linear Rec.709": linear16, "UDIM tiles": udim,
+            # Cycles truncates u toward zero to pick a tile and shows magenta where none is loaded.
+            "UDIM tiles, u in (-1, 1)": lambda nt, i: udim(nt, i, (-1, 0, 0)),
+            "UDIM tiles, v above the tiles": lambda nt, i: udim(nt, i, (0, 1, 0)),
+            "missing file": missing_file,
+            "image node without an image": lambda nt, i: nt.nodes.new("ShaderNodeTexImage").outputs["Color"],
+            "image sequence, frame 2": sequence,
+            "frame 1's file as a still": lambda nt, i: on_disk(nt, i, "seq_0001.png")}
+
+
+def test_image_files_match_cycles(tmp_path):
+    bh.ensure_addon()
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    folder = str(tmp_path)
+    write_png(os.path.join(folder, "disk8.png"), 8, 6, 11)
+    write_png(os.path.join(folder, "disk16.png"), 8, 6, 12, sixteen=True)
+    for n, seed in ((1001, 13), (1002, 14)):
+        write_png(os.path.join(folder, f"tiles.{n}.png"), 6, 6, seed)
+    for f in (1, 2, 3):
+        write_png(os.path.join(folder, f"seq_{f:04d}.png"), 5, 5, 20 + f)
+    cases = file_cases(folder)
+    sc, where = build_grid(cases)
+    sc.frame_set(2)
+    ours, cycles = render_ours_and_cycles(sc, SPP, 0)
+    for case, (r, c) in where.items():
+        a, b = (img[r * TILE:(r + 1) * TILE, c * TILE:(c + 1) * TILE] for img in (ours, cycles))
+        a3, b3 = (x.reshape(TILE // 3, 3, TILE // 3, 3, 3).mean(axis=(1, 3)) for x in (a, b))
+        assert rel_mse(a3, b3) < 2e-3 and abs(a.mean() - b.mean()) <= 0.01 * b.mean(), (case, a.mean(), b.mean())
+    # The sequence shows frame 2's file, not the first one.
+    seq, still = (ours[r * TILE:(r + 1) * TILE, c * TILE:(c + 1) * TILE]
+                  for r, c in (where["image sequence, frame 2"], where["frame 1's file as a still"]))
+    assert rel_mse(seq, still) > 5 * 2e-3, rel_mse(seq, still)    # 5x the agreement tolerance above
