@@ -20,8 +20,39 @@ class ExportCancelled(Exception):
     pass
 
 
-def mesh_to_core(me) -> "core.Mesh":
-    """Read an evaluated bpy Mesh into a core Mesh with foreach_get (no per-element Python)."""
+def mesh_tangents(me, tris_loops: np.ndarray, names, warnings: list, label: str) -> dict:
+    """{UV map name: (per-corner tangents (T, 3, 3), bitangent signs (T, 3))} of an evaluated mesh,
+    MikkTSpace as Blender computes it (Mesh.calc_tangents; '' = the active render map), for the maps
+    a tangent-space Normal Map reads.  A map the mesh lacks is left out (Cycles then keeps the
+    interpolated normal)."""
+    out = {}
+    layers = {layer.name: layer for layer in me.uv_layers}
+    active = next((layer.name for layer in me.uv_layers if layer.active_render), None)
+    nl = len(me.loops)
+    for name in sorted(names):
+        layer_name = active if name == "" else name
+        if layer_name not in layers or nl == 0:
+            warnings.append(f"{label}: UV map '{name or '(active)'}' of a Normal Map not found (normal not mapped)")
+            continue
+        try:
+            me.calc_tangents(uvmap=layer_name)
+        except RuntimeError as e:      # n-gons
+            warnings.append(f"{label}: tangents for its Normal Map could not be computed ({e}); "
+                            "triangulate its n-gons (normal not mapped)")
+            continue
+        tan = np.empty(nl * 3, np.float32)
+        sign = np.empty(nl, np.float32)
+        me.loops.foreach_get("tangent", tan)
+        me.loops.foreach_get("bitangent_sign", sign)
+        me.free_tangents()
+        corners = tris_loops.reshape(-1, 3)
+        out[name] = (tan.reshape(-1, 3)[corners], sign[corners])
+    return out
+
+
+def mesh_to_core(me, tangent_maps=(), warnings=None, label="") -> "core.Mesh":
+    """Read an evaluated bpy Mesh into a core Mesh with foreach_get (no per-element Python);
+    tangent_maps: the UV maps whose tangents a Normal Map reads."""
     nv = len(me.vertices)
     pos = np.empty(nv * 3, np.float32)
     if nv:
@@ -64,8 +95,12 @@ def mesh_to_core(me) -> "core.Mesh":
             uv_maps[layer.name] = uv.reshape(-1, 2)[tris_loops.reshape(-1, 3)]
             if layer.active_render:     # what a Texture Coordinate node's UV output reads, as in Cycles
                 uvs = uv_maps[layer.name]
+    tangents = mesh_tangents(me, tris_loops, tangent_maps, warnings if warnings is not None else [], label) \
+        if tangent_maps and nt else {}
+    texspace = None if getattr(me, "use_auto_texspace", True) else (tuple(me.texspace_location),
+                                                                      tuple(me.texspace_size))
     return core.Mesh(pos.reshape(-1, 3), tris, corner_normals=corner_normals, uvs=uvs, material_index=mat_index,
-                     uv_maps=uv_maps)
+                     uv_maps=uv_maps, tangents=tangents, texspace=texspace)
 
 
 def camera_to_core(cam_ob) -> "core.Camera":
@@ -116,6 +151,7 @@ def export_scene(depsgraph, camera_override=None, progress=None, should_cancel=N
     warnings = []
     mat_ids = {}          # bpy material pointer (0 = none) -> index in out.materials
     mesh_keys = {}        # evaluated data pointer -> mesh key
+    mesh_tangents_read = {}   # evaluated data pointer -> the UV maps whose tangents were read
     images = Images(scene.frame_current, warnings)
 
     def material_id(mat):
@@ -141,22 +177,27 @@ def export_scene(depsgraph, camera_override=None, progress=None, should_cancel=N
         if ob.type not in GEOMETRY_TYPES:
             continue
         matrix = np.array(inst.matrix_world)
+        slots = [material_id(s.material) for s in ob.material_slots] or [material_id(None)]
+        tangent_maps = {a[len("tangent:"):] for i in set(slots) for a in core.scene.material_attributes(out.materials[i])
+                        if a.startswith("tangent:")}
         if ob.type == "MESH":
             data = ob.data
             key = data.as_pointer()
-            if key not in mesh_keys:
-                mesh_keys[key] = f"mesh{len(mesh_keys)}:{data.name}"
-                out.meshes[mesh_keys[key]] = mesh_to_core(data)
+            # A mesh is read once; again if a later user's materials need tangents it lacks.
+            if key not in mesh_keys or not tangent_maps <= mesh_tangents_read[key]:
+                mesh_keys.setdefault(key, f"mesh{len(mesh_keys)}:{data.name}")
+                mesh_tangents_read[key] = tangent_maps | mesh_tangents_read.get(key, set())
+                out.meshes[mesh_keys[key]] = mesh_to_core(data, mesh_tangents_read[key], warnings, f"object '{ob.name}'")
         else:
             key = ("converted", ob.as_pointer(), ob.data.as_pointer() if ob.data else 0)
             if key not in mesh_keys:
                 me = ob.to_mesh()
                 try:
                     mesh_keys[key] = f"mesh{len(mesh_keys)}:{ob.name}"
-                    out.meshes[mesh_keys[key]] = mesh_to_core(me) if me is not None else core.Mesh(np.zeros((0, 3)), np.zeros((0, 3)))
+                    out.meshes[mesh_keys[key]] = (mesh_to_core(me, tangent_maps, warnings, f"object '{ob.name}'")
+                                                  if me is not None else core.Mesh(np.zeros((0, 3)), np.zeros((0, 3))))
                 finally:
                     ob.to_mesh_clear()
-        slots = [material_id(s.material) for s in ob.material_slots] or [material_id(None)]
         out.instances.append(core.Instance(mesh_keys[key], matrix, slots, name=ob.name,
                                            persistent_id=tuple(inst.persistent_id)))
         if progress is not None and n % 256 == 0:

@@ -72,14 +72,27 @@ class _Closure:
     """Linear combination of lobes: diffuse, specular (F0 tint, with a roughness), emission.  Each
     is a python value or, where a node tree drives it, a core node expression."""
 
-    def __init__(self, diffuse=(0, 0, 0), specular=(0, 0, 0), roughness=0.5, emission=(0, 0, 0)):
+    def __init__(self, diffuse=(0, 0, 0), specular=(0, 0, 0), roughness=0.5, emission=(0, 0, 0), normal=None,
+                 scatters=None):
         self.diffuse = diffuse if _is_expr(diffuse) else tuple(diffuse)
         self.specular = specular if _is_expr(specular) else tuple(specular)
         self.roughness = roughness
         self.emission = emission if _is_expr(emission) else tuple(emission)
+        self.normal = normal                # None: the interpolated normal; else an Expr (Normal input)
+        # The BSDF closures in this sum, by their normal (None or the Expr), to tell when they differ.
+        self.scatters = scatters if scatters is not None else ([] if normal is None and not self._scatters()
+                                                               else [normal])
+
+    def _scatters(self):
+        return _is_expr(self.diffuse) or _is_expr(self.specular) or max(self.diffuse) > 0 or max(self.specular) > 0
 
     def scaled(self, k):
-        return _Closure(_mul(k, self.diffuse), _mul(k, self.specular), self.roughness, _mul(k, self.emission))
+        return _Closure(_mul(k, self.diffuse), _mul(k, self.specular), self.roughness, _mul(k, self.emission),
+                        self.normal, self.scatters)
+
+    def normals_differ(self) -> bool:
+        """Two of the summed BSDFs shade with different normals (one material keeps one normal)."""
+        return len({id(n) for n in self.scatters}) > 1
 
     def plus(self, other):
         ws, wo = _max_component(self.specular), _max_component(other.specular)
@@ -89,7 +102,8 @@ class _Closure:
         else:
             rough = (self.roughness * ws + other.roughness * wo) / (ws + wo) if ws + wo > 0 else 0.5
         return _Closure(_add(self.diffuse, other.diffuse), _add(self.specular, other.specular), rough,
-                        _add(self.emission, other.emission))
+                        _add(self.emission, other.emission), self.normal if self.normal is not None else other.normal,
+                        self.scatters + other.scatters)
 
 
 class _Reader:
@@ -111,6 +125,11 @@ class _Reader:
             return _socket_value(sock) if sock is not None else default
         return v
 
+    def normal(self, node):
+        """A BSDF's Normal input: None unlinked (the interpolated normal), else its expression."""
+        v = self.value(node, "Normal", None)
+        return v if _is_expr(v) else None
+
     def closure(self, socket, depth=0) -> _Closure:
         if socket is None or not socket.is_linked or depth > 64:
             return _Closure()
@@ -122,7 +141,7 @@ class _Reader:
         if t == "NodeReroute":
             return self.closure(node.inputs[0], depth + 1)
         if t == "ShaderNodeBsdfDiffuse":
-            return _Closure(diffuse=self.value(node, "Color", FALLBACK_GREY))
+            return _Closure(diffuse=self.value(node, "Color", FALLBACK_GREY), normal=self.normal(node))
         if t == "ShaderNodeEmission":
             c = self.value(node, "Color", (1, 1, 1))
             k = self.value(node, "Strength", 1.0)
@@ -131,7 +150,7 @@ class _Reader:
             return self.principled(node)
         if t in ("ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic"):
             return _Closure(specular=self.value(node, "Color", FALLBACK_GREY),
-                            roughness=self.value(node, "Roughness", 0.5))
+                            roughness=self.value(node, "Roughness", 0.5), normal=self.normal(node))
         if t == "ShaderNodeMixShader":
             fac = _clamp01(self.value(node, "Fac", 0.5))
             a = self.closure(node.inputs[1], depth + 1)
@@ -167,7 +186,8 @@ class _Reader:
         else:
             spec = [metallic * b + (1 - metallic) * f0 for b in base]
             diffuse = [(1 - metallic) * (1 - f0) * b for b in base]
-        return _Closure(diffuse=diffuse, specular=spec, roughness=rough, emission=_mul(estr, ecol))
+        return _Closure(diffuse=diffuse, specular=spec, roughness=rough, emission=_mul(estr, ecol),
+                        normal=self.normal(node))
 
 
 def _socket_value(sock):
@@ -202,8 +222,11 @@ def convert_material(mat, images: Images | None = None) -> tuple:
     if out is None:
         return core.Material(mat.name, diffuse=(0, 0, 0)), [f"material '{mat.name}': no Material Output node (black)"]
     c = reader.closure(out.inputs.get("Surface"))
+    if c.normals_differ():
+        reader.problems.append("its BSDFs have different Normal inputs: all of them use one of those normals")
     m = core.Material(mat.name, diffuse=_final(c.diffuse, 0.0, 1.0), specular=_final(c.specular, 0.0, 1.0),
-                      roughness=_final(c.roughness, 0.0, 1.0), emission=_final(c.emission, 0.0, float("inf")))
+                      roughness=_final(c.roughness, 0.0, 1.0), emission=_final(c.emission, 0.0, float("inf")),
+                      normal=c.normal)
     warnings = [f"material '{mat.name}': " + "; ".join(sorted(set(reader.problems)))] if reader.problems else []
     return m, warnings
 

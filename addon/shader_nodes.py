@@ -120,7 +120,40 @@ class NodeReader:
         if t == "ShaderNodeTexCoord":
             if out == "UV":
                 return N.Attribute("uv:")
+            if out in ("Generated", "Object", "Normal"):
+                if out == "Object" and node.object is not None:
+                    # Relative to another object: its inverse world matrix applied to the position.
+                    inv = node.object.matrix_world.inverted_safe()
+                    return N.node("transform_point", N.Attribute("position"),
+                                  params=(("matrix", tuple(tuple(r) for r in inv)),))
+                if node.from_instancer:
+                    self.problems.append(f"node '{node.name}': 'From Instancer' is not supported (the instance's own "
+                                         "coordinates are used)")
+                return N.Attribute({"Generated": "generated", "Object": "object", "Normal": "object_normal"}[out])
             return self._unsupported(node, f"its {out} output is not supported yet (its input's value is used)")
+        if t == "ShaderNodeNewGeometry":
+            if out in ("Position", "Normal"):
+                return N.Attribute(out.lower())
+            return self._unsupported(node, f"its {out} output is not supported yet (its input's value is used)")
+        if t == "ShaderNodeNormalMap":
+            space = node.space
+            color = e(node, "Color", (0.5, 0.5, 1.0))
+            strength = e(node, "Strength", 1.0)
+            base = (color, strength, N.Attribute("normal"), N.Attribute("facing"))
+            if space == "TANGENT":
+                uv = node.uv_map
+                return N.node("normal_map", *base, N.Attribute("smooth_normal"), N.Attribute(f"tangent:{uv}"),
+                              N.Attribute(f"tangent_sign:{uv}"), params=(("space", space),))
+            if space in ("OBJECT", "BLENDER_OBJECT"):
+                return N.node("normal_map", *base, N.Attribute("normal_matrix"), params=(("space", space),))
+            return N.node("normal_map", *base, params=(("space", space),))
+        if t == "ShaderNodeBump":
+            height = self.input(node, "Height", 1.0)
+            normal = self.input(node, "Normal", None)
+            normal = normal if isinstance(normal, N.Expr) else N.Attribute("normal")
+            if not isinstance(height, N.Expr):       # a constant height has no slope
+                return normal
+            return N.Bump(height, e(node, "Strength", 1.0), e(node, "Distance", 1.0), normal, bool(node.invert))
         if t == "ShaderNodeUVMap":
             return N.Attribute(f"uv:{node.uv_map}")
         if t == "ShaderNodeRGB":

@@ -14,7 +14,7 @@ import numpy as np
 
 from . import sampling as s
 from .nodes import Expr
-from .geometry import luminance, put_rows, scale
+from .geometry import luminance, orthonormal_basis, put_rows, scale, to_local
 
 
 @dataclass
@@ -39,7 +39,7 @@ class MaterialTable:
                        np.zeros(1, bool))
         textured = {}
         for i, m in enumerate(materials):
-            exprs = {k: getattr(m, k) for k in ("diffuse", "specular", "roughness", "emission")
+            exprs = {k: getattr(m, k) for k in ("diffuse", "specular", "roughness", "emission", "normal")
                      if isinstance(getattr(m, k), Expr)}
             if exprs:
                 textured[i] = exprs
@@ -75,6 +75,11 @@ class Lobes:
     has_spec: np.ndarray | None = None   # (N,) float32 0/1 lobe mask
     alpha: np.ndarray | None = None      # (N,) float32 GGX alpha
     p_spec: np.ndarray | None = None     # (N,) float32 probability of sampling the GGX lobe
+    # Where a Normal Map or Bump set the shading normal (with_detail; None: nowhere): the
+    # interpolated normal and the GGX lobe's normal in the local frame of the shading normal.
+    detail: np.ndarray | None = None     # (N,) bool
+    n_base: np.ndarray | None = None     # (N, 3) float32
+    n_spec: np.ndarray | None = None     # (N, 3) float32
 
     @classmethod
     def of_materials(cls, mt: MaterialTable, mat: np.ndarray, glossy: bool = True) -> "Lobes":
@@ -97,8 +102,18 @@ class Lobes:
         """Rows idx; lean: the diffuse albedo only."""
         if lean or self.specular is None:
             return Lobes(np.take(self.diffuse, idx, axis=0))
+        detail = [None if v is None else np.take(v, idx, axis=0) for v in (self.detail, self.n_base, self.n_spec)]
         return Lobes(np.take(self.diffuse, idx, axis=0), np.take(self.specular, idx, axis=0), self.has_spec[idx],
-                     self.alpha[idx], self.p_spec[idx])
+                     self.alpha[idx], self.p_spec[idx], *detail)
+
+    def with_detail(self, surf, t, b, n) -> "Lobes":
+        """These lobes with the surface's perturbed normals (tracer.Surface ns_base, ns_spec) in the
+        local frame (t, b, n) the shading frame built around its shading normal."""
+        if surf.detail is None or self.specular is None:
+            return self
+        return Lobes(self.diffuse, self.specular, self.has_spec, self.alpha, self.p_spec, surf.detail,
+                     to_local(surf.ns_base, t, b, n).astype(np.float32),
+                     to_local(surf.ns_spec, t, b, n).astype(np.float32))
 
     def roughness_at_least(self, roughness: float) -> np.ndarray:
         """(N,) bool: no GGX lobe, or one at least this rough (Blender roughness, alpha = r^2)."""
@@ -152,6 +167,8 @@ def evaluate(lobes: Lobes, wo: np.ndarray, wi: np.ndarray, glossy: bool = True):
     cos_i = wi[:, 2]
     if not glossy:
         return evaluate_diffuse(lobes, wo[:, 2], cos_i)
+    if lobes.detail is not None:
+        return _evaluate_detail(lobes, wo, wi)
     lobe = diffuse_lobe(wo[:, 2], cos_i)
     above = lobe > 0
     fd = scale(lobes.diffuse, lobe)
@@ -160,6 +177,60 @@ def evaluate(lobes: Lobes, wo: np.ndarray, wi: np.ndarray, glossy: bool = True):
     fs, pdf_s = _spec_eval(lobes, wo, wi)
     f = fd + scale(fs, above)
     pdf = (1 - ps) * pdf_d + ps * pdf_s * above
+    return f.astype(np.float32), pdf.astype(np.float32)
+
+
+def _spec_frame(n: np.ndarray):
+    return orthonormal_basis(n)
+
+
+def _in_frame(v, t, b, n):
+    return np.stack([(v * t).sum(axis=1), (v * b).sum(axis=1), (v * n).sum(axis=1)], axis=1).astype(np.float32)
+
+
+def bump_shadowing(cos_base_i: np.ndarray, cos_base_n: np.ndarray) -> np.ndarray:
+    """Cycles' softening of a diffuse lobe whose normal a bump or normal map tilted
+    (closure/bsdf.h bump_shadowing_term): the GGX shadowing G1 at the interpolated normal, with an
+    alpha^2 of tan^2 of the tilt / 8."""
+    cos_i, cos_d = np.abs(cos_base_i), np.abs(cos_base_n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tan2_d = 1 / np.square(cos_d) - 1
+        a2 = np.clip(0.125 * tan2_d, 0, 1)
+        lam = 0.5 * (np.sqrt(1 + a2 * np.maximum(1 / np.square(cos_i) - 1, 0)) - 1)
+        gterm = 1 / (1 + lam)
+    out = np.where((cos_d >= 1) | (cos_i >= 1), 1.0, np.where(cos_i < 1e-6, 0.0, gterm))
+    return np.where(np.isfinite(out), out, 0).astype(np.float32)
+
+
+def _evaluate_detail(lobes: Lobes, wo, wi):
+    """evaluate() where some rows have a bump- or normal-mapped normal, as Cycles evaluates them:
+    the diffuse lobe at the tilted normal (no test of wo against it), softened by bump_shadowing;
+    the GGX lobe at its own normal n_spec, weighted by the cosine to that normal; and no light
+    through the interpolated surface (Cycles rejects directions on the other side of it than the
+    tilted normal says).  Directions below the shading normal get nothing (the integrators weigh
+    by its cosine), where Cycles still counts a GGX lobe tilted above them."""
+    d = lobes.detail
+    cos_i = wi[:, 2]
+    nb = lobes.n_base
+    cos_bi = (nb * wi).sum(axis=1)
+    diffuse_ok = np.where(d, cos_i > 0, (cos_i > 0) & (wo[:, 2] > 0))
+    lobe = diffuse_ok * np.float32(s.INV_PI)
+    soft = np.where(d, bump_shadowing(cos_bi, nb[:, 2]) * ~(cos_bi * nb[:, 2] * cos_i < 0), 1)
+    fd = scale(lobes.diffuse, lobe * soft)
+    pdf_d = s.cosine_hemisphere_pdf(cos_i).astype(np.float32) * diffuse_ok
+    # The GGX lobe in the frame of its own normal (the shading normal where nothing tilted it).
+    n_spec = np.where(d[:, None], lobes.n_spec, np.array([0, 0, 1], np.float32))
+    t2, b2 = _spec_frame(n_spec)
+    fs, pdf_s = _spec_eval(lobes, _in_frame(wo, t2, b2, n_spec), _in_frame(wi, t2, b2, n_spec))
+    cos_si = (n_spec * wi).sum(axis=1)
+    spec_ok = np.where(d, ~(cos_bi * (nb * n_spec).sum(axis=1) * cos_si < 0), cos_i > 0)
+    # Cycles weighs each lobe by the cosine to its own normal; the integrators multiply f by the
+    # cosine to the shading normal, so the GGX value is rescaled by their ratio.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(d & (cos_i > 0), np.maximum(cos_si, 0) / np.where(cos_i > 0, cos_i, 1), 1)
+    ps = lobes.p_spec
+    f = fd + scale(fs, spec_ok * np.where(d & ~(cos_i > 0), 0, ratio))
+    pdf = (1 - ps) * pdf_d + ps * pdf_s * np.where(d, 1, diffuse_ok)
     return f.astype(np.float32), pdf.astype(np.float32)
 
 
@@ -174,9 +245,20 @@ def sample(lobes: Lobes, wo: np.ndarray, u: np.ndarray, glossy: bool = True):
         if pick_spec.any():
             k = np.flatnonzero(pick_spec)
             wo_k = np.take(wo, k, axis=0)
-            m = s.ggx_sample_vndf(wo_k, lobes.alpha[k], u[k, 1], u[k, 2])
-            put_rows(wi, k, s.reflect(wo_k, m).astype(np.float32))
+            if lobes.detail is not None:      # sampled around the lobe's own normal
+                n_k = np.where(lobes.detail[k, None], np.take(lobes.n_spec, k, axis=0), np.array([0, 0, 1], np.float32))
+                t2, b2 = _spec_frame(n_k)
+                wo2 = _in_frame(wo_k, t2, b2, n_k)
+                m = s.ggx_sample_vndf(wo2, lobes.alpha[k], u[k, 1], u[k, 2])
+                w2 = s.reflect(wo2, m)
+                put_rows(wi, k, (w2[:, :1] * t2 + w2[:, 1:2] * b2 + w2[:, 2:] * n_k).astype(np.float32))
+            else:
+                m = s.ggx_sample_vndf(wo_k, lobes.alpha[k], u[k, 1], u[k, 2])
+                put_rows(wi, k, s.reflect(wo_k, m).astype(np.float32))
     f, pdf = evaluate(lobes, wo, wi, glossy)
-    bad = ~(pdf > 0) | (wi[:, 2] <= 0)
+    below = wi[:, 2] <= 0
+    if lobes.detail is not None:     # a tilted GGX lobe may reflect below the diffuse normal
+        below &= ~lobes.detail
+    bad = ~(pdf > 0) | below
     pdf = np.where(bad, 0, pdf).astype(np.float32)
     return wi, f, pdf

@@ -21,14 +21,14 @@ from .reservoir import Reservoirs
 from .scene import Camera, FlatGeometry
 from .tracer import Tracer
 
-FORMAT = 6   # 2: isotropic error bounds stored as (N,); 3: suffix path records and the lighting signature;
+FORMAT = 7   # 2: isotropic error bounds stored as (N,); 3: suffix path records and the lighting signature;
              # 4: each reservoir's target and Jacobian term at its holder; 5: float32 sample points and L_o;
-             # 6: each receiver's BSDF lobes
+             # 6: each receiver's BSDF lobes; 7: with their bump- and normal-mapped normals
 _GEOM = ("v0", "v1", "v2", "ng", "area", "corner_normals", "smooth", "material", "instance", "primitive",
          "inst_tri_count", "tri_lookup")
 _GBUF = ("valid", "tri", "inst", "prim", "b1", "b2", "depth")
 _RECV = ("xv", "xv_err", "ng", "ns", "t", "b", "wo_local", "material", "valid")
-_LOBES = ("diffuse", "specular", "has_spec", "alpha", "p_spec")
+_LOBES = ("diffuse", "specular", "has_spec", "alpha", "p_spec", "detail", "n_base", "n_spec")
 
 
 def path_for(directory: str, key) -> str:

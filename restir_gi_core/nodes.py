@@ -15,6 +15,7 @@ built (``fold``), so a material whose inputs are all unlinked stays a constant m
 """
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -42,9 +43,21 @@ class Const(Expr):
 
 @dataclass(frozen=True, eq=False)
 class Attribute(Expr):
-    """A geometric input at the shading point: 'uv:<map>' (z = 0; '' = the active render map),
-    'position', 'normal' (the shading normal, world space)."""
+    """A geometric input at the shading point (shading.points provides them):
+
+    'uv:<map>' (z = 0; '' = the active render map), 'position' (world), 'normal' (the interpolated
+    shading normal, world), 'generated' (object-space position in the mesh's texture space, 0..1
+    over its bounding box), 'object' (object-space position), 'object_normal' (the shading normal in
+    object space), and for Normal Map: 'tangent:<map>' (the interpolated MikkTSpace tangent, world,
+    not normalised), 'tangent_sign:<map>' (float), 'smooth_normal' (the interpolated normal before
+    normalising; the face normal on flat faces), 'normal_matrix' ((N, 3, 3) object-to-world normal
+    transform), 'facing' (+1, or -1 where the point is seen from its back: Cycles then flips its
+    normals, so 'normal' and the normals the nodes output are on the side it is seen from)."""
     name: str
+
+    @property
+    def kind(self):
+        return "f" if self.name.startswith("tangent_sign:") or self.name == "facing" else "v"
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,6 +72,18 @@ class ImageTexture(Expr):
     @property
     def kind(self):
         return "f" if self.output == "alpha" else "v"
+
+
+@dataclass(frozen=True, eq=False)
+class Bump(Expr):
+    """The Bump node (Cycles svm_node_set_bump): the shading normal tilted by the surface gradient
+    of `height`, which is evaluated at the point and at two points a small step away on the surface
+    (Points.shifted), as Cycles evaluates it at offsets of its ray differentials."""
+    height: Expr
+    strength: Expr
+    distance: Expr
+    normal: Expr
+    invert: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -81,6 +106,17 @@ def const(value) -> Const:
     return Const(tuple(float(x) for x in value)[:3])
 
 
+def inputs_of(e: Expr) -> tuple:
+    """The expressions e reads."""
+    if isinstance(e, ImageTexture):
+        return (e.vector,)
+    if isinstance(e, Bump):
+        return (e.height, e.strength, e.distance, e.normal)
+    if isinstance(e, Node):
+        return e.args
+    return ()
+
+
 def fold(e: Expr) -> Expr:
     """e, or its constant value when every input is constant (evaluated once, on one point)."""
     if isinstance(e, Node) and all(isinstance(a, Const) for a in e.args):
@@ -101,6 +137,9 @@ class Points:
     n: int
     attributes: dict
     images: list = field(default_factory=list)
+    # For Bump: shifted(k) -> the Points a step along the surface (k = 0: dPdx, 1: dPdy), with the
+    # same normal; the steps themselves are the attributes 'dPdx' and 'dPdy'.
+    shifted: Callable | None = None
 
     def attribute(self, name: str) -> np.ndarray:
         a = self.attributes.get(name)
@@ -136,13 +175,39 @@ def evaluate(e: Expr, at: Points, cache: dict | None = None) -> np.ndarray:
         vec = as_vector(evaluate(e.vector, at, cache))
         rgba = textures.lookup(at.images[e.image], vec[:, 0], vec[:, 1], e.interpolation, e.extension, e.unassociate)
         out = rgba[:, 3].copy() if e.output == "alpha" else np.ascontiguousarray(rgba[:, :3])
+    elif isinstance(e, Bump):
+        out = _bump(e, at, cache)
     else:
         args = [evaluate(a, at, cache) for a in e.args]
         out = OPS[e.op](args, dict(e.params))
     out = np.asarray(out, F32)
-    out = as_float(out) if e.kind == "f" else as_vector(out)
+    if out.ndim < 3:      # (N, 3, 3) matrices (normal_matrix) pass as they are
+        out = as_float(out) if e.kind == "f" else as_vector(out)
     cache[key] = out
     return out
+
+
+def _bump(e: Bump, at: Points, cache: dict) -> np.ndarray:
+    """Cycles' svm_node_set_bump with its default filter width: the finite-difference surface
+    gradient of the height over the steps dPdx, dPdy (any small steps give the same normal for a
+    height that is smooth at their scale: the filter width cancels out)."""
+    n_in = _normalize(as_vector(evaluate(e.normal, at, cache)))
+    h_c = as_float(evaluate(e.height, at, cache))
+    if at.shifted is None:
+        return n_in
+    h_x = as_float(evaluate(e.height, at.shifted(0), {}))
+    h_y = as_float(evaluate(e.height, at.shifted(1), {}))
+    dx, dy = at.attribute("dPdx"), at.attribute("dPdy")
+    rx, ry = np.cross(dy, n_in), np.cross(n_in, dx)
+    det = (dx * rx).sum(axis=1)
+    grad = (h_x - h_c)[:, None] * rx + (h_y - h_c)[:, None] * ry
+    scale = as_float(evaluate(e.distance, at, cache)) * F32(-1 if e.invert else 1)
+    strength = np.maximum(as_float(evaluate(e.strength, at, cache)), 0)
+    # The filter width (Cycles: 0.1 of the differential) multiplies det and the height differences alike.
+    out = _normalize(np.abs(det)[:, None] * n_in - (scale * np.sign(det))[:, None] * grad)
+    zero = ~(np.abs(out).sum(axis=1) > 0)
+    mixed = _normalize(strength[:, None] * out + (1 - strength)[:, None] * n_in)
+    return np.where(zero[:, None], n_in, mixed)
 
 
 def _f(x):
@@ -536,6 +601,42 @@ def _op_blend_roughness(args, p):
     return np.where(w > 0, _safe_div(r1 * w1 + r2 * w2, w), F32(0.5))
 
 
+def _op_normal_map(args, p):
+    """Cycles' svm_node_normal_map.  args: colour, strength, the shading normal (on the side the point
+    is seen from), facing, and for tangent space the unnormalised interpolated normal, tangent and
+    bitangent sign; for object space the normal matrix.  The map is applied on the front side and
+    flipped with the shading normal on back faces, as Cycles does."""
+    color, strength, n, facing = _v(args[0]), _f(args[1]), _v(args[2]), _f(args[3])[:, None]
+    extra = args[4:]
+    c = 2 * (color - F32(0.5))
+    space = p["space"]
+    if space == "TANGENT":
+        smooth, tangent, sign = _v(extra[0]), _v(extra[1]), _f(extra[2])
+        c = np.stack([c[:, 0] * strength, c[:, 1] * strength,
+                      _lerp(F32(1), c[:, 2], np.clip(strength, 0, 1))], axis=1)
+        b = sign[:, None] * np.cross(smooth, tangent)
+        out = facing * _normalize(c[:, :1] * tangent + c[:, 1:2] * b + c[:, 2:] * smooth)
+        # No tangents (no UV map): Cycles keeps the interpolated normal.
+        out = np.where(((tangent * tangent).sum(axis=1) > 0)[:, None], out, n)
+    else:
+        if space in ("BLENDER_OBJECT", "BLENDER_WORLD"):
+            c = c * np.array([1, -1, -1], F32)
+        if space in ("OBJECT", "BLENDER_OBJECT"):
+            out = facing * _normalize(np.einsum("nij,nj->ni", extra[0], c))
+        else:
+            out = facing * _normalize(c)
+        st = np.maximum(strength, 0)[:, None]
+        out = np.where((strength != 1)[:, None], _normalize(n + (out - n) * st), out)
+    bad = ~(np.isfinite(out).all(axis=1) & (np.abs(out).sum(axis=1) > 0))
+    return np.where(bad[:, None], n, out)
+
+
+def _op_transform_point(args, p):
+    """A 4x4 matrix (params 'matrix', rows) applied to points."""
+    m = np.asarray(p["matrix"], np.float64)
+    return (_v(args[0]).astype(np.float64) @ m[:3, :3].T + m[:3, 3]).astype(F32)
+
+
 def _op_arith(args, p):
     """Closure arithmetic of the exporter: a op b, broadcasting a float over a colour."""
     a, b = args
@@ -552,6 +653,7 @@ OPS: dict[str, Callable] = {
     "combine_xyz": _op_combine_xyz, "separate_color": _op_separate_color, "combine_color": _op_combine_color,
     "clamp": _op_clamp, "map_range": _op_map_range, "rgb_to_bw": _op_rgb_to_bw, "arith": _op_arith,
     "average": _op_average, "max_component": _op_max_component, "blend_roughness": _op_blend_roughness,
+    "normal_map": _op_normal_map, "transform_point": _op_transform_point,
 }
 
 
@@ -573,5 +675,8 @@ def describe(e: Expr) -> str:
     if isinstance(e, ImageTexture):
         return (f"image({e.image},{describe(e.vector)},{e.interpolation},{e.extension},{e.output},"
                 f"{e.unassociate})")
-    params = ",".join(f"{k}={v if k != 'table' else hash(np.asarray(v, F32).tobytes())}" for k, v in e.params)
+    if isinstance(e, Bump):
+        return f"bump[{e.invert}](" + ",".join(describe(a) for a in inputs_of(e)) + ")"
+    params = ",".join(f"{k}={v if k != 'table' else hashlib.sha1(np.asarray(v, F32).tobytes()).hexdigest()[:16]}"
+                      for k, v in e.params)
     return f"{e.op}[{params}](" + ",".join(describe(a) for a in e.args) + ")"

@@ -120,6 +120,15 @@ def rows_of(obj, a: int, b: int):
                         for f in dataclasses.fields(obj) for v in (getattr(obj, f.name),)})
 
 
+def _rows(obj) -> int:
+    """The number of rows of a dataclass of per-row arrays (its first present field's length)."""
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        if v is not None and not dataclasses.is_dataclass(v):
+            return len(v)
+    raise ValueError(f"{type(obj).__name__} has no rows")
+
+
 def _empty_like_joined(parts: list, jobs: list):
     """Uninitialised joined dataclass; appends (destination, start, source) copy jobs."""
     out = {}
@@ -128,14 +137,19 @@ def _empty_like_joined(parts: list, jobs: list):
         if dataclasses.is_dataclass(vals[0]):
             out[f.name] = _empty_like_joined(vals, jobs)
             continue
-        if vals[0] is None:        # an absent field (e.g. the lobes of a scene without glossy materials)
+        present = [v for v in vals if v is not None]
+        if not present:            # an absent field (e.g. the lobes of a scene without glossy materials)
             out[f.name] = None
             continue
-        dst = np.empty((sum(len(v) for v in vals),) + vals[0].shape[1:], vals[0].dtype)
+        lengths = [len(v) if v is not None else _rows(p) for v, p in zip(vals, parts)]
+        # A field only some parts have (the bump-mapped normals of Lobes) is zero in the others.
+        alloc = np.empty if len(present) == len(vals) else np.zeros
+        dst = alloc((sum(lengths),) + present[0].shape[1:], present[0].dtype)
         start = 0
-        for i, v in enumerate(vals):
-            jobs.append((i, dst, start, v))
-            start += len(v)
+        for i, (v, n) in enumerate(zip(vals, lengths)):
+            if v is not None:
+                jobs.append((i, dst, start, v))
+            start += n
         out[f.name] = dst
     return type(parts[0])(**out)
 

@@ -61,7 +61,10 @@ def shading_frame(surf: Surface, wo: np.ndarray, basis: bool = True):
     (basis=False: t, b = None, for Lambertian-only work that needs only cosines)."""
     one = np.float32(1)
     ng = g.scale(surf.ng, np.where(g.dot(surf.ng, wo) < 0, -one, one))
-    ns = g.scale(surf.ns, np.where(g.dot(surf.ns, ng) < 0, -one, one))
+    flip = np.where(g.dot(surf.ns, ng) < 0, -one, one)
+    if surf.detail is not None:     # a mapped normal is already on the side of wo (shading.surface)
+        flip = np.where(surf.detail, one, flip)
+    ns = g.scale(surf.ns, flip)
     if not basis:
         return ng, ns, None, None
     t, b = g.orthonormal_basis(ns)
@@ -201,7 +204,7 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
         erows = np.flatnonzero(g.row_max(em) > 0)
         # The last vertex only collects emission: its full surface (error bound, smooth normal,
         # shading frame) is needed only where it continues.
-        surf = None if last else ctx.tracer.surface(hits, idx)
+        surf = None if last else shading.surface(ctx, hits, idx, -np.take(d, idx, axis=0))
         if path is not None:
             p_hit = surf.p if surf is not None else (np.take(o, idx, axis=0) + g.scale(np.take(d, idx, axis=0), hits.t[idx]))
             path.vertex(depth - first_bounce, pix[idx], tri, p_hit)
@@ -231,6 +234,8 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
         # A light sample alone on Lambertian surfaces needs cosines only, not the tangent frame.
         basis = plan.glossy or solo is None
         ng, ns, t, b = shading_frame(surf, wo, basis)
+        if basis:
+            lob = lob.with_detail(surf, t, b, ns)
         if camera and want_aovs:
             normal_aov[idx] = ns
         # Continue the live paths from their surface hits.

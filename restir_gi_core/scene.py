@@ -25,6 +25,10 @@ class Mesh:
     smooth: (T,) bool, which faces use corner_normals (Blender marks flat/smooth per face);
     uvs: (T, 3, 2) float32 or None, the active render UV map; uv_maps: every UV map by name, the
     same layout; material_index: (T,) int32 material slot per triangle.
+    tangents: UV map name -> ((T, 3, 3) float32 per-corner MikkTSpace tangents, (T, 3) float32
+    bitangent signs), for the maps a tangent-space Normal Map reads ('' = the active render map).
+    texspace: (location, size) of Blender's texture space (Generated coordinates); None: the
+    bounding box, as Blender's automatic texture space.
     """
     positions: np.ndarray
     triangles: np.ndarray
@@ -33,6 +37,8 @@ class Mesh:
     uvs: Optional[np.ndarray] = None
     material_index: Optional[np.ndarray] = None
     uv_maps: dict = field(default_factory=dict)
+    tangents: dict = field(default_factory=dict)
+    texspace: Optional[tuple] = None
 
     def __post_init__(self):
         self.positions = np.ascontiguousarray(self.positions, dtype=np.float32).reshape(-1, 3)
@@ -50,6 +56,21 @@ class Mesh:
         if self.uvs is not None:
             self.uvs = np.asarray(self.uvs, np.float32).reshape(t, 3, 2)
         self.uv_maps = {k: np.asarray(v, np.float32).reshape(t, 3, 2) for k, v in self.uv_maps.items()}
+        self.tangents = {k: (np.asarray(tan, np.float32).reshape(t, 3, 3), np.asarray(sign, np.float32).reshape(t, 3))
+                         for k, (tan, sign) in self.tangents.items()}
+
+    def texture_space(self) -> tuple:
+        """(location, size) float64: the texture space, or Blender's automatic one (the bounding
+        box's centre and half extents; a flat axis gets size 1, as BKE_mesh_texspace_calc does)."""
+        if self.texspace is not None:
+            loc, size = self.texspace
+            return np.asarray(loc, np.float64), np.asarray(size, np.float64)
+        if len(self.positions) == 0:
+            return np.zeros(3), np.ones(3)
+        lo, hi = self.positions.min(axis=0).astype(np.float64), self.positions.max(axis=0).astype(np.float64)
+        size = (hi - lo) / 2
+        size = np.where(size == 0, 1.0, np.where(size < 1e-5, 1e-5, size))
+        return (lo + hi) / 2, size
 
 
 @dataclass
@@ -60,12 +81,15 @@ class Material:
     roughness: Blender roughness (GGX alpha = roughness^2). emission: emitted radiance (RGB, W/m^2/sr,
     Cycles' ``Emission Color * Strength``). Surfaces are two-sided, as in Cycles.  Any of the four
     may be a nodes.Expr instead of a constant: an input that varies over the surface (textures).
+    normal: None (the interpolated normal) or a nodes.Expr of the world-space shading normal (the
+    BSDFs' Normal input: Normal Map, Bump).
     """
     name: str = "Material"
     diffuse: tuple = (0.8, 0.8, 0.8)
     specular: tuple = (0.0, 0.0, 0.0)
     roughness: float = 0.5
     emission: tuple = (0.0, 0.0, 0.0)
+    normal: object = None
 
 
 def material_attributes(m: "Material") -> set:
@@ -76,14 +100,12 @@ def material_attributes(m: "Material") -> set:
         e = stack.pop()
         if isinstance(e, nodes.Attribute):
             out.add(e.name)
-        elif isinstance(e, nodes.ImageTexture):
-            stack.append(e.vector)
-        elif isinstance(e, nodes.Node):
-            stack.extend(e.args)
+        elif isinstance(e, nodes.Expr):
+            stack.extend(nodes.inputs_of(e))
     return out
 
 
-MATERIAL_INPUTS = ("diffuse", "specular", "roughness", "emission")
+MATERIAL_INPUTS = ("diffuse", "specular", "roughness", "emission", "normal")
 
 
 # Cycles' surface for objects without a material (intern/cycles/scene/shader.cpp default surface).
@@ -205,6 +227,13 @@ class FlatGeometry:
     tri_lookup: np.ndarray = None       # (sum counts,) flat index of (instance, primitive), -1 if dropped
     uv: dict = field(default_factory=dict)   # UV map name ('' = each mesh's active one) -> (T, 3, 2) float32
     images: list = field(default_factory=list)
+    # What Normal Map and the object-space texture coordinates read, flattened only where a material
+    # asks for it: UV map name -> (T, 3, 3) world-space corner tangents and (T, 3) bitangent signs;
+    # each instance's object-to-world matrix (I, 4, 4) float64 and texture space (I, 2, 3).
+    tangent: dict = field(default_factory=dict)
+    tangent_sign: dict = field(default_factory=dict)
+    inst_matrix: np.ndarray = None
+    inst_texspace: np.ndarray = None
 
     def flat_index(self, inst: np.ndarray, prim: np.ndarray) -> np.ndarray:
         """Flat triangle of (instance, primitive) pairs; -1 where it does not exist (or was dropped)."""
@@ -233,10 +262,14 @@ class FlatGeometry:
                 default_id = len(materials) - 1
             return default_id
 
-        parts = {k: [] for k in ("v", "cn", "sm", "mat", "inst", "prim")}
+        parts = {k: [] for k in ("v", "cn", "sm", "mat", "inst", "prim", "mirror")}
         # Only the UV maps some material reads are flattened ('' = each mesh's active map).
-        uv_names = sorted({a[3:] for m in materials for a in material_attributes(m) if a.startswith("uv:")})
+        attrs = {a for m in materials for a in material_attributes(m)}
+        uv_names = sorted({a[3:] for a in attrs if a.startswith("uv:")})
         uv_parts = {name: [] for name in uv_names}
+        tan_names = sorted({a[len("tangent:"):] for a in attrs if a.startswith("tangent:")})
+        tan_parts = {name: [] for name in tan_names}
+        sign_parts = {name: [] for name in tan_names}
         for ii, inst in enumerate(scene.instances):
             mesh = scene.meshes[inst.mesh]
             if len(mesh.triangles) == 0:
@@ -263,19 +296,37 @@ class FlatGeometry:
             parts["sm"].append(sm)
             parts["mat"].append(mat)
             parts["inst"].append(np.full(len(tri), ii, np.int32))
+            parts["mirror"].append(np.full(len(tri), np.linalg.det(m[:3, :3]) < 0))
             parts["prim"].append(np.arange(len(tri), dtype=np.int32))
             for name in uv_names:
                 uv = mesh.uvs if name == "" else mesh.uv_maps.get(name)
                 uv_parts[name].append(uv if uv is not None else np.zeros((len(tri), 3, 2), np.float32))
+            for name in tan_names:
+                tan, sign = mesh.tangents.get(name, (None, None))
+                if tan is None:     # no tangents: Cycles' Normal Map falls back to the interpolated normal
+                    tan, sign = np.zeros((len(tri), 3, 3), np.float32), np.zeros((len(tri), 3), np.float32)
+                else:
+                    # World-space tangents; a mirroring transform flips the bitangent the
+                    # world-space cross product gives, so the sign flips with it (Cycles works in
+                    # object space).
+                    tan = (tan.reshape(-1, 3).astype(np.float64) @ m[:3, :3].T).reshape(-1, 3, 3)
+                    sign = sign * np.float32(-1 if np.linalg.det(m[:3, :3]) < 0 else 1)
+                tan_parts[name].append(tan)
+                sign_parts[name].append(sign)
         counts = np.zeros(len(scene.instances), np.int64)
         for ii, inst in enumerate(scene.instances):
             counts[ii] = len(scene.meshes[inst.mesh].triangles)
+        inst_matrix = np.array([inst.matrix for inst in scene.instances], np.float64).reshape(-1, 4, 4)
+        inst_texspace = np.array([scene.meshes[inst.mesh].texture_space() for inst in scene.instances],
+                                 np.float64).reshape(-1, 2, 3)
         if not parts["v"]:
             e3 = np.zeros((0, 3), np.float32)
             return cls(e3, e3, e3, e3, np.zeros(0), np.zeros((0, 3, 3), np.float32), np.zeros(0, bool),
                        np.zeros(0, np.int32), np.zeros(0, np.int32), np.zeros(0, np.int32), materials,
                        0, counts, np.full(int(counts.sum()), -1, np.int64),
-                       {name: np.zeros((0, 3, 2), np.float32) for name in uv_names}, list(scene.images))
+                       {name: np.zeros((0, 3, 2), np.float32) for name in uv_names}, list(scene.images),
+                       {name: np.zeros((0, 3, 3), np.float32) for name in tan_names},
+                       {name: np.zeros((0, 3), np.float32) for name in tan_names}, inst_matrix, inst_texspace)
         tri = np.concatenate(parts["v"])
         cn = np.concatenate(parts["cn"])
         sm = np.concatenate(parts["sm"])
@@ -287,12 +338,17 @@ class FlatGeometry:
         e1 = (tri32[:, 1] - tri32[:, 0]).astype(np.float64)
         e2 = (tri32[:, 2] - tri32[:, 0]).astype(np.float64)
         c = np.cross(e1, e2)
+        # A mirroring transform reverses the winding; the face normal stays the object's (as
+        # Cycles' Ng does), so it agrees with the transformed vertex normals.
+        c = np.where(np.concatenate(parts["mirror"])[:, None], -c, c)
         clen = np.linalg.norm(c, axis=1)
         with np.errstate(invalid="ignore"):
             keep = np.isfinite(tri32).all(axis=(1, 2)) & np.isfinite(clen) & (clen > 0)
         dropped = int((~keep).sum())
         tri32, c, clen, cn, sm, mat, inst, prim = (a[keep] for a in (tri32, c, clen, cn, sm, mat, inst, prim))
         uv = {name: np.ascontiguousarray(np.concatenate(p)[keep], np.float32) for name, p in uv_parts.items()}
+        tangent = {name: np.ascontiguousarray(np.concatenate(p)[keep], np.float32) for name, p in tan_parts.items()}
+        tangent_sign = {name: np.ascontiguousarray(np.concatenate(p)[keep], np.float32) for name, p in sign_parts.items()}
         ng = (c / clen[:, None]).astype(np.float32)
         cn = cn.astype(np.float32)
         # Corner normals must be unit and finite; bad ones fall back to the face normal (flat).
@@ -307,4 +363,4 @@ class FlatGeometry:
         lookup[off[inst] + prim] = np.arange(len(inst))
         return cls(tri32[:, 0].copy(), tri32[:, 1].copy(), tri32[:, 2].copy(), ng, 0.5 * clen,
                    np.ascontiguousarray(cn), sm, mat, inst, prim, materials, dropped, counts, lookup, uv,
-                   list(scene.images))
+                   list(scene.images), tangent, tangent_sign, inst_matrix, inst_texspace)

@@ -41,7 +41,11 @@ def receiver_independent(ctx, tri, b1, b2, side, xs, receivers) -> np.ndarray:
     only through the sign of that cosine (bsdf.evaluate_diffuse), and its flat shading normal always
     faces a receiver on the sample's side; an interpolated one need not."""
     geom = ctx.geom
-    ok = ctx.mt.has_spec[np.take(geom.material, tri)] == 0
+    mat = np.take(geom.material, tri)
+    ok = ctx.mt.has_spec[mat] == 0
+    mapped = [m for m, inputs in ctx.mt.textured.items() if "normal" in inputs]
+    if mapped:      # a bump- or normal-mapped lobe depends on the direction to the receiver
+        ok &= ~np.isin(mat, mapped)
     smooth = np.flatnonzero(ok & np.take(geom.smooth, tri))
     if len(smooth):
         surf = Surface.at(geom, tri[smooth], b1[smooth], b2[smooth])

@@ -258,6 +258,12 @@ class Surface:
     ng: np.ndarray       # unit geometric normal (as stored, not yet flipped)
     ns: np.ndarray       # unit shading normal (interpolated corner normals or ng)
     material: np.ndarray
+    # Where a material's Normal input replaced ns (shading.surface): ns is then that normal on the
+    # side of the incoming ray, ns_base the interpolated one on that side, ns_spec the GGX lobe's
+    # (Cycles' ensure_valid_specular_reflection), and detail marks the rows.  None elsewhere.
+    ns_base: np.ndarray | None = None
+    ns_spec: np.ndarray | None = None
+    detail: np.ndarray | None = None
 
     @classmethod
     def at(cls, geom: FlatGeometry, tri: np.ndarray, b1: np.ndarray, b2: np.ndarray) -> "Surface":
@@ -274,8 +280,8 @@ class Surface:
         return cls(tri, b1, b2, p, err, ng, ns, np.take(geom.material, tri))
 
     def take(self, idx: np.ndarray) -> "Surface":
-        return Surface(*(np.take(getattr(self, k), idx, axis=0) for k in
-                         ("tri", "b1", "b2", "p", "p_error", "ng", "ns", "material")))
+        return Surface(*(None if getattr(self, k) is None else np.take(getattr(self, k), idx, axis=0) for k in
+                         ("tri", "b1", "b2", "p", "p_error", "ng", "ns", "material", "ns_base", "ns_spec", "detail")))
 
     def spawn_rows(self, rows: np.ndarray, w: np.ndarray) -> np.ndarray:
         """Offset origins for rays leaving the points ``rows`` in directions w."""

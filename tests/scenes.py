@@ -165,11 +165,14 @@ def glossy_box() -> Scene:
     sc = cornell_box("area")
     sc.materials.append(Material("metal", diffuse=(0, 0, 0), specular=(0.9, 0.7, 0.4), roughness=0.6))
     sc.materials.append(Material("glossy floor", diffuse=(0.6, 0.6, 0.6), specular=(0.04, 0.04, 0.04), roughness=0.3))
+    return assign_materials(sc, block=len(sc.materials) - 2, floor=len(sc.materials) - 1)
+
+
+def assign_materials(sc: Scene, **by_mesh) -> Scene:
+    """Give the instances of the named meshes one material each (a Scene.materials index)."""
     for inst in sc.instances:
-        if inst.mesh == "block":
-            inst.materials = [len(sc.materials) - 2]
-        if inst.mesh == "floor":
-            inst.materials = [len(sc.materials) - 1]
+        if inst.mesh in by_mesh:
+            inst.materials = [by_mesh[inst.mesh]]
     return sc
 
 
@@ -200,3 +203,28 @@ def panel_before_a_wall() -> Scene:
                             Material("panel", diffuse=(0, 0, 0), emission=(1.0, 1.0, 1.0))],
                  lights=[Light("SUN", (3.0, 3.0, 3.0), sun)],
                  camera=Camera(matrix=cam, type="ORTHO", ortho_scale=2.0, clip_start=0.1, clip_end=100))
+
+
+def bump(height, distance=0.05):
+    """A Bump node expression (restir_gi_core.nodes) over a height expression."""
+    from restir_gi_core import nodes as N
+    return N.Bump(height, N.const(1.0), N.const(distance), N.Attribute("normal"))
+
+
+def sine_height(attribute="object", k=12.0, index=0):
+    """sin(k x_index) of a geometric attribute, as a node expression."""
+    from restir_gi_core import nodes as N
+    zero = N.const((0.0, 0.0, 0.0))
+    scaled = N.node("vector_math", N.Attribute(attribute), zero, zero, N.const(k), params=(("operation", "SCALE"),))
+    wave = N.node("vector_math", scaled, zero, zero, N.const(1.0), params=(("operation", "SINE"),))
+    return N.node("separate_xyz", wave, params=(("index", index),), kind="f")
+
+
+def moving_bumpy_block_box(frame: int) -> Scene:
+    """moving_block_box with a bump-mapped block (the bumps move with it: object coordinates) and
+    a glossy floor bumped in world space."""
+    sc = moving_block_box(frame)
+    sc.materials.append(Material("bumpy block", diffuse=(0.7, 0.7, 0.7), normal=bump(sine_height("object", 14.0, 2))))
+    sc.materials.append(Material("bumpy floor", diffuse=(0.6, 0.6, 0.6), specular=(0.04, 0.04, 0.04), roughness=0.4,
+                                 normal=bump(sine_height("position", 9.0, 0), 0.08)))
+    return assign_materials(sc, block=len(sc.materials) - 2, floor=len(sc.materials) - 1)

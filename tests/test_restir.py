@@ -300,6 +300,16 @@ def test_glossy_scene_stays_unbiased():
 
 
 @pytest.mark.slow
+def test_moving_bump_mapped_objects_stay_unbiased():
+    """Bump-mapped normals (moving with their object, and fixed in the world on a glossy floor):
+    receivers keep their mapped lobes and x_s that depend on the direction are replayed."""
+    from scenes import moving_bumpy_block_box
+    rel, res = _per_frame_unbiased(moving_bumpy_block_box, 4, 10)
+    assert "surface_detail" in res[-1].stats["effects"] and res[-1].stats["reused_temporal"] > 0
+    assert_unbiased(rel)
+
+
+@pytest.mark.slow
 def test_deforming_mesh_matches_the_path_tracer():
     from scenes import deforming_block_box
     # The stretching block's light varies more between seeds: a larger image keeps the power.

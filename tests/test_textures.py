@@ -295,7 +295,45 @@ def other_cases():
     return c
 
 
-CASES = {**image_cases(), **mix_cases(), **math_cases(), **other_cases()}
+def coordinate_cases():
+    """Texture Coordinate and Geometry outputs, made visible as |sin(k x)| colours; the tiles'
+    objects are turned and scaled (TRANSFORMS) so object space differs from world space."""
+    def wave(nt, sock, k=7.0):
+        s = nt.nodes.new("ShaderNodeVectorMath")
+        s.operation, s.inputs["Scale"].default_value = "SCALE", k
+        nt.links.new(sock, s.inputs[0])
+        sin = nt.nodes.new("ShaderNodeVectorMath")
+        sin.operation = "SINE"
+        nt.links.new(s.outputs[0], sin.inputs[0])
+        return absolute(nt, sin.outputs[0])
+
+    def coord(output, k=7.0):
+        return lambda nt, i: wave(nt, nt.nodes.new("ShaderNodeTexCoord").outputs[output], k)
+
+    def other_object(nt, i):
+        tc = nt.nodes.new("ShaderNodeTexCoord")
+        tc.object = bpy.data.objects["reference empty"]
+        return wave(nt, tc.outputs["Object"])
+
+    def geometry(output, k=7.0):
+        return lambda nt, i: wave(nt, nt.nodes.new("ShaderNodeNewGeometry").outputs[output], k)
+
+    def generated_image(nt, i):
+        return tex(nt, i["srgb"], "Linear", "REPEAT", nt.nodes.new("ShaderNodeTexCoord").outputs["Generated"]
+                   ).outputs["Color"]
+    return {"coordinates Generated": coord("Generated", 5.0), "coordinates Object": coord("Object"),
+            "coordinates Object of another object": other_object, "coordinates Normal": coord("Normal", 2.0),
+            "Generated into an image": generated_image, "Geometry Position": geometry("Position"),
+            "Geometry Normal": geometry("Normal", 2.0)}
+
+
+# Object transforms (rotation, scale) of some tiles, small enough that each stays inside its tile.
+TRANSFORMS = {"coordinates Object": ((0.3, 0.0, 0.6), (0.7, 0.78, 1.0)),
+              "coordinates Generated": ((0.0, 0.0, -0.4), (0.8, 0.6, 1.0)),
+              "coordinates Normal": ((0.5, -0.3, 0.2), (0.8, 0.8, 1.0)),
+              "Generated into an image": ((0.0, 0.0, 0.3), (0.85, 0.85, 1.0))}
+
+CASES = {**image_cases(), **mix_cases(), **math_cases(), **other_cases(), **coordinate_cases()}
 
 
 def build_grid(cases):
@@ -316,6 +354,9 @@ def build_grid(cases):
     for mode in ("PREMUL", "CHANNEL_PACKED", "NONE"):
         images[mode] = new_image(mode, alpha_mode=mode, seed=2)
     where = {}
+    ref = bpy.data.objects.new("reference empty", None)
+    ref.location, ref.rotation_euler, ref.scale = (0.3, -0.2, 0.1), (0.2, 0.1, 0.7), (0.5, 0.8, 1.0)
+    sc.collection.objects.link(ref)
     for k, (name, build) in enumerate(cases.items()):
         r, col = divmod(k, COLUMNS)
         me = bpy.data.meshes.new(name)
@@ -329,6 +370,8 @@ def build_grid(cases):
         me.uv_layers["UVMap"].active_render = True
         ob = bpy.data.objects.new(name, me)
         ob.location = (col - (COLUMNS - 1) / 2, (rows - 1) / 2 - r, 0)
+        if name in TRANSFORMS:
+            ob.rotation_euler, ob.scale = TRANSFORMS[name]
         sc.collection.objects.link(ob)
         m = bpy.data.materials.new(name)
         nt = m.node_tree
@@ -444,21 +487,27 @@ def lit_scene():
         return mix.outputs[0]
     plane("floor", [(-2, -2, 0), (2, -2, 0), (2, 2, 0), (-2, 2, 0)], floor)
     plane("wall", [(-2, 1, 0), (2, 1, 0), (2, 1, 2), (-2, 1, 2)], wall)
+    light_rig(sc, (0.6, 0.2, 0.4), ((0.8, -0.5, 1.6), (0.3, -0.4, 0)), ((0.3, -3.2, 1.3), (math.radians(78), 0, math.radians(5))))
+    return sc
+
+
+def light_rig(sc, sun_rotation, area_pose, camera_pose):
+    """A sun (3 W/m^2), a 0.6 m area light (30 W), a dim blue-grey world and a perspective camera;
+    poses are (location, rotation)."""
     sun = bpy.data.objects.new("sun", bpy.data.lights.new("sun", "SUN"))
-    sun.data.energy, sun.rotation_euler = 3.0, (0.6, 0.2, 0.4)
+    sun.data.energy, sun.rotation_euler = 3.0, sun_rotation
     area = bpy.data.objects.new("area", bpy.data.lights.new("area", "AREA"))
     area.data.energy, area.data.size = 30.0, 0.6
-    area.location, area.rotation_euler = (0.8, -0.5, 1.6), (0.3, -0.4, 0)
+    area.location, area.rotation_euler = area_pose
     for ob in (sun, area):
         sc.collection.objects.link(ob)
     world = bpy.data.worlds.new("world")
     world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.05, 0.06, 0.08, 1)
     sc.world = world
     cam = bpy.data.objects.new("camera", bpy.data.cameras.new("camera"))
-    cam.location, cam.rotation_euler = (0.3, -3.2, 1.3), (math.radians(78), 0, math.radians(5))
+    cam.location, cam.rotation_euler = camera_pose
     sc.collection.objects.link(cam)
     sc.camera = cam
-    return sc
 
 
 def test_textured_bsdfs_lit_by_lights_match_cycles():
