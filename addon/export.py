@@ -111,16 +111,37 @@ def camera_to_core(cam_ob) -> "core.Camera":
     return core.Camera(matrix=np.array(cam_ob.matrix_world), type=cd.type, lens=cd.lens,
                        sensor_width=cd.sensor_width, sensor_height=cd.sensor_height, sensor_fit=cd.sensor_fit,
                        shift_x=cd.shift_x, shift_y=cd.shift_y, ortho_scale=cd.ortho_scale,
-                       clip_start=cd.clip_start, clip_end=cd.clip_end, name=cam_ob.name)
+                       clip_start=cd.clip_start, clip_end=cd.clip_end, name=cam_ob.name, **depth_of_field(cam_ob))
+
+
+def depth_of_field(cam_ob) -> dict:
+    """The camera's depth of field as Cycles sets it up (blender/camera.cpp blender_camera_from_object
+    and blender_camera_focal_distance): aperture radius from the focal length and f-stop, focus from
+    the focus object's distance along the view axis when there is one."""
+    dof = cam_ob.data.dof
+    if not dof.use_dof:
+        return {}
+    fstop = max(dof.aperture_fstop, 1e-5)
+    size = 1.0 / (2.0 * fstop) if cam_ob.data.type == "ORTHO" else cam_ob.data.lens * 1e-3 / (2.0 * fstop)
+    focus = dof.focus_distance
+    if dof.focus_object is not None:
+        target = dof.focus_object.matrix_world.translation
+        if dof.focus_object.pose is not None and dof.focus_subtarget:
+            bone = dof.focus_object.pose.bones.get(dof.focus_subtarget)
+            if bone is not None:
+                target = (dof.focus_object.matrix_world @ bone.matrix).translation
+        m = cam_ob.matrix_world.normalized()
+        view = m.col[2].xyz.normalized()
+        focus = abs(view.dot(m.translation - target))
+    blades = dof.aperture_blades
+    return dict(aperture_size=size, focus_distance=max(focus, 1e-5), aperture_blades=blades if blades >= 3 else 0,
+                aperture_rotation=dof.aperture_rotation, aperture_ratio=dof.aperture_ratio)
 
 
 def unsupported_camera_effects(cam_ob, scene) -> list:
     """Warnings for what a scene asks of the camera that the renderer does not do yet: it renders
-    without them (in focus, no blur), as if they were off."""
+    without them (no blur), as if they were off."""
     out = []
-    dof = getattr(cam_ob.data, "dof", None)
-    if dof is not None and dof.use_dof:
-        out.append(f"camera '{cam_ob.name}': depth of field is not supported yet (rendered in focus)")
     if scene.render.use_motion_blur:
         out.append("motion blur is not supported yet (rendered without it)")
     return out

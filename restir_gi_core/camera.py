@@ -23,11 +23,45 @@ class Rays:
     dir: np.ndarray        # (N, 3) float32 unit
     tmax: np.ndarray       # (N,) float32 (clip end, along the ray)
     z_per_t: np.ndarray    # (N,) float32 view-axis depth per unit ray length (for the Depth pass)
-    z_offset: float = 0.0  # view-axis depth at t = 0 (the clip start); depth = z_offset + t z_per_t
+    # View-axis depth at t = 0 (the clip start): a float, or (N,) where rays leave a lens.
+    z_offset: float | np.ndarray = 0.0
 
     def rows(self, a: int, b: int) -> "Rays":
         """The rays of pixels a..b-1 (views, no copy)."""
-        return Rays(self.origin[a:b], self.dir[a:b], self.tmax[a:b], self.z_per_t[a:b], self.z_offset)
+        z = self.z_offset[a:b] if isinstance(self.z_offset, np.ndarray) else self.z_offset
+        return Rays(self.origin[a:b], self.dir[a:b], self.tmax[a:b], self.z_per_t[a:b], z)
+
+    def depth(self, idx: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """View-axis depth of the points at distance t along rays idx (Cycles' Depth pass)."""
+        z = self.z_offset[idx] if isinstance(self.z_offset, np.ndarray) else self.z_offset
+        return z + t * self.z_per_t[idx]
+
+
+def aperture_points(cam: Camera, u: np.ndarray) -> np.ndarray:
+    """(N, 2) points on the lens, in the camera's x, y (Cycles camera_sample_aperture): a disk by
+    the concentric map, or a regular polygon of the blade count, squeezed by the aperture ratio."""
+    u = np.asarray(u, np.float64)
+    if cam.aperture_blades >= 3:
+        n = float(cam.aperture_blades)
+        corner = np.floor(u[:, 0] * n)
+        a = np.sqrt(u[:, 0] * n - corner)
+        b = u[:, 1] * a
+        a = 1 - a
+        angle = np.pi / n
+        px, py = (a + b) * np.cos(angle), (a - b) * np.sin(angle)
+        rot = cam.aperture_rotation + corner * 2 * angle
+        p = np.stack([np.cos(rot) * px - np.sin(rot) * py, np.sin(rot) * px + np.cos(rot) * py], axis=1)
+    else:
+        a, b = 2 * u[:, 0] - 1, 2 * u[:, 1] - 1
+        major = a * a > b * b
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = np.where(major, a, b)
+            phi = np.where(major, np.pi / 4 * (b / a), np.pi / 2 - np.pi / 4 * (a / b))
+        phi = np.where((a == 0) & (b == 0), 0, phi)
+        p = np.stack([r * np.cos(phi), r * np.sin(phi)], axis=1)
+    ratio = cam.aperture_ratio if cam.aperture_ratio > 0 else 1.0
+    p[:, 0] /= ratio
+    return p * cam.aperture_size
 
 
 def view_plane(cam: Camera, width: int, height: int, pixel_aspect: float = 1.0):
@@ -50,11 +84,12 @@ def view_plane(cam: Camera, width: int, height: int, pixel_aspect: float = 1.0):
 
 
 def generate_rays(cam: Camera, width: int, height: int, jitter: np.ndarray | None,
-                  pixel_aspect: float = 1.0, pixels: tuple | None = None) -> Rays:
+                  pixel_aspect: float = 1.0, pixels: tuple | None = None, lens: np.ndarray | None = None) -> Rays:
     """One ray per pixel, row-major with row 0 at the top of the image.
 
     jitter: (H*W, 2) uniforms inside each pixel (box filter of width 1), or None for pixel centres.
     pixels: (a, b) for the rays of pixels a..b-1 only (jitter then has b - a rows).
+    lens: (N, 2) uniforms of the point on the aperture, for depth of field (cam.aperture_size > 0).
     """
     xmin, xmax, ymin, ymax = view_plane(cam, width, height, pixel_aspect)
     a, b = pixels if pixels is not None else (0, width * height)
@@ -75,6 +110,8 @@ def generate_rays(cam: Camera, width: int, height: int, jitter: np.ndarray | Non
     pos = m[:3, 3]
     forward = -rot[:, 2]
     n = len(x)
+    if cam.aperture_size > 0 and lens is not None:
+        return _lens_rays(cam, x, y, rot, pos, aperture_points(cam, lens))
     if cam.type == "ORTHO":
         local_o = np.stack([x, y, np.full(n, -cam.clip_start)], axis=1)
         origin = g.matmul3(local_o, rot.T) + pos
@@ -94,6 +131,34 @@ def generate_rays(cam: Camera, width: int, height: int, jitter: np.ndarray | Non
         zoff = cam.clip_start
     return Rays(origin.astype(np.float32), d.astype(np.float32), tmax.astype(np.float32),
                       z_per_t.astype(np.float32), zoff)
+
+
+def _lens_rays(cam: Camera, x, y, rot, pos, lens) -> Rays:
+    """Rays through a thin lens (Cycles camera_sample_perspective / _orthographic): from a point
+    on the aperture towards where the pinhole ray meets the plane of focus, starting at the near
+    clip (measured along the pinhole ray, as Cycles clips)."""
+    n = len(x)
+    focus = max(cam.focus_distance, 1e-5)
+    lens3 = np.stack([lens[:, 0], lens[:, 1], np.zeros(n)], axis=1)
+    if cam.type == "ORTHO":
+        base = np.stack([x, y, np.zeros(n)], axis=1)
+        d = np.array([0.0, 0.0, -focus]) - lens3
+        d /= np.linalg.norm(d, axis=1)[:, None]
+        start = base + lens3 + d * (cam.clip_start / -d[:, 2])[:, None]
+        tmax = np.full(n, max(cam.clip_end - cam.clip_start, 0.0))
+        zoff = cam.clip_start
+    else:
+        pin = np.stack([x, y, -np.ones(n)], axis=1)
+        z_inv = np.linalg.norm(pin, axis=1)            # 1 / cos of the pinhole ray to the view axis
+        d = pin * focus - lens3
+        d /= np.linalg.norm(d, axis=1)[:, None]
+        start = lens3 + d * (cam.clip_start * z_inv)[:, None]
+        tmax = (cam.clip_end - cam.clip_start) * z_inv
+        zoff = -d[:, 2] * cam.clip_start * z_inv       # view-axis depth of the start point
+    origin = g.matmul3(start, rot.T) + pos
+    dw = g.matmul3(d, rot.T)
+    return Rays(origin.astype(np.float32), dw.astype(np.float32), tmax.astype(np.float32),
+                (-d[:, 2]).astype(np.float32), zoff)
 
 
 def project(cam: Camera, width: int, height: int, points: np.ndarray, pixel_aspect: float = 1.0):
@@ -122,6 +187,7 @@ def sample_rays(cam: Camera, settings, seed: int, sample: int, pixels: tuple | N
     pixels = (a, b): of pixels a..b-1 only (the same keys and rays as those rows of the whole frame)."""
     a, b = pixels if pixels is not None else (0, settings.width * settings.height)
     keys = rng.path_keys(seed, sample, b, first=a)
+    lens = rng.uniform(keys, "lens", 0, 2) if cam.aperture_size > 0 else None
     rays = generate_rays(cam, settings.width, settings.height, rng.uniform(keys, "pixel_jitter", 0, 2),
-                         settings.pixel_aspect, (a, b))
+                         settings.pixel_aspect, (a, b), lens)
     return keys, rays

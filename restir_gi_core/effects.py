@@ -27,6 +27,7 @@ class EffectsPlan:
     russian_roulette: bool = False   # only useful once paths are long enough (max_bounces >= 3)
     temporal_reuse: bool = False     # ReSTIR GI with a usable previous frame (animations)
     spatial_reuse: bool = False      # ReSTIR GI with spatial passes and neighbours
+    depth_of_field: bool = False     # camera rays from points on a lens (an aperture > 0)
 
     @property
     def next_event(self) -> bool:
@@ -51,7 +52,7 @@ class EffectsPlan:
 
     @classmethod
     def for_scene(cls, lights, geom, materials_table, world, max_bounces: int, restir: bool = False,
-                  temporal: bool = False, spatial: bool = False) -> "EffectsPlan":
+                  temporal: bool = False, spatial: bool = False, camera=None) -> "EffectsPlan":
         has_emitters = bool(geom.count) and bool(
             (materials_table.emission[geom.material].max(axis=1) > 0).any())
         has_lights = any(max(l.strength) > 0 for l in lights)
@@ -64,4 +65,5 @@ class EffectsPlan:
                    world_lighting=world.emits, glossy=glossy or detail, textures=textures, surface_detail=detail,
                    indirect=max_bounces > 0,
                    russian_roulette=max_bounces >= 3, temporal_reuse=restir and temporal and max_bounces > 0,
-                   spatial_reuse=restir and spatial and max_bounces > 0)
+                   spatial_reuse=restir and spatial and max_bounces > 0,
+                   depth_of_field=camera is not None and camera.aperture_size > 0)

@@ -115,6 +115,6 @@ class GBuffer:
             inst[idx] = ctx.geom.instance[surf.tri]
             prim[idx] = ctx.geom.primitive[surf.tri]
             b1[idx], b2[idx] = surf.b1, surf.b2
-            depth[idx] = rays.z_offset + hits.t[idx].astype(np.float64) * rays.z_per_t[idx]
+            depth[idx] = rays.depth(idx, hits.t[idx].astype(np.float64))
         valid = tri >= 0
         return cls(valid, tri, inst, prim, b1, b2, depth, Receivers(xv, err, ng, ns, t, b, wol, mat, valid, lob))

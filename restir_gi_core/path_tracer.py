@@ -218,7 +218,7 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
                 w = power_heuristic(prev_pdf[idx[erows]], np.zeros(len(erows)))
             acc.add(pix[idx[erows]], g.scale(np.take(beta, idx[erows], axis=0) * np.take(em, erows, axis=0), w))
         if camera and want_aovs:
-            depth_aov[idx] = rays.z_offset + hits.t[idx] * rays.z_per_t[idx]
+            depth_aov[idx] = rays.depth(idx, hits.t[idx])
         if last:
             if camera and want_aovs:
                 normal_aov[idx] = shading_frame(ctx.tracer.surface(hits, idx), -d[idx])[1]

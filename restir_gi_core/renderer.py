@@ -63,7 +63,8 @@ class RenderContext:
         self.runner = runner(self.tracer.threads)   # pixel chunks on all threads (parallel.py)
         restir = settings.integrator == "restir"
         auto = EffectsPlan.for_scene(scene.lights, self.geom, self.mt, scene.world, settings.max_bounces, restir,
-                                     temporal_available, settings.restir_spatial_passes > 0 and settings.restir_neighbours > 0)
+                                     temporal_available, settings.restir_spatial_passes > 0 and settings.restir_neighbours > 0,
+                                     scene.camera)
         self.auto_plan = auto
         self.plan = EffectsPlan.everything() if settings.force_all_effects else auto.forcing(settings.force_effects)
         self.radius = self.scene_radius(scene)     # also part of history.lighting_signature

@@ -183,6 +183,15 @@ class Camera:
     clip_start: float = 0.1
     clip_end: float = 1000.0
     name: str = ""                # the camera object (a change of camera is a cut: history resets)
+    # Depth of field as Cycles' camera holds it (blender/camera.cpp): the aperture radius in
+    # scene units (0: a pinhole; lens / 1000 / (2 f-stop), or 1 / (2 f-stop) for orthographic),
+    # the distance to the plane of focus along the view axis, the blade count (0: a disk; else at
+    # least 3), their rotation (radians) and the anamorphic ratio.
+    aperture_size: float = 0.0
+    focus_distance: float = 10.0
+    aperture_blades: int = 0
+    aperture_rotation: float = 0.0
+    aperture_ratio: float = 1.0
 
     def __post_init__(self):
         self.matrix = np.asarray(self.matrix, np.float64).reshape(4, 4)

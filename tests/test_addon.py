@@ -219,7 +219,7 @@ def test_light_units_exported(empty_scene):
     assert cs.lights[0].visible_camera is False
 
 
-def test_depth_of_field_and_motion_blur_warn(empty_scene):
+def test_motion_blur_warns_and_depth_of_field_does_not(empty_scene):
     from addon.export import export_scene
     sc = empty_scene
     cam = add_camera(sc)
@@ -227,7 +227,7 @@ def test_depth_of_field_and_motion_blur_warn(empty_scene):
     cam.data.dof.use_dof = True
     sc.render.use_motion_blur = True
     warnings = export_scene(bpy.context.evaluated_depsgraph_get()).warnings
-    assert any("depth of field" in w for w in warnings) and any("motion blur" in w for w in warnings)
+    assert any("motion blur" in w for w in warnings) and not any("depth of field" in w for w in warnings)
 
 
 def test_no_camera_is_a_clear_error(empty_scene):

@@ -310,6 +310,18 @@ def test_moving_bump_mapped_objects_stay_unbiased():
 
 
 @pytest.mark.slow
+def test_depth_of_field_stays_unbiased():
+    """Receivers found through a lens (a new point every frame and sample) reuse as any other."""
+    def builder(f):
+        sc = moving_block_box(f)
+        sc.camera.aperture_size, sc.camera.focus_distance = 0.08, 2.5
+        return sc
+    rel, res = _per_frame_unbiased(builder, 4, 10)
+    assert "depth_of_field" in res[-1].stats["effects"] and res[-1].stats["reused_temporal"] > 0
+    assert_unbiased(rel)
+
+
+@pytest.mark.slow
 def test_deforming_mesh_matches_the_path_tracer():
     from scenes import deforming_block_box
     # The stretching block's light varies more between seeds: a larger image keeps the power.
