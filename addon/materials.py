@@ -1,7 +1,7 @@
 """Blender materials and worlds -> core materials, reading node trees the way Cycles evaluates them.
 
-Supported: Diffuse BSDF, Emission, Principled BSDF (Base Color, Metallic, Roughness, IOR, Specular IOR
-Level, Emission Color x Strength), Glossy BSDF, Mix Shader, Add Shader, Reroute.  Fallbacks, as Cycles
+Supported: Diffuse BSDF, Emission, Transparent BSDF, Principled BSDF (Base Color, Metallic, Roughness, IOR, Specular IOR
+Level, Alpha, Emission Color x Strength, Normal), Glossy BSDF, Mix Shader, Add Shader, Reroute.  Fallbacks, as Cycles
 does them (``blender/shader.cpp``): a material without nodes (no node tree, or ``use_nodes`` off,
 which Blender 4.x allows) -> Diffuse with its viewport colour ``diffuse_color``; no material -> the
 default grey surface; a world without nodes -> ``world.color``.  Anything else (an unsupported node, a texture plugged into an
@@ -73,11 +73,12 @@ class _Closure:
     is a python value or, where a node tree drives it, a core node expression."""
 
     def __init__(self, diffuse=(0, 0, 0), specular=(0, 0, 0), roughness=0.5, emission=(0, 0, 0), normal=None,
-                 scatters=None):
+                 scatters=None, transparent=(0, 0, 0)):
         self.diffuse = diffuse if _is_expr(diffuse) else tuple(diffuse)
         self.specular = specular if _is_expr(specular) else tuple(specular)
         self.roughness = roughness
         self.emission = emission if _is_expr(emission) else tuple(emission)
+        self.transparent = transparent if _is_expr(transparent) else tuple(transparent)   # Transparent BSDF weight
         self.normal = normal                # None: the interpolated normal; else an Expr (Normal input)
         # The BSDF closures in this sum, by their normal (None or the Expr), to tell when they differ.
         self.scatters = scatters if scatters is not None else ([] if normal is None and not self._scatters()
@@ -88,7 +89,7 @@ class _Closure:
 
     def scaled(self, k):
         return _Closure(_mul(k, self.diffuse), _mul(k, self.specular), self.roughness, _mul(k, self.emission),
-                        self.normal, self.scatters)
+                        self.normal, self.scatters, _mul(k, self.transparent))
 
     def normals_differ(self) -> bool:
         """Two of the summed BSDFs shade with different normals (one material keeps one normal)."""
@@ -103,7 +104,7 @@ class _Closure:
             rough = (self.roughness * ws + other.roughness * wo) / (ws + wo) if ws + wo > 0 else 0.5
         return _Closure(_add(self.diffuse, other.diffuse), _add(self.specular, other.specular), rough,
                         _add(self.emission, other.emission), self.normal if self.normal is not None else other.normal,
-                        self.scatters + other.scatters)
+                        self.scatters + other.scatters, _add(self.transparent, other.transparent))
 
 
 class _Reader:
@@ -142,6 +143,8 @@ class _Reader:
             return self.closure(node.inputs[0], depth + 1)
         if t == "ShaderNodeBsdfDiffuse":
             return _Closure(diffuse=self.value(node, "Color", FALLBACK_GREY), normal=self.normal(node))
+        if t == "ShaderNodeBsdfTransparent":
+            return _Closure(transparent=self.value(node, "Color", (1, 1, 1)))
         if t == "ShaderNodeEmission":
             c = self.value(node, "Color", (1, 1, 1))
             k = self.value(node, "Strength", 1.0)
@@ -177,17 +180,19 @@ class _Reader:
         trans = self.constant(node, "Transmission Weight", 0.0)
         if trans > 0:
             self.problems.append(f"'{node.name}': transmission is not supported (rendered opaque)")
-        alpha = self.constant(node, "Alpha", 1.0)
-        if alpha < 1:
-            self.problems.append(f"'{node.name}': alpha is not supported (rendered opaque)")
+        alpha = _clamp01(self.value(node, "Alpha", 1.0))
         if _is_expr(base) or _is_expr(metallic):
             spec = _add(_mul(metallic, base), _mul(_one_minus(metallic), f0))
             diffuse = _mul(_mul(_one_minus(metallic), 1 - f0), base)
         else:
             spec = [metallic * b + (1 - metallic) * f0 for b in base]
             diffuse = [(1 - metallic) * (1 - f0) * b for b in base]
-        return _Closure(diffuse=diffuse, specular=spec, roughness=rough, emission=_mul(estr, ecol),
-                        normal=self.normal(node))
+        c = _Closure(diffuse=diffuse, specular=spec, roughness=rough, emission=_mul(estr, ecol),
+                     normal=self.normal(node))
+        if _is_expr(alpha) or alpha < 1:
+            # Cycles: a Transparent BSDF of weight 1 - Alpha, everything else scaled by Alpha.
+            c = c.scaled(alpha).plus(_Closure(transparent=_mul(_one_minus(alpha), (1.0, 1.0, 1.0))))
+        return c
 
 
 def _socket_value(sock):
@@ -226,7 +231,7 @@ def convert_material(mat, images: Images | None = None) -> tuple:
         reader.problems.append("its BSDFs have different Normal inputs: all of them use one of those normals")
     m = core.Material(mat.name, diffuse=_final(c.diffuse, 0.0, 1.0), specular=_final(c.specular, 0.0, 1.0),
                       roughness=_final(c.roughness, 0.0, 1.0), emission=_final(c.emission, 0.0, float("inf")),
-                      normal=c.normal)
+                      normal=c.normal, transparency=_final(c.transparent, 0.0, float("inf")))
     warnings = [f"material '{mat.name}': " + "; ".join(sorted(set(reader.problems)))] if reader.problems else []
     return m, warnings
 

@@ -20,6 +20,9 @@ class RestirGISceneSettings(bpy.types.PropertyGroup):
                                     default=True)
     max_bounces: IntProperty(name="Max Bounces", description="Total maximum number of bounces",
                              default=4, min=0, max=1024)
+    transparent_max_bounces: IntProperty(
+        name="Transparent", description="Maximum number of transparent surfaces a path or shadow ray passes "
+                                        "(Cycles' default 8)", default=8, min=0, max=1024)
     integrator: EnumProperty(name="Integrator", items=INTEGRATOR_ITEMS, default="RESTIR")
     # ReSTIR GI
     use_temporal: BoolProperty(name="Temporal Reuse", default=True,
@@ -60,6 +63,7 @@ def to_render_settings(props, width, height, film_transparent=False):
     """The core's RenderSettings from scene.restir_gi (the only place the two are mapped)."""
     return core.RenderSettings(width=width, height=height, samples=props.samples, seed=props.seed,
                                animated_seed=props.use_animated_seed, max_bounces=props.max_bounces,
+                               transparent_max_bounces=props.transparent_max_bounces,
                                integrator=props.integrator.lower(), force_all_effects=props.force_all_effects,
                                film_transparent=film_transparent, restir_temporal=props.use_temporal,
                                restir_spatial_passes=props.spatial_passes, restir_neighbours=props.neighbours,

@@ -76,6 +76,7 @@ class RESTIR_GI_RENDER_PT_light_paths(RestirGIButtonsPanel, bpy.types.Panel):
         layout = self.split_layout()
         props = context.scene.restir_gi
         layout.prop(props, "max_bounces")
+        layout.prop(props, "transparent_max_bounces")
 
 
 class RESTIR_GI_RENDER_PT_debug(RestirGIButtonsPanel, bpy.types.Panel):

@@ -30,16 +30,18 @@ class MaterialTable:
     p_spec: np.ndarray     # (M,) float32 probability of sampling the specular lobe
     textured: dict = field(default_factory=dict)   # material id -> {input name: nodes.Expr}
     can_emit: np.ndarray | None = None             # (M,) bool: constant or textured emission
+    transparency: np.ndarray | None = None         # (M, 3) float32 Transparent BSDF weight (constant part)
+    transparent: np.ndarray | None = None          # (M,) bool: some of the surface may let light through
 
     @classmethod
     def from_materials(cls, materials) -> "MaterialTable":
         if not materials:
             z = np.zeros((1, 3), np.float32)
             return cls(z, z, np.zeros(1, np.float32), np.ones(1, np.float32), z, np.zeros(1, np.float32), {},
-                       np.zeros(1, bool))
+                       np.zeros(1, bool), z.copy(), np.zeros(1, bool))
         textured = {}
         for i, m in enumerate(materials):
-            exprs = {k: getattr(m, k) for k in ("diffuse", "specular", "roughness", "emission", "normal")
+            exprs = {k: getattr(m, k) for k in ("diffuse", "specular", "roughness", "emission", "normal", "transparency")
                      if isinstance(getattr(m, k), Expr)}
             if exprs:
                 textured[i] = exprs
@@ -52,7 +54,10 @@ class MaterialTable:
         alpha = s.ggx_alpha(np.array(column("roughness", 0.5), np.float32))
         emi = np.array(column("emission", (0, 0, 0)), np.float32).reshape(-1, 3)
         can_emit = (emi.max(axis=1) > 0) | np.array([isinstance(m.emission, Expr) for m in materials])
-        return cls(dif, spe, has, alpha.astype(np.float32), emi, lobe_choice(dif, spe, has), textured, can_emit)
+        tra = np.maximum(np.array(column("transparency", (0, 0, 0)), np.float32).reshape(-1, 3), 0)
+        transparent = (tra.max(axis=1) > 0) | np.array([isinstance(m.transparency, Expr) for m in materials])
+        return cls(dif, spe, has, alpha.astype(np.float32), emi, lobe_choice(dif, spe, has), textured, can_emit,
+                   tra, transparent)
 
 
 def lobe_choice(diffuse: np.ndarray, specular: np.ndarray, has_spec: np.ndarray) -> np.ndarray:

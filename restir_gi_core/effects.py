@@ -28,6 +28,7 @@ class EffectsPlan:
     temporal_reuse: bool = False     # ReSTIR GI with a usable previous frame (animations)
     spatial_reuse: bool = False      # ReSTIR GI with spatial passes and neighbours
     depth_of_field: bool = False     # camera rays from points on a lens (an aperture > 0)
+    alpha: bool = False              # transparent surfaces (alpha, Transparent BSDF): paths and shadow rays pass them
 
     @property
     def next_event(self) -> bool:
@@ -61,9 +62,10 @@ class EffectsPlan:
         textures = bool(geom.count) and bool(np.isin(geom.material, list(materials_table.textured)).any())
         mapped = [m for m, inputs in materials_table.textured.items() if "normal" in inputs]
         detail = bool(geom.count) and bool(np.isin(geom.material, mapped).any())
+        alpha = bool(geom.count) and bool(materials_table.transparent[geom.material].any())
         return cls(analytic_lights=has_lights, emitter_sampling=has_emitters,
                    world_lighting=world.emits, glossy=glossy or detail, textures=textures, surface_detail=detail,
                    indirect=max_bounces > 0,
                    russian_roulette=max_bounces >= 3, temporal_reuse=restir and temporal and max_bounces > 0,
                    spatial_reuse=restir and spatial and max_bounces > 0,
-                   depth_of_field=camera is not None and camera.aperture_size > 0)
+                   depth_of_field=camera is not None and camera.aperture_size > 0, alpha=alpha)

@@ -68,6 +68,9 @@ class GBuffer:
     b2: np.ndarray
     depth: np.ndarray     # (N,) float64 view-axis depth (inf on miss)
     recv: Receivers       # x_v, normals, frame, material
+    # (N, 3) float32 weight of the camera ray at x_v after the transparent surfaces it passed
+    # (transparency.pass_surfaces); None without alpha in the scene.
+    weight: np.ndarray | None = None
 
     @classmethod
     def from_hits(cls, ctx, rays, hits, frame=None) -> "GBuffer":

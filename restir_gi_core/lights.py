@@ -372,12 +372,14 @@ class LightSet:
         return wi.astype(np.float32), dl.astype(np.float32), Le, np.where(ok, pdf, 0), np.zeros(n, bool)
 
     # -- lights hit by BSDF-sampled (or camera) rays -------------------------------------------
-    def emitted_analytic(self, o: np.ndarray, d: np.ndarray, t_hit: np.ndarray, camera: bool):
-        """Radiance of analytic lights crossed before t_hit, with each light's NEE pdf for MIS.
+    def emitted_analytic(self, o: np.ndarray, d: np.ndarray, t_hit: np.ndarray, camera: bool, t_min=None):
+        """Radiance of analytic lights crossed before t_hit (and after t_min, for the part of a ray
+        beyond a transparent surface), with each light's NEE pdf from o for MIS.
 
         Returns a list of (rows, Le (k, 3), light_pdf (k,)).  Camera rays see only lights whose
         object has Ray Visibility > Camera on (off by default in Blender).
         """
+        after = 0.0 if t_min is None else t_min
         out = []
         o64 = o.astype(np.float64)
         d64 = d.astype(np.float64)
@@ -391,7 +393,7 @@ class LightSet:
                 disc = b * b - c
                 hit = (disc > 0) & (c > 0)
                 t = -b - np.sqrt(np.maximum(disc, 0))
-                hit &= (t > 0) & (t < t_hit)
+                hit &= (t > after) & (t < t_hit)
                 rows = np.flatnonzero(hit)
                 if len(rows) == 0:
                     continue
@@ -405,7 +407,7 @@ class LightSet:
                 with np.errstate(divide="ignore", invalid="ignore"):
                     t = g.matvec(L.pos - o64, L.n) / den
                 front = den < 0
-                hit = front & (t > 0) & (t < t_hit) & np.isfinite(t)
+                hit = front & (t > after) & (t < t_hit) & np.isfinite(t)
                 rows = np.flatnonzero(hit)
                 if len(rows) == 0:
                     continue

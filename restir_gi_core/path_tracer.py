@@ -17,6 +17,7 @@ from . import bsdf
 from . import geometry as g
 from . import rng as rng_mod
 from . import shading
+from . import transparency
 from .camera import Rays, sample_rays
 from .path_record import PathRecord
 from .tracer import RAY_TMAX, SHADOW_EPSILON, Hits, Surface
@@ -89,10 +90,11 @@ class Accumulator:
 
 
 def next_event(ctx, surf: Surface, lobes, ng, ns, t, b, wo_l, beta, u, acc: Accumulator, pix, path=None,
-               vertex: int = 0, mis=True):
+               vertex: int = 0, mis=True, passes=None):
     """One light sample at each surface point, with MIS against the BSDF (power heuristic); adds to acc.
     path (a PathRecord of the rows pix) receives the shadow rays as vertex `vertex`'s.  mis (bool or
-    per row) False: the light sample is the only estimator of direct light there (no BSDF ray follows)."""
+    per row) False: the light sample is the only estimator of direct light there (no BSDF ray follows).
+    passes: the transparent bounces of each path so far (its shadow ray may pass the rest)."""
     lights = ctx.lights
     ls = lights.sample(surf.p, u)
     if ctx.plan.glossy:
@@ -131,6 +133,10 @@ def next_event(ctx, surf: Surface, lobes, ng, ns, t, b, wo_l, beta, u, acc: Accu
         one = np.float32(1)
         wi[on_surface] = g.scale(seg, one / np.where(seg_len > 0, seg_len, one))
         tmax[on_surface] = seg_len * (one - SHADOW_EPSILON)
+    if ctx.plan.alpha:     # shadow rays through transparent surfaces
+        used = None if passes is None else passes[live]
+        acc.add(pix[live], np.take(contrib, live, axis=0) * transparency.transmittance(ctx, o, wi, tmax, used))
+        return
     blocked = ctx.tracer.occluded(o, wi, tmax)
     keep = live[~blocked]
     acc.add(pix[keep], np.take(contrib, keep, axis=0))
@@ -172,20 +178,52 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
     max_b = ctx.settings.max_bounces if max_bounces is None else max_bounces
     lights = ctx.lights
     nee_only = nee_only and max_b == 0 and plan.next_event and not lights.empty
+    passes = np.zeros(n, np.int32)    # transparent bounces of each path
     for depth in range(first_bounce, max_b + 2):
         camera = depth == 0
         first = depth == first_bounce
-        hits = first_hits if (first and first_hits is not None) else ctx.tracer.intersect(o, d, tmax)
+        given = first and first_hits is not None
+        hits = first_hits if given else ctx.tracer.intersect(o, d, tmax)
+        t_from = stop_weight = None
+        if plan.alpha and not given:
+            def on_pass(rows, cur, t0, camera=camera):
+                """Emission of a surface the path passes, and of the lights before it."""
+                if plan.analytic_lights and lights.analytic:
+                    for r2, Le, lpdf in lights.emitted_analytic(np.take(o, rows, axis=0), np.take(d, rows, axis=0),
+                                                                cur.t[rows], camera, t0[rows]):
+                        rr = rows[r2]
+                        w = np.ones(len(rr)) if camera else power_heuristic(prev_pdf[rr], lpdf)
+                        acc.add(pix[rr], beta[rr] * Le * w[:, None])
+                em_p = shading.emission(ctx, cur.tri[rows], cur.u[rows], cur.v[rows])
+                er = np.flatnonzero(g.row_max(em_p) > 0)
+                if len(er) == 0:
+                    return
+                rr = rows[er]
+                if camera:
+                    w = np.ones(len(rr))
+                elif plan.emitter_sampling:
+                    se = Surface.at(ctx.geom, cur.tri[rr], cur.u[rr], cur.v[rr])
+                    w = power_heuristic(prev_pdf[rr], lights.emitter_pdf(se.tri, prev_p[rr], se.p, se.ng))
+                else:
+                    w = power_heuristic(prev_pdf[rr], np.zeros(len(rr)))
+                acc.add(pix[rr], g.scale(np.take(beta, rr, axis=0) * np.take(em_p, er, axis=0), w))
+            hits, t_from, choice, pass_weight, stop_weight = transparency.pass_surfaces(
+                ctx, o, d, tmax, hits, beta, keys, depth, passes, on_pass)
+            if record is not None and first and camera:
+                record["prefix"] = pass_weight      # the camera ray's weight at x_v
+            if record is not None and depth == first_bounce + 1:
+                record["next_choice"], record["next_weight"] = choice, pass_weight
         if first and skip_first_emission:
             pass
         elif plan.analytic_lights and lights.analytic:
-            for rows, Le, lpdf in lights.emitted_analytic(o, d, hits.t, camera):
+            for rows, Le, lpdf in lights.emitted_analytic(o, d, hits.t, camera, t_from):
                 w = np.ones(len(rows)) if camera else power_heuristic(prev_pdf[rows], lpdf)
                 acc.add(pix[rows], beta[rows] * Le * w[:, None])
         miss = np.flatnonzero(~hits.hit)
         if len(miss):
             if camera and ctx.settings.film_transparent:
-                alpha[miss] = 0
+                # Cycles: alpha = 1 - the weight that reached the background through transparent surfaces.
+                alpha[miss] = np.clip(1 - np.take(beta, miss, axis=0).mean(axis=1), 0, 1)
             elif plan.world_lighting and lights.world is not None and not (first and skip_first_emission):
                 w = np.ones(len(miss)) if camera else power_heuristic(prev_pdf[miss], lights.world_pdf())
                 acc.add(pix[miss], np.take(beta, miss, axis=0) * lights.world[None, :] * w[:, None])
@@ -239,7 +277,9 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
         if camera and want_aovs:
             normal_aov[idx] = ns
         # Continue the live paths from their surface hits.
-        pix, beta, keys = pix[idx], np.take(beta, idx, axis=0), keys[idx]
+        pix, beta, keys, passes = pix[idx], np.take(beta, idx, axis=0), keys[idx], passes[idx]
+        if stop_weight is not None:      # what scatters at a surface the path did not pass
+            beta = g.scale(beta, stop_weight[idx])
         wo_l = g.to_local(wo, t, b, ns) if basis else g.dot(wo, ns)[:, None]
         if record is not None and first and basis:
             record["frame"] = (idx, surf, ng, ns, t, b, wo_l, lob)   # the G-buffer reuses the first vertex's
@@ -248,7 +288,7 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
             if first and light_u0 is not None:
                 u[:, 0] = light_u0[pix]
             next_event(ctx, surf, lob, ng, ns, t, b, wo_l, beta, u, acc, pix, path, depth - first_bounce,
-                       mis=True if solo is None else ~solo)
+                       mis=True if solo is None else ~solo, passes=passes)
         if solo is not None:
             if solo.all():
                 break
@@ -256,7 +296,7 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
             cont = np.flatnonzero(~solo)
             surf, wo, lob = surf.take(cont), np.take(wo, cont, axis=0), lob.take(cont)
             ng, ns = np.take(ng, cont, axis=0), np.take(ns, cont, axis=0)
-            pix, beta, keys = pix[cont], np.take(beta, cont, axis=0), keys[cont]
+            pix, beta, keys, passes = pix[cont], np.take(beta, cont, axis=0), keys[cont], passes[cont]
             if basis:
                 t, b, wo_l = np.take(t, cont, axis=0), np.take(b, cont, axis=0), np.take(wo_l, cont, axis=0)
             else:
@@ -284,7 +324,7 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
         if len(keep) == 0:
             break
         tmax = np.full(len(keep), RAY_TMAX, np.float32)
-        pix, beta, keys = pix[keep], np.take(beta, keep, axis=0), keys[keep]
+        pix, beta, keys, passes = pix[keep], np.take(beta, keep, axis=0), keys[keep], passes[keep]
         # prev_p is indexed by the next iteration's hit rows, which index the kept paths.
     return SampleResult(acc.L, alpha, depth_aov, normal_aov, acc.nonfinite)
 

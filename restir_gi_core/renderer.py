@@ -14,6 +14,7 @@ import numpy as np
 
 from . import bsdf
 from . import rng as rng_mod
+from . import transparency
 from .effects import EffectsPlan
 from .film import Film
 from .history import History
@@ -68,6 +69,8 @@ class RenderContext:
         self.auto_plan = auto
         self.plan = EffectsPlan.everything() if settings.force_all_effects else auto.forcing(settings.force_effects)
         self.radius = self.scene_radius(scene)     # also part of history.lighting_signature
+        # Occlusion queries: through transparent surfaces where the scene has alpha.
+        self.visibility = transparency.Visibility(self) if self.plan.alpha else self.tracer
         self.lights = LightSet(scene.lights, self.geom, self.mt, scene.world.color, self.radius,
                                use_lights=self.plan.analytic_lights, use_emitters=self.plan.emitter_sampling,
                                use_world=self.plan.world_lighting)

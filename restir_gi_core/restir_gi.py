@@ -23,7 +23,7 @@ from .parallel import concat, rows_of
 from .path_record import PathRecord, SceneChange
 from .path_tracer import SampleResult, suffix_vertices, trace_paths
 from .reservoir import Reservoirs
-from .shift import reconnection, target, visible
+from .shift import reconnection, target, transmittance_to, visible
 from .spatial_reuse import spatial_reuse
 from .temporal_reuse import temporal_pass
 from .tracer import Hits
@@ -93,6 +93,7 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
         direct.radiance = total / (1 + len(direct_paths))
         diff_direct /= 1 + len(direct_paths)
     gbuf = GBuffer.from_hits(ctx, rays, rec["hits"], rec.get("frame"))
+    gbuf.weight = rec.get("prefix")
     res = Reservoirs.empty(n, suffix_vertices(ctx.settings.max_bounces)) if out is None else out
     res.M[gbuf.valid] = 1.0          # every visible pixel made one candidate, even a zero one
     own = np.zeros((n, 3))
@@ -126,9 +127,15 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     p, fcos, term = reconnection(gbuf.recv.take(rows_h, lean=not ctx.plan.glossy), surf.p,
                                  Lo, ctx.plan.glossy, ctx.settings.restir_target == "radiance", ns)
     pdf = rec["pdf"][hit]
+    weight = 1.0
+    if "next_choice" in rec:
+        # Transparent surfaces between x_v and x_s: the candidate's pdf includes the choices that
+        # passed them and stopped at x_s; its own contribution has their weights (transparency.py).
+        pdf = pdf * rec["next_choice"][hit]
+        weight = rec["next_weight"][hit] * rec["next_choice"][hit][:, None]
     with np.errstate(divide="ignore", invalid="ignore"):
         W = np.where((p > 0) & (pdf > 0), 1.0 / np.where(pdf > 0, pdf, 1), 0.0)   # W = w/(M p_hat) = 1/pdf
-        own[rows_h] = np.where((pdf > 0)[:, None], fcos * Lo / np.where(pdf > 0, pdf, 1)[:, None], 0.0)
+        own[rows_h] = np.where((pdf > 0)[:, None], fcos * Lo * weight / np.where(pdf > 0, pdf, 1)[:, None], 0.0)
     g.put_rows(res.xs, rows_h, surf.p)
     g.put_rows(res.ns, rows_h, ns)
     res.s_side[rows_h] = side
@@ -165,8 +172,11 @@ def shade(ctx, gbuf: GBuffer, res: Reservoirs) -> np.ndarray:
     recv = gbuf.recv.take(rows, lean=not ctx.plan.glossy)
     xs, ns, Lo = (np.take(a, rows, axis=0) for a in (res.xs, res.ns, res.Lo))
     _p, fcos = target(recv, xs, Lo, ctx.plan.glossy, ns=ns)
-    vis = 1.0 if ctx.settings.restir_unbiased else visible(ctx.tracer, recv, xs, ns)
-    g.put_rows(out, rows, fcos * Lo * (res.W[rows] * vis)[:, None])
+    vis = 1.0 if ctx.settings.restir_unbiased else visible(ctx.visibility, recv, xs, ns)
+    contrib = fcos * Lo * (res.W[rows] * vis)[:, None]
+    if ctx.plan.alpha:    # light from x_s through the transparent surfaces on the way (the target saw T > 0)
+        contrib *= transmittance_to(ctx, recv, xs, ns)
+    g.put_rows(out, rows, contrib)
     return out
 
 
@@ -270,6 +280,8 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
             indirect = shade(ctx, gb, rows_of(res, a, b))
             wr = reuse_weight(gb.recv.lobes)[:, None] * gb.valid[:, None]
             mixed = wr * indirect + (1 - wr) * own[a:b]
+            if gb.weight is not None:    # the camera ray's weight at x_v (transparent surfaces before it)
+                mixed = mixed * gb.weight
             # Cycles-style light passes: light divided by the diffuse colour (Combined = (Dir + Ind) *
             # Col + emission).  Direct: per direct-light path, with that path's own surface
             # (diffuse_direct); indirect belongs to the chain's G-buffer surface.

@@ -82,7 +82,9 @@ class Material:
     Cycles' ``Emission Color * Strength``). Surfaces are two-sided, as in Cycles.  Any of the four
     may be a nodes.Expr instead of a constant: an input that varies over the surface (textures).
     normal: None (the interpolated normal) or a nodes.Expr of the world-space shading normal (the
-    BSDFs' Normal input: Normal Map, Bump).
+    BSDFs' Normal input: Normal Map, Bump).  transparency: the weight of Cycles' Transparent BSDF
+    (RGB; Principled Alpha a gives 1 - a, and scales the other inputs by a): light passes straight
+    through that fraction of the surface.
     """
     name: str = "Material"
     diffuse: tuple = (0.8, 0.8, 0.8)
@@ -90,6 +92,7 @@ class Material:
     roughness: float = 0.5
     emission: tuple = (0.0, 0.0, 0.0)
     normal: object = None
+    transparency: tuple = (0.0, 0.0, 0.0)
 
 
 def material_attributes(m: "Material") -> set:
@@ -105,7 +108,7 @@ def material_attributes(m: "Material") -> set:
     return out
 
 
-MATERIAL_INPUTS = ("diffuse", "specular", "roughness", "emission", "normal")
+MATERIAL_INPUTS = ("diffuse", "specular", "roughness", "emission", "normal", "transparency")
 
 
 # Cycles' surface for objects without a material (intern/cycles/scene/shader.cpp default surface).

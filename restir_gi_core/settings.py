@@ -16,6 +16,7 @@ class RenderSettings:
     seed: int = 0
     animated_seed: bool = True      # Cycles' use_animated_seed: a new pattern every frame
     max_bounces: int = 4
+    transparent_max_bounces: int = 8   # Cycles' transparent_max_bounces: surfaces a path or shadow ray passes
     integrator: str = "pt"
     threads: int = 0                # 0 = all cores (at most 2 help embreex here)
     force_all_effects: bool = False
@@ -42,8 +43,8 @@ class RenderSettings:
             raise ValueError(f"resolution must be positive, got {self.width}x{self.height}")
         if self.samples < 1:
             raise ValueError(f"samples must be at least 1, got {self.samples}")
-        if self.max_bounces < 0:
-            raise ValueError(f"max bounces must be 0 or more, got {self.max_bounces}")
+        if self.max_bounces < 0 or self.transparent_max_bounces < 0:
+            raise ValueError(f"max bounces must be 0 or more, got {self.max_bounces}, {self.transparent_max_bounces}")
         if self.integrator not in INTEGRATORS:
             raise ValueError(f"integrator must be one of {INTEGRATORS}, got {self.integrator!r}")
         if self.restir_refresh not in REFRESH_POLICIES:
@@ -59,7 +60,7 @@ class RenderSettings:
     def history_key(self) -> tuple:
         """Settings that must match for reservoirs of one frame to be reused on the next."""
         return (self.width, self.height, self.samples, self.max_bounces, self.restir_unbiased, self.restir_target,
-                self.pixel_aspect)
+                self.pixel_aspect, self.transparent_max_bounces)
 
     def as_dict(self) -> dict:
         return asdict(self)

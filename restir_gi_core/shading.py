@@ -227,6 +227,18 @@ def emission(ctx, tri: np.ndarray, b1: np.ndarray, b2: np.ndarray) -> np.ndarray
     return em
 
 
+def transparency(ctx, tri: np.ndarray, b1: np.ndarray, b2: np.ndarray) -> np.ndarray:
+    """(N, 3) float32 weight of the Transparent BSDF at the points of barycentrics (b1, b2) on flat
+    triangles tri (all valid): the fraction of light that passes straight through."""
+    mat = np.take(ctx.geom.material, tri)
+    out = np.take(ctx.mt.transparency, mat, axis=0)
+    for m, rows in _groups(ctx.mt, mat):
+        e = ctx.mt.textured[m].get("transparency")
+        if e is not None:
+            out[rows] = np.maximum(nodes.evaluate(e, points(ctx, tri[rows], b1[rows], b2[rows])), 0)
+    return out
+
+
 def colour(ctx, tri: np.ndarray, b1: np.ndarray, b2: np.ndarray):
     """Diffuse colour, emission and 1 / colour (0 where the colour is 0) at the points of
     barycentrics (b1, b2) on flat triangles tri (-1: nothing was hit, all 0), float64: what the

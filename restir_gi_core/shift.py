@@ -15,6 +15,7 @@ from . import geometry as g
 from .geometry import luminance
 from .gbuffer import Receivers
 from .tracer import SHADOW_EPSILON
+from .transparency import transmittance
 
 # p_hat = (lum(L_o) + delta) * max(eps, lum(f cos)).  eps = 0: a floor on f cos keeps p_hat up at grazing
 # angles where the BSDF's sampling pdf (~ cos) goes to 0, so p_hat / pdf -- and W -- is unbounded there,
@@ -148,6 +149,19 @@ def clear_between(tracer, o: np.ndarray, q: np.ndarray, ok: np.ndarray | None = 
     cast = np.flatnonzero(ok)
     out[cast] = ~tracer.occluded(np.take(o, cast, axis=0), np.take(dirs, cast, axis=0), tmax[cast])
     return out
+
+
+def transmittance_to(ctx, recv: Receivers, xs: np.ndarray, ns: np.ndarray) -> np.ndarray:
+    """(N, 3) fraction of the light from samples x_s that reaches receivers x_v through transparent
+    surfaces (transparency.transmittance over the segment visible() tests)."""
+    d = np.asarray(xs, np.float32) - recv.xv
+    o = g.offset_ray_origin(recv.xv, recv.xv_err, recv.ng, d)
+    q = sample_origins(xs, ns)
+    one = np.float32(1)
+    seg = q - o
+    L = np.sqrt(g.dot(seg, seg))
+    dirs = g.scale(seg, one / np.where(L > 0, L, one))
+    return transmittance(ctx, o, dirs, L * (one - SHADOW_EPSILON))
 
 
 def visible(tracer, recv: Receivers, xs: np.ndarray, ns: np.ndarray, rows=None) -> np.ndarray:

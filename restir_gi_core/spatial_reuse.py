@@ -139,7 +139,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
             Jc = jacobian_from_terms(term_c, np.take(term_q, live))
             pc *= np.take(C_shiftable, live) & jacobian_ok(Jc)
             v = np.flatnonzero(pc > 0)
-            pc[v] *= clear_between(ctx.tracer, np.take(ends[0], src[v], axis=0), np.take(ends[1], rows[live[v]], axis=0))
+            pc[v] *= clear_between(ctx.visibility, np.take(ends[0], src[v], axis=0), np.take(ends[1], rows[live[v]], axis=0))
             cols["p_i_yc"][j][live] = pc * Jc
     u = rng_mod.uniform(keys_r, "restir_select", 16 + pass_index, 1)[:, 0].astype(np.float64)
     choice, W, M, p_sel, w = combine(np.take(res.M, rows), p_c, np.take(res.W, rows), *(
@@ -148,7 +148,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
     src = pick(nb, choice)[took]
     if s.restir_unbiased and len(took):
         # The chosen neighbour sample's visibility from this pixel (the canonical one was tested).
-        seen = clear_between(ctx.tracer, np.take(ends[0], rows[took], axis=0), np.take(ends[1], src, axis=0))
+        seen = clear_between(ctx.visibility, np.take(ends[0], rows[took], axis=0), np.take(ends[1], src, axis=0))
         W[took] *= seen
         p_sel[took] *= seen
         hidden = int(len(took) - seen.sum())

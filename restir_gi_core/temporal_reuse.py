@@ -190,14 +190,17 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
             pt *= jacobian_ok(J_c) * J_c
             live = np.flatnonzero(pt > 0)
             if len(live):
-                pt[live] *= visible(hist.tracer, rp, np.take(xs_cp, live, axis=0), np.take(ns_cp, live, axis=0), live)
+                # Visibility in the previous frame's scene (through its transparent surfaces; a
+                # history read from disk has only its geometry).
+                prev_vis = hist.context.visibility if hist.context is not None else hist.tracer
+                pt[live] *= visible(prev_vis, rp, np.take(xs_cp, live, axis=0), np.take(ns_cp, live, axis=0), live)
             p_t_yc[have] = pt
     c_t = np.minimum(R.M, s.restir_m_cap)
     choice, W, M, p_sel, _w = combine(C.M, p_c, C.W, c_t[:, None], p_q_yt[:, None], R.W[:, None], J_t[:, None],
                                p_t_own[:, None], p_t_yc[:, None], u[rows], s.restir_unbiased)
     took = np.flatnonzero(choice == 0)
     if s.restir_unbiased and len(took):
-        seen = visible(ctx.tracer, recv_q, np.take(xs_t, took, axis=0), np.take(ns_t, took, axis=0), took)
+        seen = visible(ctx.visibility, recv_q, np.take(xs_t, took, axis=0), np.take(ns_t, took, axis=0), took)
         W[took] *= seen
         p_sel[took] *= seen
         stats.reused_temporal += int(seen.sum())

@@ -228,3 +228,28 @@ def moving_bumpy_block_box(frame: int) -> Scene:
     sc.materials.append(Material("bumpy floor", diffuse=(0.6, 0.6, 0.6), specular=(0.04, 0.04, 0.04), roughness=0.4,
                                  normal=bump(sine_height("position", 9.0, 0), 0.08)))
     return assign_materials(sc, block=len(sc.materials) - 2, floor=len(sc.materials) - 1)
+
+
+def screened_box(frame: int) -> Scene:
+    """moving_block_box with two panels: a cut-out between the camera and the block (transparent
+    where sin(14 x) > 0, in object space, so the holes move with it, sliding along x each frame),
+    and a fixed half-transparent tinted one standing inside the box, which much of the indirect
+    light crosses."""
+    from restir_gi_core import nodes as N
+    sc = moving_block_box(frame)
+    holes = N.node("math", sine_height("object", 14.0, 0), N.const(0.0), N.const(0.0),
+                   params=(("operation", "GREATER_THAN"),), kind="f")
+    sc.materials.append(Material("cut-out", diffuse=(0.6, 0.5, 0.3),
+                                 transparency=N.node("combine_xyz", holes, holes, holes)))
+    sc.materials.append(Material("tinted", diffuse=(0.2, 0.2, 0.5), transparency=(0.7, 0.5, 0.4)))
+    sc.meshes["panel"] = quad_mesh(0.7)
+    sc.meshes["sheet"] = quad_mesh(1.6)
+    m1 = np.eye(4)
+    m1[:3, :3] = [[1, 0, 0], [0, 0, -1], [0, 1, 0]]         # facing the camera
+    m1[:3, 3] = (-0.3 + 0.05 * (frame - 1), -0.6, 0.7)
+    m2 = np.eye(4)
+    m2[:3, :3] = [[0, 0, 1], [0, 1, 0], [-1, 0, 0]]        # facing +-x, between the block and the right wall
+    m2[:3, 3] = (0.45, 0.1, 0.85)
+    sc.instances += [Instance("panel", m1, [len(sc.materials) - 2], "cut-out"),
+                     Instance("sheet", m2, [len(sc.materials) - 1], "tinted")]
+    return sc

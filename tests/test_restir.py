@@ -322,6 +322,16 @@ def test_depth_of_field_stays_unbiased():
 
 
 @pytest.mark.slow
+def test_transparent_surfaces_stay_unbiased():
+    """A moving cut-out and a half-transparent panel: candidates through them, shifts tested through
+    them, shading weighted by what they let through."""
+    from scenes import screened_box
+    rel, res = _per_frame_unbiased(screened_box, 4, 10)
+    assert "alpha" in res[-1].stats["effects"] and res[-1].stats["reused_temporal"] > 0
+    assert_unbiased(rel)
+
+
+@pytest.mark.slow
 def test_deforming_mesh_matches_the_path_tracer():
     from scenes import deforming_block_box
     # The stretching block's light varies more between seeds: a larger image keeps the power.
