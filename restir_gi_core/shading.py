@@ -215,28 +215,28 @@ def lobes(ctx, surf) -> Lobes:
     return lob
 
 
+def _colour_input(ctx, name: str, table: np.ndarray, tri, b1, b2) -> np.ndarray:
+    """(N, 3) float32 non-negative colour input `name` of the materials at the points of barycentrics
+    (b1, b2) on flat triangles tri: the table's constant, or the expression where textured."""
+    mat = np.take(ctx.geom.material, tri)
+    out = np.take(table, mat, axis=0)
+    for m, rows in _groups(ctx.mt, mat):
+        e = ctx.mt.textured[m].get(name)
+        if e is not None:
+            out[rows] = np.maximum(nodes.evaluate(e, points(ctx, tri[rows], b1[rows], b2[rows])), 0)
+    return out
+
+
 def emission(ctx, tri: np.ndarray, b1: np.ndarray, b2: np.ndarray) -> np.ndarray:
     """(N, 3) float32 emitted radiance at the points of barycentrics (b1, b2) on flat triangles tri
     (all valid)."""
-    mat = np.take(ctx.geom.material, tri)
-    em = np.take(ctx.mt.emission, mat, axis=0)
-    for m, rows in _groups(ctx.mt, mat):
-        e = ctx.mt.textured[m].get("emission")
-        if e is not None:
-            em[rows] = np.maximum(nodes.evaluate(e, points(ctx, tri[rows], b1[rows], b2[rows])), 0)
-    return em
+    return _colour_input(ctx, "emission", ctx.mt.emission, tri, b1, b2)
 
 
 def transparency(ctx, tri: np.ndarray, b1: np.ndarray, b2: np.ndarray) -> np.ndarray:
     """(N, 3) float32 weight of the Transparent BSDF at the points of barycentrics (b1, b2) on flat
     triangles tri (all valid): the fraction of light that passes straight through."""
-    mat = np.take(ctx.geom.material, tri)
-    out = np.take(ctx.mt.transparency, mat, axis=0)
-    for m, rows in _groups(ctx.mt, mat):
-        e = ctx.mt.textured[m].get("transparency")
-        if e is not None:
-            out[rows] = np.maximum(nodes.evaluate(e, points(ctx, tri[rows], b1[rows], b2[rows])), 0)
-    return out
+    return _colour_input(ctx, "transparency", ctx.mt.transparency, tri, b1, b2)
 
 
 def colour(ctx, tri: np.ndarray, b1: np.ndarray, b2: np.ndarray):
