@@ -234,6 +234,8 @@ def render_job(args) -> dict:
             raise UsageError(f"cannot write into the {what} {folder}")
     if args.preview:
         job["preview"] = os.path.abspath(args.preview)
+    if args.denoise:
+        job["denoise"] = True
     return job
 
 
@@ -437,6 +439,9 @@ def main(argv=None) -> int:
     g.add_argument("--history-dir", help="keep reservoir history on disk here (resume interrupted renders)")
     r.add_argument("--out", default=os.path.join(ROOT, "out"), help="output directory (default: out/)")
     r.add_argument("--preview", help="also write the frames, tiled, as a PNG through the scene's colour management")
+    r.add_argument("--denoise", action="store_true",
+                   help="also write each frame denoised (Blender's Denoise node on the Denoising Data passes): "
+                        "the EXR's Composite layer")
     r.set_defaults(fn=cmd_render)
     pk = sub.add_parser("package", help="build the extension zips (one per platform)")
     pk.add_argument("--out", default=os.path.join(ROOT, "dist"), help="output directory (default: dist/)")

@@ -52,6 +52,9 @@ class RestirGISceneSettings(bpy.types.PropertyGroup):
                                description="Render this many preceding frames without output first, to build history")
     history_dir: StringProperty(name="History Cache", subtype="DIR_PATH", default="",
                                 description="Folder to keep reservoir history in between runs (empty: memory only)")
+    use_denoising_passes: BoolProperty(
+        name="Denoising Data", default=False,
+        description="Write the Denoising Normal and Denoising Albedo passes, for the compositor's Denoise node")
     force_all_effects: BoolProperty(
         name="Force All Effects",
         description="Run every stage even if the scene does not need it (debugging; the image stays the same)",
@@ -69,7 +72,8 @@ def to_render_settings(props, width, height, film_transparent=False):
                                restir_spatial_passes=props.spatial_passes, restir_neighbours=props.neighbours,
                                restir_m_cap=props.m_cap, restir_max_age=props.max_age, restir_unbiased=props.unbiased,
                                restir_refresh=props.refresh.lower(), restir_refresh_period=props.refresh_period,
-                               restir_target=props.target.lower(), restir_direct_samples=props.direct_samples)
+                               restir_target=props.target.lower(), restir_direct_samples=props.direct_samples,
+                               denoising_passes=props.use_denoising_passes)
 
 
 classes = (RestirGISceneSettings,)

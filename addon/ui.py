@@ -79,6 +79,15 @@ class RESTIR_GI_RENDER_PT_light_paths(RestirGIButtonsPanel, bpy.types.Panel):
         layout.prop(props, "transparent_max_bounces")
 
 
+class RESTIR_GI_VIEW_LAYER_PT_passes_data(RestirGIButtonsPanel, bpy.types.Panel):
+    """View Layer > Passes > Data, as Cycles names it (the core passes are always written)."""
+    bl_label = "Data"
+    bl_context = "view_layer"
+
+    def draw(self, context):
+        self.split_layout().prop(context.scene.restir_gi, "use_denoising_passes")
+
+
 class RESTIR_GI_RENDER_PT_debug(RestirGIButtonsPanel, bpy.types.Panel):
     bl_label = "Debug"
     bl_options = {"DEFAULT_CLOSED"}
@@ -127,8 +136,9 @@ class RESTIR_GI_WORLD_PT_surface(RestirGISurfacePanel, bpy.types.Panel):
             draw_node_surface(self.layout, world, "world")
 
 
-classes = (RESTIR_GI_RENDER_PT_sampling, RESTIR_GI_RENDER_PT_restir, RESTIR_GI_RENDER_PT_light_paths, RESTIR_GI_RENDER_PT_debug,
-           RESTIR_GI_MATERIAL_PT_surface, RESTIR_GI_WORLD_PT_surface)
+classes = (RESTIR_GI_RENDER_PT_sampling, RESTIR_GI_RENDER_PT_restir, RESTIR_GI_RENDER_PT_light_paths,
+           RESTIR_GI_VIEW_LAYER_PT_passes_data, RESTIR_GI_RENDER_PT_debug, RESTIR_GI_MATERIAL_PT_surface,
+           RESTIR_GI_WORLD_PT_surface)
 
 
 def stock_panels():

@@ -8,7 +8,7 @@ at the top of the file (tests/test_structure.py checks it).  Nothing here import
     scene
     tracer, bsdf, camera, lights, film
     path_record, shading
-    transparency
+    transparency, denoising
     path_tracer
     gbuffer
     reservoir, resampling, shift

@@ -19,6 +19,7 @@ class Film:
         self.depth = np.full(n, np.inf, np.float64)
         self.samples = 0
         self.extra = {}   # extra per-pixel passes (n,) or (n, c), already averaged
+        self.sums = {}    # extra per-pixel passes summed over samples (averaged by passes())
 
     def add_rows(self, a: int, b: int, radiance, alpha, depth, normal):
         """Pixels a..b-1 of one sample.  Both integrators write a sample this way, chunk by chunk from
@@ -30,6 +31,13 @@ class Film:
         self.alpha[a:b] += alpha
         self.normal[a:b] += normal
         np.minimum(self.depth[a:b], depth, out=self.depth[a:b])
+
+    def add_sum_rows(self, name: str, a: int, b: int, values):
+        """Pixels a..b-1 of one sample of an extra pass that is averaged over samples."""
+        v = np.asarray(values, np.float64)
+        if name not in self.sums:
+            self.sums[name] = np.zeros((self.width * self.height,) + v.shape[1:], np.float64)
+        self.sums[name][a:b] += np.where(np.isfinite(v), v, 0.0)
 
     def end_sample(self):
         """Every pixel of one more sample is in."""
@@ -47,6 +55,8 @@ class Film:
         for name, a in self.extra.items():
             a = np.asarray(a)
             out[name] = self._img(a, 1 if a.ndim == 1 else a.shape[1])
+        for name, a in self.sums.items():
+            out[name] = self._img(a / k, 1 if a.ndim == 1 else a.shape[1])
         return out
 
     def luminance_variance(self) -> np.ndarray:

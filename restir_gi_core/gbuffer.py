@@ -13,7 +13,7 @@ import numpy as np
 from . import geometry as g
 from . import shading
 from .bsdf import Lobes
-from .path_tracer import shading_frame
+from .shading import shading_frame
 
 # Similarity of two receivers: normals within 25 degrees (the paper's Alg. 4 geometric test) and a
 # relative depth difference of at most 10 % (RTXDI's default).  Both are scale-free.

@@ -17,6 +17,8 @@ from . import bsdf
 from . import geometry as g
 from . import rng as rng_mod
 from . import shading
+from .shading import shading_frame
+from . import denoising
 from . import transparency
 from .camera import Rays, sample_rays
 from .path_record import PathRecord
@@ -55,21 +57,6 @@ class SampleResult:
         """Join the results of consecutive pixel ranges."""
         return cls(*(np.concatenate([getattr(p, k) for p in parts]) for k in ("radiance", "alpha", "depth", "normal")),
                    sum(p.nonfinite for p in parts))
-
-
-def shading_frame(surf: Surface, wo: np.ndarray, basis: bool = True):
-    """Flip normals to the side of wo (two-sided surfaces) and build the local frame around ns
-    (basis=False: t, b = None, for Lambertian-only work that needs only cosines)."""
-    one = np.float32(1)
-    ng = g.scale(surf.ng, np.where(g.dot(surf.ng, wo) < 0, -one, one))
-    flip = np.where(g.dot(surf.ns, ng) < 0, -one, one)
-    if surf.detail is not None:     # a mapped normal is already on the side of wo (shading.surface)
-        flip = np.where(surf.detail, one, flip)
-    ns = g.scale(surf.ns, flip)
-    if not basis:
-        return ng, ns, None, None
-    t, b = g.orthonormal_basis(ns)
-    return ng, ns, t, b
 
 
 class Accumulator:
@@ -350,8 +337,11 @@ def render_samples(ctx, camera, film, seed: int, on_sample=None, should_cancel=N
         t0 = time.perf_counter()
 
         def sample_rows(a, b):
-            r = trace_paths(ctx, rays.rows(a, b), keys[a:b], light_u0=u0[a:b])
+            rec = {} if s.denoising_passes else None
+            r = trace_paths(ctx, rays.rows(a, b), keys[a:b], light_u0=u0[a:b], record=rec)
             film.add_rows(a, b, r.radiance, r.alpha, r.depth, r.normal)
+            if rec is not None:
+                add_denoising_features(ctx, film, a, b, rays.rows(a, b), keys[a:b], rec["hits"], camera)
             return r.nonfinite
         nonfinite += sum(ctx.runner.map(sample_rows, n))
         film.end_sample()
@@ -360,6 +350,13 @@ def render_samples(ctx, camera, film, seed: int, on_sample=None, should_cancel=N
         if on_sample is not None:
             on_sample(k + 1, film)
     return nonfinite, False
+
+
+def add_denoising_features(ctx, film, a, b, rays, keys, first_hits, camera):
+    """Denoising Normal and Denoising Albedo of pixels a..b-1 of one sample, into the film."""
+    normal, albedo = denoising.features(ctx, rays, keys, first_hits, camera)
+    film.add_sum_rows("Denoising Normal", a, b, normal)
+    film.add_sum_rows("Denoising Albedo", a, b, albedo)
 
 
 def suffix_vertices(max_bounces: int) -> int:

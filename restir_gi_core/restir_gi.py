@@ -21,7 +21,7 @@ from .gbuffer import GBuffer
 from .history import ChainState, History, instance_keys, instance_maps, lighting_signature, scene_signature
 from .parallel import concat, rows_of
 from .path_record import PathRecord, SceneChange
-from .path_tracer import SampleResult, suffix_vertices, trace_paths
+from .path_tracer import SampleResult, add_denoising_features, suffix_vertices, trace_paths
 from .reservoir import Reservoirs
 from .shift import reconnection, target, transmittance_to, visible
 from .spatial_reuse import spatial_reuse
@@ -238,7 +238,12 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
             _k, rays = sample_rays(scene.camera, settings, seed, c, (a, b))
             extra = [sample_rays(scene.camera, settings, seed, rng_mod.DIRECT_STREAM + c * D + j, (a, b))[::-1]
                      + (u0[j],) for j in range(1, D)]
-            return initial_candidates(ctx, rays, keys[a:b], u0[0], extra, out=rows_of(res, a, b))
+            out = initial_candidates(ctx, rays, keys[a:b], u0[0], extra, out=rows_of(res, a, b))
+            if settings.denoising_passes:
+                gb = out[1]
+                first = Hits(gb.tri.astype(np.int32), np.zeros(b - a, np.float32), gb.b1, gb.b2)
+                add_denoising_features(ctx, film, a, b, rays, keys[a:b], first, scene.camera)
+            return out
         parts = ctx.runner.map(initial, n)
         direct = SampleResult.concat([p[0] for p in parts])
         gbuf = concat([p[1] for p in parts], ctx.runner)

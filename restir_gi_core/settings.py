@@ -22,6 +22,7 @@ class RenderSettings:
     force_all_effects: bool = False
     force_effects: tuple = ()       # names of single effects to force on (the study's per-effect costs)
     film_transparent: bool = False
+    denoising_passes: bool = False  # Denoising Normal and Denoising Albedo (denoising.py), for the Denoise node
     pixel_aspect: float = 1.0
     # ReSTIR GI (restir_gi.py); samples = independent reservoir chains per pixel
     restir_temporal: bool = True         # reuse across the frames of an animation

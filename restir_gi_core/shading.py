@@ -189,6 +189,21 @@ def surface(ctx, hits, idx, wo: np.ndarray) -> Surface:
     return surf
 
 
+def shading_frame(surf: Surface, wo: np.ndarray, basis: bool = True):
+    """Flip normals to the side of wo (two-sided surfaces) and build the local frame around ns
+    (basis=False: t, b = None, for Lambertian-only work that needs only cosines)."""
+    one = np.float32(1)
+    ng = g.scale(surf.ng, np.where(g.dot(surf.ng, wo) < 0, -one, one))
+    flip = np.where(g.dot(surf.ns, ng) < 0, -one, one)
+    if surf.detail is not None:     # a mapped normal is already on the side of wo (shading.surface)
+        flip = np.where(surf.detail, one, flip)
+    ns = g.scale(surf.ns, flip)
+    if not basis:
+        return ng, ns, None, None
+    t, b = g.orthonormal_basis(ns)
+    return ng, ns, t, b
+
+
 def lobes(ctx, surf) -> Lobes:
     """The BSDF lobes at surface points (tracer.Surface); without the glossy stage, the diffuse
     albedo only."""

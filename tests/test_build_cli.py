@@ -4,6 +4,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 pytestmark = [pytest.mark.bpy, pytest.mark.slow]
@@ -80,3 +81,21 @@ def test_restir_render_reuses_across_frames(tmp_path):
     assert frames[0]["reused_temporal"] == 0 and frames[2]["reused_temporal"] > 0
     assert "temporal_reuse" in frames[2]["effects"] and "temporal_reuse" not in frames[0]["effects"]
     assert "restir_initial" in frames[2]["stages"] and "spatial_reuse" in frames[2]["stages"]
+
+
+def test_render_denoise_writes_the_denoised_frames(tmp_path):
+    """--denoise: each EXR holds the noisy Combined, the Denoising Data passes and the denoised
+    Composite, which is smoother (less pixel-to-pixel variation) and keeps the image's level."""
+    r = build("render", "--frames", "1-1", "--resolution", "64x36", "--samples", "1", "--denoise",
+              "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    from addon.devtools.images import read_exr
+    img = read_exr(str(tmp_path / "frame_0001.exr"))
+    noisy, denoised = img["Combined"][..., :3], img["Composite"][..., :3]
+    assert {"Denoising Normal", "Denoising Albedo"} <= set(img)
+    assert np.isfinite(denoised).all()
+
+    def roughness(a):
+        return float(np.abs(np.diff(a, axis=1)).mean() + np.abs(np.diff(a, axis=0)).mean())
+    assert roughness(denoised) < 0.5 * roughness(noisy)
+    assert abs(denoised.mean() / noisy.mean() - 1) < 0.1

@@ -3,7 +3,9 @@ settings, render the frames with ``bpy.ops.render.render(animation=True)`` (what
 runs) through this add-on, and write one multilayer EXR per frame plus ``stats.json``.
 
 With a "preview" path in the job it also writes the frames, tiled, as one PNG through the scene's
-colour management (view transform, look, exposure), as Blender saves a render for display.
+colour management (view transform, look, exposure), as Blender saves a render for display.  With
+"denoise" the compositor runs Blender's Denoise node on the Denoising Data passes, and each EXR
+holds the denoised image as its 'Composite' layer next to the noisy Combined.
 
 Usage: python -m addon.devtools.batch_render '<json job>'  (build.py writes the job; see build.py render -h).
 """
@@ -19,7 +21,7 @@ import numpy as np
 
 from .. import engine
 from ..properties import to_render_settings
-from .harness import ensure_addon
+from .harness import ensure_addon, use_compositor_denoise
 
 
 def main(job: dict) -> int:
@@ -52,6 +54,8 @@ def main(job: dict) -> int:
         props.integrator = job["integrator"].upper()
     for name, value in job.get("restir", {}).items():
         setattr(props, name, value)
+    if job.get("denoise"):
+        use_compositor_denoise(sc)
     out = job["out"]
     if hasattr(r.image_settings, "media_type"):      # Blender 5.0 gates file_format on it; 4.2 has none
         r.image_settings.media_type = "MULTI_LAYER_IMAGE"

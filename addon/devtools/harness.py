@@ -75,6 +75,37 @@ def configure_cycles(scene, samples: int, bounces: int, seed: int = 0, time_limi
         scene.render.threads = threads
 
 
+def use_compositor_denoise(scene):
+    """The compositor as Render Layers -> Denoise (Image, Denoising Normal, Denoising Albedo) ->
+    output, with this engine's Denoising Data on: Blender then writes the denoised image as the
+    'Composite' layer of a multilayer EXR.  Blender 5.0 keeps the compositor in a node group
+    (scene.compositing_node_group); 4.x in scene.node_tree with a Composite node."""
+    scene.restir_gi.use_denoising_passes = True
+    if hasattr(scene, "compositing_node_group"):
+        ng = bpy.data.node_groups.new("Denoise", "CompositorNodeTree")
+        scene.compositing_node_group = ng
+        out = ng.nodes.new("NodeGroupOutput")
+        ng.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
+        target = out.inputs[0]
+    else:
+        scene.use_nodes = True
+        ng = scene.node_tree
+        ng.nodes.clear()
+        target = ng.nodes.new("CompositorNodeComposite").inputs["Image"]
+    rl = ng.nodes.new("CompositorNodeRLayers")
+    rl.scene = scene
+    dn = ng.nodes.new("CompositorNodeDenoise")
+    scene.render.use_compositing = True
+    # The passes exist once the engine has registered them (Denoising Data is on now).
+    scene.view_layers.update()
+    for src, dst in (("Image", "Image"), ("Denoising Normal", "Normal"), ("Denoising Albedo", "Albedo")):
+        sock = rl.outputs.get(src)
+        if sock is None:
+            raise RuntimeError(f"the Render Layers node has no '{src}' output")
+        ng.links.new(sock, dn.inputs[dst])
+    ng.links.new(dn.outputs[0], target)
+
+
 def render_still(scene, frame: int | None = None) -> dict:
     """Render the scene's current frame through bpy.ops.render.render and return its passes."""
     if frame is not None:

@@ -20,7 +20,8 @@ def rel_mse(img, ref) -> float:
 
 def read_exr(path: str) -> dict:
     """An EXR as {pass name: (H, W, C) float32}, top row first.  A multilayer render gives its passes
-    ('Combined' RGBA, 'Depth', 'Normal', ...); a plain image gives 'RGBA', 'RGB' or 'Y'."""
+    ('Combined' RGBA, 'Depth', 'Normal', ...) and, when the compositor ran, 'Composite' (its
+    output); a plain image gives 'RGBA', 'RGB' or 'Y'."""
     out = {}
     with OpenEXR.File(path, separate_channels=True) as f:
         for part in f.parts:
@@ -30,6 +31,8 @@ def read_exr(path: str) -> dict:
                 groups.setdefault(base, {})[comp] = ch.pixels
             for base, comps in groups.items():
                 name = base.split(".")[-1] if base else "".join(c for c in _CHANNEL_ORDER if c in comps) or "Y"
+                if base.split(".")[0] == "Composite":
+                    name = "Composite"
                 order = [c for c in _CHANNEL_ORDER if c in comps] or sorted(comps)
                 out[name] = np.stack([np.asarray(comps[c], np.float32) for c in order], axis=-1)
     return out
