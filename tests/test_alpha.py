@@ -9,30 +9,10 @@ import pytest
 
 from addon.devtools import harness as bh
 from addon.devtools.images import rel_mse
+from bpy_builders import material, quad
 from test_textures import light_rig, new_image, tex
 
 pytestmark = [pytest.mark.bpy, pytest.mark.slow]
-
-
-def material(name, build):
-    m = bpy.data.materials.new(name)
-    nt = m.node_tree
-    nt.nodes.clear()
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    nt.links.new(build(nt), out.inputs["Surface"])
-    return m
-
-
-def quad(sc, name, corners, mat, uvs=((0, 0), (1, 0), (1, 1), (0, 1))):
-    me = bpy.data.meshes.new(name)
-    me.from_pydata(corners, [], [(0, 1, 2, 3)])
-    layer = me.uv_layers.new(name="UVMap")
-    for loop, co in zip(me.loops, uvs):
-        layer.data[loop.index].uv = co
-    me.materials.append(mat)
-    ob = bpy.data.objects.new(name, me)
-    sc.collection.objects.link(ob)
-    return ob
 
 
 def mask_image():

@@ -8,18 +8,10 @@ import pytest
 
 from addon.devtools import harness as bh
 from addon.devtools.images import rel_mse
+from bpy_builders import material, quad
 from test_textures import light_rig, new_image, tex
 
 pytestmark = [pytest.mark.bpy, pytest.mark.slow]
-
-
-def material(name, build):
-    m = bpy.data.materials.new(name)
-    nt = m.node_tree
-    nt.nodes.clear()
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    nt.links.new(build(nt), out.inputs["Surface"])
-    return m
 
 
 def features_scene():
@@ -57,13 +49,7 @@ def features_scene():
                                  ("wall", [(-3, 2.5, 0), (3, 2.5, 0), (3, 2.5, 3), (-3, 2.5, 3)], wall),
                                  ("mirror", [(0.2, 0.5, 0.1), (1.4, 1.3, 0.1), (1.4, 1.3, 1.4), (0.2, 0.5, 1.4)], mirror),
                                  ("lamp", [(-1.5, 1.0, 0.3), (-0.6, 1.0, 0.3), (-0.6, 1.0, 1.1), (-1.5, 1.0, 1.1)], lamp)):
-        me = bpy.data.meshes.new(name)
-        me.from_pydata(corners, [], [(0, 1, 2, 3)])
-        layer = me.uv_layers.new(name="UVMap")
-        for loop, co in zip(me.loops, [(0, 0), (3, 0), (3, 3), (0, 3)]):
-            layer.data[loop.index].uv = co
-        me.materials.append(material(name, build))
-        sc.collection.objects.link(bpy.data.objects.new(name, me))
+        quad(sc, name, corners, material(name, build), uvs=((0, 0), (3, 0), (3, 3), (0, 3)))
     light_rig(sc, (0.7, 0.1, 0.5), ((0.4, -0.8, 2.2), (0.4, -0.2, 0)),
               ((0.2, -4.0, 1.4), (math.radians(80), 0, math.radians(2))))
     # A wide sun: the caustic the mirror throws on the floor stays a soft patch, not fireflies that
