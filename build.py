@@ -6,6 +6,8 @@
     python3 build.py render     render a .blend through the add-on (default: the bundled animation)
     python3 build.py package    build the Blender extension zips (default: into dist/)
     python3 build.py scenes     regenerate blend_scenes/*.blend
+    python3 build.py acceptance the features scene against Cycles (docs/features_acceptance.md)
+    python3 build.py tables     regenerate the microfacet albedo tables (restir_gi_core/data/)
     python3 build.py benchmark  ReSTIR GI speed per stage, and equal-time error against path tracing
     python3 build.py study      accuracy versus time for every method (plots, tables, CSV)
     python3 build.py lock       re-resolve requirements.in into the lock file (pip-tools)
@@ -262,6 +264,9 @@ def blender_ext_tool() -> str:
     return found[0]
 
 
+CORE_DATA = ("data/microfacet_tables.npz",)
+
+
 def runtime_files() -> list:
     """(source, path in the extension) of what the extension ships: the manifest, the add-on's own
     modules (addon/*.py; its sub-package devtools is not part of it) and the core's modules."""
@@ -270,6 +275,9 @@ def runtime_files() -> list:
         for f in sorted(os.listdir(os.path.join(ROOT, src))):
             if f.endswith(".py"):
                 out.append((os.path.join(ROOT, src, f), os.path.join(dst, f) if dst else f))
+    # The microfacet albedo tables (build.py tables writes them; the core reads them at render time).
+    for f in CORE_DATA:
+        out.append((os.path.join(ROOT, "restir_gi_core", f), os.path.join("restir_gi_core", f)))
     return out
 
 
@@ -404,6 +412,21 @@ def cmd_study(args) -> int:
     return run([venv_python(), "-m", "addon.devtools.study", *args.pytest_args])
 
 
+def cmd_acceptance(args) -> int:
+    rc = cmd_setup()
+    if rc:
+        return rc
+    return run([venv_python(), "-m", "addon.devtools.acceptance", *args.pytest_args])
+
+
+def cmd_tables(_args) -> int:
+    """Regenerate the microfacet albedo tables (Cycles' precompute, on our own samplers)."""
+    rc = cmd_setup()
+    if rc:
+        return rc
+    return run([venv_python(), "-c", "from restir_gi_core import microfacet_tables as t; t.main()"])
+
+
 def cmd_scenes(_args) -> int:
     rc = cmd_setup()
     if rc:
@@ -451,12 +474,17 @@ def main(argv=None) -> int:
     vs.add_argument("versions", nargs="*", help=f"versions to check (default: all of {', '.join(SUPPORTED_BLENDER)})")
     vs.set_defaults(fn=cmd_versions)
     sub.add_parser("scenes", help="regenerate blend_scenes/*.blend").set_defaults(fn=cmd_scenes)
+    sub.add_parser("acceptance", help="the features scene against Cycles: path tracer, ReSTIR GI, warnings "
+                                      "(options: build.py acceptance --help)", add_help=False).set_defaults(
+        fn=cmd_acceptance)
+    sub.add_parser("tables", help="regenerate the microfacet albedo tables (restir_gi_core/data/)").set_defaults(
+        fn=cmd_tables)
     sub.add_parser("study", help="accuracy versus time: plots and tables into docs/study/ "
                                  "(options: build.py study --help)", add_help=False).set_defaults(fn=cmd_study)
     sub.add_parser("benchmark", help="ReSTIR GI frame time per stage and equal-time relMSE vs path tracing "
                                      "(options: build.py benchmark --help)", add_help=False).set_defaults(fn=cmd_benchmark)
     args, extra = ap.parse_known_args(argv)
-    if extra and args.command not in ("test", "benchmark", "study"):
+    if extra and args.command not in ("test", "benchmark", "study", "acceptance"):
         ap.error(f"unrecognized arguments: {' '.join(extra)}")
     args.pytest_args = extra
     return args.fn(args)

@@ -21,6 +21,7 @@ from .images import Images
 from .shader_nodes import NodeReader
 
 N = core.nodes
+CL = core.closures
 
 FALLBACK_GREY = (0.8, 0.8, 0.8)
 
@@ -69,42 +70,39 @@ def _max_component(a):
 
 
 class _Closure:
-    """Linear combination of lobes: diffuse, specular (F0 tint, with a roughness), emission.  Each
-    is a python value or, where a node tree drives it, a core node expression."""
+    """A sum of closures (core closures.Closure, each with its mix weight), plus the material-level
+    parts: emission, the Transparent BSDF weight and the Normal input.  Weights and inputs are
+    python values or, where a node tree drives them, core node expressions."""
 
-    def __init__(self, diffuse=(0, 0, 0), specular=(0, 0, 0), roughness=0.5, emission=(0, 0, 0), normal=None,
-                 scatters=None, transparent=(0, 0, 0)):
-        self.diffuse = diffuse if _is_expr(diffuse) else tuple(diffuse)
-        self.specular = specular if _is_expr(specular) else tuple(specular)
-        self.roughness = roughness
+    def __init__(self, closures=(), emission=(0, 0, 0), transparent=(0, 0, 0), normal=None, scatters=None):
+        self.closures = list(closures)
         self.emission = emission if _is_expr(emission) else tuple(emission)
         self.transparent = transparent if _is_expr(transparent) else tuple(transparent)   # Transparent BSDF weight
         self.normal = normal                # None: the interpolated normal; else an Expr (Normal input)
         # The BSDF closures in this sum, by their normal (None or the Expr), to tell when they differ.
-        self.scatters = scatters if scatters is not None else ([] if normal is None and not self._scatters()
-                                                               else [normal])
-
-    def _scatters(self):
-        return _is_expr(self.diffuse) or _is_expr(self.specular) or max(self.diffuse) > 0 or max(self.specular) > 0
+        self.scatters = scatters if scatters is not None else ([normal] if self.closures else [])
 
     def scaled(self, k):
-        return _Closure(_mul(k, self.diffuse), _mul(k, self.specular), self.roughness, _mul(k, self.emission),
-                        self.normal, self.scatters, _mul(k, self.transparent))
+        cs = [CL.Closure(c.kind, _mul(k, c.weight), c.params, c.distribution) for c in self.closures]
+        return _Closure(cs, _mul(k, self.emission), _mul(k, self.transparent), self.normal, self.scatters)
 
     def normals_differ(self) -> bool:
         """Two of the summed BSDFs shade with different normals (one material keeps one normal)."""
         return len({id(n) for n in self.scatters}) > 1
 
     def plus(self, other):
-        ws, wo = _max_component(self.specular), _max_component(other.specular)
-        if any(_is_expr(x) for x in (ws, wo, self.roughness, other.roughness)):
-            rough = N.node("blend_roughness", _expr(self.roughness), _expr(ws), _expr(other.roughness), _expr(wo),
-                           kind="f")
-        else:
-            rough = (self.roughness * ws + other.roughness * wo) / (ws + wo) if ws + wo > 0 else 0.5
-        return _Closure(_add(self.diffuse, other.diffuse), _add(self.specular, other.specular), rough,
-                        _add(self.emission, other.emission), self.normal if self.normal is not None else other.normal,
-                        self.scatters + other.scatters, _add(self.transparent, other.transparent))
+        return _Closure(self.closures + other.closures, _add(self.emission, other.emission),
+                        _add(self.transparent, other.transparent),
+                        self.normal if self.normal is not None else other.normal, self.scatters + other.scatters)
+
+
+# Principled BSDF sockets -> closures.DEFAULTS["principled"] names.
+PRINCIPLED_INPUTS = (("Base Color", "base_color"), ("Metallic", "metallic"), ("Roughness", "roughness"),
+                     ("IOR", "ior"), ("Specular IOR Level", "specular_ior_level"), ("Specular Tint", "specular_tint"),
+                     ("Transmission Weight", "transmission"), ("Coat Weight", "coat"),
+                     ("Coat Roughness", "coat_roughness"), ("Coat IOR", "coat_ior"), ("Coat Tint", "coat_tint"))
+DISTRIBUTIONS = {"GGX": "GGX", "MULTI_GGX": "MULTI_GGX", "BECKMANN": "BECKMANN", "SHARP": "GGX",
+                 "ASHIKHMIN_SHIRLEY": "GGX"}
 
 
 class _Reader:
@@ -131,6 +129,22 @@ class _Reader:
         v = self.value(node, "Normal", None)
         return v if _is_expr(v) else None
 
+    def distribution(self, node):
+        d = getattr(node, "distribution", "MULTI_GGX")
+        if d == "ASHIKHMIN_SHIRLEY":
+            self.problems.append(f"'{node.name}': the Ashikhmin-Shirley distribution is rendered as GGX")
+        return DISTRIBUTIONS.get(d, "MULTI_GGX")
+
+    def unsupported_if_set(self, node, name, what, default=0.0):
+        """One warning when an input we do not render is not at its neutral value."""
+        v = self.value(node, name, default)
+        if _is_expr(v) or (v != default if isinstance(v, float) else tuple(v) != tuple(default)):
+            self.problems.append(f"'{node.name}': {what}")
+
+    def bsdf(self, node, kind, inputs, **kw):
+        params = {key: self.value(node, sock, CL.DEFAULTS[kind][key]) for sock, key in inputs}
+        return _Closure([CL.Closure(kind, 1.0, params, **kw)], normal=self.normal(node))
+
     def closure(self, socket, depth=0) -> _Closure:
         if socket is None or not socket.is_linked or depth > 64:
             return _Closure()
@@ -142,7 +156,8 @@ class _Reader:
         if t == "NodeReroute":
             return self.closure(node.inputs[0], depth + 1)
         if t == "ShaderNodeBsdfDiffuse":
-            return _Closure(diffuse=self.value(node, "Color", FALLBACK_GREY), normal=self.normal(node))
+            self.unsupported_if_set(node, "Roughness", "Oren-Nayar roughness is not supported (Lambertian)")
+            return self.bsdf(node, "diffuse", (("Color", "color"),))
         if t == "ShaderNodeBsdfTransparent":
             return _Closure(transparent=self.value(node, "Color", (1, 1, 1)))
         if t == "ShaderNodeEmission":
@@ -152,8 +167,16 @@ class _Reader:
         if t == "ShaderNodeBsdfPrincipled":
             return self.principled(node)
         if t in ("ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic"):
-            return _Closure(specular=self.value(node, "Color", FALLBACK_GREY),
-                            roughness=self.value(node, "Roughness", 0.5), normal=self.normal(node))
+            if "Anisotropy" in node.inputs:
+                self.unsupported_if_set(node, "Anisotropy", "anisotropy is not supported (isotropic)")
+            return self.bsdf(node, "glossy", (("Color", "color"), ("Roughness", "roughness")),
+                             distribution=self.distribution(node))
+        if t in ("ShaderNodeBsdfGlass", "ShaderNodeBsdfRefraction"):
+            if "Thin Film Thickness" in node.inputs:
+                self.unsupported_if_set(node, "Thin Film Thickness", "thin film is not supported")
+            return self.bsdf(node, "glass" if t == "ShaderNodeBsdfGlass" else "refraction",
+                             (("Color", "color"), ("Roughness", "roughness"), ("IOR", "ior")),
+                             distribution=self.distribution(node))
         if t == "ShaderNodeMixShader":
             fac = _clamp01(self.value(node, "Fac", 0.5))
             a = self.closure(node.inputs[1], depth + 1)
@@ -164,31 +187,25 @@ class _Reader:
         self.problems.append(f"node '{node.name}' ({t}) is not supported: rendered as a diffuse surface")
         for name in ("Color", "Base Color"):
             if name in node.inputs and len(node.inputs[name].default_value) >= 3:
-                return _Closure(diffuse=tuple(node.inputs[name].default_value)[:3])
-        return _Closure(diffuse=FALLBACK_GREY)
+                return _Closure([CL.Closure("diffuse", 1.0, {"color": tuple(node.inputs[name].default_value)[:3]})])
+        return _Closure([CL.Closure("diffuse", 1.0, {"color": FALLBACK_GREY})])
 
     def principled(self, node) -> _Closure:
-        base = self.value(node, "Base Color", FALLBACK_GREY)
-        metallic = _clamp01(self.value(node, "Metallic", 0.0))
-        rough = _clamp01(self.value(node, "Roughness", 0.5))
-        ior = max(self.constant(node, "IOR", 1.5), 1.0)
-        level = max(self.constant(node, "Specular IOR Level", 0.5), 0.0)
-        # Dielectric F0 from the IOR, scaled by Specular IOR Level (0.5 = physical), as in Principled v2.
-        f0 = min(((ior - 1) / (ior + 1)) ** 2 * 2 * level, 1.0)
+        for sock, what, neutral in (("Sheen Weight", "sheen is not supported", 0.0),
+                                    ("Subsurface Weight", "subsurface scattering is rendered as diffuse", 0.0),
+                                    ("Thin Film Thickness", "thin film is not supported", 0.0),
+                                    ("Anisotropic", "anisotropy is not supported (isotropic)", 0.0),
+                                    ("Diffuse Roughness", "Oren-Nayar roughness is not supported (Lambertian)", 0.0)):
+            if sock in node.inputs:
+                self.unsupported_if_set(node, sock, what, neutral)
+        if "Coat Normal" in node.inputs and node.inputs["Coat Normal"].is_linked:
+            self.problems.append(f"'{node.name}': a separate coat normal is not supported (the Normal input is used)")
+        c = self.bsdf(node, "principled", [(s, k) for s, k in PRINCIPLED_INPUTS if s in node.inputs],
+                      distribution=self.distribution(node))
         ecol = self.value(node, "Emission Color", (1, 1, 1))
         estr = self.value(node, "Emission Strength", 0.0)
-        trans = self.constant(node, "Transmission Weight", 0.0)
-        if trans > 0:
-            self.problems.append(f"'{node.name}': transmission is not supported (rendered opaque)")
+        c.emission = _mul(estr, ecol)
         alpha = _clamp01(self.value(node, "Alpha", 1.0))
-        if _is_expr(base) or _is_expr(metallic):
-            spec = _add(_mul(metallic, base), _mul(_one_minus(metallic), f0))
-            diffuse = _mul(_mul(_one_minus(metallic), 1 - f0), base)
-        else:
-            spec = [metallic * b + (1 - metallic) * f0 for b in base]
-            diffuse = [(1 - metallic) * (1 - f0) * b for b in base]
-        c = _Closure(diffuse=diffuse, specular=spec, roughness=rough, emission=_mul(estr, ecol),
-                     normal=self.normal(node))
         if _is_expr(alpha) or alpha < 1:
             # Cycles: a Transparent BSDF of weight 1 - Alpha, everything else scaled by Alpha.
             c = c.scaled(alpha).plus(_Closure(transparent=_mul(_one_minus(alpha), (1.0, 1.0, 1.0))))
@@ -229,8 +246,7 @@ def convert_material(mat, images: Images | None = None) -> tuple:
     c = reader.closure(out.inputs.get("Surface"))
     if c.normals_differ():
         reader.problems.append("its BSDFs have different Normal inputs: all of them use one of those normals")
-    m = core.Material(mat.name, diffuse=_final(c.diffuse, 0.0, 1.0), specular=_final(c.specular, 0.0, 1.0),
-                      roughness=_final(c.roughness, 0.0, 1.0), emission=_final(c.emission, 0.0, float("inf")),
+    m = core.Material(mat.name, closures=tuple(c.closures), diffuse=(0.0, 0.0, 0.0), emission=_final(c.emission, 0.0, float("inf")),
                       normal=c.normal, transparency=_final(c.transparent, 0.0, float("inf")))
     warnings = [f"material '{mat.name}': " + "; ".join(sorted(set(reader.problems)))] if reader.problems else []
     return m, warnings

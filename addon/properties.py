@@ -1,6 +1,6 @@
 """Settings stored in the .blend: ``scene.restir_gi`` (a PropertyGroup, Cycles-style)."""
 import bpy
-from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
 from ._core import core
 
@@ -23,6 +23,27 @@ class RestirGISceneSettings(bpy.types.PropertyGroup):
     transparent_max_bounces: IntProperty(
         name="Transparent", description="Maximum number of transparent surfaces a path or shadow ray passes "
                                         "(Cycles' default 8)", default=8, min=0, max=1024)
+    transmission_bounces: IntProperty(
+        name="Transmission", description="Maximum number of refractions a path takes (Cycles' default 12)",
+        default=12, min=0, max=1024)
+    caustics_reflective: BoolProperty(
+        name="Reflective Caustics", default=True,
+        description="Use reflective caustics, resulting in a brighter image (more noise but added realism)")
+    caustics_refractive: BoolProperty(
+        name="Refractive Caustics", default=True,
+        description="Use refractive caustics, resulting in a brighter image (more noise but added realism)")
+    clamp_direct: FloatProperty(
+        name="Direct Light", default=0.0, min=0.0, soft_max=100.0,
+        description="If non-zero, the maximum value for a direct sample, higher values are clamped to it "
+                    "(as Cycles; 0 = off, Cycles' default too).  Clamping trades energy for less noise")
+    clamp_indirect: FloatProperty(
+        name="Indirect Light", default=0.0, min=0.0, soft_max=100.0,
+        description="If non-zero, the maximum value for an indirect sample, higher values are clamped to it "
+                    "(as Cycles; 0 = off here, where Cycles' default is 10, so scenes converge unclamped)")
+    filter_glossy: FloatProperty(
+        name="Filter Glossy", default=0.0, min=0.0, soft_max=10.0,
+        description="Adaptively blur glossy shaders after blurry bounces, to reduce noise at the cost of "
+                    "accuracy (as Cycles; 0 = off here, where Cycles' default is 1)")
     integrator: EnumProperty(name="Integrator", items=INTEGRATOR_ITEMS, default="RESTIR")
     # ReSTIR GI
     use_temporal: BoolProperty(name="Temporal Reuse", default=True,
@@ -67,6 +88,10 @@ def to_render_settings(props, width, height, film_transparent=False):
     return core.RenderSettings(width=width, height=height, samples=props.samples, seed=props.seed,
                                animated_seed=props.use_animated_seed, max_bounces=props.max_bounces,
                                transparent_max_bounces=props.transparent_max_bounces,
+                               transmission_bounces=props.transmission_bounces,
+                               caustics_reflective=props.caustics_reflective,
+                               caustics_refractive=props.caustics_refractive, clamp_direct=props.clamp_direct,
+                               clamp_indirect=props.clamp_indirect, filter_glossy=props.filter_glossy,
                                integrator=props.integrator.lower(), force_all_effects=props.force_all_effects,
                                film_transparent=film_transparent, restir_temporal=props.use_temporal,
                                restir_spatial_passes=props.spatial_passes, restir_neighbours=props.neighbours,

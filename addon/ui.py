@@ -75,8 +75,38 @@ class RESTIR_GI_RENDER_PT_light_paths(RestirGIButtonsPanel, bpy.types.Panel):
     def draw(self, context):
         layout = self.split_layout()
         props = context.scene.restir_gi
-        layout.prop(props, "max_bounces")
-        layout.prop(props, "transparent_max_bounces")
+        col = layout.column(heading="Max Bounces")
+        col.prop(props, "max_bounces", text="Total")
+        col.prop(props, "transmission_bounces")
+        col.prop(props, "transparent_max_bounces")
+
+
+class RESTIR_GI_RENDER_PT_light_paths_clamping(RestirGIButtonsPanel, bpy.types.Panel):
+    """Light Paths > Clamping, as Cycles: 0 is off.  Off by default here (Cycles clamps indirect
+    light at 10) so that an unchanged scene converges to the unclamped reference."""
+    bl_label = "Clamping"
+    bl_parent_id = "RESTIR_GI_RENDER_PT_light_paths"
+
+    def draw(self, context):
+        layout = self.split_layout()
+        props = context.scene.restir_gi
+        col = layout.column(align=True)
+        col.prop(props, "clamp_direct")
+        col.prop(props, "clamp_indirect")
+
+
+class RESTIR_GI_RENDER_PT_light_paths_caustics(RestirGIButtonsPanel, bpy.types.Panel):
+    """Light Paths > Caustics, as Cycles (Filter Glossy off by default here; Cycles' default is 1)."""
+    bl_label = "Caustics"
+    bl_parent_id = "RESTIR_GI_RENDER_PT_light_paths"
+
+    def draw(self, context):
+        layout = self.split_layout()
+        props = context.scene.restir_gi
+        layout.prop(props, "filter_glossy")
+        col = layout.column(heading="Caustics", align=True)
+        col.prop(props, "caustics_reflective", text="Reflective")
+        col.prop(props, "caustics_refractive", text="Refractive")
 
 
 class RESTIR_GI_VIEW_LAYER_PT_passes_data(RestirGIButtonsPanel, bpy.types.Panel):
@@ -137,6 +167,7 @@ class RESTIR_GI_WORLD_PT_surface(RestirGISurfacePanel, bpy.types.Panel):
 
 
 classes = (RESTIR_GI_RENDER_PT_sampling, RESTIR_GI_RENDER_PT_restir, RESTIR_GI_RENDER_PT_light_paths,
+           RESTIR_GI_RENDER_PT_light_paths_clamping, RESTIR_GI_RENDER_PT_light_paths_caustics,
            RESTIR_GI_VIEW_LAYER_PT_passes_data, RESTIR_GI_RENDER_PT_debug, RESTIR_GI_MATERIAL_PT_surface,
            RESTIR_GI_WORLD_PT_surface)
 

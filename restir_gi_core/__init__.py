@@ -3,8 +3,9 @@
 Import hierarchy, one layer per line, lowest first: a module imports only modules of lower layers,
 at the top of the file (tests/test_structure.py checks it).  Nothing here imports bpy.
 
-    geometry, rng, sampling, parallel, settings, effects, textures
-    nodes
+    geometry, rng, sampling, parallel, settings, effects, textures, microfacet_lut
+    nodes, microfacet
+    closures, layering, microfacet_tables
     scene
     tracer, bsdf, camera, lights, film
     path_record, shading
@@ -29,7 +30,7 @@ from .scene import Camera, Instance, Light, Material, Mesh, Scene, World
 from .settings import RenderSettings
 from .renderer import FrameResult, RenderError, render_frame
 from .history_cache import HistoryCache
-from . import nodes, textures  # noqa: F401  (the material inputs the add-on exports)
+from . import closures, nodes, textures  # noqa: F401  (the material inputs the add-on exports)
 
 __all__ = ["Camera", "Instance", "Light", "Material", "Mesh", "Scene", "World", "RenderSettings",
            "FrameResult", "RenderError", "render_frame", "HistoryCache"]

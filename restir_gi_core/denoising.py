@@ -7,11 +7,11 @@ surface where specular-like closures hold 75 % or more of the sample weight is p
 specular albedo multiplying what is found beyond.  Emission and background seen on the way add
 to the albedo.  The normal is in camera space (x right, y up, z forward), as OIDN receives it.
 
-Our surfaces have at most two closures (bsdf.Lobes): the diffuse one (sample weight: its mean
-albedo) and the GGX lobe (sample weight: its mean tint times its Fresnel reflectance towards the
-viewer, the albedo Cycles estimates).  The features follow the camera path: through transparent
-surfaces as the path passed them (the first hits trace_paths recorded) and, from a mostly specular
-surface, along a direction sampled from its GGX lobe.
+Our closures are bsdf.Lobes: the diffuse one (sample weight: its mean weight) and the microfacet
+lobes with Cycles' sample weights and albedo estimates (microfacet.estimate_albedo).  The features
+follow the camera path: through transparent surfaces as the path passed them (the first hits
+trace_paths recorded) and, from a mostly specular surface, along a direction sampled from its
+specular lobes (reflected or refracted).
 """
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ import numpy as np
 
 from . import bsdf
 from . import geometry as g
+from . import microfacet as mf
 from . import rng as rng_mod
 from . import shading
 from .shading import shading_frame
@@ -37,17 +38,28 @@ def camera_basis(camera) -> np.ndarray:
 
 
 def _closures(lob, wo_l):
-    """(diffuse weight, specular weight, specular albedo (N, 3), specular is rough) per point."""
-    wd = lob.diffuse.astype(np.float64).mean(axis=1)
-    if lob.specular is None:
-        z = np.zeros(len(wd))
-        return wd, z, np.zeros((len(wd), 3)), np.zeros(len(wd), bool)
-    cos = np.clip(wo_l[:, 2], 0, 1)
-    m = 1 - cos
-    fres = lob.specular + (1 - lob.specular) * ((m * m) * (m * m) * m)[:, None]
-    albedo_s = (fres * lob.has_spec[:, None]).astype(np.float64)
-    rough = lob.alpha.astype(np.float64) ** 2 > SPECULAR_ALPHA ** 2
-    return wd, albedo_s.mean(axis=1), albedo_s, rough
+    """Per point: (sample weight of all closures, of the non-specular ones, albedo of the
+    non-specular closures (N, 3), of the specular ones (N, 3), the specular lobes as a mask (N, K)
+    or None)."""
+    wd = lob.diffuse.astype(np.float64).mean(axis=1) if lob.sw_diffuse is None else lob.sw_diffuse.astype(np.float64)
+    n = len(wd)
+    diffuse_like = lob.diffuse.astype(np.float64)
+    if lob.mf is None:
+        return wd, wd, diffuse_like, np.zeros((n, 3)), None
+    cos_v = np.clip(bsdf.lobe_view_cosine(lob, wo_l), 0, 1)
+    present = lob.present()
+    specular = present & (lob.mf.alpha <= SPECULAR_ALPHA)
+    sw = lob.sw_mf.astype(np.float64) * present
+    total = wd + sw.sum(axis=1)
+    nonspec = wd + (sw * ~specular).sum(axis=1)
+    albedo_s = np.zeros((n, 3))
+    for k in range(lob.slots):
+        if not present[:, k].any():
+            continue
+        a = lob.mf_weight[:, k].astype(np.float64) * mf.estimate_albedo(lob.slot(k), cos_v) * present[:, k, None]
+        diffuse_like += np.where(specular[:, k, None], 0, a)
+        albedo_s += np.where(specular[:, k, None], a, 0)
+    return total, nonspec, diffuse_like, albedo_s, specular
 
 
 def features(ctx, rays, keys: np.ndarray, first_hits: Hits, camera):
@@ -72,33 +84,31 @@ def features(ctx, rays, keys: np.ndarray, first_hits: Hits, camera):
         wo = -np.take(d, idx, axis=0)
         surf = shading.surface(ctx, hits, idx, wo)
         albedo[pix[idx]] += thr[idx] * shading.emission(ctx, surf.tri, surf.b1, surf.b2)
-        lob = shading.lobes(ctx, surf)
+        lob = shading.lobes(ctx, surf, wo)
         ng, ns, t, b = shading_frame(surf, wo, True)
-        if lob.specular is not None:
-            lob = lob.with_detail(surf, t, b, ns)
+        lob = lob.with_detail(surf, t, b, ns)
         wo_l = g.to_local(wo, t, b, ns)
-        wd, ws, albedo_s, rough = _closures(lob, wo_l)
+        total, nonspec, diffuse_like, albedo_s, specular = _closures(lob, wo_l)
         n_spec = ns if surf.ns_spec is None else np.where(surf.detail[:, None], surf.ns_spec, ns)
-        total = wd + ws
-        nonspec = wd + np.where(rough, ws, 0)
         done = (total == 0) | (nonspec * 4 > total) | (depth == MAX_SPECULAR_CHAIN)
-        nsum = ns * wd[:, None] + n_spec * ws[:, None]
+        wd = lob.diffuse.astype(np.float64).mean(axis=1) if lob.sw_diffuse is None else lob.sw_diffuse.astype(np.float64)
+        nsum = ns * wd[:, None] + n_spec * (total - wd)[:, None]
         with np.errstate(divide="ignore", invalid="ignore"):
             navg = np.where((total > 0)[:, None], nsum / np.where(total > 0, total, 1)[:, None], 0)
         rows = np.flatnonzero(done)
         normal[pix[idx[rows]]] = navg[rows] @ basis.T
-        diffuse_like = lob.diffuse[rows].astype(np.float64) + np.where(rough[rows, None], albedo_s[rows], 0)
-        albedo[pix[idx[rows]]] += thr[idx[rows]] * diffuse_like
+        albedo[pix[idx[rows]]] += thr[idx[rows]] * diffuse_like[rows]
         go = np.flatnonzero(~done)
         if len(go) == 0:
             break
-        # Mostly specular: on along the GGX lobe, its albedo carried.
+        # Mostly specular: on along a specular lobe (reflected or refracted), its albedo carried.
         sub = lob.take(go)
-        sub.p_spec = np.ones(len(go), np.float32)
-        wi_l, _f, pdf = bsdf.sample(sub, np.take(wo_l, go, axis=0),
-                                    rng_mod.uniform(keys[pix[idx[go]]], "misc", 100 + depth, 3), True)
+        sub.sw_diffuse = np.zeros(len(go), np.float32)
+        sub.sw_mf = np.where(specular[go], sub.sw_mf, 0).astype(np.float32)
+        wi_l, _f, pdf, _delta, transmit, _diffuse = bsdf.sample(sub, np.take(wo_l, go, axis=0),
+                                                      rng_mod.uniform(keys[pix[idx[go]]], "misc", 100 + depth, 3))
         wi = g.to_world(wi_l, np.take(t, go, axis=0), np.take(b, go, axis=0), np.take(ns, go, axis=0)).astype(np.float32)
-        ok = (pdf > 0) & (g.dot(wi, np.take(ng, go, axis=0)) > 0)
+        ok = (pdf > 0) & ((g.dot(wi, np.take(ng, go, axis=0)) > 0) != transmit)
         go, wi = go[ok], wi[ok]
         thr_next = thr[idx[go]] * albedo_s[go]
         o = surf.take(go).spawn_rows(np.arange(len(go)), wi)

@@ -20,7 +20,8 @@ class EffectsPlan:
     analytic_lights: bool = False    # NEE towards point / spot / sun / area lights
     emitter_sampling: bool = False   # NEE towards emissive triangles (needs emissive meshes)
     world_lighting: bool = False     # environment emission (hit and NEE); needs an emitting world
-    glossy: bool = False             # local shading frames, GGX lobe evaluation and sampling
+    glossy: bool = False             # local shading frames, microfacet lobe evaluation and sampling
+    transmission: bool = False       # refracting lobes (glass): paths cross surfaces, specular chains
     textures: bool = False           # material inputs evaluated per shading point (image textures, node trees)
     surface_detail: bool = False     # shading normals set by Normal Map / Bump nodes (needs the glossy path's frames)
     indirect: bool = False           # bounces beyond direct lighting (max_bounces > 0)
@@ -57,14 +58,18 @@ class EffectsPlan:
         has_emitters = bool(geom.count) and bool(
             (materials_table.emission[geom.material].max(axis=1) > 0).any())
         has_lights = any(max(l.strength) > 0 for l in lights)
-        # Glossy only if a material that some triangle uses has a specular lobe.
-        glossy = bool(geom.count) and bool(materials_table.has_spec[geom.material].any())
+        # Glossy only if a material that some triangle uses has a microfacet lobe.
+        used = np.zeros(len(materials_table.emission), bool)
+        if geom.count:
+            used[np.unique(geom.material)] = True
+        glossy = bool((materials_table.has_microfacet & used).any())
+        transmission = bool((materials_table.transmissive & used).any())
         textures = bool(geom.count) and bool(np.isin(geom.material, list(materials_table.textured)).any())
         mapped = [m for m, inputs in materials_table.textured.items() if "normal" in inputs]
         detail = bool(geom.count) and bool(np.isin(geom.material, mapped).any())
         alpha = bool(geom.count) and bool(materials_table.transparent[geom.material].any())
         return cls(analytic_lights=has_lights, emitter_sampling=has_emitters,
-                   world_lighting=world.emits, glossy=glossy or detail, textures=textures, surface_detail=detail,
+                   world_lighting=world.emits, glossy=glossy or detail, transmission=transmission, textures=textures, surface_detail=detail,
                    indirect=max_bounces > 0,
                    russian_roulette=max_bounces >= 3, temporal_reuse=restir and temporal and max_bounces > 0,
                    spatial_reuse=restir and spatial and max_bounces > 0,

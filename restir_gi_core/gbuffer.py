@@ -88,28 +88,17 @@ class GBuffer:
         b1 = np.zeros(n, np.float32)
         b2 = np.zeros(n, np.float32)
         depth = np.full(n, np.inf)
-        lob = Lobes.zeros(n, ctx.plan.glossy)
+        lob = Lobes.zeros(n, ctx.mt.slots if ctx.plan.glossy else 0, ctx.plan.glossy)
         if len(idx):
             if frame is None:
                 wo = -np.take(rays.dir, idx, axis=0)
                 surf = shading.surface(ctx, hits, idx, wo)
                 ng_f, ns_f, t_f, b_f = shading_frame(surf, wo)
                 wol_f = g.to_local(wo, t_f, b_f, ns_f)
-                lob_f = shading.lobes(ctx, surf).with_detail(surf, t_f, b_f, ns_f)
+                lob_f = shading.lobes(ctx, surf, wo).with_detail(surf, t_f, b_f, ns_f)
             else:
                 _rows, surf, ng_f, ns_f, t_f, b_f, wol_f, lob_f = frame
-            for dst, src in zip((lob.diffuse, lob.specular), (lob_f.diffuse, lob_f.specular)):
-                if dst is not None:
-                    g.put_rows(dst, idx, src)
-            for dst, src in ((lob.has_spec, lob_f.has_spec), (lob.alpha, lob_f.alpha), (lob.p_spec, lob_f.p_spec)):
-                if dst is not None:
-                    dst[idx] = src
-            if lob_f.detail is not None and lob.specular is not None:
-                lob.detail = np.zeros(n, bool)
-                lob.n_base, lob.n_spec = np.zeros((n, 3), np.float32), np.zeros((n, 3), np.float32)
-                lob.detail[idx] = lob_f.detail
-                g.put_rows(lob.n_base, idx, lob_f.n_base)
-                g.put_rows(lob.n_spec, idx, lob_f.n_spec)
+            lob.put(idx, lob_f)
             for dst, src in ((xv, surf.p), (ng, ng_f), (ns, ns_f), (t, t_f), (b, b_f), (wol, wol_f)):
                 g.put_rows(dst, idx, src)
             err[idx] = surf.p_error

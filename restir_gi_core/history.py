@@ -85,17 +85,15 @@ def lighting_signature(ctx, scene) -> bytes:
                        l.size_y, l.spread, l.normalize, l.visible_camera)).encode())
         h.update(np.asarray(l.matrix, np.float64).tobytes())
     h.update(np.asarray(scene.world.color, np.float64).tobytes())
-    for name, a in sorted(vars(ctx.mt).items()):
-        if name == "textured":
-            for m, inputs in sorted(a.items()):
-                h.update(repr((m, {k: nodes.describe(e) for k, e in sorted(inputs.items())})).encode())
-        elif a is not None:
-            h.update(np.ascontiguousarray(a).tobytes())
+    h.update(ctx.mt.signature())
     for img in getattr(ctx.geom, "images", []):
         h.update(img.digest)
     p = ctx.plan
     h.update(repr((p.analytic_lights, p.emitter_sampling, p.world_lighting, p.glossy, p.indirect,
-                   p.russian_roulette, ctx.settings.max_bounces)).encode())
+                   p.russian_roulette, ctx.settings.max_bounces,
+                   ctx.settings.transmission_bounces, ctx.settings.caustics_reflective,
+                   ctx.settings.caustics_refractive, ctx.settings.clamp_direct, ctx.settings.clamp_indirect,
+                   ctx.settings.filter_glossy)).encode())
     h.update(np.float64(ctx.radius).tobytes())
     return h.digest()
 

@@ -15,20 +15,23 @@ import tempfile
 import numpy as np
 
 from .bsdf import Lobes
+from .microfacet import MicrofacetLobe
 from .gbuffer import GBuffer, Receivers
 from .history import ChainState, History
 from .reservoir import Reservoirs
 from .scene import Camera, FlatGeometry
 from .tracer import Tracer
 
-FORMAT = 7   # 2: isotropic error bounds stored as (N,); 3: suffix path records and the lighting signature;
+FORMAT = 8   # 2: isotropic error bounds stored as (N,); 3: suffix path records and the lighting signature;
              # 4: each reservoir's target and Jacobian term at its holder; 5: float32 sample points and L_o;
-             # 6: each receiver's BSDF lobes; 7: with their bump- and normal-mapped normals
+             # 6: each receiver's BSDF lobes; 7: with their bump- and normal-mapped normals;
+             # 8: Cycles' closures (microfacet lobes with sample weights)
 _GEOM = ("v0", "v1", "v2", "ng", "area", "corner_normals", "smooth", "material", "instance", "primitive",
          "inst_tri_count", "tri_lookup")
 _GBUF = ("valid", "tri", "inst", "prim", "b1", "b2", "depth")
 _RECV = ("xv", "xv_err", "ng", "ns", "t", "b", "wo_local", "material", "valid")
-_LOBES = ("diffuse", "specular", "has_spec", "alpha", "p_spec", "detail", "n_base", "n_spec")
+_LOBES = ("diffuse", "sw_diffuse", "mf_weight", "sw_mf", "detail", "n_base", "n_spec")
+_MICROFACET = tuple(f.name for f in dataclasses.fields(MicrofacetLobe))
 
 
 def path_for(directory: str, key) -> str:
@@ -48,6 +51,9 @@ def save(directory: str, key, hist: History) -> str:
             v = getattr(ch.gbuf.recv.lobes, k)
             if v is not None:
                 arrays[f"c{c}.lobes.{k}"] = v
+        if ch.gbuf.recv.lobes.mf is not None:
+            for k in _MICROFACET:
+                arrays[f"c{c}.lobes.mf.{k}"] = getattr(ch.gbuf.recv.lobes.mf, k)
         for k, v in ch.temporal.arrays().items():
             arrays[f"c{c}.res.{k}"] = v
         arrays[f"c{c}.radius"] = ch.radius
@@ -83,6 +89,8 @@ def load(directory: str, key, frame: int, settings, threads=None):
         chains = []
         for c in range(meta["chains"]):
             lobes = Lobes(**{k: z[f"c{c}.lobes.{k}"] for k in _LOBES if f"c{c}.lobes.{k}" in z.files})
+            if f"c{c}.lobes.mf.kind" in z.files:
+                lobes.mf = MicrofacetLobe(**{k: z[f"c{c}.lobes.mf.{k}"] for k in _MICROFACET})
             recv = Receivers(*(z[f"c{c}.recv.{k}"] for k in _RECV), lobes=lobes)
             gb = GBuffer(*(z[f"c{c}.gbuf.{k}"] for k in _GBUF), recv=recv)
             res = Reservoirs(**{f.name: z[f"c{c}.res.{f.name}"] for f in dataclasses.fields(Reservoirs)})

@@ -24,6 +24,7 @@ from .camera import Rays, sample_rays
 from .path_record import PathRecord
 from .tracer import RAY_TMAX, SHADOW_EPSILON, Hits, Surface
 
+DELTA_PDF = 1e18     # the BSDF pdf after a singular lobe (MIS weight 1 for the emission it finds)
 RR_START_BOUNCE = 3  # Russian roulette from the 4th surface on, as in Cycles' default min bounces
 NEE_ONLY_MIN_ROUGHNESS = 0.5  # nee_only keeps the BSDF ray on smoother specular lobes
 
@@ -60,19 +61,32 @@ class SampleResult:
 
 
 class Accumulator:
-    """Adds per-path contributions into per-pixel float64 radiance, zeroing and counting non-finite ones."""
+    """Adds per-path contributions into per-pixel float64 radiance, zeroing and counting non-finite
+    ones, and clamping them as Cycles' Clamp Direct / Indirect do (film_clamp_light: a contribution
+    whose summed RGB exceeds the limit is scaled down to it)."""
 
-    def __init__(self, n: int):
+    def __init__(self, n: int, clamp_direct: float = 0.0, clamp_indirect: float = 0.0):
         self.L = np.zeros((n, 3), np.float64)
         self.nonfinite = 0
+        # Cycles scales the user's limits by 3 for its sum over RGB (scene/integrator.cpp).
+        self.limits = (3 * clamp_direct or np.inf, 3 * clamp_indirect or np.inf)
+        self.limit = np.inf
+
+    def at_bounce(self, bounce: int):
+        """Clamp what follows as light of this bounce (Cycles: 0 and below are direct light)."""
+        self.limit = self.limits[bounce > 0]
 
     def add(self, pix: np.ndarray, contrib: np.ndarray):
         """L[pix] += contrib.  pix never repeats within one call: each live path is one row."""
         c = np.asarray(contrib, np.float64)
-        bad = ~np.isfinite(c[:, 0] + c[:, 1] + c[:, 2])   # any non-finite component makes the sum one
+        total = c[:, 0] + c[:, 1] + c[:, 2]
+        bad = ~np.isfinite(total)   # any non-finite component makes the sum one
         if bad.any():
             self.nonfinite += int(bad.sum())
             c = np.where(bad[:, None], 0.0, c)
+        if self.limit < np.inf:
+            s = np.abs(c).sum(axis=1)
+            c = c * np.where(s > self.limit, self.limit / np.where(s > 0, s, 1), 1.0)[:, None]
         self.L[pix] += c
 
 
@@ -87,15 +101,17 @@ def next_event(ctx, surf: Surface, lobes, ng, ns, t, b, wo_l, beta, u, acc: Accu
     if ctx.plan.glossy:
         wi_l = g.to_local(ls.wi, t, b, ns)
         f, bpdf = bsdf.evaluate(lobes, wo_l, wi_l, True)
-        cos_i = np.maximum(wi_l[:, 2], 0)
+        cos_i = wi_l[:, 2]
     else:   # Lambertian only: cosines, no local frame (wo_l may be just (N, 1) with the cosine of wo)
-        cos = g.dot(ls.wi, ns)
-        f, bpdf = bsdf.evaluate_diffuse(lobes, wo_l[:, -1], cos)
-        cos_i = np.maximum(cos, 0)
-    valid = (ls.pdf > 0) & (g.dot(ls.wi, ng) > 0) & (cos_i > 0)
+        cos_i = g.dot(ls.wi, ns)
+        f, bpdf = bsdf.evaluate_diffuse(lobes, wo_l[:, -1], cos_i)
+    # f is Cycles' eval (BSDF times |cos|).  Light from the side of wo, or through a refracting
+    # surface from the other side: the geometric and the shading normal must agree on which.
+    above = g.dot(ls.wi, ng) > 0
+    valid = (ls.pdf > 0) & (above == (cos_i > 0)) & (cos_i != 0)
     w = np.where(ls.delta | ~np.asarray(mis), 1.0, power_heuristic(ls.pdf.astype(np.float64), bpdf))
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        scale = np.where(valid, cos_i * w / np.where(valid, ls.pdf, 1), 0)
+        scale = np.where(valid, w / np.where(valid, ls.pdf, 1), 0)
     contrib = g.scale(beta * f * ls.Le, scale.astype(np.float32))
     live = np.flatnonzero(g.row_max(contrib) > 0)
     if len(live) == 0:
@@ -155,7 +171,7 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
     n = len(rays.origin)
     o, d = rays.origin, rays.dir
     tmax = rays.tmax
-    acc = Accumulator(n)
+    acc = Accumulator(n, ctx.settings.clamp_direct, ctx.settings.clamp_indirect)
     pix = np.arange(n)
     beta = np.ones((n, 3), np.float32)
     alpha = np.ones(n, np.float32)
@@ -166,8 +182,14 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
     lights = ctx.lights
     nee_only = nee_only and max_b == 0 and plan.next_event and not lights.empty
     passes = np.zeros(n, np.int32)    # transparent bounces of each path
+    crossings = np.zeros(n, np.int32)  # transmission bounces (refractions) of each path
+    max_t = ctx.settings.transmission_bounces
+    after_diffuse = np.zeros(n, bool)    # the last bounce was diffuse (Cycles' caustics switches)
+    min_pdf = np.full(n, np.inf)         # the smallest BSDF pdf on the way (Cycles' Filter Glossy)
+    blur_scale = 1 / ctx.settings.filter_glossy if ctx.settings.filter_glossy > 0 else 0.0
     for depth in range(first_bounce, max_b + 2):
         camera = depth == 0
+        acc.at_bounce(depth - 1)     # emission found here: light of the bounce that led here
         first = depth == first_bounce
         given = first and first_hits is not None
         hits = first_hits if given else ctx.tracer.intersect(o, d, tmax)
@@ -248,8 +270,20 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
             if camera and want_aovs:
                 normal_aov[idx] = shading_frame(ctx.tracer.surface(hits, idx), -d[idx])[1]
             break
+        if crossings.any():
+            # Past the transmission bounce limit a path only collects emission (as past max_bounces).
+            within = np.flatnonzero(crossings[idx] <= max_t)
+            if len(within) < len(idx):
+                idx, surf = idx[within], surf.take(within)
+                if len(idx) == 0:
+                    break
         wo = -np.take(d, idx, axis=0)
-        lob = shading.lobes(ctx, surf)
+        blur = None
+        if blur_scale:
+            # Cycles: past a bounce of pdf p, microfacet alphas are at least sqrt(1 - p / F) / 2.
+            bp = blur_scale * min_pdf[idx]
+            blur = np.where(bp < 1, np.sqrt(np.maximum(1 - bp, 0)) * 0.5, 0.0)
+        lob = shading.lobes(ctx, surf, wo, after_diffuse[idx], blur)
         # nee_only: smooth glossy surfaces and points close to an area-sampled emitter keep their BSDF
         # ray (a light sample alone is unbiased there too, but it finds the reflection of a light on a
         # near-mirror only by chance, and next to a large emitter its value varies without bound).
@@ -264,13 +298,16 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
         if camera and want_aovs:
             normal_aov[idx] = ns
         # Continue the live paths from their surface hits.
-        pix, beta, keys, passes = pix[idx], np.take(beta, idx, axis=0), keys[idx], passes[idx]
+        pix, beta, keys, passes, crossings = (pix[idx], np.take(beta, idx, axis=0), keys[idx], passes[idx],
+                                              crossings[idx])
+        min_pdf = min_pdf[idx]
         if stop_weight is not None:      # what scatters at a surface the path did not pass
             beta = g.scale(beta, stop_weight[idx])
         wo_l = g.to_local(wo, t, b, ns) if basis else g.dot(wo, ns)[:, None]
         if record is not None and first and basis:
             record["frame"] = (idx, surf, ng, ns, t, b, wo_l, lob)   # the G-buffer reuses the first vertex's
         if plan.next_event and not lights.empty:
+            acc.at_bounce(depth)
             u = rng_mod.uniform(keys, "light_sample", depth, 3)
             if first and light_u0 is not None:
                 u[:, 0] = light_u0[pix]
@@ -283,20 +320,26 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
             cont = np.flatnonzero(~solo)
             surf, wo, lob = surf.take(cont), np.take(wo, cont, axis=0), lob.take(cont)
             ng, ns = np.take(ng, cont, axis=0), np.take(ns, cont, axis=0)
-            pix, beta, keys, passes = pix[cont], np.take(beta, cont, axis=0), keys[cont], passes[cont]
+            pix, beta, keys, passes, crossings = (pix[cont], np.take(beta, cont, axis=0), keys[cont], passes[cont],
+                                                  crossings[cont])
+            min_pdf = min_pdf[cont]
             if basis:
                 t, b, wo_l = np.take(t, cont, axis=0), np.take(b, cont, axis=0), np.take(wo_l, cont, axis=0)
             else:
                 t, b = g.orthonormal_basis(ns)
                 wo_l = g.to_local(wo, t, b, ns)
             solo = None
-        wi_l, f, pdf = bsdf.sample(lob, wo_l, rng_mod.uniform(keys, "bsdf", depth, 3), plan.glossy)
+        wi_l, f, pdf, delta, transmit, diffuse = bsdf.sample(lob, wo_l, rng_mod.uniform(keys, "bsdf", depth, 3),
+                                                             plan.glossy)
         wi = g.to_world(wi_l, t, b, ns).astype(np.float32)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            w = np.where(pdf > 0, wi_l[:, 2] / np.where(pdf > 0, pdf, 1), 0).astype(np.float32)
-            beta = g.scale(beta * f, w)
+            w = np.where(pdf > 0, 1 / np.where(pdf > 0, pdf, 1), 0).astype(np.float32)
+            bsdf_weight = g.scale(f, w)      # value / pdf: what the bounce multiplies the path by
+            beta = beta * bsdf_weight
         beta = np.where(np.isfinite(beta), beta, 0).astype(np.float32)
-        alive = (pdf > 0) & (g.row_max(beta) > 0) & (g.dot(wi, ng) > 0)
+        # A reflection stays on the side of wo, a refraction crosses the surface.
+        alive = (pdf > 0) & (g.row_max(beta) > 0) & ((g.dot(wi, ng) > 0) != transmit)
+        crossings = crossings + transmit
         if plan.russian_roulette and depth >= RR_START_BOUNCE:
             q = np.minimum(1.0, g.row_max(beta)).astype(np.float32)
             alive &= rng_mod.uniform(keys, "russian_roulette", depth, 1)[:, 0] < q
@@ -304,14 +347,20 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
         keep = np.flatnonzero(alive)
         d = np.take(wi, keep, axis=0)
         o = surf.spawn_rows(keep, d)
-        prev_pdf = pdf[keep].astype(np.float64)
+        # After a singular (perfectly smooth) lobe no light sample could have found the emitter
+        # hit next: a pdf this large gives its emission an MIS weight of 1.
+        prev_pdf = np.where(delta[keep], DELTA_PDF, pdf[keep].astype(np.float64))
         prev_p = np.take(surf.p, keep, axis=0)
         if record is not None and first:
-            record.update(rows=pix[keep], origin=o, dir=d, pdf=prev_pdf, vertex=prev_p)
+            record.update(rows=pix[keep], origin=o, dir=d, pdf=prev_pdf, vertex=prev_p,
+                          bsdf_weight=np.take(bsdf_weight, keep, axis=0))
         if len(keep) == 0:
             break
         tmax = np.full(len(keep), RAY_TMAX, np.float32)
-        pix, beta, keys, passes = pix[keep], np.take(beta, keep, axis=0), keys[keep], passes[keep]
+        pix, beta, keys, passes, crossings = (pix[keep], np.take(beta, keep, axis=0), keys[keep], passes[keep],
+                                              crossings[keep])
+        after_diffuse = diffuse[keep]
+        min_pdf = np.where(delta[keep], min_pdf[keep], np.minimum(min_pdf[keep], pdf[keep]))
         # prev_p is indexed by the next iteration's hit rows, which index the kept paths.
     return SampleResult(acc.L, alpha, depth_aov, normal_aov, acc.nonfinite)
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import geometry as g
+from . import microfacet as mf
 from . import rng as rng_mod
 from . import shading
 from .camera import sample_rays
@@ -43,23 +44,30 @@ class FrameStats:
 
 def rough_enough(lobes) -> np.ndarray:
     """(N,) bool: shading points whose reflected light does not depend on the direction it is seen
-    from, so a reconnection onto them is a valid shift (no GGX lobe, or a rough one)."""
-    return lobes.roughness_at_least(ROUGH_ENOUGH)
+    from, so a reconnection onto them is a valid shift: no microfacet lobe or only rough ones, and
+    nothing that refracts (ReSTIR GI never reconnects onto glass: its light is a specular chain)."""
+    return lobes.roughness_at_least(ROUGH_ENOUGH) & ~lobes.transmissive()
 
 
 def reuse_weight(lobes) -> np.ndarray:
     """How much of x_v's estimate comes from ReSTIR rather than its own path sample (RTXDI final MIS).
 
-    1 for rough and diffuse surfaces; fades to 0 for smooth specular lobes (mirrors stay path
-    traced).  A fixed function of the material, so the blend of two unbiased estimates is unbiased.
+    1 for rough and diffuse surfaces; fades to 0 with the share of smooth specular lobes (mirrors
+    stay path traced), and 0 where a lobe refracts or is singular (a reconnection cannot carry light
+    from behind the surface or along a delta lobe, so glass and mirrors keep their own path sample).  A fixed function of the material, so the
+    blend of two unbiased estimates is unbiased.
     """
-    if lobes.has_spec is None:
+    if lobes.mf is None:
         return np.ones(len(lobes.diffuse), np.float32)
-    rough = np.sqrt(lobes.alpha)
     lo, hi = GLOSSY_BLEND
-    s = np.clip((rough - lo) / (hi - lo), 0, 1)
-    spec = lobes.p_spec * lobes.has_spec
-    return 1 - spec * (1 - s)
+    keep = np.clip((hi - np.sqrt(lobes.mf.alpha.astype(np.float64))) / (hi - lo), 0, 1)   # 1 below lo
+    total = lobes.sw_diffuse.astype(np.float64) + lobes.sw_mf.astype(np.float64).sum(axis=1)
+    own = (lobes.sw_mf * keep * lobes.present()).sum(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        share = np.where(total > 0, own / np.where(total > 0, total, 1), 0)
+    # A singular lobe's light is outside what reconnections estimate (their f cos has no delta).
+    singular = np.any(lobes.present() & (lobes.mf.alpha.astype(np.float64) ** 2 <= mf.ROUGHNESS_SQ_THRESH), axis=1)
+    return np.where(lobes.transmissive() | singular, 0, 1 - share).astype(np.float32)
 
 
 def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aovs=True, out=None):
@@ -124,18 +132,20 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     # Orient n_s towards x_v: L_o is the radiance leaving that side.
     side = np.where(g.dot(surf.ng, (rec["vertex"][hit] - surf.p).astype(np.float32)) >= 0, 1, -1).astype(np.int8)
     ns = g.scale(surf.ng, side)
-    p, fcos, term = reconnection(gbuf.recv.take(rows_h, lean=not ctx.plan.glossy), surf.p,
-                                 Lo, ctx.plan.glossy, ctx.settings.restir_target == "radiance", ns)
+    p, _, term = reconnection(gbuf.recv.take(rows_h, lean=not ctx.plan.glossy), surf.p,
+                              Lo, ctx.plan.glossy, ctx.settings.restir_target == "radiance", ns, want_fcos=False)
     pdf = rec["pdf"][hit]
-    weight = 1.0
+    # The pixel's own path sample: the bounce's value / pdf as the path took it (a refraction or a
+    # singular lobe too, which the reconnection's f cos cannot express), times L_o.
+    own_weight = rec["bsdf_weight"][hit].astype(np.float64)
     if "next_choice" in rec:
         # Transparent surfaces between x_v and x_s: the candidate's pdf includes the choices that
         # passed them and stopped at x_s; its own contribution has their weights (transparency.py).
         pdf = pdf * rec["next_choice"][hit]
-        weight = rec["next_weight"][hit] * rec["next_choice"][hit][:, None]
+        own_weight = own_weight * rec["next_weight"][hit]
     with np.errstate(divide="ignore", invalid="ignore"):
         W = np.where((p > 0) & (pdf > 0), 1.0 / np.where(pdf > 0, pdf, 1), 0.0)   # W = w/(M p_hat) = 1/pdf
-        own[rows_h] = np.where((pdf > 0)[:, None], fcos * Lo * weight / np.where(pdf > 0, pdf, 1)[:, None], 0.0)
+    own[rows_h] = own_weight * Lo
     g.put_rows(res.xs, rows_h, surf.p)
     g.put_rows(res.ns, rows_h, ns)
     res.s_side[rows_h] = side
@@ -285,6 +295,11 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
             indirect = shade(ctx, gb, rows_of(res, a, b))
             wr = reuse_weight(gb.recv.lobes)[:, None] * gb.valid[:, None]
             mixed = wr * indirect + (1 - wr) * own[a:b]
+            if settings.clamp_indirect > 0:
+                # Clamp Indirect on the pixel's whole indirect estimate (Cycles clamps each path's).
+                limit = 3 * settings.clamp_indirect      # Cycles: the limit of the sum over RGB
+                total = np.abs(mixed).sum(axis=1)
+                mixed = mixed * np.where(total > limit, limit / np.where(total > 0, total, 1), 1.0)[:, None]
             if gb.weight is not None:    # the camera ray's weight at x_v (transparent surfaces before it)
                 mixed = mixed * gb.weight
             # Cycles-style light passes: light divided by the diffuse colour (Combined = (Dir + Ind) *

@@ -93,12 +93,16 @@ class Material:
     emission: tuple = (0.0, 0.0, 0.0)
     normal: object = None
     transparency: tuple = (0.0, 0.0, 0.0)
+    # The material's BSDF closures (closures.Closure), as the exporter reads them from the node tree
+    # (diffuse, specular and roughness are then unused); None: a Diffuse of `diffuse` and a Schlick
+    # GGX lobe of `specular` / `roughness`.
+    closures: Optional[tuple] = None
 
 
 def material_attributes(m: "Material") -> set:
     """The geometric attributes (nodes.Attribute names) a material's textured inputs read."""
     out = set()
-    stack = [getattr(m, k) for k in MATERIAL_INPUTS]
+    stack = [getattr(m, k) for k in MATERIAL_INPUTS] + [x for c in (m.closures or ()) for x in c.inputs()]
     while stack:
         e = stack.pop()
         if isinstance(e, nodes.Attribute):

@@ -17,6 +17,14 @@ class RenderSettings:
     animated_seed: bool = True      # Cycles' use_animated_seed: a new pattern every frame
     max_bounces: int = 4
     transparent_max_bounces: int = 8   # Cycles' transparent_max_bounces: surfaces a path or shadow ray passes
+    transmission_bounces: int = 12     # Cycles' transmission_bounces: refractions a path may take
+    # Cycles' firefly controls, off by default so that a scene converges to the unclamped reference
+    # (Cycles' own defaults: caustics on, Clamp Direct 0, Clamp Indirect 10, Filter Glossy 1).
+    caustics_reflective: bool = True   # glossy reflection seen through a diffuse bounce
+    caustics_refractive: bool = True   # refraction seen through a diffuse bounce
+    clamp_direct: float = 0.0          # Cycles' sample_clamp_direct (0: off)
+    clamp_indirect: float = 0.0        # Cycles' sample_clamp_indirect (0: off)
+    filter_glossy: float = 0.0         # Cycles' blur_glossy (0: off)
     integrator: str = "pt"
     threads: int = 0                # 0 = all cores (at most 2 help embreex here)
     force_all_effects: bool = False
@@ -44,12 +52,15 @@ class RenderSettings:
             raise ValueError(f"resolution must be positive, got {self.width}x{self.height}")
         if self.samples < 1:
             raise ValueError(f"samples must be at least 1, got {self.samples}")
-        if self.max_bounces < 0 or self.transparent_max_bounces < 0:
-            raise ValueError(f"max bounces must be 0 or more, got {self.max_bounces}, {self.transparent_max_bounces}")
+        if min(self.max_bounces, self.transparent_max_bounces, self.transmission_bounces) < 0:
+            raise ValueError(f"max bounces must be 0 or more, got {self.max_bounces}, {self.transparent_max_bounces}, "
+                             f"{self.transmission_bounces}")
         if self.integrator not in INTEGRATORS:
             raise ValueError(f"integrator must be one of {INTEGRATORS}, got {self.integrator!r}")
         if self.restir_refresh not in REFRESH_POLICIES:
             raise ValueError(f"refresh policy must be one of {REFRESH_POLICIES}, got {self.restir_refresh!r}")
+        if min(self.clamp_direct, self.clamp_indirect, self.filter_glossy) < 0:
+            raise ValueError("clamps and Filter Glossy must be 0 (off) or more")
         if self.restir_target not in TARGETS:
             raise ValueError(f"target must be one of {TARGETS}, got {self.restir_target!r}")
         if self.restir_spatial_passes < 0 or self.restir_neighbours < 0 or self.restir_m_cap < 1:
@@ -61,7 +72,7 @@ class RenderSettings:
     def history_key(self) -> tuple:
         """Settings that must match for reservoirs of one frame to be reused on the next."""
         return (self.width, self.height, self.samples, self.max_bounces, self.restir_unbiased, self.restir_target,
-                self.pixel_aspect, self.transparent_max_bounces)
+                self.pixel_aspect, self.transparent_max_bounces, self.transmission_bounces)
 
     def as_dict(self) -> dict:
         return asdict(self)

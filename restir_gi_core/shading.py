@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import nodes
-from . import sampling as s
-from .bsdf import Lobes, lobe_choice
 from . import geometry as g
+from . import layering
+from . import nodes
+from .bsdf import Lobes
+from .closures import DEFAULTS
+from .nodes import Expr
 from .tracer import Surface, barycentric_point
 
 
@@ -20,7 +22,7 @@ def _groups(mt, mat: np.ndarray):
     """(material id, rows) of the textured materials among mat."""
     if not mt.textured:
         return []
-    textured = np.zeros(len(mt.diffuse), bool)
+    textured = np.zeros(len(mt.emission), bool)
     textured[list(mt.textured)] = True
     rows = np.flatnonzero(textured[mat])
     if len(rows) == 0:
@@ -204,30 +206,82 @@ def shading_frame(surf: Surface, wo: np.ndarray, basis: bool = True):
     return ng, ns, t, b
 
 
-def lobes(ctx, surf) -> Lobes:
-    """The BSDF lobes at surface points (tracer.Surface); without the glossy stage, the diffuse
-    albedo only."""
+def _inputs(closure, at, cache, n):
+    """A closure's weight and inputs at the points: constants as they are, expressions evaluated."""
+    def val(v):
+        return nodes.evaluate(v, at, cache) if isinstance(v, Expr) else v
+    return val(closure.weight), {k: val(closure.param(k)) for k in DEFAULTS[closure.kind]}
+
+
+def lobes(ctx, surf, wo=None, after_diffuse=None, blur=None) -> Lobes:
+    """The BSDF lobes at surface points (tracer.Surface) seen from directions wo (None: along the
+    shading normal, for what does not depend on the view); without the glossy stage, the diffuse
+    weight only.  after_diffuse (N,) bool: the path's last bounce was diffuse, where Cycles' caustics
+    switches (settings.caustics_*) drop reflective / refractive lobes; blur (N,): Filter Glossy's
+    minimum microfacet alpha per point (Cycles' bsdf_blur), or None."""
     glossy = ctx.plan.glossy
-    lob = Lobes.of_materials(ctx.mt, surf.material, glossy)
-    for m, rows in _groups(ctx.mt, surf.material):
-        inputs = ctx.mt.textured[m]
-        ns = surf.ns if surf.ns_base is None else np.where(surf.detail[:, None], surf.ns_base, surf.ns)
-        at = points(ctx, surf.tri[rows], surf.b1[rows], surf.b2[rows], np.take(surf.p, rows, axis=0),
-                    np.take(ns, rows, axis=0))
-        cache = {}
-        if "diffuse" in inputs:
-            lob.diffuse[rows] = np.clip(nodes.evaluate(inputs["diffuse"], at, cache), 0, 1)
-        if not glossy:
+    mt = ctx.mt
+    n = len(surf.tri)
+    lob = Lobes.zeros(n, mt.slots if glossy else 0, glossy)
+    if n == 0:
+        return lob
+    mat = surf.material
+    if wo is None:
+        back = np.zeros(n, bool)
+        cos_v = np.ones(n)
+    else:
+        wo = np.asarray(wo, np.float32)
+        back = g.dot(surf.ng, wo) < 0
+        nrm = surf.ns if surf.ns_spec is None else np.where(surf.detail[:, None], surf.ns_spec, surf.ns)
+        cos_v = np.abs(g.dot(nrm, wo)).astype(np.float64)
+    order = np.argsort(mat, kind="stable")
+    ids, starts = np.unique(mat[order], return_index=True)
+    for m, rows in zip(ids.tolist(), np.split(order, starts[1:])):
+        cs = mt.closures[m]
+        if not mt.varying[m] and all(c.kind == "diffuse" for c in cs):
+            # Constant Lambertian materials (the common case): one weight for all their points.
+            w = sum(np.asarray(c.weight, np.float64) * np.maximum(np.asarray(c.param("color"), np.float64), 0)
+                    for c in cs) if cs else np.zeros(3)
+            lob.diffuse[rows] = np.broadcast_to(np.asarray(w, np.float32), (len(rows), 3))
+            if glossy:
+                lob.sw_diffuse[rows] = np.float32(np.mean(w))
             continue
-        if "specular" in inputs:
-            lob.specular[rows] = np.clip(nodes.evaluate(inputs["specular"], at, cache), 0, 1)
-        if "roughness" in inputs:
-            lob.alpha[rows] = s.ggx_alpha(np.clip(nodes.evaluate(inputs["roughness"], at, cache), 0, 1))
-        spec = np.take(lob.specular, rows, axis=0)
-        has = ((spec.max(axis=1) > 0) & (ctx.mt.has_spec[m] > 0)).astype(np.float32)
-        lob.has_spec[rows] = has
-        lob.p_spec[rows] = lobe_choice(np.take(lob.diffuse, rows, axis=0), spec, has)
+        at = None
+        if mt.varying[m]:
+            ns = surf.ns if surf.ns_base is None else np.where(surf.detail[:, None], surf.ns_base, surf.ns)
+            at = points(ctx, surf.tri[rows], surf.b1[rows], surf.b2[rows], np.take(surf.p, rows, axis=0),
+                        np.take(ns, rows, axis=0))
+        cache = {}
+        inputs = [_inputs(c, at, cache, len(rows)) for c in cs]
+        for part, caustics in _caustics_groups(ctx.settings, after_diffuse, rows):
+            built = layering.Built(len(rows[part]))
+            for c, (weight, values) in zip(cs, inputs):
+                if c.kind != "diffuse" and not glossy:
+                    continue
+                if not isinstance(part, slice):
+                    weight, values = _rows_of(weight, part, rows), {k: _rows_of(v, part, rows) for k, v in values.items()}
+                layering.build(c, values, weight, cos_v[rows[part]], back[rows[part]], built, caustics)
+            built.into(lob, rows[part])
+    if blur is not None and lob.mf is not None:
+        lob.mf.alpha = np.maximum(lob.mf.alpha, np.asarray(blur, np.float32)[:, None])
     return lob
+
+
+def _caustics_groups(settings, after_diffuse, rows):
+    """(index into rows, (reflective, refractive) lobes kept) for the rows' paths."""
+    keep = (settings.caustics_reflective, settings.caustics_refractive)
+    if after_diffuse is None or all(keep):
+        return [(slice(None), (True, True))]
+    flag = after_diffuse[rows]
+    out = [(np.flatnonzero(~flag), (True, True)), (np.flatnonzero(flag), keep)]
+    return [(i, k) for i, k in out if len(i)]
+
+
+def _rows_of(v, part, rows):
+    """An evaluated input restricted to rows[part] (constants stay as they are)."""
+    if isinstance(v, np.ndarray) and v.ndim >= 1 and len(v) == len(rows):
+        return v[part]
+    return v
 
 
 def _colour_input(ctx, name: str, table: np.ndarray, tri, b1, b2) -> np.ndarray:
@@ -263,12 +317,8 @@ def colour(ctx, tri: np.ndarray, b1: np.ndarray, b2: np.ndarray):
         z = np.zeros((len(tri), 3))
         return z, z, z
     t = np.maximum(tri, 0)
-    mat = np.take(ctx.geom.material, t)
-    col = np.take(ctx.mt.diffuse, mat, axis=0)
-    for m, rows in _groups(ctx.mt, mat):
-        e = ctx.mt.textured[m].get("diffuse")
-        if e is not None:
-            col[rows] = np.clip(nodes.evaluate(e, points(ctx, t[rows], b1[rows], b2[rows])), 0, 1)
+    # The diffuse weight the closures leave (Cycles' DiffCol), seen along the normal.
+    col = lobes(ctx, Surface.at(ctx.geom, t, b1, b2)).diffuse
     col = col.astype(np.float64) * valid
     emitted = emission(ctx, t, b1, b2).astype(np.float64) * valid
     with np.errstate(divide="ignore", invalid="ignore"):

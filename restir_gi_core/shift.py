@@ -49,19 +49,18 @@ def reconnection(recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, 
     d2 = g.dot(d, d)
     dist = np.sqrt(d2)
     wi = g.scale(d, one / np.where(dist > 0, dist, one))
+    # f*cos: Cycles' eval (bsdf.evaluate's value already holds the cosine).
     if glossy:
         wi_l = g.to_local(wi, recv.t, recv.b, recv.ns)
         f, _ = bsdf.evaluate(recv.lobes, recv.wo_local, wi_l, glossy)
         cos_i = wi_l[:, 2]
-        f_rgb = [f[:, k] for k in range(3)]
+        fc = [f[:, k] for k in range(3)]
     else:   # Lambertian only: the cosine is all the frame is needed for (Receivers.take lean)
         cos_i = g.dot(wi, recv.ns)
         # bsdf.evaluate_diffuse's value, channel by channel and without its pdf
-        lobe = bsdf.diffuse_lobe(recv.wo_local[:, -1], cos_i)
+        lobe = bsdf.diffuse_lobe(cos_i)
         albedo = recv.lobes.diffuse
-        f_rgb = [albedo[:, k] * lobe for k in range(3)]
-    c = np.maximum(cos_i, 0)
-    fc = [f_k * c for f_k in f_rgb]
+        fc = [albedo[:, k] * lobe for k in range(3)]
     ok = recv.valid & (dist > 0) & (g.dot(wi, recv.ng) > 0) & (cos_i > 0)
     if ns is not None:
         cos_s = -g.dot(wi, np.asarray(ns, np.float32))      # at x_s, towards the receiver

@@ -38,11 +38,11 @@ def receiver_independent(ctx, tri, b1, b2, side, xs, receivers) -> np.ndarray:
     """(N,) bool: the suffix from x_s (flat triangle tri, barycentrics b1, b2, oriented side) gives
     the same L_o towards each of the receivers (list of (N, 3) points).  True for a Lambertian x_s
     whose shading normal faces every receiver: its lobe depends on the direction to the receiver
-    only through the sign of that cosine (bsdf.evaluate_diffuse), and its flat shading normal always
+    only through that cosine (bsdf.evaluate_diffuse), and its flat shading normal always
     faces a receiver on the sample's side; an interpolated one need not."""
     geom = ctx.geom
     mat = np.take(geom.material, tri)
-    ok = ctx.mt.has_spec[mat] == 0
+    ok = ~ctx.mt.has_microfacet[mat]
     mapped = [m for m, inputs in ctx.mt.textured.items() if "normal" in inputs]
     if mapped:      # a bump- or normal-mapped lobe depends on the direction to the receiver
         ok &= ~np.isin(mat, mapped)

@@ -253,3 +253,21 @@ def screened_box(frame: int) -> Scene:
     sc.instances += [Instance("panel", m1, [len(sc.materials) - 2], "cut-out"),
                      Instance("sheet", m2, [len(sc.materials) - 1], "tinted")]
     return sc
+
+
+def glass_box(frame: int = 1) -> Scene:
+    """moving_block_box with a smooth glass ball rolling along x in front of the block and a fixed
+    frosted block (Principled Transmission, roughness 0.3) by the right wall: specular chains, rough
+    refraction and caustics on the floor."""
+    from restir_gi_core.closures import Closure
+    sc = moving_block_box(frame)
+    sc.materials.append(Material("glass", closures=(Closure("glass", params={"ior": 1.5}),)))
+    sc.materials.append(Material("frosted", closures=(Closure("principled", params={
+        "base_color": (0.9, 0.9, 1.0), "transmission": 1.0, "roughness": 0.3}),)))
+    sc.meshes["ball"] = sphere_mesh(3)
+    sc.meshes["frosted"] = box_mesh((0.35, 0.2, 0.0), (0.8, 0.65, 0.7), inward=False)
+    ball = translate(-0.5 + 0.06 * (frame - 1), -0.5, 0.3)
+    ball[:3, :3] *= 0.3
+    sc.instances += [Instance("ball", ball, [len(sc.materials) - 2], "ball"),
+                     Instance("frosted", np.eye(4), [len(sc.materials) - 1], "frosted")]
+    return sc

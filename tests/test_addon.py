@@ -120,6 +120,17 @@ def node_material(name, build):
     return m
 
 
+def diffuse_of(m):
+    """The Lambertian colour of a converted material: its diffuse closures' weights times colours."""
+    if m.closures is None:
+        return m.diffuse
+    total = np.zeros(3)
+    for c in m.closures:
+        if c.kind == "diffuse":
+            total += np.asarray(c.weight, float) * np.asarray(c.param("color"), float)
+    return tuple(total)
+
+
 def test_material_conversion():
     from addon.materials import convert_material
     bh.ensure_addon()
@@ -131,8 +142,19 @@ def test_material_conversion():
         n.inputs["Roughness"].default_value = 0.3
         return n.outputs[0]
     m, w = convert_material(node_material("Metal", principled))
-    assert m.specular == pytest.approx((1.0, 0.5, 0.25)) and m.diffuse == pytest.approx((0, 0, 0)) and not w
-    assert m.roughness == pytest.approx(0.3)
+    (c,) = m.closures
+    assert c.kind == "principled" and c.distribution == "MULTI_GGX" and not w
+    assert c.param("base_color") == pytest.approx((1.0, 0.5, 0.25)) and c.param("metallic") == 1.0
+    assert c.param("roughness") == pytest.approx(0.3) and diffuse_of(m) == pytest.approx((0, 0, 0))
+
+    def glass(nt):
+        n = nt.nodes.new("ShaderNodeBsdfGlass")
+        n.inputs["IOR"].default_value = 1.33
+        n.distribution = "BECKMANN"
+        return n.outputs[0]
+    m, w = convert_material(node_material("Glass", glass))
+    (c,) = m.closures
+    assert (c.kind, c.distribution, c.param("ior")) == ("glass", "BECKMANN", pytest.approx(1.33)) and not w
 
     def mix(nt):
         d = nt.nodes.new("ShaderNodeBsdfDiffuse")
@@ -145,14 +167,14 @@ def test_material_conversion():
         nt.links.new(e.outputs[0], mx.inputs[2])
         return mx.outputs[0]
     m, _ = convert_material(node_material("Mix", mix))
-    assert m.diffuse == pytest.approx((0.6,) * 3) and m.emission == pytest.approx((1.0,) * 3)
+    assert diffuse_of(m) == pytest.approx((0.6,) * 3) and m.emission == pytest.approx((1.0,) * 3)
 
     def toon(nt):
         n = nt.nodes.new("ShaderNodeBsdfToon")
         n.inputs["Color"].default_value = (0.2, 0.4, 0.6, 1)
         return n.outputs[0]
     m, w = convert_material(node_material("Toon", toon))
-    assert m.diffuse == pytest.approx((0.2, 0.4, 0.6)) and len(w) == 1 and "not supported" in w[0]
+    assert diffuse_of(m) == pytest.approx((0.2, 0.4, 0.6)) and len(w) == 1 and "not supported" in w[0]
 
     def textured(nt):
         d = nt.nodes.new("ShaderNodeBsdfDiffuse")
@@ -181,7 +203,7 @@ def test_a_material_without_nodes_uses_its_viewport_colour(monkeypatch):
     assert materials.convert_material(no_tree)[0].diffuse == pytest.approx((0.1, 0.2, 0.3))
     monkeypatch.setattr(materials, "bpy", SimpleNamespace(app=SimpleNamespace(version=(4, 2, 0))))   # as in 4.x
     assert materials.convert_material(nodes_off)[0].diffuse == pytest.approx((0.4, 0.5, 0.6))
-    assert materials.convert_material(nodes)[0].diffuse == pytest.approx((1.0, 0.0, 0.0))
+    assert diffuse_of(materials.convert_material(nodes)[0]) == pytest.approx((1.0, 0.0, 0.0))
 
 
 def _diffuse(nt, color):

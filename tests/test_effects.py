@@ -4,7 +4,7 @@ import pytest
 
 from restir_gi_core import Material, RenderSettings, World, render_frame
 from restir_gi_core.effects import EffectsPlan
-from scenes import cornell_box, furnace_sphere
+from scenes import cornell_box, furnace_sphere, glass_box
 
 
 def plan(scene, bounces=4):
@@ -21,6 +21,7 @@ def test_detection():
     sc = cornell_box("area")
     sc.world = World((0.1, 0.1, 0.1))
     assert "world_lighting" in plan(sc)
+    assert plan(glass_box()) == ["analytic_lights", "glossy", "transmission", "indirect", "russian_roulette"]
 
 
 def test_unused_glossy_material_does_not_enable_glossy():
@@ -30,7 +31,7 @@ def test_unused_glossy_material_does_not_enable_glossy():
 
 
 @pytest.mark.parametrize("builder", [lambda: cornell_box("area"), lambda: cornell_box("mesh"),
-                                     lambda: furnace_sphere(emission=0.5)])
+                                     lambda: furnace_sphere(emission=0.5), glass_box])
 def test_forcing_every_effect_on_gives_the_same_image(builder):
     s = RenderSettings(24, 24, samples=4, seed=7, max_bounces=5)
     auto = render_frame(builder(), s)

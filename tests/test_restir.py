@@ -332,6 +332,16 @@ def test_transparent_surfaces_stay_unbiased():
 
 
 @pytest.mark.slow
+def test_moving_glass_stays_unbiased():
+    """A smooth glass ball moving and a frosted (rough transmission) block: glass x_v keep their own
+    path sample, no reconnection lands on glass, specular chains stay path traced."""
+    from scenes import glass_box
+    rel, res = _per_frame_unbiased(glass_box, 4, 16, size=64)   # caustics: more seeds for the power
+    assert "transmission" in res[-1].stats["effects"] and res[-1].stats["reused_temporal"] > 0
+    assert_unbiased(rel)
+
+
+@pytest.mark.slow
 def test_deforming_mesh_matches_the_path_tracer():
     from scenes import deforming_block_box
     # The stretching block's light varies more between seeds: a larger image keeps the power.

@@ -3,7 +3,8 @@ must satisfy.  The agreement with Cycles is tests/test_surface_detail.py."""
 import numpy as np
 import pytest
 
-from restir_gi_core import bsdf, nodes as N
+from restir_gi_core import bsdf, layering, nodes as N
+from restir_gi_core.closures import Closure
 from restir_gi_core.geometry import orthonormal_basis, to_local
 from restir_gi_core.shading import ensure_valid_specular_reflection
 
@@ -94,10 +95,20 @@ def test_flat_normal_map_colour_gives_the_interpolated_normal():
     assert np.allclose(N.evaluate(e, N.Points(n, attrs)), -unit(smooth + tangent), atol=1e-5)
 
 
-def _lobes(n, rng, detail_normals=None):
-    lob = bsdf.Lobes(rng.uniform(0, 0.8, (n, 3)).astype(np.float32), rng.uniform(0, 0.9, (n, 3)).astype(np.float32),
-                     np.ones(n, np.float32), rng.uniform(0.05, 0.8, n).astype(np.float32),
-                     rng.uniform(0, 1, n).astype(np.float32))
+def _schlick_lobes(diffuse, f0, roughness, cos_v):
+    """Lobes of a diffuse closure plus a Schlick GGX one, per row."""
+    n = len(diffuse)
+    built = layering.Built(n)
+    layering.build(Closure("diffuse"), {"color": diffuse}, 1.0, cos_v, np.zeros(n, bool), built)
+    layering.build(Closure("schlick"), {"f0": f0, "roughness": roughness}, 1.0, cos_v, np.zeros(n, bool), built)
+    lob = bsdf.Lobes.zeros(n, 1)
+    built.into(lob, np.arange(n))
+    return lob
+
+
+def _lobes(n, rng, detail_normals=None, cos_v=None):
+    lob = _schlick_lobes(rng.uniform(0, 0.8, (n, 3)), rng.uniform(0, 0.9, (n, 3)), rng.uniform(0.2, 0.9, n),
+                         np.ones(n) if cos_v is None else cos_v)
     if detail_normals is not None:
         lob.detail = np.ones(n, bool)
         lob.n_base, lob.n_spec = detail_normals
@@ -121,23 +132,21 @@ def test_untilted_detail_lobes_evaluate_like_plain_ones():
 
 def test_tilted_ggx_lobe_samples_match_its_pdf():
     """Directions sampled from a lobe with a tilted GGX normal have the density evaluate() reports
-    (the mean of f cos / pdf over samples equals the integral of f cos by quadrature; cos: to the
-    shading normal, as the integrators weigh)."""
+    (the mean of value / pdf over samples equals the integral of the value by quadrature; value:
+    Cycles' eval, f times |cos| to each lobe's own normal)."""
     rng = np.random.default_rng(5)
     n = 400000
     tilt = unit(np.array([0.5, 0.2, 1.0])).astype(np.float32)
     wo = np.tile(unit(np.array([-0.3, 0.1, 1.0])).astype(np.float32), (n, 1))
-    lob = bsdf.Lobes(np.full((n, 3), 0.3, np.float32), np.full((n, 3), 0.8, np.float32), np.ones(n, np.float32),
-                     np.full(n, 0.25, np.float32), np.full(n, 0.6, np.float32), np.ones(n, bool),
-                     np.tile(np.float32([0, 0, 1]), (n, 1)), np.tile(tilt, (n, 1)))
-    wi, f, pdf = bsdf.sample(lob, wo, rng.uniform(size=(n, 3)).astype(np.float32))
+    lob = _schlick_lobes(np.full((n, 3), 0.3), np.full((n, 3), 0.8), np.full(n, 0.5), np.full(n, float(tilt @ wo[0])))
+    lob.detail = np.ones(n, bool)
+    lob.n_base, lob.n_spec = np.tile(np.float32([0, 0, 1]), (n, 1)), np.tile(tilt, (n, 1))
+    wi, f, pdf, _delta, _transmit, _diffuse = bsdf.sample(lob, wo, rng.uniform(size=(n, 3)).astype(np.float32))
     ok = pdf > 0
-    est = np.where(ok[:, None], f * np.abs(wi[:, 2:3]) / np.where(ok, pdf, 1)[:, None], 0).mean(axis=0)
+    est = np.where(ok[:, None], f / np.where(ok, pdf, 1)[:, None], 0).mean(axis=0)    # f: BSDF times |cos|
     # Quadrature of f cos over the sphere (uniform directions).
     m = 2000000
     d = unit(rng.normal(size=(m, 3))).astype(np.float32)
-    fq, _ = bsdf.evaluate(bsdf.Lobes(*(np.repeat(getattr(lob, k)[:1], m, axis=0) for k in
-                                       ("diffuse", "specular", "has_spec", "alpha", "p_spec", "detail", "n_base",
-                                        "n_spec"))), np.repeat(wo[:1], m, axis=0), d)
-    quad = (fq * np.abs(d[:, 2:3])).mean(axis=0) * 4 * np.pi
+    fq, _ = bsdf.evaluate(lob.take(np.zeros(m, np.int64)), np.repeat(wo[:1], m, axis=0), d)
+    quad = fq.mean(axis=0) * 4 * np.pi
     assert np.allclose(est, quad, rtol=0.02), (est, quad)
