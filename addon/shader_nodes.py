@@ -117,6 +117,16 @@ class NodeReader:
             unassociate = node.outputs["Alpha"].is_linked or self._image_key(node) in self._alpha_linked
             return N.ImageTexture(self.images.index(img, node.image_user), vector, interp, node.extension,
                                   "alpha" if out == "Alpha" else "color", unassociate)
+        if t in ("ShaderNodeTexChecker", "ShaderNodeTexGradient"):
+            # Cycles: an unlinked texture Vector is the Generated coordinates.
+            vector = self.input(node, "Vector", None)
+            vector = vector if isinstance(vector, N.Expr) else N.Attribute("generated")
+            output = "fac" if out == "Fac" else "color"
+            kind = "f" if output == "fac" else "v"
+            if t == "ShaderNodeTexChecker":
+                return N.node("checker", vector, e(node, "Color1", (0.8, 0.8, 0.8)), e(node, "Color2", (0.2, 0.2, 0.2)),
+                              e(node, "Scale", 5.0), params=(("output", output),), kind=kind)
+            return N.node("gradient", vector, params=(("type", node.gradient_type), ("output", output)), kind=kind)
         if t == "ShaderNodeTexCoord":
             if out == "UV":
                 return N.Attribute("uv:")

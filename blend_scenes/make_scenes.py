@@ -2,13 +2,18 @@
 
     .venv/bin/python blend_scenes/make_scenes.py        (or: python3 build.py scenes)
 
-Every scene uses only Diffuse BSDF and Emission materials, so Cycles can serve as ground truth.
+The first four use only Diffuse BSDF and Emission materials; features.blend uses Principled, Glass,
+image textures and depth of field.  Cycles renders all of them, as the ground truth.
 * cornell_box.blend  - a Cornell box lit by an area light; black world.
 * sun_room.blend     - a closed room lit only by a sun through a window: indirect light dominates.
 * animation.blend    - the sun room with a moving box and a moving camera, frames 1-8, plus a small
                        emissive panel (mesh light), rendered with ReSTIR GI at 640 x 360 (one
                        reservoir chain per pixel): the default scene of ``build.py render``.
 * light_types.blend  - point, spot, disk, rectangle and sun lights on a floor and a wall.
+* features.blend     - what users' scenes call for: image textures (sRGB colour, Non-Color roughness
+                       through a Mapping node), a tangent-space normal map, an alpha cut-out, a glass
+                       sphere, a sun, an area light, a dim world and depth of field; the camera moves
+                       over frames 1-8 (ReSTIR GI, 4 chains, 160 x 90).
 """
 import math
 import os
@@ -222,7 +227,144 @@ def light_types():
     return sc
 
 
-SCENES = {"cornell_box": cornell_box, "sun_room": sun_room, "animation": animation, "light_types": light_types}
+def packed_image(name, px, colorspace):
+    """An 8-bit RGBA image from float pixels (h, w, 4) in 0..1 (stored values), packed into the .blend."""
+    import numpy as np
+    h, w = px.shape[:2]
+    img = bpy.data.images.new(name, w, h, alpha=True)
+    img.colorspace_settings.name = colorspace      # before the pixels: a generated image regenerates on change
+    img.pixels.foreach_set(np.ascontiguousarray(px, np.float32).ravel())
+    img.pack()
+    return img
+
+
+def feature_images():
+    """The textures of features.blend, drawn here: a tiled colour pattern (sRGB), a roughness map
+    (Non-Color), a tangent-space normal map of round studs (Non-Color) and a leaf cut-out (alpha)."""
+    import numpy as np
+    y, x = (np.mgrid[0:64, 0:64] + 0.5) / 64
+    tiles = ((np.floor(x * 4) + np.floor(y * 4)) % 2)[..., None]
+    colour = np.concatenate([tiles * [0.75, 0.35, 0.2] + (1 - tiles) * [0.85, 0.8, 0.6], np.ones((64, 64, 1))], -1)
+    rough = 0.15 + 0.7 * (0.5 + 0.5 * np.sin(6 * np.pi * x) * np.cos(4 * np.pi * y))
+    roughness = np.stack([rough, rough, rough, np.ones_like(rough)], -1)
+    # Studs: a height field h = sqrt(r0^2 - r^2) per cell; its normal in tangent space, encoded 0..1.
+    cx, cy = (x * 4) % 1 - 0.5, (y * 4) % 1 - 0.5
+    r2 = cx * cx + cy * cy
+    inside = r2 < 0.16
+    dz = np.sqrt(np.maximum(0.16 - r2, 1e-4))
+    nx, ny = np.where(inside, cx / dz, 0) * 0.5, np.where(inside, cy / dz, 0) * 0.5
+    n = np.stack([nx, ny, np.ones_like(nx)], -1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    normal = np.concatenate([0.5 + 0.5 * n, np.ones((64, 64, 1))], -1)
+    r = np.hypot(x - 0.5, (y - 0.5) * 1.6)
+    leaf = ((r < 0.42) & ~((np.abs(x - 0.5) < 0.03) & (y > 0.2))).astype(float)
+    cutout = np.stack([0.2 + 0 * x, 0.55 + 0.2 * y, 0.15 + 0 * x, leaf], -1)
+    return (packed_image("tiles", colour, "sRGB"), packed_image("roughness", roughness, "Non-Color"),
+            packed_image("studs", normal, "Non-Color"), packed_image("leaf", cutout, "sRGB"))
+
+
+def features():
+    """Every effect issue 12 names in one scene: image textures (sRGB colour, Non-Color roughness
+    through a Mapping node), a tangent-space normal map, an alpha cut-out, a glass sphere, a sun,
+    an area light, a dim world and depth of field; the camera moves over frames 1-8."""
+    sc = reset()
+    sc.world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.35, 0.45, 0.6, 1)
+    sc.world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.15
+    tiles, roughness, studs, leaf = feature_images()
+
+    def node_material(name, build):
+        m = bpy.data.materials.new(name)
+        m.use_nodes = True
+        nt = m.node_tree
+        nt.nodes.clear()
+        out = nt.nodes.new("ShaderNodeOutputMaterial")
+        nt.links.new(build(nt), out.inputs["Surface"])
+        return m
+
+    def image_node(nt, img, vector=None):
+        t = nt.nodes.new("ShaderNodeTexImage")
+        t.image = img
+        if vector is not None:
+            nt.links.new(vector, t.inputs["Vector"])
+        return t
+
+    def floor(nt):
+        p = nt.nodes.new("ShaderNodeBsdfPrincipled")
+        uv = nt.nodes.new("ShaderNodeTexCoord").outputs["UV"]
+        mp = nt.nodes.new("ShaderNodeMapping")
+        mp.inputs["Scale"].default_value = (3.0, 3.0, 1.0)
+        nt.links.new(uv, mp.inputs["Vector"])
+        nt.links.new(image_node(nt, tiles, mp.outputs[0]).outputs["Color"], p.inputs["Base Color"])
+        nt.links.new(image_node(nt, roughness, mp.outputs[0]).outputs["Color"], p.inputs["Roughness"])
+        return p.outputs[0]
+
+    def studded(nt):
+        p = nt.nodes.new("ShaderNodeBsdfPrincipled")
+        p.inputs["Base Color"].default_value = (0.3, 0.45, 0.7, 1)
+        p.inputs["Roughness"].default_value = 0.45
+        nm = nt.nodes.new("ShaderNodeNormalMap")
+        nm.space = "TANGENT"
+        nt.links.new(image_node(nt, studs).outputs["Color"], nm.inputs["Color"])
+        nt.links.new(nm.outputs[0], p.inputs["Normal"])
+        return p.outputs[0]
+
+    def cutout(nt):
+        p = nt.nodes.new("ShaderNodeBsdfPrincipled")
+        t = image_node(nt, leaf)
+        nt.links.new(t.outputs["Color"], p.inputs["Base Color"])
+        nt.links.new(t.outputs["Alpha"], p.inputs["Alpha"])
+        p.inputs["Roughness"].default_value = 0.7
+        return p.outputs[0]
+
+    def glass(nt):
+        g = nt.nodes.new("ShaderNodeBsdfGlass")
+        g.inputs["IOR"].default_value = 1.45
+        return g.outputs[0]
+
+    uvs = ((0, 0), (1, 0), (1, 1), (0, 1))
+
+    def uv_quad(name, corners, mat):
+        ob = mesh_object(name, corners, [(0, 1, 2, 3)], mat)
+        layer = ob.data.uv_layers.new(name="UVMap")
+        for loop, co in zip(ob.data.loops, uvs):
+            layer.data[loop.index].uv = co
+        return ob
+
+    uv_quad("Floor", [(-3, -3, 0), (3, -3, 0), (3, 3, 0), (-3, 3, 0)], node_material("TiledFloor", floor))
+    uv_quad("Wall", [(-3, 2, 0), (3, 2, 0), (3, 2, 3), (-3, 2, 3)], node_material("StuddedWall", studded))
+    uv_quad("Leaf", [(-1.6, 0.2, 0.05), (-0.4, 0.6, 0.05), (-0.4, 0.6, 1.5), (-1.6, 0.2, 1.5)],
+            node_material("Leaf", cutout))
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=48, ring_count=24, radius=0.55, location=(0.6, 0.0, 0.55))
+    ball = bpy.context.active_object
+    ball.name = "GlassBall"
+    for poly in ball.data.polygons:
+        poly.use_smooth = True
+    ball.data.materials.append(node_material("Glass", glass))
+    sun = bpy.data.lights.new("Sun", "SUN")
+    # A 12-degree sun: its caustic through the glass ball is found by paths that hit the sun after
+    # two refractions; a sharper sun makes that a firefly in Cycles and here alike.
+    sun.energy, sun.angle = 3.0, math.radians(12.0)
+    so = bpy.data.objects.new("Sun", sun)
+    so.rotation_euler = (math.radians(45), 0, math.radians(-35))
+    sc.collection.objects.link(so)
+    add_light(sc, "Area", "AREA", 60.0, (-1.5, -1.0, 2.6), (30, -20, 0), size=1.0)
+    cam = camera((0.4, -4.2, 1.3), (80, 0, 4), lens=40)
+    cam.data.dof.use_dof = True
+    cam.data.dof.focus_distance = 4.1
+    cam.data.dof.aperture_fstop = 2.8
+    sc.frame_start, sc.frame_end = 1, 8
+    for f in range(1, 9):
+        cam.location.x = 0.4 - 0.06 * (f - 1)
+        cam.keyframe_insert("location", frame=f)
+    set_render(sc, 160, 90, 64, 6)
+    sc.restir_gi.integrator = "RESTIR"
+    sc.restir_gi.samples = 4
+    sc.frame_set(1)
+    return sc
+
+
+SCENES = {"cornell_box": cornell_box, "sun_room": sun_room, "animation": animation, "light_types": light_types,
+          "features": features}
 
 
 def main(names=None):

@@ -1,5 +1,5 @@
-"""The closures a material is made of, as Cycles' BSDF nodes make them (data only: shading.py turns
-them into each shading point's lobes, bsdf.py evaluates those).
+"""The closures a material is made of, as Cycles' BSDF nodes make them (data only: layering.py turns
+them into each shading point's lobes, as shading.lobes asks, and bsdf.py evaluates those).
 
 A material is a sum of closures, each scaled by its mix weight (the product of the Mix Shader
 factors above it).  The kinds and their parameters (constants or nodes.Expr):

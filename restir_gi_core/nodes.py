@@ -646,6 +646,39 @@ def _op_arith(args, p):
             "div": _safe_div}[p["op"]](a, b)
 
 
+def _op_checker(args, p):
+    """Cycles' svm_checker, in float32 as Cycles computes it (the bias keeps unit coordinates off
+    the cell edges)."""
+    co, c1, c2, scale = _v(args[0]).astype(F32), _v(args[1]), _v(args[2]), _f(args[3]).astype(F32)
+    q = (co * scale[:, None] + F32(0.000001)) * F32(0.999999)
+    i = np.abs(np.floor(np.nan_to_num(q)).astype(np.int64)) % 2
+    f = ((i[:, 0] == i[:, 1]) == (i[:, 2] == 1)).astype(F32)
+    return f if p["output"] == "fac" else np.where(f[:, None] == 1, c1, c2)
+
+
+def _op_gradient(args, p):
+    """Cycles' svm_gradient, saturated."""
+    co = _v(args[0]).astype(F32)
+    x, y, z = co[:, 0], co[:, 1], co[:, 2]
+    kind = p["type"]
+    if kind == "LINEAR":
+        f = x
+    elif kind == "QUADRATIC":
+        f = np.square(np.maximum(x, 0))
+    elif kind == "EASING":
+        r = np.clip(x, 0, 1)
+        f = 3 * r * r - 2 * r * r * r
+    elif kind == "DIAGONAL":
+        f = (x + y) * F32(0.5)
+    elif kind == "RADIAL":
+        f = np.arctan2(y, x) / F32(2 * np.pi) + F32(0.5)
+    else:
+        r = np.maximum(F32(0.999999) - np.sqrt(x * x + y * y + z * z), 0)
+        f = r * r if kind == "QUADRATIC_SPHERE" else r
+    f = np.clip(np.nan_to_num(f), 0, 1).astype(F32)
+    return f if p["output"] == "fac" else np.repeat(f[:, None], 3, axis=1)
+
+
 OPS: dict[str, Callable] = {
     "mix_color": _op_mix_color, "mix_float": _op_mix_float, "mix_vector": _op_mix_vector, "math": _op_math,
     "vector_math": _op_vector_math, "mapping": _op_mapping, "invert": _op_invert, "gamma": _op_gamma,
@@ -653,7 +686,8 @@ OPS: dict[str, Callable] = {
     "combine_xyz": _op_combine_xyz, "separate_color": _op_separate_color, "combine_color": _op_combine_color,
     "clamp": _op_clamp, "map_range": _op_map_range, "rgb_to_bw": _op_rgb_to_bw, "arith": _op_arith,
     "average": _op_average, "max_component": _op_max_component, "blend_roughness": _op_blend_roughness,
-    "normal_map": _op_normal_map, "transform_point": _op_transform_point,
+    "normal_map": _op_normal_map, "transform_point": _op_transform_point, "checker": _op_checker,
+    "gradient": _op_gradient,
 }
 
 

@@ -333,7 +333,34 @@ TRANSFORMS = {"coordinates Object": ((0.3, 0.0, 0.6), (0.7, 0.78, 1.0)),
               "coordinates Normal": ((0.5, -0.3, 0.2), (0.8, 0.8, 1.0)),
               "Generated into an image": ((0.0, 0.0, 0.3), (0.85, 0.85, 1.0))}
 
-CASES = {**image_cases(), **mix_cases(), **math_cases(), **other_cases(), **coordinate_cases()}
+def procedural_cases():
+    """Checker (Generated coordinates by default, and through a Mapping node) and every Gradient type."""
+    def checker(vector=False):
+        def build(nt, i):
+            n = nt.nodes.new("ShaderNodeTexChecker")
+            n.inputs["Color1"].default_value = (0.9, 0.5, 0.1, 1)
+            n.inputs["Color2"].default_value = (0.1, 0.3, 0.7, 1)
+            n.inputs["Scale"].default_value = 3.0
+            if vector:
+                nt.links.new(mapping(nt), n.inputs["Vector"])
+            return n.outputs["Color"]
+        return build
+
+    def gradient(kind):
+        def build(nt, i):
+            n = nt.nodes.new("ShaderNodeTexGradient")
+            n.gradient_type = kind
+            src = nt.nodes.new("ShaderNodeTexCoord").outputs["Object"]
+            nt.links.new(src, n.inputs["Vector"])
+            return n.outputs["Color"] if kind != "RADIAL" else n.outputs["Fac"]
+        return build
+    c = {"checker Generated": checker(), "checker through Mapping": checker(True)}
+    for kind in ("LINEAR", "QUADRATIC", "EASING", "DIAGONAL", "SPHERICAL", "QUADRATIC_SPHERE", "RADIAL"):
+        c[f"gradient {kind}"] = gradient(kind)
+    return c
+
+
+CASES = {**image_cases(), **mix_cases(), **math_cases(), **other_cases(), **coordinate_cases(), **procedural_cases()}
 
 
 def build_grid(cases):

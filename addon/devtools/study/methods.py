@@ -11,7 +11,7 @@ from restir_gi_core import RenderSettings, render_frame
 from ...export import export_scene
 from ..harness import ROOT, ensure_addon
 
-SCENES = ("cornell_box", "sun_room", "animation")
+SCENES = ("cornell_box", "sun_room", "animation", "features")
 EXPORT_SECONDS = {}   # scene name -> median export seconds per frame (reported apart from render time)
 
 
