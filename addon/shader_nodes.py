@@ -127,6 +127,46 @@ class NodeReader:
                 return N.node("checker", vector, e(node, "Color1", (0.8, 0.8, 0.8)), e(node, "Color2", (0.2, 0.2, 0.2)),
                               e(node, "Scale", 5.0), params=(("output", output),), kind=kind)
             return N.node("gradient", vector, params=(("type", node.gradient_type), ("output", output)), kind=kind)
+        if t == "ShaderNodeTexVoronoi":
+            dims, feature, metric = int(node.voronoi_dimensions[0]), node.feature, node.distance
+            if dims not in (2, 3) or feature not in ("F1", "F2", "SMOOTH_F1") or out not in ("Distance", "Color",
+                                                                                              "Position"):
+                return self._unsupported(node, f"{node.voronoi_dimensions} {feature} and its {out} output are not "
+                                               "supported yet (2D and 3D F1, F2, Smooth F1 are; its input's value is used)")
+            vector = self.input(node, "Vector", None)
+            vector = vector if isinstance(vector, N.Expr) else N.Attribute("generated")
+            args = [e(node, name, default) for name, default in (
+                ("Scale", 5.0), ("Detail", 0.0), ("Roughness", 0.5), ("Lacunarity", 2.0), ("Smoothness", 1.0),
+                ("Exponent", 0.5), ("Randomness", 1.0))]
+            if any(isinstance(a, N.Expr) and not isinstance(a, N.Const) for a in args[1:]):
+                return self._unsupported(node, "its inputs other than Vector and Scale must not be linked "
+                                               "(the socket values are used)")
+            output = out.lower()
+            return N.node("voronoi", vector, *args, params=(("dimensions", dims), ("feature", feature),
+                                                            ("metric", metric),
+                                                            ("normalize", bool(getattr(node, "normalize", False))),
+                                                            ("output", output)),
+                          kind="f" if output == "distance" else "v")
+        if t == "ShaderNodeTexWave":
+            vector = self.input(node, "Vector", None)
+            vector = vector if isinstance(vector, N.Expr) else N.Attribute("generated")
+            output = "fac" if out == "Fac" else "color"
+            return N.node("wave", vector, e(node, "Scale", 5.0), e(node, "Distortion", 0.0), e(node, "Detail", 2.0),
+                          e(node, "Detail Scale", 1.0), e(node, "Detail Roughness", 0.5), e(node, "Phase Offset", 0.0),
+                          params=(("type", node.wave_type), ("bands", node.bands_direction),
+                                  ("rings", node.rings_direction), ("profile", node.wave_profile), ("output", output)),
+                          kind="f" if output == "fac" else "v")
+        if t == "ShaderNodeTexNoise":
+            kind = getattr(node, "noise_type", "FBM")
+            vector = self.input(node, "Vector", None)
+            vector = vector if isinstance(vector, N.Expr) else N.Attribute("generated")
+            output = "fac" if out == "Fac" else "color"
+            dims = int(node.noise_dimensions[0])
+            return N.node("noise", vector, e(node, "W", 0.0), e(node, "Scale", 5.0), e(node, "Detail", 2.0),
+                          e(node, "Roughness", 0.5), e(node, "Lacunarity", 2.0), e(node, "Distortion", 0.0),
+                          e(node, "Offset", 0.0), e(node, "Gain", 1.0),
+                          params=(("dimensions", dims), ("normalize", bool(getattr(node, "normalize", True))),
+                                  ("type", kind), ("output", output)), kind="f" if output == "fac" else "v")
         if t == "ShaderNodeTexCoord":
             if out == "UV":
                 return N.Attribute("uv:")

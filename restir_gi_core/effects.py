@@ -55,8 +55,8 @@ class EffectsPlan:
     @classmethod
     def for_scene(cls, lights, geom, materials_table, world, max_bounces: int, restir: bool = False,
                   temporal: bool = False, spatial: bool = False, camera=None) -> "EffectsPlan":
-        has_emitters = bool(geom.count) and bool(
-            (materials_table.emission[geom.material].max(axis=1) > 0).any())
+        # Constant or textured emission on a triangle some instance uses.
+        has_emitters = bool(geom.count) and bool(materials_table.can_emit[geom.material].any())
         has_lights = any(max(l.strength) > 0 for l in lights)
         # Glossy only if a material that some triangle uses has a microfacet lobe.
         used = np.zeros(len(materials_table.emission), bool)

@@ -150,7 +150,10 @@ class LightSet:
     """
 
     def __init__(self, lights, geom, materials_table, world_color, scene_radius: float,
-                 use_lights=True, use_emitters=True, use_world=True):
+                 use_lights=True, use_emitters=True, use_world=True, emission_at=None):
+        """emission_at(tri, b1, b2) -> (N, 3): the emitted radiance at points of flat triangles
+        (shading.emission), for emitters whose Emission is textured; None: the table's constants."""
+        self.emission_at = emission_at
         self.analytic = [_AnalyticLight(l, scene_radius) for l in lights] if use_lights else []
         self.analytic = [l for l in self.analytic if l.power > 0]
         self.geom = geom
@@ -163,6 +166,11 @@ class LightSet:
         self.emitter_group = -1
         if use_emitters and geom.count:
             em_lum = luminance(materials_table.emission[geom.material].astype(np.float64))
+            textured = self._textured_emitters(geom, materials_table)
+            if len(textured):
+                # Textured emission: chosen by its mean over four points of each triangle (any
+                # choice weight is unbiased; one that is 0 leaves that triangle to BSDF rays).
+                em_lum[textured] = self._mean_luminance(textured)
             w = geom.area * em_lum
             tri = np.flatnonzero(w > 0)
             if len(tri):
@@ -192,6 +200,22 @@ class LightSet:
         else:
             self.pmf = np.zeros(0)
         self._spheres = self._area_emitter_spheres()
+
+    def _textured_emitters(self, geom, mt) -> np.ndarray:
+        """Triangles whose material's emission is an expression (textured)."""
+        if self.emission_at is None:
+            return np.zeros(0, np.int64)
+        mats = [m for m, inputs in mt.textured.items() if "emission" in inputs]
+        return np.flatnonzero(np.isin(geom.material, mats)) if mats else np.zeros(0, np.int64)
+
+    def _mean_luminance(self, tri: np.ndarray) -> np.ndarray:
+        points = ((1 / 3, 1 / 3), (1 / 6, 1 / 6), (2 / 3, 1 / 6), (1 / 6, 2 / 3))
+        total = np.zeros(len(tri))
+        for b1, b2 in points:
+            le = self.emission_at(tri, np.full(len(tri), b1, np.float32), np.full(len(tri), b2, np.float32))
+            total += luminance(np.asarray(le, np.float64))
+        out = total / len(points)
+        return np.where(np.isfinite(out) & (out > 0), out, 0.0)
 
     @property
     def empty(self) -> bool:
@@ -306,7 +330,10 @@ class LightSet:
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             pdf = self.emitter_pmf_full[tri] * d2.astype(np.float64) / (geo.area[tri] * cos_l.astype(np.float64))
         ok = (dl > 0) & (cos_l > 1e-7) & np.isfinite(pdf)
-        Le = g.scale(np.take(self.mt.emission, np.take(geo.material, tri), axis=0), ok)
+        if self.emission_at is not None:
+            Le = g.scale(np.asarray(self.emission_at(tri, b1.astype(np.float32), b2.astype(np.float32)), np.float32), ok)
+        else:
+            Le = g.scale(np.take(self.mt.emission, np.take(geo.material, tri), axis=0), ok)
         return ((wi, dl, Le, np.where(ok, pdf, 0), np.zeros(n, bool)), (tri.astype(np.int32), q32, q_err))
 
     def _sample_analytic(self, L: _AnalyticLight, p, u1, u2):

@@ -21,7 +21,7 @@ from typing import Callable
 
 import numpy as np
 
-from . import textures
+from . import procedural, textures
 
 F32 = np.float32
 LUMA = (0.2126, 0.7152, 0.0722)   # Cycles' rgb_to_gray with Blender's default (Rec.709) scene space
@@ -679,6 +679,29 @@ def _op_gradient(args, p):
     return f if p["output"] == "fac" else np.repeat(f[:, None], 3, axis=1)
 
 
+def _op_noise(args, p):
+    """Cycles' Noise Texture (procedural.noise_texture)."""
+    fac, color = procedural.noise_texture(_v(args[0]), _f(args[1]), _f(args[2]), _f(args[3]), _f(args[4]),
+                                          _f(args[5]), _f(args[6]), p["dimensions"], p["normalize"],
+                                          p.get("type", "FBM"), _f(args[7]), _f(args[8]))
+    return fac if p["output"] == "fac" else color
+
+
+def _op_wave(args, p):
+    """Cycles' Wave Texture (procedural.wave_texture)."""
+    f = procedural.wave_texture(_v(args[0]), _f(args[1]), _f(args[2]), _f(args[3]), _f(args[4]), _f(args[5]),
+                                _f(args[6]), p["type"], p["bands"], p["rings"], p["profile"])
+    return f if p["output"] == "fac" else np.repeat(f[:, None], 3, axis=1)
+
+
+def _op_voronoi(args, p):
+    """Cycles' Voronoi Texture, 2D and 3D F1 / F2 / Smooth F1 (procedural.voronoi_texture)."""
+    dist, color, pos = procedural.voronoi_texture(_v(args[0]), _f(args[1]), _f(args[2]), _f(args[3]), _f(args[4]),
+                                                  _f(args[5]), _f(args[6]), _f(args[7]), p["dimensions"],
+                                                  p["feature"], p["metric"], p["normalize"])
+    return {"distance": dist, "color": color, "position": pos}[p["output"]]
+
+
 OPS: dict[str, Callable] = {
     "mix_color": _op_mix_color, "mix_float": _op_mix_float, "mix_vector": _op_mix_vector, "math": _op_math,
     "vector_math": _op_vector_math, "mapping": _op_mapping, "invert": _op_invert, "gamma": _op_gamma,
@@ -687,7 +710,8 @@ OPS: dict[str, Callable] = {
     "clamp": _op_clamp, "map_range": _op_map_range, "rgb_to_bw": _op_rgb_to_bw, "arith": _op_arith,
     "average": _op_average, "max_component": _op_max_component, "blend_roughness": _op_blend_roughness,
     "normal_map": _op_normal_map, "transform_point": _op_transform_point, "checker": _op_checker,
-    "gradient": _op_gradient,
+    "gradient": _op_gradient, "noise": _op_noise, "wave": _op_wave,
+    "voronoi": _op_voronoi,
 }
 
 

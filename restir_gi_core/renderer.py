@@ -13,6 +13,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from . import bsdf
+from . import shading
 from . import rng as rng_mod
 from . import transparency
 from .effects import EffectsPlan
@@ -73,7 +74,8 @@ class RenderContext:
         self.visibility = transparency.Visibility(self) if self.plan.alpha else self.tracer
         self.lights = LightSet(scene.lights, self.geom, self.mt, scene.world.color, self.radius,
                                use_lights=self.plan.analytic_lights, use_emitters=self.plan.emitter_sampling,
-                               use_world=self.plan.world_lighting)
+                               use_world=self.plan.world_lighting,
+                               emission_at=lambda tri, b1, b2: shading.emission(self, tri, b1, b2))
 
     def scene_radius(self, scene: Scene) -> float:
         pts = [self.geom.v0, self.geom.v1, self.geom.v2] if self.geom.count else []

@@ -354,7 +354,73 @@ def procedural_cases():
             nt.links.new(src, n.inputs["Vector"])
             return n.outputs["Color"] if kind != "RADIAL" else n.outputs["Fac"]
         return build
-    c = {"checker Generated": checker(), "checker through Mapping": checker(True)}
+    def noise(dims, detail=2.0, distortion=0.0, normalize=True, output="Color", scale=4.0, kind="FBM"):
+        def build(nt, i):
+            n = nt.nodes.new("ShaderNodeTexNoise")
+            n.noise_dimensions, n.normalize, n.noise_type = dims, normalize, kind
+            for name, value in (("Offset", 0.7), ("Gain", 1.3)):
+                if kind != "FBM" and name in n.inputs:      # the sockets this type shows
+                    n.inputs[name].default_value = value
+            n.inputs["Scale"].default_value, n.inputs["Detail"].default_value = scale, detail
+            n.inputs["Distortion"].default_value = distortion
+            if "W" in n.inputs:
+                n.inputs["W"].default_value = 0.37
+            if "Vector" in n.inputs:          # 1D noise reads W only
+                nt.links.new(nt.nodes.new("ShaderNodeTexCoord").outputs["Object"], n.inputs["Vector"])
+            else:
+                sep = nt.nodes.new("ShaderNodeSeparateXYZ")
+                nt.links.new(nt.nodes.new("ShaderNodeTexCoord").outputs["Object"], sep.inputs[0])
+                nt.links.new(sep.outputs["X"], n.inputs["W"])
+            signed = not normalize or kind != "FBM"
+            out = absolute(nt, n.outputs[output]) if signed else n.outputs[output]
+            if kind != "FBM":       # the fractal types reach far beyond 1: scale them into view
+                m = nt.nodes.new("ShaderNodeVectorMath")
+                m.operation, m.inputs["Scale"].default_value = "SCALE", 0.25
+                nt.links.new(out, m.inputs[0])
+                out = m.outputs[0]
+            return out
+        return build
+    c = {"checker Generated": checker(), "checker through Mapping": checker(True),
+         "noise 3D": noise("3D"), "noise 3D Fac, 5.5 octaves, distorted": noise("3D", 5.5, 0.8, output="Fac"),
+         "noise 2D not normalized": noise("2D", 3.0, normalize=False), "noise 4D": noise("4D", 1.5),
+         "noise 1D": noise("1D", 2.0, 0.4)}
+    for kind in ("MULTIFRACTAL", "HETERO_TERRAIN", "HYBRID_MULTIFRACTAL", "RIDGED_MULTIFRACTAL"):
+        c[f"noise 3D {kind}"] = noise("3D", 3.5, kind=kind)
+
+    def wave(kind, direction, profile, distortion=0.0):
+        def build(nt, i):
+            n = nt.nodes.new("ShaderNodeTexWave")
+            n.wave_type, n.wave_profile = kind, profile
+            if kind == "BANDS":
+                n.bands_direction = direction
+            else:
+                n.rings_direction = direction
+            n.inputs["Scale"].default_value, n.inputs["Distortion"].default_value = 1.5, distortion
+            n.inputs["Phase Offset"].default_value = 0.4
+            nt.links.new(nt.nodes.new("ShaderNodeTexCoord").outputs["Object"], n.inputs["Vector"])
+            return n.outputs["Color"]
+        return build
+    for args in (("BANDS", "X", "SIN"), ("BANDS", "DIAGONAL", "SAW", 3.0), ("RINGS", "SPHERICAL", "TRI"),
+                 ("RINGS", "Z", "SIN", 2.0)):
+        c["wave " + " ".join(str(a) for a in args)] = wave(*args)
+
+    def voronoi(dims, feature, metric, output, detail=0.0, normalize=False):
+        def build(nt, i):
+            n = nt.nodes.new("ShaderNodeTexVoronoi")
+            n.voronoi_dimensions, n.feature, n.distance, n.normalize = dims, feature, metric, normalize
+            n.inputs["Scale"].default_value, n.inputs["Randomness"].default_value = 3.0, 0.8
+            if "Detail" in n.inputs:
+                n.inputs["Detail"].default_value = detail
+            if "Exponent" in n.inputs:
+                n.inputs["Exponent"].default_value = 1.5
+            nt.links.new(nt.nodes.new("ShaderNodeTexCoord").outputs["Object"], n.inputs["Vector"])
+            return absolute(nt, n.outputs[output]) if output == "Position" else n.outputs[output]
+        return build
+    for args in (("3D", "F1", "EUCLIDEAN", "Color"), ("3D", "F1", "EUCLIDEAN", "Distance"),
+                 ("3D", "F2", "MANHATTAN", "Distance", 2.5, True), ("3D", "SMOOTH_F1", "EUCLIDEAN", "Color"),
+                 ("3D", "F1", "CHEBYCHEV", "Position"), ("2D", "F1", "MINKOWSKI", "Distance"),
+                 ("2D", "F2", "EUCLIDEAN", "Color", 1.0), ("2D", "SMOOTH_F1", "EUCLIDEAN", "Distance")):
+        c["voronoi " + " ".join(str(a) for a in args)] = voronoi(*args)
     for kind in ("LINEAR", "QUADRATIC", "EASING", "DIAGONAL", "SPHERICAL", "QUADRATIC_SPHERE", "RADIAL"):
         c[f"gradient {kind}"] = gradient(kind)
     return c
