@@ -147,6 +147,28 @@ class NodeReader:
                                                             ("normalize", bool(getattr(node, "normalize", False))),
                                                             ("output", output)),
                           kind="f" if output == "distance" else "v")
+        if t == "ShaderNodeTexWhiteNoise":
+            vector = self.input(node, "Vector", None)    # Cycles: unlinked, (0, 0, 0)
+            vector = vector if isinstance(vector, N.Expr) else N.const((0.0, 0.0, 0.0))
+            output = "value" if out == "Value" else "color"
+            return N.node("white_noise", vector, e(node, "W", 0.0),
+                          params=(("dimensions", int(node.noise_dimensions[0])), ("output", output)),
+                          kind="f" if output == "value" else "v")
+        if t in ("ShaderNodeTexMagic", "ShaderNodeTexBrick"):
+            vector = self.input(node, "Vector", None)
+            vector = vector if isinstance(vector, N.Expr) else N.Attribute("generated")
+            output = "fac" if out == "Fac" else "color"
+            kind = "f" if output == "fac" else "v"
+            if t == "ShaderNodeTexMagic":
+                return N.node("magic", vector, e(node, "Scale", 5.0), e(node, "Distortion", 1.0),
+                              params=(("depth", int(node.turbulence_depth)), ("output", output)), kind=kind)
+            return N.node("brick", vector, e(node, "Color1", (0.8, 0.8, 0.8)), e(node, "Color2", (0.2, 0.2, 0.2)),
+                          e(node, "Mortar", (0.0, 0.0, 0.0)), e(node, "Scale", 5.0), e(node, "Mortar Size", 0.02),
+                          e(node, "Mortar Smooth", 0.1), e(node, "Bias", 0.0), e(node, "Brick Width", 0.5),
+                          e(node, "Row Height", 0.25),
+                          params=(("offset", float(node.offset)), ("offset_frequency", int(node.offset_frequency)),
+                                  ("squash", float(node.squash)), ("squash_frequency", int(node.squash_frequency)),
+                                  ("output", output)), kind=kind)
         if t == "ShaderNodeTexWave":
             vector = self.input(node, "Vector", None)
             vector = vector if isinstance(vector, N.Expr) else N.Attribute("generated")

@@ -702,6 +702,22 @@ def _op_voronoi(args, p):
     return {"distance": dist, "color": color, "position": pos}[p["output"]]
 
 
+def _op_white_noise(args, p):
+    value, color = procedural.white_noise(_v(args[0]), _f(args[1]), p["dimensions"])
+    return value if p["output"] == "value" else color
+
+
+def _op_magic(args, p):
+    color = procedural.magic(_v(args[0]), _f(args[1]), p["depth"], _f(args[2]))
+    return color.mean(axis=1) if p["output"] == "fac" else color
+
+
+def _op_brick(args, p):
+    color, fac = procedural.brick(_v(args[0]), _v(args[1]), _v(args[2]), _v(args[3]), *(_f(a) for a in args[4:]),
+                                  p["offset"], p["offset_frequency"], p["squash"], p["squash_frequency"])
+    return fac if p["output"] == "fac" else color
+
+
 OPS: dict[str, Callable] = {
     "mix_color": _op_mix_color, "mix_float": _op_mix_float, "mix_vector": _op_mix_vector, "math": _op_math,
     "vector_math": _op_vector_math, "mapping": _op_mapping, "invert": _op_invert, "gamma": _op_gamma,
@@ -711,7 +727,7 @@ OPS: dict[str, Callable] = {
     "average": _op_average, "max_component": _op_max_component, "blend_roughness": _op_blend_roughness,
     "normal_map": _op_normal_map, "transform_point": _op_transform_point, "checker": _op_checker,
     "gradient": _op_gradient, "noise": _op_noise, "wave": _op_wave,
-    "voronoi": _op_voronoi,
+    "voronoi": _op_voronoi, "white_noise": _op_white_noise, "magic": _op_magic, "brick": _op_brick,
 }
 
 

@@ -501,3 +501,101 @@ def voronoi_texture(vector, scale, detail, roughness, lacunarity, smoothness, ex
         pos = pos + [np.zeros(n, F32)]
     fix = lambda x: np.where(np.isfinite(x), x, 0).astype(F32)     # noqa: E731
     return fix(dist), fix(np.stack(colour, axis=1)), fix(np.stack(pos, axis=1))
+
+
+# -- White Noise, Magic and Brick Textures (white_noise.h, magic.h, brick.h) -----------------------
+def _bits(x):
+    return np.asarray(x, F32).view(U32)
+
+
+def _hash_floats(*k) -> np.ndarray:
+    """Cycles' hash_float_to_float .. hash_float4_to_float: [0, 1]."""
+    return (hash_uint(*[_bits(x) for x in k]).astype(F32) * F32(1.0 / 0xFFFFFFFF)).astype(F32)
+
+
+def white_noise(vector, w, dims: int):
+    """Cycles' svm_node_tex_white_noise: (Value (N,), Color (N, 3))."""
+    v = np.asarray(vector, F32)
+    n = len(v)
+    w = np.broadcast_to(np.asarray(w, F32), (n,))
+    one, two = np.ones(n, F32), np.full(n, 2, F32)
+    x, y, z = v[:, 0], v[:, 1], v[:, 2]
+    if dims == 1:
+        value = _hash_floats(w)
+        color = [value, _hash_floats(w, one), _hash_floats(w, two)]
+    elif dims == 2:
+        value = _hash_floats(x, y)
+        color = [value, _hash_floats(x, y, one), _hash_floats(x, y, two)]
+    elif dims == 3:
+        value = _hash_floats(x, y, z)
+        color = [value, _hash_floats(x, y, z, one), _hash_floats(x, y, z, two)]
+    else:
+        value = _hash_floats(x, y, z, w)
+        color = [value, _hash_floats(z, x, w, y), _hash_floats(w, z, y, x)]
+    return value, np.stack(color, axis=1)
+
+
+def magic(co, scale, depth: int, distortion):
+    """Cycles' svm_magic: Color (N, 3); Fac is its average."""
+    p = np.asarray(co, F32)
+    scale = np.asarray(scale, F32)
+    d = np.broadcast_to(np.asarray(distortion, F32), (len(p),)).astype(F32)
+    two_pi = F32(2 * np.pi)
+    px, py, pz = (np.fmod(p[:, k] * scale, two_pi) for k in range(3))
+    x = np.sin((px + py + pz) * F32(5))
+    y = np.cos((-px + py - pz) * F32(5))
+    z = -np.cos((-px - py + pz) * F32(5))
+    steps = [("y", lambda x, y, z: -np.cos(x - y + z)), ("x", lambda x, y, z: np.cos(x - y - z)),
+             ("z", lambda x, y, z: np.sin(-x - y - z)), ("x", lambda x, y, z: -np.cos(-x + y - z)),
+             ("y", lambda x, y, z: -np.sin(-x + y + z)), ("y", lambda x, y, z: -np.cos(-x + y + z)),
+             ("x", lambda x, y, z: np.cos(x + y + z)), ("z", lambda x, y, z: np.sin(x + y - z)),
+             ("x", lambda x, y, z: -np.cos(-x - y + z)), ("y", lambda x, y, z: -np.sin(x - y + z))]
+    if depth > 0:
+        x, y, z = x * d, y * d, z * d
+        for k, (axis, f) in enumerate(steps[:min(depth, 10)]):
+            val = f(x, y, z) * d
+            x, y, z = (val, y, z) if axis == "x" else (x, val, z) if axis == "y" else (x, y, val)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dd = np.where(d != 0, d * F32(2), F32(1))
+        x, y, z = x / dd, y / dd, z / dd
+    out = np.stack([F32(0.5) - x, F32(0.5) - y, F32(0.5) - z], axis=1)
+    return np.where(np.isfinite(out), out, 0).astype(F32)
+
+
+def _brick_noise(n: np.ndarray) -> np.ndarray:
+    with np.errstate(over="ignore"):
+        n = (n.astype(U32) + U32(1013)) & U32(0x7FFFFFFF)
+        n = (n >> U32(13)) ^ n
+        nn = (n * (n * n * U32(60493) + U32(19990303)) + U32(1376312589)) & U32(0x7FFFFFFF)
+    return (F32(0.5) * (nn.astype(F32) / F32(1073741824))).astype(F32)
+
+
+def brick(co, color1, color2, mortar_color, scale, mortar_size, mortar_smooth, bias, brick_width, row_height,
+          offset_amount: float, offset_frequency: int, squash_amount: float, squash_frequency: int):
+    """Cycles' svm_node_tex_brick: (Color (N, 3), Fac (N,))."""
+    p = np.asarray(co, F32) * np.asarray(scale, F32)[:, None]
+    n = len(p)
+    bw = np.broadcast_to(np.asarray(brick_width, F32), (n,)).astype(F32)
+    rh = np.broadcast_to(np.asarray(row_height, F32), (n,)).astype(F32)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rownum = np.floor(np.nan_to_num(p[:, 1] / rh)).astype(np.int64)
+        offset = np.zeros(n, F32)
+        if offset_frequency and squash_frequency:
+            bw = np.where(rownum % squash_frequency != 0, bw, bw * F32(squash_amount)).astype(F32)
+            offset = np.where(rownum % offset_frequency != 0, F32(0), bw * F32(offset_amount)).astype(F32)
+        bricknum = np.floor(np.nan_to_num((p[:, 0] + offset) / bw)).astype(np.int64)
+    x = (p[:, 0] + offset) - bw * bricknum.astype(F32)
+    y = p[:, 1] - rh * rownum.astype(F32)
+    key = (((rownum << 16) + (bricknum & 0xFFFF)) & 0xFFFFFFFF).astype(U32)
+    tint = np.clip(_brick_noise(key) + np.asarray(bias, F32), 0, 1).astype(F32)
+    min_dist = np.minimum(np.minimum(x, y), np.minimum(bw - x, rh - y))
+    ms = np.broadcast_to(np.asarray(mortar_size, F32), (n,))
+    smooth = np.broadcast_to(np.asarray(mortar_smooth, F32), (n,))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (F32(1) - min_dist / ms) / smooth
+        ss = np.where(t <= 0, F32(0), np.where(t >= 1, F32(1), F32(3) * t * t - F32(2) * t * t * t))
+    f = np.where(min_dist >= ms, F32(0), np.where(smooth == 0, F32(1), ss)).astype(F32)
+    c1 = np.asarray(color1, F32)
+    c1 = np.where((f != 1)[:, None], (F32(1) - tint)[:, None] * c1 + tint[:, None] * np.asarray(color2, F32), c1)
+    color = c1 * (F32(1) - f)[:, None] + np.asarray(mortar_color, F32) * f[:, None]
+    return np.where(np.isfinite(color), color, 0).astype(F32), np.where(np.isfinite(f), f, 0).astype(F32)

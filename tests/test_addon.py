@@ -178,10 +178,10 @@ def test_material_conversion():
 
     def textured(nt):
         d = nt.nodes.new("ShaderNodeBsdfDiffuse")
-        nt.links.new(nt.nodes.new("ShaderNodeTexBrick").outputs[0], d.inputs["Color"])
+        nt.links.new(nt.nodes.new("ShaderNodeTexGabor").outputs[0], d.inputs["Color"])
         return d.outputs[0]
     m, w = convert_material(node_material("Tex", textured))
-    assert len(w) == 1 and "ShaderNodeTexBrick" in w[0] and "not supported" in w[0], w
+    assert len(w) == 1 and "ShaderNodeTexGabor" in w[0] and "not supported" in w[0], w
 
     m, _ = convert_material(None)
     assert m.diffuse == pytest.approx((0.8, 0.8, 0.8))

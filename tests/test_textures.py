@@ -421,6 +421,42 @@ def procedural_cases():
                  ("3D", "F1", "CHEBYCHEV", "Position"), ("2D", "F1", "MINKOWSKI", "Distance"),
                  ("2D", "F2", "EUCLIDEAN", "Color", 1.0), ("2D", "SMOOTH_F1", "EUCLIDEAN", "Distance")):
         c["voronoi " + " ".join(str(a) for a in args)] = voronoi(*args)
+
+    def node_on_object(kind, setup, output, scale_out=None):
+        def build(nt, i):
+            n = nt.nodes.new(kind)
+            setup(n)
+            src = nt.nodes.new("ShaderNodeTexCoord").outputs["Object"]
+            if "Vector" in n.inputs:
+                nt.links.new(src, n.inputs["Vector"])
+            return n.outputs[output]
+        return build
+
+    def white(dims):
+        def setup(n):
+            n.noise_dimensions = dims
+            if "W" in n.inputs:
+                n.inputs["W"].default_value = 0.3
+        return setup
+    for dims in ("1D", "2D", "3D", "4D"):
+        c[f"white noise {dims}"] = node_on_object("ShaderNodeTexWhiteNoise", white(dims), "Color")
+
+    def magic_setup(depth):
+        def setup(n):
+            n.turbulence_depth = depth
+            n.inputs["Scale"].default_value, n.inputs["Distortion"].default_value = 2.0, 1.7
+        return setup
+    c["magic depth 2"] = node_on_object("ShaderNodeTexMagic", magic_setup(2), "Color")
+    c["magic depth 7 Fac"] = node_on_object("ShaderNodeTexMagic", magic_setup(7), "Fac")
+
+    def brick_setup(n):
+        n.offset, n.offset_frequency, n.squash, n.squash_frequency = 0.4, 2, 0.8, 3
+        n.inputs["Scale"].default_value, n.inputs["Bias"].default_value = 3.0, 0.1
+        n.inputs["Mortar Size"].default_value = 0.06      # mortar wider than a pixel: Fac is not all edges
+        n.inputs["Color1"].default_value, n.inputs["Color2"].default_value = (0.8, 0.3, 0.1, 1), (0.3, 0.1, 0.05, 1)
+        n.inputs["Mortar"].default_value = (0.7, 0.7, 0.65, 1)
+    c["brick"] = node_on_object("ShaderNodeTexBrick", brick_setup, "Color")
+    c["brick Fac"] = node_on_object("ShaderNodeTexBrick", brick_setup, "Fac")
     for kind in ("LINEAR", "QUADRATIC", "EASING", "DIAGONAL", "SPHERICAL", "QUADRATIC_SPHERE", "RADIAL"):
         c[f"gradient {kind}"] = gradient(kind)
     return c
