@@ -129,10 +129,11 @@ class NodeReader:
             return N.node("gradient", vector, params=(("type", node.gradient_type), ("output", output)), kind=kind)
         if t == "ShaderNodeTexVoronoi":
             dims, feature, metric = int(node.voronoi_dimensions[0]), node.feature, node.distance
-            if dims not in (2, 3) or feature not in ("F1", "F2", "SMOOTH_F1") or out not in ("Distance", "Color",
-                                                                                              "Position"):
-                return self._unsupported(node, f"{node.voronoi_dimensions} {feature} and its {out} output are not "
-                                               "supported yet (2D and 3D F1, F2, Smooth F1 are; its input's value is used)")
+            wanted = {"DISTANCE_TO_EDGE": ("Distance",), "N_SPHERE_RADIUS": ("Radius",)}.get(
+                feature, ("Distance", "Color", "Position"))
+            if dims not in (2, 3) or out not in wanted:
+                return self._unsupported(node, f"{node.voronoi_dimensions} and its {out} output are not supported "
+                                               "yet (2D and 3D are; its input's value is used)")
             vector = self.input(node, "Vector", None)
             vector = vector if isinstance(vector, N.Expr) else N.Attribute("generated")
             args = [e(node, name, default) for name, default in (
@@ -141,7 +142,7 @@ class NodeReader:
             if any(isinstance(a, N.Expr) and not isinstance(a, N.Const) for a in args[1:]):
                 return self._unsupported(node, "its inputs other than Vector and Scale must not be linked "
                                                "(the socket values are used)")
-            output = out.lower()
+            output = "distance" if out == "Radius" else out.lower()
             return N.node("voronoi", vector, *args, params=(("dimensions", dims), ("feature", feature),
                                                             ("metric", metric),
                                                             ("normalize", bool(getattr(node, "normalize", False))),

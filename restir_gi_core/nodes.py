@@ -696,6 +696,9 @@ def _op_wave(args, p):
 
 def _op_voronoi(args, p):
     """Cycles' Voronoi Texture, 2D and 3D F1 / F2 / Smooth F1 (procedural.voronoi_texture)."""
+    if p["feature"] in ("DISTANCE_TO_EDGE", "N_SPHERE_RADIUS"):
+        return procedural.voronoi_edges(_v(args[0]), _f(args[1]), _f(args[2]), _f(args[3]), _f(args[4]),
+                                        _f(args[7]), p["dimensions"], p["feature"], p["normalize"])
     dist, color, pos = procedural.voronoi_texture(_v(args[0]), _f(args[1]), _f(args[2]), _f(args[3]), _f(args[4]),
                                                   _f(args[5]), _f(args[6]), _f(args[7]), p["dimensions"],
                                                   p["feature"], p["metric"], p["normalize"])

@@ -599,3 +599,104 @@ def brick(co, color1, color2, mortar_color, scale, mortar_size, mortar_smooth, b
     c1 = np.where((f != 1)[:, None], (F32(1) - tint)[:, None] * c1 + tint[:, None] * np.asarray(color2, F32), c1)
     color = c1 * (F32(1) - f)[:, None] + np.asarray(mortar_color, F32) * f[:, None]
     return np.where(np.isfinite(color), color, 0).astype(F32), np.where(np.isfinite(f), f, 0).astype(F32)
+
+
+def _voronoi_distance_to_edge(coord: list, randomness):
+    """Cycles' voronoi_distance_to_edge (2D / 3D)."""
+    dims = len(coord)
+    cell_f = [np.floor(x) for x in coord]
+    local = [(x - c).astype(F32) for x, c in zip(coord, cell_f)]
+    cell = [c.astype(np.int64).astype(I32) for c in cell_f]
+    n = coord[0].shape
+    vectors = []
+    for off in _offsets(dims, 1):
+        hashed = _cell_hash([c + I32(o) for c, o in zip(cell, off)])
+        vectors.append([F32(o) + hv * randomness - lp for o, hv, lp in zip(off, hashed, local)])
+    best = np.full(n, np.finfo(F32).max, F32)
+    closest = [np.zeros(n, F32) for _ in range(dims)]
+    for v in vectors:
+        d = sum(x * x for x in v)
+        take = d < best
+        best = np.where(take, d, best)
+        closest = [np.where(take, a, b) for a, b in zip(v, closest)]
+    out = np.full(n, np.finfo(F32).max, F32)
+    for v in vectors:
+        perp = [a - b for a, b in zip(v, closest)]
+        length2 = sum(x * x for x in perp)
+        ok = length2 > F32(0.0001)
+        inv = F32(1) / np.sqrt(np.where(ok, length2, 1))
+        dist = sum((a + b) / F32(2) * p * inv for a, b, p in zip(closest, v, perp))
+        out = np.where(ok, np.minimum(out, dist), out)
+    return out.astype(F32)
+
+
+def _voronoi_n_sphere_radius(coord: list, randomness):
+    """Cycles' voronoi_n_sphere_radius (2D / 3D)."""
+    dims = len(coord)
+    cell_f = [np.floor(x) for x in coord]
+    local = [(x - c).astype(F32) for x, c in zip(coord, cell_f)]
+    cell = [c.astype(np.int64).astype(I32) for c in cell_f]
+    n = coord[0].shape
+    best = np.full(n, np.finfo(F32).max, F32)
+    closest = [np.zeros(n, F32) for _ in range(dims)]
+    closest_off = [np.zeros(n, I32) for _ in range(dims)]
+    for off in _offsets(dims, 1):
+        hashed = _cell_hash([c + I32(o) for c, o in zip(cell, off)])
+        point = [F32(o) + hv * randomness for o, hv in zip(off, hashed)]
+        d = sum((p - lp) * (p - lp) for p, lp in zip(point, local))
+        take = d < best
+        best = np.where(take, d, best)
+        closest = [np.where(take, p, c) for p, c in zip(point, closest)]
+        closest_off = [np.where(take, I32(o), c) for o, c in zip(off, closest_off)]
+    best = np.full(n, np.finfo(F32).max, F32)
+    other = [np.zeros(n, F32) for _ in range(dims)]
+    for off in _offsets(dims, 1):
+        if not any(off):
+            continue
+        o = [I32(a) + b for a, b in zip(off, closest_off)]
+        hashed = _cell_hash([c + a for c, a in zip(cell, o)])
+        point = [a.astype(F32) + hv * randomness for a, hv in zip(o, hashed)]
+        d = sum((a - b) * (a - b) for a, b in zip(closest, point))
+        take = d < best
+        best = np.where(take, d, best)
+        other = [np.where(take, p, q) for p, q in zip(point, other)]
+    return (np.sqrt(sum((a - b) * (a - b) for a, b in zip(other, closest))) / F32(2)).astype(F32)
+
+
+def voronoi_edges(vector, scale, detail, roughness, lacunarity, randomness, dims: int, feature: str,
+                  normalize: bool) -> np.ndarray:
+    """Cycles' Voronoi Distance to Edge (fractal_voronoi_distance_to_edge) and N-Sphere Radius, 2D/3D."""
+    s = np.asarray(scale, F32)
+    v = np.asarray(vector, F32) * (s[:, None] if s.ndim else s)
+    coord = [v[:, k] for k in range(dims)]
+    randomness = np.clip(F32(np.asarray(randomness, F32).ravel()[0]), 0, 1)
+    if feature == "N_SPHERE_RADIUS":
+        return _voronoi_n_sphere_radius(coord, randomness)
+    detail = np.clip(F32(np.asarray(detail, F32).ravel()[0]), 0, 15)
+    roughness = np.clip(F32(np.asarray(roughness, F32).ravel()[0]), 0, 1)
+    lacunarity = F32(np.asarray(lacunarity, F32).ravel()[0])
+    max_distance = F32(0.5) + F32(0.5) * randomness
+    amplitude, max_amp, sc = F32(1), max_distance, F32(1)
+    n = coord[0].shape
+    distance = np.full(n, F32(8))
+    zero_input = detail == 0 or roughness == 0
+    for i in range(int(np.ceil(detail)) + 1):
+        octave = _voronoi_distance_to_edge([x * sc for x in coord], randomness)
+        if zero_input:
+            distance = octave
+            break
+        if i <= detail:
+            max_amp = _lerp(max_amp, max_distance / sc, amplitude)
+            distance = _lerp(distance, np.minimum(distance, octave / sc), amplitude)
+            sc = sc * lacunarity
+            amplitude = amplitude * roughness
+        else:
+            rem = detail - np.floor(detail)
+            if rem != 0:
+                lerp_amp = _lerp(max_amp, max_distance / sc, amplitude)
+                max_amp = _lerp(max_amp, lerp_amp, rem)
+                lerp_d = _lerp(distance, np.minimum(distance, octave / sc), amplitude)
+                distance = _lerp(distance, np.minimum(distance, lerp_d), rem)
+    if normalize:
+        distance = distance / max_amp
+    return np.where(np.isfinite(distance), distance, 0).astype(F32)

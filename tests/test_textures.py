@@ -419,7 +419,10 @@ def procedural_cases():
     for args in (("3D", "F1", "EUCLIDEAN", "Color"), ("3D", "F1", "EUCLIDEAN", "Distance"),
                  ("3D", "F2", "MANHATTAN", "Distance", 2.5, True), ("3D", "SMOOTH_F1", "EUCLIDEAN", "Color"),
                  ("3D", "F1", "CHEBYCHEV", "Position"), ("2D", "F1", "MINKOWSKI", "Distance"),
-                 ("2D", "F2", "EUCLIDEAN", "Color", 1.0), ("2D", "SMOOTH_F1", "EUCLIDEAN", "Distance")):
+                 ("2D", "F2", "EUCLIDEAN", "Color", 1.0), ("2D", "SMOOTH_F1", "EUCLIDEAN", "Distance"),
+                 ("3D", "DISTANCE_TO_EDGE", "EUCLIDEAN", "Distance"),
+                 ("2D", "DISTANCE_TO_EDGE", "EUCLIDEAN", "Distance", 2.0, True),
+                 ("3D", "N_SPHERE_RADIUS", "EUCLIDEAN", "Radius"), ("2D", "N_SPHERE_RADIUS", "EUCLIDEAN", "Radius")):
         c["voronoi " + " ".join(str(a) for a in args)] = voronoi(*args)
 
     def node_on_object(kind, setup, output, scale_out=None):
