@@ -65,10 +65,6 @@ def _clamp01(a):
     return min(max(a, 0.0), 1.0)
 
 
-def _max_component(a):
-    return N.node("max_component", a, kind="f") if _is_expr(a) else max(a)
-
-
 class _Closure:
     """A sum of closures (core closures.Closure, each with its mix weight), plus the material-level
     parts: emission, the Transparent BSDF weight and the Normal input.  Weights and inputs are

@@ -28,7 +28,6 @@ from .geometry import orthonormal_basis, put_rows, scale, to_local
 from .nodes import Expr
 
 F32 = np.float32
-SPECULAR_ALPHA = 0.075      # Cycles' denoising and light-path tests: alpha_x alpha_y <= 0.075^2 is "specular"
 
 
 def material_closures(m) -> tuple:
@@ -222,18 +221,6 @@ class Lobes:
         if self.mf is None:
             return np.zeros(len(self.diffuse), bool)
         return np.any(self.present() & (self.mf.kind >= mf.REFRACT), axis=1)
-
-    def specular_share(self, rough: float) -> np.ndarray:
-        """(N,) float: the share of the sample weight in microfacet lobes smoother than `rough`
-        (Blender roughness), fading linearly to 0 at twice it."""
-        if self.mf is None:
-            return np.zeros(len(self.diffuse))
-        r = np.sqrt(self.mf.alpha.astype(np.float64))
-        fade = np.clip((2 * rough - r) / rough, 0, 1)
-        total = self.sw_diffuse.astype(np.float64) + self.sw_mf.sum(axis=1)
-        smooth = (self.sw_mf * fade * self.present()).sum(axis=1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(total > 0, smooth / np.where(total > 0, total, 1), 0)
 
 
 # -- evaluation ---------------------------------------------------------------------------------

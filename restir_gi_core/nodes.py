@@ -589,18 +589,6 @@ def _op_average(args, p):
     return (v[:, 0] + v[:, 1] + v[:, 2]) * F32(1 / 3)
 
 
-def _op_max_component(args, p):
-    v = _v(args[0])
-    return np.maximum(np.maximum(v[:, 0], v[:, 1]), v[:, 2])
-
-
-def _op_blend_roughness(args, p):
-    """The roughness of two GGX lobes added together, weighted by their tints (0.5 without lobes)."""
-    r1, w1, r2, w2 = (_f(a) for a in args)
-    w = w1 + w2
-    return np.where(w > 0, _safe_div(r1 * w1 + r2 * w2, w), F32(0.5))
-
-
 def _op_normal_map(args, p):
     """Cycles' svm_node_normal_map.  args: colour, strength, the shading normal (on the side the point
     is seen from), facing, and for tangent space the unnormalised interpolated normal, tangent and
@@ -727,7 +715,7 @@ OPS: dict[str, Callable] = {
     "bright_contrast": _op_bright_contrast, "hsv": _op_hsv, "ramp": _op_ramp, "separate_xyz": _op_separate_xyz,
     "combine_xyz": _op_combine_xyz, "separate_color": _op_separate_color, "combine_color": _op_combine_color,
     "clamp": _op_clamp, "map_range": _op_map_range, "rgb_to_bw": _op_rgb_to_bw, "arith": _op_arith,
-    "average": _op_average, "max_component": _op_max_component, "blend_roughness": _op_blend_roughness,
+    "average": _op_average,
     "normal_map": _op_normal_map, "transform_point": _op_transform_point, "checker": _op_checker,
     "gradient": _op_gradient, "noise": _op_noise, "wave": _op_wave,
     "voronoi": _op_voronoi, "white_noise": _op_white_noise, "magic": _op_magic, "brick": _op_brick,
