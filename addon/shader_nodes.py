@@ -97,6 +97,11 @@ class NodeReader:
             self._memo[key] = self._translate(node, socket)
         return self._memo[key]
 
+    def texture_vector(self, node):
+        """A procedural texture's Vector input; unlinked, Cycles' default: the Generated coordinates."""
+        vector = self.input(node, "Vector", None)
+        return vector if isinstance(vector, N.Expr) else N.Attribute("generated")
+
     def _unsupported(self, node, what="its output is unlinked"):
         self.problems.append(f"node '{node.name}' ({node.bl_idname}) is not supported: {what}")
         return None
@@ -119,8 +124,7 @@ class NodeReader:
                                   "alpha" if out == "Alpha" else "color", unassociate)
         if t in ("ShaderNodeTexChecker", "ShaderNodeTexGradient"):
             # Cycles: an unlinked texture Vector is the Generated coordinates.
-            vector = self.input(node, "Vector", None)
-            vector = vector if isinstance(vector, N.Expr) else N.Attribute("generated")
+            vector = self.texture_vector(node)
             output = "fac" if out == "Fac" else "color"
             kind = "f" if output == "fac" else "v"
             if t == "ShaderNodeTexChecker":
@@ -134,8 +138,7 @@ class NodeReader:
             if dims not in (2, 3) or out not in wanted:
                 return self._unsupported(node, f"{node.voronoi_dimensions} and its {out} output are not supported "
                                                "yet (2D and 3D are; its input's value is used)")
-            vector = self.input(node, "Vector", None)
-            vector = vector if isinstance(vector, N.Expr) else N.Attribute("generated")
+            vector = self.texture_vector(node)
             args = [e(node, name, default) for name, default in (
                 ("Scale", 5.0), ("Detail", 0.0), ("Roughness", 0.5), ("Lacunarity", 2.0), ("Smoothness", 1.0),
                 ("Exponent", 0.5), ("Randomness", 1.0))]
@@ -156,8 +159,7 @@ class NodeReader:
                           params=(("dimensions", int(node.noise_dimensions[0])), ("output", output)),
                           kind="f" if output == "value" else "v")
         if t in ("ShaderNodeTexMagic", "ShaderNodeTexBrick"):
-            vector = self.input(node, "Vector", None)
-            vector = vector if isinstance(vector, N.Expr) else N.Attribute("generated")
+            vector = self.texture_vector(node)
             output = "fac" if out == "Fac" else "color"
             kind = "f" if output == "fac" else "v"
             if t == "ShaderNodeTexMagic":
@@ -171,8 +173,7 @@ class NodeReader:
                                   ("squash", float(node.squash)), ("squash_frequency", int(node.squash_frequency)),
                                   ("output", output)), kind=kind)
         if t == "ShaderNodeTexWave":
-            vector = self.input(node, "Vector", None)
-            vector = vector if isinstance(vector, N.Expr) else N.Attribute("generated")
+            vector = self.texture_vector(node)
             output = "fac" if out == "Fac" else "color"
             return N.node("wave", vector, e(node, "Scale", 5.0), e(node, "Distortion", 0.0), e(node, "Detail", 2.0),
                           e(node, "Detail Scale", 1.0), e(node, "Detail Roughness", 0.5), e(node, "Phase Offset", 0.0),
@@ -181,8 +182,7 @@ class NodeReader:
                           kind="f" if output == "fac" else "v")
         if t == "ShaderNodeTexNoise":
             kind = getattr(node, "noise_type", "FBM")
-            vector = self.input(node, "Vector", None)
-            vector = vector if isinstance(vector, N.Expr) else N.Attribute("generated")
+            vector = self.texture_vector(node)
             output = "fac" if out == "Fac" else "color"
             dims = int(node.noise_dimensions[0])
             return N.node("noise", vector, e(node, "W", 0.0), e(node, "Scale", 5.0), e(node, "Detail", 2.0),

@@ -49,18 +49,25 @@ def reset():
     return sc
 
 
-def shader_material(name, node_type, **inputs):
-    """A material whose Material Output is fed by one shader node with the given input values."""
+def node_material(name, build):
+    """A material whose Material Output's Surface is the socket build(node_tree) returns."""
     m = bpy.data.materials.new(name)
     m.use_nodes = True
     nt = m.node_tree
     nt.nodes.clear()
     out = nt.nodes.new("ShaderNodeOutputMaterial")
-    node = nt.nodes.new(node_type)
-    for socket, value in inputs.items():
-        node.inputs[socket].default_value = value
-    nt.links.new(node.outputs[0], out.inputs["Surface"])
+    nt.links.new(build(nt), out.inputs["Surface"])
     return m
+
+
+def shader_material(name, node_type, **inputs):
+    """A material whose Material Output is fed by one shader node with the given input values."""
+    def build(nt):
+        node = nt.nodes.new(node_type)
+        for socket, value in inputs.items():
+            node.inputs[socket].default_value = value
+        return node.outputs[0]
+    return node_material(name, build)
 
 
 def diffuse(name, color):
@@ -271,15 +278,6 @@ def features():
     sc.world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.35, 0.45, 0.6, 1)
     sc.world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.15
     tiles, roughness, studs, leaf = feature_images()
-
-    def node_material(name, build):
-        m = bpy.data.materials.new(name)
-        m.use_nodes = True
-        nt = m.node_tree
-        nt.nodes.clear()
-        out = nt.nodes.new("ShaderNodeOutputMaterial")
-        nt.links.new(build(nt), out.inputs["Surface"])
-        return m
 
     def image_node(nt, img, vector=None):
         t = nt.nodes.new("ShaderNodeTexImage")

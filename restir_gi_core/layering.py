@@ -51,16 +51,11 @@ def _flt(v, n):
 
 def _lobe(n, kind, alpha, ior, fresnel, f0=None, f90=None, exponent=None, b=None, refl=None, trans=None,
           beckmann=False):
-    one = np.ones((n, 3))
-    zero = np.zeros((n, 3))
-    return mf.MicrofacetLobe(
-        kind=np.full(n, kind, np.int8), beckmann=np.full(n, bool(beckmann)),
-        alpha=np.clip(alpha, 0, 1).astype(F32), ior=np.asarray(ior, F32) * np.ones(n, F32),
-        fresnel=np.full(n, fresnel, np.int8),
-        f0=(zero if f0 is None else f0).astype(F32), f90=(one if f90 is None else f90).astype(F32),
-        exponent=(np.zeros(n) if exponent is None else exponent).astype(F32),
-        b=(zero if b is None else b).astype(F32), refl_tint=(one if refl is None else refl).astype(F32),
-        trans_tint=(zero if trans is None else trans).astype(F32), energy_scale=np.ones(n, F32))
+    """n MicrofacetLobe rows; unset: f0 0, f90 1, exponent 0, b 0, reflection tint 1, transmission tint 0."""
+    return mf.MicrofacetLobe.make(n, kind=kind, alpha=np.clip(alpha, 0, 1), ior=ior, beckmann=beckmann,
+                                  fresnel=fresnel, f0=0.0 if f0 is None else f0, f90=1.0 if f90 is None else f90,
+                                  exponent=0.0 if exponent is None else exponent, b=0.0 if b is None else b,
+                                  refl_tint=1.0 if refl is None else refl, trans_tint=0.0 if trans is None else trans)
 
 
 def _with_energy(lobe, cos_v, fss, weight, sample_weight):

@@ -358,6 +358,12 @@ def _cell_hash(cell: list) -> list:
     return [x.astype(F32) * F32(1.0 / 0x7FFFFFFF) for x in _pcg(cell)]
 
 
+def _cells(coord: list):
+    """Each point's cell corner (float), position in its cell, and cell index (int32)."""
+    cell_f = [np.floor(x) for x in coord]
+    return cell_f, [(x - c).astype(F32) for x, c in zip(coord, cell_f)], [c.astype(np.int64).astype(I32) for c in cell_f]
+
+
 def _colour_hash(cell: list) -> list:
     """The cell colour: hash_int3_to_float3, of (x, y, 0) in 2D (hash_int2_to_float3)."""
     return _cell_hash(cell if len(cell) == 3 else list(cell) + [np.zeros_like(cell[0])])
@@ -397,9 +403,7 @@ def _lerp(a, b, t):
 def _voronoi_octave(coord: list, feature: str, metric: str, exponent, randomness, smoothness):
     """voronoi_f1 / voronoi_f2 / voronoi_smooth_f1 at coord: (distance, colour list, position list)."""
     dims = len(coord)
-    cell_f = [np.floor(x) for x in coord]
-    local = [(x - c).astype(F32) for x, c in zip(coord, cell_f)]
-    cell = [c.astype(np.int64).astype(I32) for c in cell_f]
+    cell_f, local, cell = _cells(coord)
     n = coord[0].shape
     if feature == "SMOOTH_F1":
         sd = np.zeros(n, F32)
@@ -604,9 +608,7 @@ def brick(co, color1, color2, mortar_color, scale, mortar_size, mortar_smooth, b
 def _voronoi_distance_to_edge(coord: list, randomness):
     """Cycles' voronoi_distance_to_edge (2D / 3D)."""
     dims = len(coord)
-    cell_f = [np.floor(x) for x in coord]
-    local = [(x - c).astype(F32) for x, c in zip(coord, cell_f)]
-    cell = [c.astype(np.int64).astype(I32) for c in cell_f]
+    cell_f, local, cell = _cells(coord)
     n = coord[0].shape
     vectors = []
     for off in _offsets(dims, 1):
@@ -633,9 +635,7 @@ def _voronoi_distance_to_edge(coord: list, randomness):
 def _voronoi_n_sphere_radius(coord: list, randomness):
     """Cycles' voronoi_n_sphere_radius (2D / 3D)."""
     dims = len(coord)
-    cell_f = [np.floor(x) for x in coord]
-    local = [(x - c).astype(F32) for x, c in zip(coord, cell_f)]
-    cell = [c.astype(np.int64).astype(I32) for c in cell_f]
+    cell_f, local, cell = _cells(coord)
     n = coord[0].shape
     best = np.full(n, np.finfo(F32).max, F32)
     closest = [np.zeros(n, F32) for _ in range(dims)]
