@@ -4,8 +4,9 @@ What Cycles' Blender image loader does (``intern/cycles/blender/image.cpp``), wi
 decoded pixels: a float image is scene-linear and already premultiplied; an 8-bit image is kept as
 bytes, premultiplied (``c * a / 255``, Blender's byte buffers are straight) unless it holds data,
 ignores its alpha or packs a channel in it, and sRGB bytes are decoded after interpolation.
-Image sequences and UDIM tiles are read per file; an image is cached across frames while nothing
-that shapes its texels changes.
+Image sequences and UDIM tiles are read per file, movies frame by frame as Blender decodes them, and
+colour spaces other than sRGB and the linear ones through Blender's own colour management; an image
+is cached across frames while nothing that shapes its texels changes.
 
 ``Image.pixels`` only returns floats, so an 8-bit image passes through a float32 copy while it is
 read (4 bytes per channel, freed at once); what the render keeps is the byte texels.
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import os
 import re
+import tempfile
 
 import bpy
 import mathutils
@@ -37,6 +39,38 @@ def _to_scene_linear(name: str):
     cols = [tuple(getattr(mathutils.Color(tuple(np.eye(3)[i])), fn)()) for i in range(3)]
     return np.array(cols, np.float32).T
 _CACHE: dict = {}      # key of an image's state -> core Image (the previous frames' images)
+
+
+def _through_colour_management(rgb: np.ndarray, space: str) -> np.ndarray:
+    """Straight 8-bit RGB in a non-linear colour space (AgX Log, Display P3, Rec.1886, ...) ->
+    scene-linear float32 RGB, converted by Blender's own OpenColorIO config.
+
+    Cycles converts such an image once as it loads it, with OCIO, on straight colour and keeps
+    half floats (``ImageMetaData::finalize``, ``ColorSpaceManager::to_scene_linear``).  The bpy API
+    has no colour conversion for images, but Blender converts a byte image to scene linear when it
+    writes it as OpenEXR: a temporary image in that colour space, opaque so no alpha is applied,
+    is written and read back."""
+    h, w = rgb.shape[:2]
+    tmp = bpy.data.images.new("restir_gi colour conversion", w, h, alpha=True)
+    try:
+        tmp.colorspace_settings.name = space      # before the pixels: a generated image regenerates on change
+        px = np.ones((h, w, 4), np.float32)
+        px[..., :3] = rgb * np.float32(1 / 255)
+        tmp.pixels.foreach_set(px.ravel())
+        with tempfile.TemporaryDirectory() as folder:
+            tmp.filepath_raw = os.path.join(folder, "converted.exr")
+            tmp.file_format = "OPEN_EXR"
+            tmp.save()
+            out = bpy.data.images.load(tmp.filepath_raw, check_existing=False)
+            try:
+                lin = _pixels(out)
+            finally:
+                bpy.data.images.remove(out)
+    finally:
+        bpy.data.images.remove(tmp)
+    if lin is None or lin.shape[:2] != (h, w):
+        raise RuntimeError(f"Blender did not convert colour space '{space}'")
+    return np.nan_to_num(lin[..., :3], nan=0.0, posinf=0.0, neginf=0.0)
 
 
 def frame_number(user, frame: int) -> int:
@@ -64,6 +98,21 @@ def _frame_path(path: str, number: int) -> str:
         return path
     last = m[-1]
     return os.path.join(head, tail[:last.start()] + str(number).zfill(len(last.group())) + tail[last.end():])
+
+
+def _acquire_movie_frame(img, framenr: int) -> None:
+    """Make ``img.pixels`` return frame `framenr` of a movie.
+
+    ``Image.pixels`` reads the frame an image user last acquired (the image's last frame), and
+    a node's Image User cannot acquire one from Python; a temporary Texture's image user can
+    (``Texture.evaluate``).  Blender decodes the frame, as it does for Cycles."""
+    tex = bpy.data.textures.new("restir_gi movie frame", "IMAGE")
+    try:
+        tex.image = img
+        tex.image_user.frame_current = framenr
+        tex.evaluate((0.0, 0.0, 0.0))
+    finally:
+        bpy.data.textures.remove(tex)
 
 
 def _pixels(img):
@@ -118,8 +167,15 @@ def _texels(img, warnings: list, builtin: bool | None = None):
         srgb = settings.name in SRGB_SPACES and not data
         linear = not data and settings.name in LINEAR_CONVERSIONS
         if not (data or srgb or linear):
-            warnings.append(f"image '{img.name}': colour space '{settings.name}' is read as sRGB")
-            srgb = True
+            # Converted on straight colour, then associated with alpha, as Cycles does.
+            f = np.empty(tex.shape, np.float32)
+            f[..., :3] = _through_colour_management(tex[..., :3], settings.name)
+            f[..., 3] = tex[..., 3] * np.float32(1 / 255)
+            if not (ignore or packed):
+                f[..., :3] *= f[..., 3:4]
+            if ignore:
+                f[..., 3] = 1.0
+            return f, False
         if not (data or ignore or packed):
             a = tex[..., 3:4].astype(np.uint16)
             tex[..., :3] = (tex[..., :3].astype(np.uint16) * a // 255).astype(np.uint8)
@@ -179,8 +235,8 @@ def image_to_core(img, frame: int, user, warnings: list):
             warnings.append(f"image '{img.name}': frame {framenr} not found ({path}): rendered magenta")
             texels, srgb = core.textures.MISSING.reshape(1, 1, 4).copy(), False
     else:
-        if source == "MOVIE":
-            warnings.append(f"image '{img.name}': movies are read at their first frame")
+        if source == "MOVIE" and framenr:
+            _acquire_movie_frame(img, framenr)
         texels, srgb = _texels(img, warnings)
     out = core.textures.Image(img.name, texels, srgb=srgb, unassociate=unassociate, tiles=tiles)
     if not img.is_dirty:

@@ -31,13 +31,15 @@ def pattern(w, h, seed):
                     axis=-1).astype(np.float32)
 
 
-def new_image(name, w=8, h=6, float_buffer=False, colorspace="sRGB", alpha_mode="STRAIGHT", seed=0, muted=False):
+def new_image(name, w=8, h=6, float_buffer=False, colorspace="sRGB", alpha_mode="STRAIGHT", seed=0, muted=0.0):
     img = bpy.data.images.new(name, w, h, alpha=True, float_buffer=float_buffer)
     img.colorspace_settings.name = colorspace      # before the pixels: a generated image regenerates on change
     img.alpha_mode = alpha_mode
     px = pattern(w, h, seed)
     if muted:
-        px[..., :3] = 0.4 + 0.3 * px[..., :3]
+        # Colours in a band around 0.55: converted from a wide-gamut or log space they stay positive
+        # (our emission is never negative, where Cycles' may be).
+        px[..., :3] = 0.55 - muted / 2 + muted * px[..., :3]
     img.pixels.foreach_set(px.ravel())
     img.pack()
     return img
@@ -80,12 +82,18 @@ def absolute(nt, sock):
     return n.outputs[0]
 
 
+# Non-linear colour spaces of 8-bit images (converted through Blender's OCIO config) and how much
+# colour their test image may have: log spaces amplify a small step into a large one.
+NONLINEAR_SPACES = {"Display P3": 0.3, "Rec.1886": 0.3, "Rec.2020": 0.2, "AgX Log": 0.03, "Filmic Log": 0.1,
+                    "ACEScct": 0.05, "Khronos PBR Neutral sRGB": 0.3, "Rec.2100-PQ": 0.1}
+
+
 # -- the cases: each returns the output socket that drives the tile's Emission Color -------------
 def image_cases():
     c = {}
     for interp in ("Linear", "Closest", "Cubic", "Smart"):
         c[f"interpolation {interp}"] = lambda nt, i, interp=interp: tex(nt, i["srgb"], interp).outputs["Color"]
-    for space in ("Non-Color", "Linear Rec.709", "ACEScg", "Linear Rec.2020"):
+    for space in ("Non-Color", "Linear Rec.709", "ACEScg", "Linear Rec.2020", *NONLINEAR_SPACES):
         c[f"colour space {space}"] = lambda nt, i, space=space: tex(nt, i[space]).outputs["Color"]
     c["float image"] = lambda nt, i: tex(nt, i["float"]).outputs["Color"]
     c["alpha output, straight"] = lambda nt, i: tex(nt, i["srgb"]).outputs["Alpha"]
@@ -482,7 +490,9 @@ def build_grid(cases):
     for space in ("Non-Color", "Linear Rec.709", "ACEScg", "Linear Rec.2020"):
         # Muted colours: a wide-gamut colour converted to Rec.709 can go negative, and our emission is
         # never negative where Cycles' may be.
-        images[space] = new_image(space, colorspace=space, seed=1, muted=True)
+        images[space] = new_image(space, colorspace=space, seed=1, muted=0.3)
+    for space in NONLINEAR_SPACES:
+        images[space] = new_image(space, colorspace=space, seed=1, muted=NONLINEAR_SPACES[space])
     for mode in ("PREMUL", "CHANNEL_PACKED", "NONE"):
         images[mode] = new_image(mode, alpha_mode=mode, seed=2)
     where = {}
@@ -671,10 +681,12 @@ def test_restir_gi_with_textured_bsdfs_converges_to_the_path_tracer():
 
 
 # -- image files: UDIM tiles, sequences, 8- and 16-bit files ---------------------------------------
-def write_png(path, w, h, seed, sixteen=False):
-    """A PNG with the test pattern, written by Blender (16-bit: through a float image)."""
+def write_png(path, w, h, seed, sixteen=False, gain=1.0):
+    """A PNG with the test pattern (colour times `gain`), written by Blender (16-bit: through a float image)."""
     img = bpy.data.images.new(os.path.basename(path), w, h, alpha=True, float_buffer=sixteen)
-    img.pixels.foreach_set(pattern(w, h, seed).ravel())
+    px = pattern(w, h, seed)
+    px[..., :3] *= gain
+    img.pixels.foreach_set(px.ravel())
     if sixteen:
         sc = bpy.context.scene
         sc.render.image_settings.file_format, sc.render.image_settings.color_depth = "PNG", "16"
@@ -684,6 +696,29 @@ def write_png(path, w, h, seed, sixteen=False):
         img.filepath_raw, img.file_format = path, "PNG"
         img.save()
     bpy.data.images.remove(img)
+
+
+def write_movie(path, frames):
+    """A lossless movie (FFV1 in Matroska) of PNG files, rendered by Blender's sequencer."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    sc = bpy.context.scene
+    first = bpy.data.images.load(frames[0])
+    sc.render.resolution_x, sc.render.resolution_y = first.size
+    sc.render.resolution_percentage = 100
+    sc.view_settings.view_transform = "Standard"
+    sc.sequence_editor_create()
+    strip = sc.sequence_editor.strips.new_image("frames", frames[0], 1, 1)
+    for f in frames[1:]:
+        strip.elements.append(os.path.basename(f))
+    sc.frame_start, sc.frame_end = 1, len(frames)
+    settings = sc.render.image_settings
+    settings.media_type, settings.file_format = "VIDEO", "FFMPEG"
+    sc.render.ffmpeg.format, sc.render.ffmpeg.codec = "MKV", "FFV1"
+    sc.render.filepath = path
+    bpy.ops.render.render(animation=True)
+    out = [f for f in os.listdir(os.path.dirname(path)) if f.startswith(os.path.basename(path))]
+    assert len(out) == 1, out
+    return os.path.join(os.path.dirname(path), out[0])
 
 
 def file_cases(folder):
@@ -708,6 +743,14 @@ def file_cases(folder):
         t.image_user.frame_duration, t.image_user.frame_start, t.image_user.frame_offset = 3, 1, 0
         t.image_user.use_auto_refresh = True
         return t.outputs["Color"]
+    def movie(nt, i):
+        img = bpy.data.images.load(os.path.join(folder, "movie.mkv"))
+        assert img.source == "MOVIE"
+        t = tex(nt, img)
+        t.image_user.frame_duration, t.image_user.frame_start, t.image_user.frame_offset = 3, 1, 0
+        t.image_user.use_auto_refresh = True
+        return t.outputs["Color"]
+
     def linear16(nt, i):
         img = bpy.data.images.load(os.path.join(folder, "disk16.png"), check_existing=False)
         img.colorspace_settings.name = "Linear Rec.709"
@@ -719,7 +762,7 @@ def file_cases(folder):
             "UDIM tiles, v above the tiles": lambda nt, i: udim(nt, i, (0, 1, 0)),
             "missing file": missing_file,
             "image node without an image": lambda nt, i: nt.nodes.new("ShaderNodeTexImage").outputs["Color"],
-            "image sequence, frame 2": sequence,
+            "image sequence, frame 2": sequence, "movie, frame 2": movie,
             "frame 1's file as a still": lambda nt, i: on_disk(nt, i, "seq_0001.png")}
 
 
@@ -732,7 +775,10 @@ def test_image_files_match_cycles(tmp_path):
     for n, seed in ((1001, 13), (1002, 14)):
         write_png(os.path.join(folder, f"tiles.{n}.png"), 6, 6, seed)
     for f in (1, 2, 3):
-        write_png(os.path.join(folder, f"seq_{f:04d}.png"), 5, 5, 20 + f)
+        # 16 x 16 for the movie made of them; each frame brighter than the one before
+        write_png(os.path.join(folder, f"seq_{f:04d}.png"), 16, 16, 20 + f, gain=0.4 + 0.3 * f)
+    os.replace(write_movie(os.path.join(folder, "movie_"), [os.path.join(folder, f"seq_{f:04d}.png") for f in (1, 2, 3)]),
+               os.path.join(folder, "movie.mkv"))
     cases = file_cases(folder)
     sc, where = build_grid(cases)
     sc.frame_set(2)
@@ -745,3 +791,7 @@ def test_image_files_match_cycles(tmp_path):
     seq, still = (ours[r * TILE:(r + 1) * TILE, c * TILE:(c + 1) * TILE]
                   for r, c in (where["image sequence, frame 2"], where["frame 1's file as a still"]))
     assert rel_mse(seq, still) > 5 * 2e-3, rel_mse(seq, still)    # 5x the agreement tolerance above
+    # So does the movie made of those files.
+    r, c = where["movie, frame 2"]
+    film = ours[r * TILE:(r + 1) * TILE, c * TILE:(c + 1) * TILE]
+    assert rel_mse(film, still) > 5 * 2e-3 and rel_mse(film, seq) < 2e-3, (rel_mse(film, still), rel_mse(film, seq))
