@@ -264,7 +264,7 @@ def blender_ext_tool() -> str:
     return found[0]
 
 
-CORE_DATA = ("data/microfacet_tables.npz",)
+CORE_DATA = ("data/microfacet_tables.npz", "data/sheen_ltc.npz", "data/NOTICE.md")
 
 
 def runtime_files() -> list:

@@ -1,7 +1,8 @@
 """Blender materials and worlds -> core materials, reading node trees the way Cycles evaluates them.
 
-Supported: Diffuse BSDF, Emission, Transparent BSDF, Principled BSDF (Base Color, Metallic, Roughness, IOR, Specular IOR
-Level, Alpha, Emission Color x Strength, Normal), Glossy BSDF, Mix Shader, Add Shader, Reroute.  Fallbacks, as Cycles
+Supported: Diffuse BSDF, Emission, Transparent BSDF, Principled BSDF (its layers as Cycles stacks them: sheen, coat,
+metallic, transmission, specular, diffuse; Alpha, Emission, Normal), Glossy, Glass, Refraction and Sheen BSDF, Mix
+Shader, Add Shader, Reroute, with inputs linked to the nodes shader_nodes.py reads.  Fallbacks, as Cycles
 does them (``blender/shader.cpp``): a material without nodes (no node tree, or ``use_nodes`` off,
 which Blender 4.x allows) -> Diffuse with its viewport colour ``diffuse_color``; no material -> the
 default grey surface; a world without nodes -> ``world.color``.  Anything else (an unsupported node, a texture plugged into an
@@ -96,7 +97,8 @@ class _Closure:
 PRINCIPLED_INPUTS = (("Base Color", "base_color"), ("Metallic", "metallic"), ("Roughness", "roughness"),
                      ("IOR", "ior"), ("Specular IOR Level", "specular_ior_level"), ("Specular Tint", "specular_tint"),
                      ("Transmission Weight", "transmission"), ("Coat Weight", "coat"),
-                     ("Coat Roughness", "coat_roughness"), ("Coat IOR", "coat_ior"), ("Coat Tint", "coat_tint"))
+                     ("Coat Roughness", "coat_roughness"), ("Coat IOR", "coat_ior"), ("Coat Tint", "coat_tint"),
+                     ("Sheen Weight", "sheen"), ("Sheen Roughness", "sheen_roughness"), ("Sheen Tint", "sheen_tint"))
 DISTRIBUTIONS = {"GGX": "GGX", "MULTI_GGX": "MULTI_GGX", "BECKMANN": "BECKMANN", "SHARP": "GGX",
                  "ASHIKHMIN_SHIRLEY": "GGX"}
 
@@ -167,6 +169,10 @@ class _Reader:
                 self.unsupported_if_set(node, "Anisotropy", "anisotropy is not supported (isotropic)")
             return self.bsdf(node, "glossy", (("Color", "color"), ("Roughness", "roughness")),
                              distribution=self.distribution(node))
+        if t == "ShaderNodeBsdfSheen":
+            if getattr(node, "distribution", "MICROFIBER") != "MICROFIBER":
+                self.problems.append(f"'{node.name}': the Ashikhmin sheen is rendered as Microfiber sheen")
+            return self.bsdf(node, "sheen", (("Color", "color"), ("Roughness", "roughness")))
         if t in ("ShaderNodeBsdfGlass", "ShaderNodeBsdfRefraction"):
             if "Thin Film Thickness" in node.inputs:
                 self.unsupported_if_set(node, "Thin Film Thickness", "thin film is not supported")
@@ -187,8 +193,7 @@ class _Reader:
         return _Closure([CL.Closure("diffuse", 1.0, {"color": FALLBACK_GREY})])
 
     def principled(self, node) -> _Closure:
-        for sock, what, neutral in (("Sheen Weight", "sheen is not supported", 0.0),
-                                    ("Subsurface Weight", "subsurface scattering is rendered as diffuse", 0.0),
+        for sock, what, neutral in (("Subsurface Weight", "subsurface scattering is rendered as diffuse", 0.0),
                                     ("Thin Film Thickness", "thin film is not supported", 0.0),
                                     ("Anisotropic", "anisotropy is not supported (isotropic)", 0.0),
                                     ("Diffuse Roughness", "Oren-Nayar roughness is not supported (Lambertian)", 0.0)):

@@ -5,6 +5,7 @@ at the top of the file (tests/test_structure.py checks it).  Nothing here import
 
     geometry, rng, sampling, parallel, settings, effects, textures, microfacet_lut, procedural
     nodes, microfacet
+    sheen
     closures, layering, microfacet_tables
     scene
     tracer, bsdf, camera, lights, film

@@ -24,6 +24,7 @@ from . import layering
 from . import microfacet as mf
 from . import nodes
 from . import sampling as s
+from . import sheen
 from .geometry import orthonormal_basis, put_rows, scale, to_local
 from .nodes import Expr
 
@@ -109,7 +110,8 @@ def _stack_zeros(n, k) -> mf.MicrofacetLobe:
     return mf.MicrofacetLobe(kind=np.zeros((n, k), np.int8), beckmann=np.zeros((n, k), bool),
                              alpha=np.ones((n, k), F32), ior=np.ones((n, k), F32), fresnel=np.zeros((n, k), np.int8),
                              f0=z3, f90=z3.copy(), exponent=np.zeros((n, k), F32), b=z3.copy(),
-                             refl_tint=z3.copy(), trans_tint=z3.copy(), energy_scale=np.ones((n, k), F32))
+                             refl_tint=z3.copy(), trans_tint=z3.copy(), energy_scale=np.ones((n, k), F32),
+                             ltc_a=np.zeros((n, k), F32), ltc_b=np.zeros((n, k), F32))
 
 
 def _fields(obj):
@@ -220,7 +222,7 @@ class Lobes:
         """(N,) bool: some lobe there refracts (glass, refraction)."""
         if self.mf is None:
             return np.zeros(len(self.diffuse), bool)
-        return np.any(self.present() & (self.mf.kind >= mf.REFRACT), axis=1)
+        return np.any(self.present() & ((self.mf.kind == mf.REFRACT) | (self.mf.kind == mf.GLASS)), axis=1)
 
 
 # -- evaluation ---------------------------------------------------------------------------------
@@ -294,6 +296,7 @@ def evaluate(lobes: Lobes, wo: np.ndarray, wi: np.ndarray, glossy: bool = True):
     n = len(wo)
     lam = diffuse_lobe(cos_i)
     d = lobes.detail
+    soft = None
     if d is not None:
         nb = lobes.n_base
         cos_bi = (nb * wi).sum(axis=1)
@@ -307,11 +310,18 @@ def evaluate(lobes: Lobes, wo: np.ndarray, wi: np.ndarray, glossy: bool = True):
         sw = lobes.sw_mf[:, k]
         if not np.any((lobes.mf.kind[:, k] > 0) & (sw > 0)):
             continue
-        val, p = mf.evaluate(lobes.slot(k), v, l)
+        lk = lobes.slot(k)
+        val, p = mf.evaluate(lk, v, l)
         if d is not None:
             # Cycles rejects directions on the other side of the interpolated surface than the tilted normal says.
             ok = ~(cos_bi * (nb * frame[2]).sum(axis=1) * l[:, 2] < 0)
             val = val * np.where(d, ok, True)[:, None]
+        sh = np.flatnonzero((lobes.mf.kind[:, k] == mf.SHEEN) & (sw > 0))
+        if len(sh):
+            # Sheen is a diffuse-type closure: around the shading normal, softened by a bump as the diffuse lobe.
+            ps = sheen.evaluate(lk.ltc_a[sh], lk.ltc_b[sh], wo[sh], wi[sh])
+            val[sh] = (ps * (1.0 if soft is None else soft[sh]))[:, None]
+            p[sh] = ps
         value += lobes.mf_weight[:, k].astype(np.float64) * val
         pdf += sw * p
     total = _total_sw(lobes)
@@ -327,7 +337,7 @@ def sample(lobes: Lobes, wo: np.ndarray, u: np.ndarray, glossy: bool = True):
 
     Returns (wi local, value, pdf, delta, transmit, diffuse); the path weight is value / pdf; rows
     with pdf 0 are dead paths; delta: a singular lobe was taken (no MIS with light samples);
-    diffuse: the diffuse lobe was (Cycles' LABEL_DIFFUSE, for the caustics switches)."""
+    diffuse: the diffuse or a sheen lobe was (Cycles' LABEL_DIFFUSE, for the caustics switches)."""
     n = len(wo)
     wi = s.cosine_hemisphere(u[:, 1], u[:, 2]).astype(F32)
     delta = np.zeros(n, bool)
@@ -344,6 +354,7 @@ def sample(lobes: Lobes, wo: np.ndarray, u: np.ndarray, glossy: bool = True):
     v = _in_frame(wo, frame)
     sing_val = np.zeros((n, 3), F32)
     sing_pdf = np.zeros(n, F32)
+    picked_sheen = np.zeros(n, bool)
     for k in range(lobes.slots):
         sw = lobes.sw_mf[:, k].astype(np.float64)
         here = (pick < 0) & (x >= cum) & (x < cum + sw) & (sw > 0)
@@ -359,6 +370,11 @@ def sample(lobes: Lobes, wo: np.ndarray, u: np.ndarray, glossy: bool = True):
         lk = lobes.slot(k).take(rows)
         l, val, p, singular, tr = mf.sample(lk, np.take(v, rows, axis=0), u3)
         wl = _from_frame(l, None if frame is None else tuple(np.take(a, rows, axis=0) for a in frame))
+        sh = lk.kind == mf.SHEEN
+        if sh.any():      # sampled around the shading normal (evaluate gives its value and pdf)
+            ls, ps = sheen.sample(lk.ltc_a[sh], lk.ltc_b[sh], np.take(wo, rows[sh], axis=0), u3[sh, :2])
+            wl[sh], p[sh], singular[sh], tr[sh] = ls, ps, False, False
+            picked_sheen[rows[sh]] = True
         put_rows(wi, rows, wl)
         transmit[rows] = tr
         sr = rows[singular]
@@ -376,4 +392,4 @@ def sample(lobes: Lobes, wo: np.ndarray, u: np.ndarray, glossy: bool = True):
         below &= ~lobes.detail
     bad = ~(pdf > 0) | below | ~(total > 0)
     pdf = np.where(bad, 0, pdf).astype(F32)
-    return wi, value.astype(F32), pdf, delta & ~bad, transmit, pick < 0
+    return wi, value.astype(F32), pdf, delta & ~bad, transmit, (pick < 0) | picked_sheen

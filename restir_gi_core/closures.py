@@ -12,7 +12,8 @@ factors above it).  The kinds and their parameters (constants or nodes.Expr):
 * ``refraction``: color, roughness, ior (Refraction BSDF: refraction only, no Fresnel).
 * ``principled``: the Principled BSDF's inputs by their Cycles meaning (base_color, metallic,
   roughness, ior, specular_ior_level, specular_tint, transmission, coat, coat_roughness, coat_ior,
-  coat_tint), layered at each shading point as Cycles' svm_node_closure_bsdf layers them.
+  coat_tint, sheen, sheen_roughness, sheen_tint), layered at each shading point as Cycles' svm_node_closure_bsdf layers them.
+* ``sheen``: color, roughness (Sheen BSDF, Microfiber: the LTC sheen of sheen.py, the colour as weight).
 * ``schlick``: f0, roughness: a single-scattering GGX reflection with Schlick's Fresnel from the F0
   tint (the core's plain Material.specular, used by scenes built in code).
 """
@@ -20,7 +21,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-KINDS = ("diffuse", "glossy", "glass", "refraction", "principled", "schlick")
+KINDS = ("diffuse", "glossy", "glass", "refraction", "principled", "sheen", "schlick")
 DISTRIBUTIONS = ("GGX", "MULTI_GGX", "BECKMANN", "ASHIKHMIN_SHIRLEY")
 
 # The inputs of each kind and their values when not given (Blender's socket defaults).
@@ -31,7 +32,9 @@ DEFAULTS = {
     "refraction": {"color": (1.0, 1.0, 1.0), "roughness": 0.0, "ior": 1.45},
     "principled": {"base_color": (0.8, 0.8, 0.8), "metallic": 0.0, "roughness": 0.5, "ior": 1.5,
                    "specular_ior_level": 0.5, "specular_tint": (1.0, 1.0, 1.0), "transmission": 0.0,
-                   "coat": 0.0, "coat_roughness": 0.03, "coat_ior": 1.5, "coat_tint": (1.0, 1.0, 1.0)},
+                   "coat": 0.0, "coat_roughness": 0.03, "coat_ior": 1.5, "coat_tint": (1.0, 1.0, 1.0),
+                   "sheen": 0.0, "sheen_roughness": 0.5, "sheen_tint": (1.0, 1.0, 1.0)},
+    "sheen": {"color": (0.8, 0.8, 0.8), "roughness": 0.5},
     "schlick": {"f0": (0.04, 0.04, 0.04), "roughness": 0.5},
 }
 
@@ -65,7 +68,7 @@ class Closure:
             return 0
         if self.kind != "principled":
             return 1
-        return 1 + sum(int(_maybe(self.param(k))) for k in ("metallic", "transmission", "coat"))
+        return 1 + sum(int(_maybe(self.param(k))) for k in ("metallic", "transmission", "coat", "sheen"))
 
 
 def _maybe(v) -> bool:

@@ -22,10 +22,10 @@ from .reservoir import Reservoirs
 from .scene import Camera, FlatGeometry
 from .tracer import Tracer
 
-FORMAT = 8   # 2: isotropic error bounds stored as (N,); 3: suffix path records and the lighting signature;
+FORMAT = 9   # 2: isotropic error bounds stored as (N,); 3: suffix path records and the lighting signature;
              # 4: each reservoir's target and Jacobian term at its holder; 5: float32 sample points and L_o;
              # 6: each receiver's BSDF lobes; 7: with their bump- and normal-mapped normals;
-             # 8: Cycles' closures (microfacet lobes with sample weights)
+             # 8: Cycles' closures (microfacet lobes with sample weights); 9: sheen lobes (ltc_a, ltc_b)
 _GEOM = ("v0", "v1", "v2", "ng", "area", "corner_normals", "smooth", "material", "instance", "primitive",
          "inst_tri_count", "tri_lookup")
 _GBUF = ("valid", "tri", "inst", "prim", "b1", "b2", "depth")

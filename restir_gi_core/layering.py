@@ -4,14 +4,14 @@ For one material's closures (closures.Closure) at N shading points, with their i
 there, this builds the Lambertian weight and the microfacet lobes (microfacet.MicrofacetLobe rows)
 with their closure weights and sample weights, following ``kernel/svm/closure.h``:
 
-* Principled BSDF: the layers from the top down (coat, metallic, transmission, specular, diffuse),
+* Principled BSDF: the layers from the top down (sheen, coat, metallic, transmission, specular, diffuse),
   each lower layer weighted by what the ones above leave (closure_layering_weight: 1 minus the
   upper layer's albedo, estimated from the lookup tables for this view direction); Specular IOR
   Level rescales F0 and the IOR; Multiscatter GGX adds Cycles' energy compensation (and its
   Fresnel darkening); metals use the F82-tint Fresnel.
-* Glass, Refraction, Glossy, Diffuse as their nodes set them up.
+* Glass, Refraction, Glossy, Sheen, Diffuse as their nodes set them up.
 
-Not here (the exporter warns): sheen, subsurface scattering (rendered as the diffuse layer),
+Not here (the exporter warns): subsurface scattering (rendered as the diffuse layer),
 thin film, anisotropy, Oren-Nayar roughness, coat normals.  Cycles' caustics switches drop
 reflective / refractive lobes after a diffuse bounce: ``caustics`` (reflective, refractive) says
 which are kept for these points.
@@ -23,6 +23,9 @@ from dataclasses import fields
 import numpy as np
 
 from . import microfacet as mf
+from . import sheen
+
+CLOSURE_WEIGHT_CUTOFF = 1e-5      # Cycles: closures of smaller weight are not set up
 
 F32 = np.float32
 
@@ -56,6 +59,17 @@ def _lobe(n, kind, alpha, ior, fresnel, f0=None, f90=None, exponent=None, b=None
                                   fresnel=fresnel, f0=0.0 if f0 is None else f0, f90=1.0 if f90 is None else f90,
                                   exponent=0.0 if exponent is None else exponent, b=0.0 if b is None else b,
                                   refl_tint=1.0 if refl is None else refl, trans_tint=0.0 if trans is None else trans)
+
+
+def _sheen(n, cos_v, roughness, weight):
+    """Cycles' bsdf_sheen_setup for closure weight (n, 3): (lobe, weight times the layer's albedo,
+    sample weight); rows without a valid fit get no lobe (weight 0)."""
+    a, b, albedo, valid = sheen.setup(cos_v, roughness)
+    keep = valid & (np.abs(weight).mean(axis=1) > CLOSURE_WEIGHT_CUTOFF)
+    lobe = mf.MicrofacetLobe.make(n, kind=np.where(keep, mf.SHEEN, mf.NO_LOBE), alpha=1.0, ior=1.0,
+                                  fresnel=mf.FRESNEL_NONE, ltc_a=a, ltc_b=b)
+    scale = np.where(keep, albedo, 0.0)
+    return lobe, weight * scale[:, None], np.abs(weight).mean(axis=1) * scale
 
 
 def _with_energy(lobe, cos_v, fss, weight, sample_weight):
@@ -113,6 +127,9 @@ def build(closure, values: dict, weight, cos_v, back, out: Built, caustics=(True
         return
     rough = np.clip(_flt(values["roughness"], n), 0, 1)
     alpha = rough * rough
+    if kind == "sheen":
+        out.add(*_sheen(n, cos_v, rough, w * np.maximum(_col(values["color"], n), 0)))
+        return
     if kind == "schlick":
         f0 = np.clip(_col(values["f0"], n), 0, 1)
         lobe = _lobe(n, mf.REFLECT, alpha, 1.0, mf.FRESNEL_GENERALIZED_SCHLICK, f0=f0, exponent=np.full(n, 5.0))
@@ -165,7 +182,14 @@ def _principled(v, w, alpha, cos_v, back, out: Built, multi, reflective, refract
     tint = np.maximum(_col(v["specular_tint"], n), 0)
     transmission = np.clip(_flt(v["transmission"], n), 0, 1)
     coat = np.maximum(_flt(v["coat"], n), 0)
-    # Coat (top layer): a GGX dielectric, always energy preserving (setup_fresnel_dielectric).
+    # Sheen (top layer): the layers below keep what its albedo leaves.
+    sheen_weight = np.maximum(_flt(v["sheen"], n), 0)
+    if np.any(sheen_weight > CLOSURE_WEIGHT_CUTOFF):
+        ws = sheen_weight[:, None] * np.maximum(_col(v["sheen_tint"], n), 0) * w
+        lobe, ws, sw = _sheen(n, cos_v, np.clip(_flt(v["sheen_roughness"], n), 0, 1), ws)
+        out.add(lobe, ws, sw)
+        w = _layer(w, ws)
+    # Coat: a GGX dielectric, always energy preserving (setup_fresnel_dielectric).
     if np.any(coat > 0):
         c_rough = np.clip(_flt(v["coat_roughness"], n), 0, 1)
         c_ior = np.maximum(_flt(v["coat_ior"], n), 1.0)

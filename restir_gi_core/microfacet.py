@@ -27,8 +27,9 @@ import numpy as np
 
 from . import microfacet_lut as lut
 
-# Lobe kinds (Cycles closure types: MICROFACET_*_ID, *_REFRACTION_ID, *_GLASS_ID).
-NO_LOBE, REFLECT, REFRACT, GLASS = 0, 1, 2, 3
+# Lobe kinds (Cycles closure types: MICROFACET_*_ID, *_REFRACTION_ID, *_GLASS_ID), and the sheen
+# lobe (CLOSURE_BSDF_SHEEN_ID), which shares the slots but is evaluated by bsdf.py with sheen.py.
+NO_LOBE, REFLECT, REFRACT, GLASS, SHEEN = 0, 1, 2, 3, 4
 # Fresnel models (Cycles' MicrofacetFresnel, the ones used here).
 FRESNEL_NONE, FRESNEL_DIELECTRIC, FRESNEL_GENERALIZED_SCHLICK, FRESNEL_F82_TINT = 0, 1, 2, 3
 
@@ -318,7 +319,9 @@ class MicrofacetLobe:
     it on back faces, as Cycles' setup does); fresnel: FRESNEL_*; f0, f90, exponent, refl_tint,
     trans_tint: Cycles' FresnelGeneralizedSchlick (exponent < 0: the real dielectric Fresnel
     remapped to F0..F90); f0, b: FresnelF82Tint (b from fresnel_f82_tint_b); energy_scale: Cycles'
-    bsdf->energy_scale (1 for Beckmann: Cycles never applies it there)."""
+    bsdf->energy_scale (1 for Beckmann: Cycles never applies it there).  A SHEEN row is a sheen
+    lobe: ltc_a, ltc_b are its transform (sheen.setup), alpha is 1 (it is as rough as diffuse) and
+    the microfacet functions here give it no value."""
     kind: np.ndarray          # (N,) int8
     beckmann: np.ndarray      # (N,) bool
     alpha: np.ndarray         # (N,)
@@ -331,6 +334,8 @@ class MicrofacetLobe:
     refl_tint: np.ndarray     # (N, 3)
     trans_tint: np.ndarray    # (N, 3)
     energy_scale: np.ndarray  # (N,)
+    ltc_a: np.ndarray         # (N,) sheen only
+    ltc_b: np.ndarray         # (N,) sheen only
 
     def __len__(self) -> int:
         return int(np.shape(self.kind)[0])
@@ -342,7 +347,7 @@ class MicrofacetLobe:
     @classmethod
     def make(cls, n: int, kind=REFLECT, alpha=0.25, ior=1.5, beckmann=False, fresnel=FRESNEL_NONE,
              f0=0.0, f90=1.0, exponent=-1.0, b=0.0, refl_tint=1.0, trans_tint=1.0,
-             energy_scale=1.0) -> "MicrofacetLobe":
+             energy_scale=1.0, ltc_a=0.0, ltc_b=0.0) -> "MicrofacetLobe":
         """n rows, each argument a scalar or per-row array (colours: scalar, (3,) or (n, 3))."""
         def row(x, dtype):
             return np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype), (n,)))
@@ -353,7 +358,8 @@ class MicrofacetLobe:
                                                         and n != 3 else x, (n, 3)))
         return cls(row(kind, np.int8), row(beckmann, bool), row(alpha, np.float32), row(ior, np.float32),
                    row(fresnel, np.int8), rgb(f0), rgb(f90), row(exponent, np.float32), rgb(b),
-                   rgb(refl_tint), rgb(trans_tint), row(energy_scale, np.float32))
+                   rgb(refl_tint), rgb(trans_tint), row(energy_scale, np.float32), row(ltc_a, np.float32),
+                   row(ltc_b, np.float32))
 
 
 def _has_reflection_transmission(kind: np.ndarray):
@@ -553,7 +559,8 @@ def _z_ior(ior: np.ndarray) -> np.ndarray:
 def estimate_albedo(lobe: MicrofacetLobe, cos_v, reflection=True, transmission=True) -> np.ndarray:
     """Cycles' bsdf_microfacet_estimate_albedo (N, 3): the Fresnel-caused albedo of the closure
     for the view direction at cosine cos_v to the lobe normal (not including the closure weight),
-    using the tables for generalised Schlick, F82 and dielectric (ior > 1) reflection."""
+    using the tables for generalised Schlick, F82 and dielectric (ior > 1) reflection.  1 for sheen
+    rows, as Cycles' bsdf_albedo: their weight already holds their albedo."""
     cos = _f64(cos_v)
     R, T, _ = fresnel_terms(lobe, cos)
     R *= np.asarray(reflection, np.float64)[..., None] if np.ndim(reflection) else float(reflection)
@@ -588,6 +595,7 @@ def estimate_albedo(lobe: MicrofacetLobe, cos_v, reflection=True, transmission=T
         s = lut.lookup("ggx_gen_schlick_ior_s", rough[m], cos[m], _z_ior(ior[m]))
         F0 = f0_from_ior(ior[m])
         R[m] = (F0 + (1.0 - F0) * s)[:, None]
+    R[np.asarray(lobe.kind) == SHEEN] = 1.0
     return R + T
 
 

@@ -16,7 +16,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ADDON_RUNTIME = {"__init__.py", "_core.py", "engine.py", "export.py", "images.py", "materials.py", "passes.py",
                  "properties.py", "shader_nodes.py", "ui.py"}
 CORE = {f"restir_gi_core/{f}" for f in os.listdir(os.path.join(ROOT, "restir_gi_core")) if f.endswith(".py")} | {
-    "restir_gi_core/data/microfacet_tables.npz"}
+    "restir_gi_core/data/microfacet_tables.npz", "restir_gi_core/data/sheen_ltc.npz", "restir_gi_core/data/NOTICE.md"}
 WHEEL_TAGS = {"linux_x64": "manylinux", "windows_x64": "win_amd64"}
 
 
