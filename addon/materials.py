@@ -206,6 +206,11 @@ class _Reader:
         ecol = self.value(node, "Emission Color", (1, 1, 1))
         estr = self.value(node, "Emission Strength", 0.0)
         c.emission = _mul(estr, ecol)
+        if _is_expr(estr) or estr != 0:
+            layered = [self.value(node, sock, 0.0) for sock in ("Coat Weight", "Sheen Weight") if sock in node.inputs]
+            if any(_is_expr(v) or v > 0 for v in layered):
+                # Cycles dims emission by what the coat and sheen layers reflect (view-dependent).
+                self.problems.append(f"'{node.name}': emission is not dimmed by the coat and sheen layers above it")
         alpha = _clamp01(self.value(node, "Alpha", 1.0))
         if _is_expr(alpha) or alpha < 1:
             # Cycles: a Transparent BSDF of weight 1 - Alpha, everything else scaled by Alpha.

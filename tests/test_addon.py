@@ -169,6 +169,15 @@ def test_material_conversion():
     m, _ = convert_material(node_material("Mix", mix))
     assert diffuse_of(m) == pytest.approx((0.6,) * 3) and m.emission == pytest.approx((1.0,) * 3)
 
+    def glowing_coat(nt, coat=1.0):
+        n = nt.nodes.new("ShaderNodeBsdfPrincipled")
+        n.inputs["Emission Strength"].default_value = 2.0
+        n.inputs["Coat Weight"].default_value = coat
+        return n.outputs[0]
+    m, w = convert_material(node_material("Glow", glowing_coat))
+    assert len(w) == 1 and "not dimmed by the coat and sheen" in w[0], w
+    assert convert_material(node_material("Glow", lambda nt: glowing_coat(nt, 0.0)))[1] == []
+
     def toon(nt):
         n = nt.nodes.new("ShaderNodeBsdfToon")
         n.inputs["Color"].default_value = (0.2, 0.4, 0.6, 1)
