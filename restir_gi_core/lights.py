@@ -9,7 +9,10 @@ with P = colour * energy * 2^exposure:
   renormalised into the cone;
 * sun: irradiance E = strength W/m^2 from a disk of half-angle angle/2: L = E / (pi sin^2(angle/2));
 * area: one-sided Lambertian L = P / (pi A), A = |u| |v| size_x size_y (x pi/4 for disk and ellipse),
-  times Cycles' soft-box spread attenuation when spread < 180 degrees;
+  times Cycles' soft-box spread attenuation when spread < 180 degrees.  Square and rectangular
+  lights of full spread are sampled by the solid angle they subtend (spherical rectangles, Urena
+  et al. 2013, as Cycles' area_light_rect_sample); disks, ellipses and narrowed spreads uniformly
+  by area;
 * ``normalize = False``: the area-like factor is 1 instead of 1/area (Cycles 5.0).
 * emissive triangles: radiance = Emission Color * Strength, two-sided; sampled by area x luminance.
 * world: uniform radiance, sampled uniformly over the sphere.
@@ -98,6 +101,12 @@ class _AnalyticLight:
             self.tan_half_spread = np.tan(0.5 * self.spread) if self.spread < np.pi - 1e-6 else np.inf
             self.spread_norm = _spread_normalisation(self.spread)
             self.power = luminance(P) if self.area > 0 else 0.0
+            # Rectangles of full spread are sampled by solid angle (an orthonormal frame needed).
+            self.len_u, self.len_v = float(np.linalg.norm(self.u)), float(np.linalg.norm(self.v))
+            self.ax_u = self.u / self.len_u if self.len_u > 0 else ax_u
+            self.ax_v = self.v / self.len_v if self.len_v > 0 else ax_v
+            self.solid_angle_sampled = bool(not ellipse and not np.isfinite(self.tan_half_spread) and self.area > 0
+                                            and abs(float(np.dot(self.ax_u, self.ax_v))) < 1e-6)
 
     # -- helpers ---------------------------------------------------------------------------
     def spot_mask(self, from_light: np.ndarray) -> np.ndarray:
@@ -118,6 +127,62 @@ class _AnalyticLight:
         with np.errstate(divide="ignore", invalid="ignore"):
             tan_l = np.where(cos_l > 0, sin_l / np.where(cos_l > 0, cos_l, 1), np.inf)
         return np.maximum(self.tan_half_spread - tan_l, 0) * self.spread_norm
+
+
+# Below this solid angle (sr) a rectangle's is not resolved in float64: its pdf is taken from the
+# planar (area) density instead, as Cycles does below 1e-5 in float32.
+MIN_RECT_SOLID_ANGLE = 1e-9
+
+
+def spherical_rectangle(p, centre, ax_u, len_u, ax_v, len_v, u1=None, u2=None):
+    """Urena, Fajardo and King 2013, "An Area-Preserving Parametrization for Spherical Rectangles",
+    in the cancellation-free form of Cycles' area_light_rect_sample (asin of the internal angles).
+
+    p (N, 3) float64 shading points; the rectangle: centre, unit axes ax_u, ax_v, side lengths.
+    Returns (points (N, 3) on the rectangle, or None without u1/u2; solid-angle pdf (N,)): uniform
+    in the solid angle the rectangle subtends at p."""
+    x, y = ax_u, ax_v
+    z = np.cross(x, y)
+    d = centre[None, :] - p
+    z0 = d @ z
+    flip = z0 > 0                      # z must point away from the rectangle
+    z0 = np.where(flip, -z0, z0)
+    zs = np.where(flip[:, None], -z[None, :], z[None, :])
+    xc, yc = d @ x, d @ y
+    x0, x1 = xc - 0.5 * len_u, xc + 0.5 * len_u
+    y0, y1 = yc - 0.5 * len_v, yc + 0.5 * len_v
+    nz = np.stack([-y0, x1, y1, -x0], axis=1)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        nz = nz / np.sqrt(nz * nz + (z0 * z0)[:, None])
+        nz = np.where(np.isfinite(nz), nz, 0.0)
+        gs = [np.arcsin(np.clip(-nz[:, i] * nz[:, (i + 1) % 4], -1, 1)) for i in range(4)]
+        S = -(gs[0] + gs[1] + gs[2] + gs[3])
+        tiny = (S < MIN_RECT_SOLID_ANGLE) | ((nz * nz).min(axis=1) > 1 - 1e-12)
+        t = np.sqrt((d * d).sum(axis=1))
+        planar = -t ** 3 / (z0 * len_u * len_v)
+        pdf = np.where(tiny, planar, 1.0 / np.where(S > 0, S, 1.0))
+    pdf = np.where(np.isfinite(pdf) & (pdf > 0), pdf, 0.0)
+    if u1 is None:
+        return None, pdf
+    b0, b1 = nz[:, 0], nz[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        au = u1 * S + gs[2] + gs[3]
+        sa = np.sin(au)
+        fu = np.where(sa != 0, (np.cos(au) * b0 + b1) / np.where(sa != 0, sa, 1.0), 0.0)
+        cu = np.clip(np.copysign(1.0 / np.sqrt(fu * fu + b0 * b0), fu), -1.0, 1.0)
+        xu = np.clip(-(cu * z0) / np.maximum(np.sqrt(np.maximum(1.0 - cu * cu, 0.0)), 1e-12), x0, x1)
+        d2 = xu * xu + z0 * z0
+        h0 = y0 / np.sqrt(d2 + y0 * y0)
+        h1 = y1 / np.sqrt(d2 + y1 * y1)
+        hv = h0 + u2 * (h1 - h0)
+        hv2 = hv * hv
+        yv = np.where(hv2 < 1.0 - 1e-12, hv * np.sqrt(d2 / np.maximum(1.0 - hv2, 1e-300)), y1)
+    # Tiny rectangles: their solid angle is not resolved, sample them by area (the pdf above is planar).
+    xu = np.where(tiny, xc + (u1 - 0.5) * len_u, xu)
+    yv = np.where(tiny, yc + (u2 - 0.5) * len_v, yv)
+    q = p + xu[:, None] * x[None, :] + yv[:, None] * y[None, :] + z0[:, None] * zs
+    q = np.where(np.isfinite(q), q, centre[None, :])
+    return q, pdf
 
 
 def _spread_normalisation(spread: float) -> float:
@@ -379,20 +444,29 @@ class LightSet:
             ok = outside & (pdf > 0) & np.isfinite(pdf)
             Le = L.radiance[None, :] * (mask * ok)[:, None]
             return wi.astype(np.float32), tnear.astype(np.float32), Le, np.where(ok, pdf, 0), np.zeros(n, bool)
-        # AREA: uniform over the rectangle / ellipse.
-        if L.ellipse:
-            x, y = s.concentric_disk(u1.astype(np.float64), u2.astype(np.float64))
-            x, y = 0.5 * x, 0.5 * y
+        if L.solid_angle_sampled:
+            q, pdf = spherical_rectangle(p, L.pos, L.ax_u, L.len_u, L.ax_v, L.len_v,
+                                         u1.astype(np.float64), u2.astype(np.float64))
+            d = q - p
+            d2 = g.dot(d, d)
+            dl = np.sqrt(d2)
+            wi = d / np.where(dl > 0, dl, 1)[:, None]
+            cos_l = -g.matvec(wi, L.n)                 # > 0 when p is in front of the light
         else:
-            x, y = u1.astype(np.float64) - 0.5, u2.astype(np.float64) - 0.5
-        q = L.pos + x[:, None] * L.u + y[:, None] * L.v
-        d = q - p
-        d2 = g.dot(d, d)
-        dl = np.sqrt(d2)
-        wi = d / np.where(dl > 0, dl, 1)[:, None]
-        cos_l = -g.matvec(wi, L.n)                     # > 0 when p is in front of the light
-        with np.errstate(divide="ignore", invalid="ignore"):
-            pdf = d2 / (L.area * cos_l)
+            # Uniform over the ellipse / the rectangle.
+            if L.ellipse:
+                x, y = s.concentric_disk(u1.astype(np.float64), u2.astype(np.float64))
+                x, y = 0.5 * x, 0.5 * y
+            else:
+                x, y = u1.astype(np.float64) - 0.5, u2.astype(np.float64) - 0.5
+            q = L.pos + x[:, None] * L.u + y[:, None] * L.v
+            d = q - p
+            d2 = g.dot(d, d)
+            dl = np.sqrt(d2)
+            wi = d / np.where(dl > 0, dl, 1)[:, None]
+            cos_l = -g.matvec(wi, L.n)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                pdf = d2 / (L.area * cos_l)
         ok = (cos_l > 1e-7) & (dl > 0) & np.isfinite(pdf)
         att = L.spread_attenuation(np.where(ok, cos_l, 1.0))
         Le = L.radiance[None, :] * (att * ok)[:, None]
@@ -450,7 +524,11 @@ class LightSet:
                 cos_l = -den[rows]
                 tt = t[rows]
                 Le = L.radiance[None, :] * L.spread_attenuation(cos_l)[:, None]
-                out.append((rows, Le, tt * tt / (L.area * cos_l) * self.pmf[e]))
+                if L.solid_angle_sampled:
+                    pdf = spherical_rectangle(o64[rows], L.pos, L.ax_u, L.len_u, L.ax_v, L.len_v)[1]
+                else:
+                    pdf = tt * tt / (L.area * cos_l)
+                out.append((rows, Le, pdf * self.pmf[e]))
             elif L.type == "SUN" and L.half > DELTA_HALF_ANGLE:
                 rows = np.flatnonzero(~np.isfinite(t_hit) & (g.matvec(d64, -L.axis) >= L.cos_half))
                 if len(rows) == 0:

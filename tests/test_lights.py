@@ -141,3 +141,73 @@ def test_normalize_off_uses_unit_area():
 def test_world_irradiance():
     e, se = irradiance(None, (0, 0, 0), (0, 0, 1), world=(0.5, 0.5, 0.5))
     assert abs(e[0] - 0.5 * np.pi) < 4 * se[0]
+
+
+# -- rectangles sampled by solid angle (spherical rectangles) -----------------------------------
+def rectangle_solid_angle(corners, p):
+    """Van Oosterom and Strackee's solid angle of the triangles (p; corners 0, i, i+1)."""
+    r = [np.asarray(c, float) - p for c in corners]
+    total = 0.0
+    for i in (1, 2):
+        a, b, c = r[0], r[i], r[i + 1]
+        la, lb, lc = (np.linalg.norm(x) for x in (a, b, c))
+        num = abs(a @ np.cross(b, c))
+        den = la * lb * lc + (a @ b) * lc + (a @ c) * lb + (b @ c) * la
+        total += 2 * np.arctan2(num, den)
+    return total
+
+
+RECT_VIEWS = [((0.2, -0.1, 0.0), 1.5, 0.8, 0.5), ((3.0, 0.5, 0.1), 0.4, 2.0, 0.3),    # oblique
+              ((0.0, 0.0, 0.999), 1.0, 1.0, 1.0), ((0.0, 0.0, -40.0), 1e-3, 1e-3, 2e-3)]   # very close, tiny and far
+
+
+@pytest.mark.parametrize("p,height,len_u,len_v", RECT_VIEWS)
+def test_spherical_rectangle_pdf_is_one_over_the_solid_angle(p, height, len_u, len_v):
+    from restir_gi_core.lights import spherical_rectangle
+    rot = rot_x(0.3)
+    centre = np.array([0.0, 0.0, height])
+    ax_u, ax_v = rot[:, 0], rot[:, 1]
+    corners = [centre + su * 0.5 * len_u * ax_u + sv * 0.5 * len_v * ax_v for su, sv in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+    p = np.asarray(p, float)
+    omega = rectangle_solid_angle(corners, p)
+    u = np.random.default_rng(7).random((20_000, 2))
+    q, pdf = spherical_rectangle(np.tile(p, (len(u), 1)), centre, ax_u, len_u, ax_v, len_v, u[:, 0], u[:, 1])
+    assert np.allclose(pdf, 1 / omega, rtol=2e-3), (pdf[:3], 1 / omega)
+    # Every sample lies on the rectangle.
+    local = q - centre
+    assert np.all(np.abs(local @ np.cross(ax_u, ax_v)) < 1e-9 * max(1.0, np.abs(p).max()))
+    assert np.all(np.abs(local @ ax_u) <= 0.5 * len_u * (1 + 1e-9)) and np.all(np.abs(local @ ax_v) <= 0.5 * len_v * (1 + 1e-9))
+
+
+def test_spherical_rectangle_samples_uniformly_in_solid_angle():
+    """Chi-square of where the samples land on the rectangle, in an 8 x 8 grid of cells: each cell
+    expects its own solid angle's share (exact, from the cell's corners)."""
+    from scipy import stats
+    from restir_gi_core.lights import spherical_rectangle
+    centre, ax_u, ax_v, lu, lv = np.array([0.3, 0.0, 0.6]), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), 1.6, 0.9
+    p = np.zeros(3)
+    u = np.random.default_rng(8).random((200_000, 2))
+    k = 8
+    edges_u, edges_v = np.linspace(-lu / 2, lu / 2, k + 1), np.linspace(-lv / 2, lv / 2, k + 1)
+    omega = np.array([[rectangle_solid_angle([centre + a * ax_u + b * ax_v for a, b in
+                                              ((edges_u[i], edges_v[j]), (edges_u[i + 1], edges_v[j]),
+                                               (edges_u[i + 1], edges_v[j + 1]), (edges_u[i], edges_v[j + 1]))], p)
+                       for j in range(k)] for i in range(k)])
+    expected = len(u) * omega.ravel() / omega.sum()
+
+    def observed(q):
+        h, _, _ = np.histogram2d((q - centre) @ ax_u, (q - centre) @ ax_v, bins=[edges_u, edges_v])
+        return h.ravel()
+    q, _ = spherical_rectangle(np.tile(p, (len(u), 1)), centre, ax_u, lu, ax_v, lv, u[:, 0], u[:, 1])
+    assert stats.chisquare(observed(q), expected).pvalue > 1e-3
+    # Negative control: uniform area sampling of the same rectangle is not uniform in solid angle.
+    qa = centre + (u[:, :1] - 0.5) * lu * ax_u + (u[:, 1:] - 0.5) * lv * ax_v
+    assert stats.chisquare(observed(qa), expected).pvalue < 1e-6
+
+
+def test_rectangles_are_sampled_by_solid_angle_and_disks_by_area():
+    ls = LightSet([Light("AREA", (5, 5, 5), at(0, 0, 1), shape="RECTANGLE", size=1.0, size_y=0.5),
+                   Light("AREA", (5, 5, 5), at(0, 0, 1), shape="DISK", size=1.0),
+                   Light("AREA", (5, 5, 5), at(0, 0, 1), shape="SQUARE", size=1.0, spread=0.5)],
+                  Scene().flatten(), MaterialTable.from_materials([]), (0, 0, 0), 10.0)
+    assert [L.solid_angle_sampled for L in ls.analytic] == [True, False, False]
