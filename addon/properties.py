@@ -69,6 +69,14 @@ class RestirGISceneSettings(bpy.types.PropertyGroup):
     direct_samples: IntProperty(name="Direct Light Samples", default=4, min=1, max=64,
                                 description="Camera samples per chain for direct light, each with one light "
                                             "sample (ReSTIR GI resamples indirect light only)")
+    use_direct_reuse: BoolProperty(
+        name="Resample Direct Light", default=False,
+        description="ReSTIR DI: choose each pixel's light sample among several candidates by its "
+                    "unshadowed contribution and reuse it from neighbouring pixels (diffuse and rough surfaces)")
+    direct_candidates: IntProperty(name="Light Candidates", default=8, min=1, max=64,
+                                   description="Light samples per pixel and chain that ReSTIR DI chooses from")
+    direct_spatial_passes: IntProperty(name="Direct Spatial Passes", default=1, min=0, max=8,
+                                       description="Spatial reuse passes of the direct-light reservoirs")
     warmup_frames: IntProperty(name="Warm-up Frames", default=0, min=0, max=100,
                                description="Render this many preceding frames without output first, to build history")
     history_dir: StringProperty(name="History Cache", subtype="DIR_PATH", default="",
@@ -98,6 +106,8 @@ def to_render_settings(props, width, height, film_transparent=False):
                                restir_m_cap=props.m_cap, restir_max_age=props.max_age, restir_unbiased=props.unbiased,
                                restir_refresh=props.refresh.lower(), restir_refresh_period=props.refresh_period,
                                restir_target=props.target.lower(), restir_direct_samples=props.direct_samples,
+                               restir_di=props.use_direct_reuse, restir_di_candidates=props.direct_candidates,
+                               restir_di_spatial_passes=props.direct_spatial_passes,
                                denoising_passes=props.use_denoising_passes)
 
 

@@ -28,6 +28,7 @@ class EffectsPlan:
     russian_roulette: bool = False   # only useful once paths are long enough (max_bounces >= 3)
     temporal_reuse: bool = False     # ReSTIR GI with a usable previous frame (animations)
     spatial_reuse: bool = False      # ReSTIR GI with spatial passes and neighbours
+    direct_reuse: bool = False       # ReSTIR DI: direct light resampled (needs something that emits)
     depth_of_field: bool = False     # camera rays from points on a lens (an aperture > 0)
     alpha: bool = False              # transparent surfaces (alpha, Transparent BSDF): paths and shadow rays pass them
 
@@ -54,7 +55,7 @@ class EffectsPlan:
 
     @classmethod
     def for_scene(cls, lights, geom, materials_table, world, max_bounces: int, restir: bool = False,
-                  temporal: bool = False, spatial: bool = False, camera=None) -> "EffectsPlan":
+                  temporal: bool = False, spatial: bool = False, camera=None, direct: bool = False) -> "EffectsPlan":
         # Constant or textured emission on a triangle some instance uses.
         has_emitters = bool(geom.count) and bool(materials_table.can_emit[geom.material].any())
         has_lights = any(max(l.strength) > 0 for l in lights)
@@ -73,4 +74,5 @@ class EffectsPlan:
                    indirect=max_bounces > 0,
                    russian_roulette=max_bounces >= 3, temporal_reuse=restir and temporal and max_bounces > 0,
                    spatial_reuse=restir and spatial and max_bounces > 0,
+                   direct_reuse=restir and direct and (has_lights or has_emitters or world.emits),
                    depth_of_field=camera is not None and camera.aperture_size > 0, alpha=alpha)

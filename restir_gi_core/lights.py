@@ -292,7 +292,9 @@ class LightSet:
 
     def _area_emitter_spheres(self):
         """(centres, radii), or None when there are more than MAX_NEAR_TESTS."""
-        areas = [L for L in self.analytic if L.type == "AREA"]
+        # Rectangles sampled by solid angle are not among them: their sample weight Le f cos / pdf is
+        # bounded by Le f times the solid angle however close the point.
+        areas = [L for L in self.analytic if L.type == "AREA" and not L.solid_angle_sampled]
         if len(self.emitter_tris) + len(areas) > self.MAX_NEAR_TESTS:
             return None
         c, r = [], []

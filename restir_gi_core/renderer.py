@@ -66,7 +66,7 @@ class RenderContext:
         restir = settings.integrator == "restir"
         auto = EffectsPlan.for_scene(scene.lights, self.geom, self.mt, scene.world, settings.max_bounces, restir,
                                      temporal_available, settings.restir_spatial_passes > 0 and settings.restir_neighbours > 0,
-                                     scene.camera)
+                                     scene.camera, settings.restir_di)
         self.auto_plan = auto
         self.plan = EffectsPlan.everything() if settings.force_all_effects else auto.forcing(settings.force_effects)
         self.radius = self.scene_radius(scene)     # also part of history.lighting_signature

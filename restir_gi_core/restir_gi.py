@@ -15,6 +15,7 @@ import numpy as np
 
 from . import geometry as g
 from . import microfacet as mf
+from . import restir_di
 from . import rng as rng_mod
 from . import shading
 from .camera import sample_rays
@@ -24,12 +25,11 @@ from .parallel import concat, rows_of
 from .path_record import PathRecord, SceneChange
 from .path_tracer import SampleResult, add_denoising_features, suffix_vertices, trace_paths
 from .reservoir import Reservoirs
-from .shift import reconnection, target, transmittance_to, visible
+from .shift import reconnection, rough_enough, target, transmittance_to, visible
 from .spatial_reuse import spatial_reuse
 from .temporal_reuse import temporal_pass
 from .tracer import Hits
 
-ROUGH_ENOUGH = 0.5     # x_s roughness needed to reconnect (RTXDI minSecondaryRoughness): Lambertian L_o
 GLOSSY_BLEND = (0.2, 0.4)  # x_v roughness range over which ReSTIR fades in over the pixel's own sample
 
 
@@ -40,13 +40,6 @@ class FrameStats:
     replays_skipped: int = 0    # replays shown unnecessary (path_record.SceneChange)
     reused_spatial: int = 0
     nonfinite: int = 0
-
-
-def rough_enough(lobes) -> np.ndarray:
-    """(N,) bool: shading points whose reflected light does not depend on the direction it is seen
-    from, so a reconnection onto them is a valid shift: no microfacet lobe or only rough ones, and
-    nothing that refracts (ReSTIR GI never reconnects onto glass: its light is a specular chain)."""
-    return lobes.roughness_at_least(ROUGH_ENOUGH) & ~lobes.transmissive()
 
 
 def reuse_weight(lobes) -> np.ndarray:
@@ -82,13 +75,17 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     carry stratified light choices (rng.stratum).
 
     Returns (direct SampleResult, G-buffer, initial reservoirs, own path-sample contribution,
-    the Diffuse Direct pass of the direct paths).  out: empty Reservoirs to fill (rows of a
+    the Diffuse Direct pass of the direct paths, the first path's (radiance, Diffuse Direct, camera
+    emission)).  out: empty Reservoirs to fill (rows of a
     frame-wide set, so chunks need no join); None: new ones.
     """
     n = len(rays.origin)
     rec = {}
     direct = trace_paths(ctx, rays, keys, max_bounces=0, record=rec, want_aovs=want_aovs, light_u0=light_u0)
+    # The first path alone (ReSTIR DI replaces its share of the direct-light average): its radiance,
+    # Diffuse Direct, and the emission its camera ray found.
     diff_direct = diffuse_direct(ctx, direct.radiance, rec["hits"])
+    first = (direct.radiance.copy(), diff_direct.copy(), rec.get("emitted", np.zeros((n, 3))).copy())
     if direct_paths:
         total = direct.radiance.copy()
         for rays_j, keys_j, u0_j in direct_paths:
@@ -107,12 +104,12 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     own = np.zeros((n, 3))
     rows = rec.get("rows", np.zeros(0, np.int64))
     if ctx.settings.max_bounces == 0 or len(rows) == 0 or "next_hits" not in rec:
-        return direct, gbuf, res, own, diff_direct
+        return direct, gbuf, res, own, diff_direct, first
     nh = rec["next_hits"]
     hit = np.flatnonzero(nh.hit)
     rows_h = rows[hit]
     if len(hit) == 0:
-        return direct, gbuf, res, own, diff_direct
+        return direct, gbuf, res, own, diff_direct, first
     sub_rays = type(rays)(rec["origin"][hit], rec["dir"][hit], np.full(len(hit), np.float32(1e30)),
                           np.ones(len(hit), np.float32))
     sub_rays.z_offset = 0.0
@@ -158,7 +155,7 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     res.W[rows_h] = W
     res.wsum[rows_h] = np.where(W > 0, p * W, 0.0)
     res.p_hat[rows_h], res.jterm[rows_h] = p, term
-    return direct, gbuf, res, own, diff_direct
+    return direct, gbuf, res, own, diff_direct, first
 
 
 def diffuse_direct(ctx, radiance, hits) -> np.ndarray:
@@ -188,6 +185,49 @@ def shade(ctx, gbuf: GBuffer, res: Reservoirs) -> np.ndarray:
         contrib *= transmittance_to(ctx, recv, xs, ns)
     g.put_rows(out, rows, contrib)
     return out
+
+
+def direct_light_reuse(ctx, gbuf, keys, chain, phase, first, direct, direct_pass):
+    """ReSTIR DI for one chain (restir_di.py): where the first direct-light path's visible point is
+    one DI can estimate, that path's share of the pixel's direct-light average becomes its camera
+    ray's own emission plus the resampled light sample (the other paths keep theirs: each path is an
+    unbiased estimate of the pixel, whatever the others hit).  direct (SampleResult) and direct_pass
+    (Diffuse Direct) are updated in place.  Returns the active pixels."""
+    s = ctx.settings
+    n = len(keys)
+    D = s.restir_di_candidates
+    active = np.zeros(n, bool)
+    res = restir_di.LightReservoirs.empty(n)
+
+    def initial(a, b):
+        gb = rows_of(gbuf, a, b)
+        # Candidate j of chain c takes stratum j * chains + c: each chain's candidates spread over the
+        # whole light choice (RIS needs each candidate's marginal only), the chains interleave.
+        u0 = [rng_mod.stratum(phase[a:b], j * s.samples + chain, s.samples * D) for j in range(D)]
+        active[a:b] = restir_di.eligible(ctx, gb.recv)
+        res.put(np.arange(a, b), restir_di.initial_reservoirs(ctx, gb.recv, keys[a:b], D, chain, u0))
+    ctx.runner.map(initial, n)
+    radius = max(3.0, s.restir_radius * max(s.width, s.height))
+    for k in range(s.restir_di_spatial_passes):
+        res = restir_di.spatial_reuse(ctx, gbuf, res, active, keys, radius, k)
+    light = np.zeros((n, 3))
+
+    def final(a, b):
+        light[a:b] = restir_di.shade(ctx, rows_of(gbuf, a, b), res.take(np.arange(a, b)), active[a:b])
+    ctx.runner.map(final, n)
+    if s.clamp_direct > 0:
+        limit = 3 * s.clamp_direct         # Cycles: the limit of the sum over RGB
+        total = np.abs(light).sum(axis=1)
+        light *= np.where(total > limit, limit / np.where(total > 0, total, 1), 1.0)[:, None]
+    if gbuf.weight is not None:       # the camera ray's weight at x_v (transparent surfaces before it)
+        light *= gbuf.weight
+    rows = np.flatnonzero(active)
+    radiance, diff, emitted = (a[rows] for a in first)
+    paths = s.restir_direct_samples
+    direct.radiance[rows] += (emitted + light[rows] - radiance) / paths
+    _col, _em, inv = shading.colour(ctx, gbuf.tri[rows], gbuf.b1[rows], gbuf.b2[rows])
+    direct_pass[rows] += (light[rows] * inv - diff) / paths
+    return active
 
 
 def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel=None, timer=None):
@@ -231,6 +271,8 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
         if timer is not None:
             timer.add(name, time.perf_counter() - t0)
 
+    use_di = settings.restir_di and ctx.plan.direct_reuse and ctx.plan.next_event and not ctx.lights.empty
+
     for c in range(settings.samples):
         if should_cancel is not None and should_cancel():
             cancelled = True
@@ -261,6 +303,11 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
         direct_pass = np.concatenate([p[4] for p in parts])
         initial_keys = res.s_key.copy()
         tick("restir_initial", t0)
+        if use_di:
+            t0 = time.perf_counter()
+            first = tuple(np.concatenate([p[5][i] for p in parts]) for i in range(3))
+            direct_light_reuse(ctx, gbuf, keys, c, phase, first, direct, direct_pass)
+            tick("restir_di", t0)
         stats.nonfinite += direct.nonfinite
         t0 = time.perf_counter()
         if use_hist and c < len(history.chains) and ctx.plan.temporal_reuse:

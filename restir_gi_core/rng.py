@@ -12,7 +12,7 @@ import numpy as np
 
 PURPOSES = {name: i for i, name in enumerate((
     "pixel_jitter", "bsdf", "light_sample", "russian_roulette", "restir_select", "restir_neighbours",
-    "restir_age", "misc", "light_strata", "lens", "transparency"))}
+    "restir_age", "misc", "light_strata", "lens", "transparency", "di_candidate", "di_select", "di_neighbours"))}
 # Sample indices of the key streams that are not a path of the "samples" loop.
 PIXEL_STREAM = 0xFFFFFFFF           # one key per pixel, shared by all its samples
 DIRECT_STREAM = 1 << 24             # ReSTIR GI's extra direct-light camera paths

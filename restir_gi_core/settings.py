@@ -43,7 +43,11 @@ class RenderSettings:
     restir_refresh: str = "every_frame"  # L_o of reused samples: every_frame, every_n, never
     restir_refresh_period: int = 6       # for every_n (the paper validates every 6th frame)
     restir_target: str = "brdf"          # brdf: lum(L_o) max(eps, f cos); radiance: lum(L_o) (Eq. 10)
-    restir_direct_samples: int = 4       # camera paths per chain for direct light (ReSTIR GI resamples indirect only)
+    restir_direct_samples: int = 4       # camera paths per chain for direct light (without ReSTIR DI)
+    # ReSTIR DI (restir_di.py): direct light resampled from light-sample candidates, reused spatially
+    restir_di: bool = False
+    restir_di_candidates: int = 8        # light samples per pixel and chain
+    restir_di_spatial_passes: int = 1
     # Skip the temporal replays that cannot differ (path_record.py); off replays every suffix (for tests).
     restir_skip_unchanged_replays: bool = True
 
@@ -67,6 +71,8 @@ class RenderSettings:
             raise ValueError("spatial passes and neighbours must be >= 0 and the M cap >= 1")
         if self.restir_refresh_period < 1 or self.restir_max_age < 1 or self.restir_direct_samples < 1:
             raise ValueError("the refresh period, the age limit and the direct light samples must be >= 1")
+        if self.restir_di_candidates < 1 or self.restir_di_spatial_passes < 0:
+            raise ValueError("ReSTIR DI needs at least 1 candidate and 0 or more spatial passes")
         return self
 
     def history_key(self) -> tuple:

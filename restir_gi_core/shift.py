@@ -27,6 +27,14 @@ TARGET_FLOOR = 0.0
 # win with W ~ sum(w) / delta, which turns into fireflies once a replay gives them radiance.
 RADIANCE_FLOOR = 0.0
 J_MIN, J_MAX = 0.1, 10.0   # reconnection Jacobians outside this range are rejected (both directions)
+ROUGH_ENOUGH = 0.5     # x_s roughness needed to reconnect (RTXDI minSecondaryRoughness): Lambertian L_o
+
+
+def rough_enough(lobes) -> np.ndarray:
+    """(N,) bool: shading points whose reflected light does not depend on the direction it is seen
+    from, so a reconnection onto them is a valid shift: no microfacet lobe or only rough ones, and
+    nothing that refracts (ReSTIR GI never reconnects onto glass: its light is a specular chain)."""
+    return lobes.roughness_at_least(ROUGH_ENOUGH) & ~lobes.transmissive()
 
 
 def radiance_term(Lo: np.ndarray) -> np.ndarray:

@@ -359,8 +359,10 @@ def test_warm_up_frames_build_history_for_a_single_frame(tmp_path):
 def test_restir_settings_map_to_the_core():
     from addon.properties import to_render_settings
     sc, _ = _restir_animation(spatial_passes=3, neighbours=7, m_cap=12, unbiased=False, refresh="EVERY_N",
-                              refresh_period=4, target="RADIANCE", use_temporal=False, direct_samples=3)
+                              refresh_period=4, target="RADIANCE", use_temporal=False, direct_samples=3,
+                              use_direct_reuse=True, direct_candidates=5, direct_spatial_passes=2)
     s = to_render_settings(sc.restir_gi, 10, 10).validate()
+    assert (s.restir_di, s.restir_di_candidates, s.restir_di_spatial_passes) == (True, 5, 2)
     assert (s.restir_spatial_passes, s.restir_neighbours, s.restir_m_cap, s.restir_unbiased) == (3, 7, 12, False)
     assert (s.restir_refresh, s.restir_refresh_period, s.restir_target, s.restir_temporal) == ("every_n", 4, "radiance", False)
     assert s.restir_direct_samples == 3

@@ -25,9 +25,10 @@ from .images import rel_mse
 from .study.methods import export_frames
 
 
-def speed(scenes, width, height, repeats, direct_samples=4):
+def speed(scenes, width, height, repeats, direct_samples=4, restir_di=False):
     s = RenderSettings(width, height, samples=1, max_bounces=4, integrator="restir", restir_spatial_passes=1,
-                       restir_neighbours=5, restir_unbiased=True, restir_direct_samples=direct_samples)
+                       restir_neighbours=5, restir_unbiased=True, restir_direct_samples=direct_samples,
+                       restir_di=restir_di)
     frame_times, stages, replays = [], {}, {"replays": [], "replays_skipped": []}
     for rep in range(repeats):
         hist = None
@@ -51,7 +52,7 @@ def speed(scenes, width, height, repeats, direct_samples=4):
             "settings": s.as_dict()}
 
 
-def equal_time(scenes, width, height, seeds, ref_spp, direct_samples=4):
+def equal_time(scenes, width, height, seeds, ref_spp, direct_samples=4, restir_di=False):
     last = scenes[-1]
     t0 = time.perf_counter()
     ref = render_frame(last, RenderSettings(width, height, samples=ref_spp, max_bounces=4, seed=12345)).passes["Combined"]
@@ -62,7 +63,7 @@ def equal_time(scenes, width, height, seeds, ref_spp, direct_samples=4):
     rows = []
     for seed in range(seeds):
         s = RenderSettings(width, height, samples=1, max_bounces=4, integrator="restir", seed=100 + seed,
-                           restir_direct_samples=direct_samples)
+                           restir_direct_samples=direct_samples, restir_di=restir_di)
         hist = None
         for sc in scenes:
             r = render_frame(sc, s, history=hist)
@@ -84,7 +85,7 @@ def equal_time(scenes, width, height, seeds, ref_spp, direct_samples=4):
         print(f"  seed {seed}: ReSTIR GI {t_restir:.2f} s relMSE {e_restir:.4f} | PT {spp} spp {t_pt:.2f} s "
               f"relMSE {e_pt:.4f}", flush=True)
     return {"resolution": f"{width}x{height}", "frame": last.frame, "history_frames": len(scenes) - 1,
-            "restir_direct_samples": direct_samples,
+            "restir_direct_samples": direct_samples, "restir_di": restir_di,
             "reference_spp": ref_spp, "runs": rows,
             "median_restir_relmse": statistics.median(r["restir_relmse"] for r in rows),
             "median_pt_relmse": statistics.median(r["pt_relmse"] for r in rows)}
@@ -99,6 +100,7 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--reference-spp", type=int, default=1024)
     ap.add_argument("--direct-samples", type=int, default=4, help="ReSTIR GI direct-light paths per chain")
+    ap.add_argument("--restir-di", action="store_true", help="ReSTIR DI on (restir_di.py)")
     ap.add_argument("--skip-speed", action="store_true")
     ap.add_argument("--skip-equal-time", action="store_true")
     ap.add_argument("--out", default=os.path.join(ROOT, "out", "benchmark.json"))
@@ -112,7 +114,7 @@ def main(argv=None):
         for key, direct in (("speed", a.direct_samples), ("speed_direct_1", 1)):
             print(f"speed (640x360, 1 chain, temporal + 1 spatial pass of 5 neighbours, unbiased, "
                   f"{direct} direct-light paths):", flush=True)
-            report[key] = speed(frames, 640, 360, a.repeats, direct)
+            report[key] = speed(frames, 640, 360, a.repeats, direct, a.restir_di)
             sp = report[key]
             print(f"median frame time {sp['median_frame_seconds']:.3f} s; temporal replays per frame "
                   f"{sp['median_replays']:.0f}, skipped as unchanged {sp['median_replays_skipped']:.0f}; "
@@ -123,7 +125,7 @@ def main(argv=None):
         w, h = (int(x) for x in a.equal_time_resolution.lower().split("x"))
         print(f"equal time ({w}x{h}, frame {a.frames + 2} after {a.frames + 1} frames of history):", flush=True)
         report["equal_time"] = equal_time(export_frames(a.scene, range(1, a.frames + 3)), w, h, a.seeds, a.reference_spp,
-                                         a.direct_samples)
+                                         a.direct_samples, a.restir_di)
         et = report["equal_time"]
         print(f"median relMSE: ReSTIR GI {et['median_restir_relmse']:.4f}, path tracing {et['median_pt_relmse']:.4f}")
     os.makedirs(os.path.dirname(a.out), exist_ok=True)

@@ -1,0 +1,366 @@
+"""ReSTIR DI (Bitterli et al. 2020) at each pixel's visible point x_v: a reservoir holding one light
+sample, chosen by resampled importance sampling (RIS) among light-sampler candidates, then reused
+from neighbouring pixels (spatial reuse, Alg. 4 with pairwise MIS as ReSTIR GI's).
+
+A light sample y is a point on a light (an area lamp, an emissive triangle, a sphere lamp), a delta
+point light, or a direction (the sun, the world).  Its contribution at a receiver x is
+
+    F(x, y) = f(x, w_i) |cos| Le(y -> x) V(x, y)     (Cycles' eval f |cos|; Le times 1/d^2 for a delta point),
+
+measured in the solid angle of x.  The target is p_hat = lum(F) without V.  Moving a surface point
+from receiver p to receiver q changes solid angle by J = (cos_y,q / d_q^2) / (cos_y,p / d_p^2), the
+reconnection Jacobian of ReSTIR GI with x_s on the light (a delta point and a direction keep their
+measure: J = 1).  The estimator is F(x_v, y) W with W = w_sum / p_hat(y) (Eq. 6-7).
+
+Where it runs (``eligible``): receivers whose reflected light a light sample alone estimates without
+unbounded weights: diffuse and rough surfaces (ReSTIR GI's rough_enough) that refract nothing and
+lie farther than a few radii from an area-sampled emitter (LightSet.near_area_emitter).  Every other
+pixel keeps the path tracer's direct light (NEE + BSDF ray with MIS).  The choice depends on the
+material and the geometry only, so the mixture stays unbiased.  Not yet: BSDF-sampled candidates,
+temporal reuse.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from . import bsdf
+from . import geometry as g
+from . import rng as rng_mod
+from .gbuffer import Receivers, similar
+from .geometry import luminance
+from .lights import DELTA_HALF_ANGLE
+from .resampling import combine, contribution_weight, pick, select_clean
+from .shift import jacobian_from_terms, jacobian_ok, receiver_origins, rough_enough
+from .tracer import RAY_TMAX, SHADOW_EPSILON
+from .transparency import transmittance
+
+NONE, SURFACE, POINT, DIRECTION = 0, 1, 2, 3
+DI_M_CAP = 500.0
+
+
+@dataclass
+class LightReservoirs:
+    """One light sample per pixel (kind NONE: empty) and its RIS weights."""
+    kind: np.ndarray     # (N,) int8
+    light: np.ndarray    # (N,) int32 LightSet entry
+    tri: np.ndarray      # (N,) int32 emissive triangle (-1: none)
+    y: np.ndarray        # (N, 3) float64 point on the light, or unit direction towards it
+    ny: np.ndarray       # (N, 3) float32 emitting normal at y (SURFACE; either side for triangles)
+    Le: np.ndarray       # (N, 3) float32 emitted radiance (intensity for POINT, irradiance for a delta sun)
+    W: np.ndarray        # (N,) float64 contribution weight
+    M: np.ndarray        # (N,) float64 confidence
+    p_hat: np.ndarray    # (N,) float64 target at the holder
+    jterm: np.ndarray    # (N,) float64 cos_y / d^2 at the holder (1: measure kept)
+
+    @classmethod
+    def empty(cls, n: int) -> "LightReservoirs":
+        return cls(np.zeros(n, np.int8), np.full(n, -1, np.int32), np.full(n, -1, np.int32), np.zeros((n, 3)),
+                   np.zeros((n, 3), np.float32), np.zeros((n, 3), np.float32), np.zeros(n), np.zeros(n), np.zeros(n),
+                   np.ones(n))
+
+    def __len__(self) -> int:
+        return len(self.kind)
+
+    def take(self, idx) -> "LightReservoirs":
+        return LightReservoirs(**{f.name: np.take(getattr(self, f.name), idx, axis=0) for f in fields(self)})
+
+    def put(self, idx, src: "LightReservoirs"):
+        for f in fields(self):
+            getattr(self, f.name)[idx] = getattr(src, f.name)
+
+    def copy(self) -> "LightReservoirs":
+        return LightReservoirs(**{f.name: getattr(self, f.name).copy() for f in fields(self)})
+
+
+def eligible(ctx, recv: Receivers) -> np.ndarray:
+    """(N,) bool: receivers whose direct light ReSTIR DI estimates (module doc)."""
+    ok = recv.valid & rough_enough(recv.lobes) & ~recv.lobes.transmissive()
+    if ok.any():
+        ok &= ~ctx.lights.near_area_emitter(recv.xv)
+    return ok
+
+
+# -- a light sample at receivers ------------------------------------------------------------------
+def _fcos(recv: Receivers, wi: np.ndarray, glossy: bool) -> np.ndarray:
+    """(N, 3) f |cos| at the receivers for world directions wi, 0 outside the lit side."""
+    if glossy:
+        wi_l = g.to_local(wi, recv.t, recv.b, recv.ns)
+        f, _ = bsdf.evaluate(recv.lobes, recv.wo_local, wi_l, True)
+        cos_i = wi_l[:, 2]
+    else:
+        cos_i = g.dot(wi, recv.ns)
+        f = g.scale(recv.lobes.diffuse, bsdf.diffuse_lobe(cos_i))
+    # Light from the side of wo only (eligible receivers refract nothing): both normals must agree.
+    ok = (cos_i > 0) & (g.dot(wi, recv.ng) > 0)
+    return np.where(ok[:, None], f, 0).astype(np.float64)
+
+
+def evaluate(ctx, recv: Receivers, res: LightReservoirs):
+    """The samples `res` at receivers `recv` (row for row): (F (N, 3) float64 without visibility,
+    p_hat (N,), jterm (N,): cos_y / d^2, 1 where the sample keeps its measure, 0 where it emits
+    nothing towards x), and the direction and distance to y (for the visibility ray)."""
+    n = len(res)
+    lights = ctx.lights
+    kind = res.kind
+    xv = recv.xv.astype(np.float64)
+    d = res.y - xv
+    is_dir = kind == DIRECTION
+    d = np.where(is_dir[:, None], res.y, d)
+    dist = np.sqrt(g.dot(d, d))
+    wi = d / np.where(dist > 0, dist, 1)[:, None]
+    dist = np.where(is_dir, np.inf, dist)
+    Le = res.Le.astype(np.float64).copy()
+    jterm = np.ones(n)
+    surf = kind == SURFACE
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        cos_y = -g.dot(wi, res.ny.astype(np.float64))            # > 0: y faces x
+        cos_y = np.where(res.tri >= 0, np.abs(cos_y), cos_y)      # emissive triangles emit on both sides
+        jterm = np.where(surf, np.where(cos_y > 0, cos_y / (dist * dist), 0.0), jterm)
+        Le *= np.where(kind == POINT, 1.0 / (dist * dist), 1.0)[:, None]
+    for e in np.unique(res.light[(kind == SURFACE) | (kind == POINT)]).tolist():
+        if e < 0 or e >= len(lights.analytic):
+            continue
+        L = lights.analytic[e]
+        rows = np.flatnonzero((res.light == e) & ((kind == SURFACE) | (kind == POINT)))
+        if L.type == "AREA":
+            Le[rows] *= L.spread_attenuation(np.maximum(cos_y[rows], 1e-12))[:, None]
+        else:
+            Le[rows] *= L.spot_mask(-wi[rows])[:, None]
+    Le = np.where(np.isfinite(Le) & (kind != NONE)[:, None] & ((~surf) | (cos_y > 0))[:, None], Le, 0.0)
+    F = _fcos(recv, wi.astype(np.float32), ctx.plan.glossy) * Le
+    F = np.where(np.isfinite(F), F, 0.0)
+    p = np.maximum(luminance(F), 0.0)
+    jterm = np.where(p > 0, jterm, 0.0)
+    return F, p, jterm, wi, dist
+
+
+def _segment_ends(recv: Receivers, res: LightReservoirs, wi, dist):
+    """Origins, unit directions and tmax of the visibility rays from receivers to their samples."""
+    o = receiver_origins(recv)
+    far = res.y.astype(np.float32)
+    on_tri = (res.kind == SURFACE) & (res.tri >= 0)
+    if on_tri.any():
+        # A point on a triangle in the BVH is moved off it towards the receiver (pbrt-v4 SpawnRayTo).
+        y32 = far[on_tri]
+        err = g.gamma(7) * g.row_max(np.abs(y32))
+        ny = res.ny[on_tri]
+        toward = g.scale(ny, np.where(g.dot(ny, o[on_tri] - y32) >= 0, 1, -1).astype(np.float32))
+        far[on_tri] = g.offset_ray_origin(y32, err, toward, toward)
+    seg = far - o
+    L = np.sqrt(g.dot(seg, seg))
+    one = np.float32(1)
+    dirs = g.scale(seg, one / np.where(L > 0, L, one))
+    tmax = L * (one - SHADOW_EPSILON)
+    is_dir = res.kind == DIRECTION
+    dirs = np.where(is_dir[:, None], wi.astype(np.float32), dirs)
+    tmax = np.where(is_dir, np.float32(RAY_TMAX), tmax).astype(np.float32)
+    return o, dirs, tmax
+
+
+def visibility(ctx, recv: Receivers, res: LightReservoirs, wi, dist) -> np.ndarray:
+    """(N, 3) float64: the fraction of the light of each sample that reaches its receiver (0 / 1, or
+    the transmittance of transparent surfaces on the way)."""
+    n = len(res)
+    out = np.zeros((n, 3))
+    rows = np.flatnonzero(res.kind != NONE)
+    if len(rows) == 0:
+        return out
+    o, dirs, tmax = _segment_ends(recv.take(rows, lean=True), res.take(rows), wi[rows], dist[rows])
+    if ctx.plan.alpha:
+        out[rows] = transmittance(ctx, o, dirs, tmax)
+    else:
+        out[rows] = (~ctx.tracer.occluded(o, dirs, tmax)).astype(np.float64)[:, None]
+    return out
+
+
+# -- initial candidates ----------------------------------------------------------------------------
+def initial_reservoirs(ctx, recv: Receivers, keys: np.ndarray, candidates: int, chain: int,
+                       light_u0=None) -> LightReservoirs:
+    """RIS over `candidates` light samples per receiver (Bitterli et al. Alg. 1-2 with the light
+    sampler as source pdf): w_j = p_hat(y_j) / (M pdf(y_j)), one chosen by its weight,
+    W = sum(w) / p_hat(y).  M = 1 per pixel and frame (the confidence of one fresh reservoir).
+    light_u0: one (N,) light choice per candidate, stratified over the pixel's chains (rng.stratum), or None."""
+    n = len(recv.xv)
+    out = LightReservoirs.empty(n)
+    rows = np.flatnonzero(recv.valid)
+    if len(rows) == 0 or ctx.lights.empty:
+        return out
+    r = recv.take(rows, lean=not ctx.plan.glossy)
+    lights = ctx.lights
+    xv = r.xv.astype(np.float64)
+    cand, w = [], []
+    for j in range(candidates):
+        u = rng_mod.uniform(keys[rows], "di_candidate", chain * 64 + j, 3)
+        if light_u0 is not None:
+            u[:, 0] = light_u0[j][rows]
+        ls = lights.sample(r.xv, u)
+        c = LightReservoirs.empty(len(rows))
+        c.light[:] = ls.light
+        c.tri[:] = ls.tri
+        finite = np.isfinite(ls.dist)
+        c.kind[:] = np.where(ls.pdf > 0, np.where(~finite, DIRECTION, np.where(ls.delta, POINT, SURFACE)), NONE)
+        c.y[:] = np.where(finite[:, None], xv + ls.wi.astype(np.float64) * np.where(finite, ls.dist, 0)[:, None],
+                          ls.wi.astype(np.float64))
+        on_tri = ls.tri >= 0
+        c.y[on_tri] = ls.point[on_tri]
+        c.Le[:] = ls.Le
+        _fill_light_fields(lights, c, xv, ls)
+        F, p, jt, _wi, _d = evaluate(ctx, r, c)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            wj = np.where((ls.pdf > 0) & (p > 0), p / (candidates * ls.pdf.astype(np.float64)), 0.0)
+        wj = np.where(np.isfinite(wj), wj, 0.0)
+        c.p_hat[:], c.jterm[:] = p, jt
+        cand.append(c)
+        w.append(wj)
+    u = rng_mod.uniform(keys[rows], "di_select", chain, 1)[:, 0].astype(np.float64)
+    idx, wsum = select_clean(w, u)
+    chosen = LightReservoirs.empty(len(rows))
+    for j, c in enumerate(cand):
+        sel = np.flatnonzero(idx == j)
+        chosen.put(sel, c.take(sel))
+    W = contribution_weight(wsum, chosen.p_hat)
+    # Visibility reuse (Bitterli et al. Sec. 6.1): the chosen candidate is tested before it is
+    # reused, so every reservoir holds a sample its pixel sees, as ReSTIR GI's do (their candidates
+    # are traced paths).  Neighbours then reuse only lit samples, and the pairwise MIS weights of
+    # spatial reuse use visibility-tested targets throughout.
+    live = np.flatnonzero(W > 0)
+    if len(live):
+        _F, _p, _t, wi, dist = evaluate(ctx, r.take(live, lean=not ctx.plan.glossy), chosen.take(live))
+        seen = visibility(ctx, r.take(live, lean=True), chosen.take(live), wi, dist).max(axis=1) > 0
+        W[live] *= seen
+        chosen.p_hat[live] *= seen
+    chosen.kind[~(W > 0)] = NONE
+    chosen.W = W
+    chosen.M = np.ones(len(rows))
+    out.put(rows, chosen)
+    return out
+
+
+def _fill_light_fields(lights, c: LightReservoirs, xv, ls):
+    """Per-light fields of fresh candidates: the emitting normal and the radiance before its
+    direction-dependent factors (spread, spot cone, one-sidedness, 1/d^2), which evaluate applies."""
+    for e in np.unique(c.light[c.kind != NONE]).tolist():
+        rows = np.flatnonzero((c.light == e) & (c.kind != NONE))
+        if e == lights.emitter_group:
+            c.ny[rows] = np.take(lights.geom.ng, c.tri[rows], axis=0)
+            continue
+        if e == lights.world_entry:
+            continue
+        L = lights.analytic[e]
+        if L.type == "AREA":
+            c.ny[rows] = L.n
+            c.Le[rows] = L.radiance
+        elif L.type == "SUN":
+            c.Le[rows] = L.radiance if L.half > DELTA_HALF_ANGLE else L.irradiance
+        elif L.radius > 0:
+            nrm = c.y[rows] - L.pos
+            c.ny[rows] = nrm / np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)[:, None]
+            c.Le[rows] = L.radiance
+        else:
+            c.y[rows] = L.pos
+            c.Le[rows] = L.intensity
+
+
+# -- spatial reuse ------------------------------------------------------------------------------
+def spatial_reuse(ctx, gbuf, res: LightReservoirs, active: np.ndarray, keys: np.ndarray, radius: float,
+                  pass_index: int) -> LightReservoirs:
+    """One spatial pass (ReSTIR GI's spatial_pass with light samples): k neighbours within `radius`
+    pixels that pass gbuffer.similar and are active, their samples shifted to this pixel with the
+    solid-angle Jacobian (rejected outside [1/10, 10]), combined by pairwise MIS with visibility
+    (unbiased mode, as ReSTIR GI's spatial_pass: the chosen neighbour sample is tested from here) or
+    1/M without rays (biased)."""
+    s = ctx.settings
+    k = s.restir_neighbours
+    out = res.copy()
+    rows = np.flatnonzero(active)
+    if k == 0 or len(rows) == 0:
+        return out
+    W_, H_ = s.width, s.height
+    n = len(rows)
+    px, py = rows % W_, rows // W_
+    glossy = ctx.plan.glossy
+    recv_q = gbuf.recv.take(rows, lean=not glossy)
+    nb = []
+    for j in range(k):
+        u = rng_mod.uniform(keys[rows], "di_neighbours", pass_index * 64 + j, 2)
+        r = radius * np.sqrt(u[:, 0])
+        ang = 2 * np.pi * u[:, 1]
+        qx = np.clip(np.rint(px + r * np.cos(ang)), 0, W_ - 1).astype(np.int64)
+        qy = np.clip(np.rint(py + r * np.sin(ang)), 0, H_ - 1).astype(np.int64)
+        q = qy * W_ + qx
+        nb.append(np.where(q != rows, q, -1))
+    ng_q, mat_q, dq = np.take(gbuf.recv.ng, rows, axis=0), np.take(gbuf.recv.material, rows), np.take(gbuf.depth, rows)
+    own = res.take(rows)
+    unbiased = s.restir_unbiased
+    o_q = receiver_origins(recv_q) if unbiased else None
+    cols = {name: [np.zeros(n) for _ in range(k)] for name in ("c_i", "p_q_yi", "W_i", "J_i", "p_i_own", "p_i_yc")}
+    shifted = []
+    for j in range(k):
+        src_all = np.maximum(nb[j], 0)
+        live = np.flatnonzero((nb[j] >= 0) & np.take(active, src_all) & similar(
+            np.take(gbuf.recv.ng, src_all, axis=0), np.take(gbuf.depth, src_all), np.take(gbuf.recv.material, src_all),
+            ng_q, dq, mat_q))
+        shifted.append(live)
+        if len(live) == 0:
+            continue
+        src = nb[j][live]
+        smp = res.take(src)
+        rq = recv_q.take(live, lean=not glossy)
+        _F, p, term, _wi, _d = evaluate(ctx, rq, smp)
+        J = np.where(smp.kind == SURFACE, jacobian_from_terms(term, smp.jterm), 1.0)
+        okj = (smp.kind != NONE) & (smp.W > 0) & np.where(smp.kind == SURFACE, jacobian_ok(J), True)
+        cols["c_i"][j][live] = smp.M
+        cols["p_q_yi"][j][live] = p * okj
+        cols["W_i"][j][live] = smp.W
+        cols["J_i"][j][live] = J * okj
+        cols["p_i_own"][j][live] = smp.p_hat
+        if unbiased:
+            # The canonical sample shifted to the neighbour, for its MIS weight, with visibility:
+            # every pixel's target includes it (visibility reuse in initial_reservoirs).
+            rn = gbuf.recv.take(src, lean=not glossy)
+            mine = own.take(live)
+            _Fc, pc, term_c, wi_c, d_c = evaluate(ctx, rn, mine)
+            Jc = np.where(mine.kind == SURFACE, jacobian_from_terms(term_c, mine.jterm), 1.0)
+            pc *= (mine.kind != NONE) & np.where(mine.kind == SURFACE, jacobian_ok(Jc), True)
+            v = np.flatnonzero(pc > 0)
+            if len(v):
+                pc[v] *= visibility(ctx, rn.take(v, lean=True), mine.take(v), wi_c[v], d_c[v]).max(axis=1) > 0
+            cols["p_i_yc"][j][live] = pc * Jc
+    u = rng_mod.uniform(keys[rows], "di_select", 1024 + pass_index, 1)[:, 0].astype(np.float64)
+    choice, W, M, p_sel, _w = combine(own.M, own.p_hat, own.W, *(cols[nm] for nm in
+                                      ("c_i", "p_q_yi", "W_i", "J_i", "p_i_own", "p_i_yc")), u, unbiased)
+    took = np.flatnonzero(choice >= 0)
+    src = pick(nb, choice)[took]
+    new = own.copy()
+    if len(took):
+        moved = res.take(src)
+        _F, _p, term_t, wi_t, d_t = evaluate(ctx, recv_q.take(took, lean=not glossy), moved)
+        if unbiased:
+            # Resampled without visibility, the chosen neighbour sample is tested from here (as
+            # ReSTIR GI's spatial pass): the stored target then includes visibility.
+            seen = visibility(ctx, recv_q.take(took, lean=True), moved, wi_t, d_t).max(axis=1) > 0
+            W[took] *= seen
+            p_sel[took] *= seen
+        new.put(took, moved)
+        new.jterm[took] = term_t
+    new.W, new.M, new.p_hat = W, np.minimum(M, DI_M_CAP), p_sel
+    new.kind[~(W > 0)] = NONE
+    out.put(rows, new)
+    return out
+
+
+def shade(ctx, gbuf, res: LightReservoirs, active: np.ndarray) -> np.ndarray:
+    """(N, 3) float64: F(x_v, y) V W at the active pixels (a final visibility ray for each)."""
+    n = len(res)
+    out = np.zeros((n, 3))
+    rows = np.flatnonzero(active & (res.kind != NONE) & (res.W > 0))
+    if len(rows) == 0:
+        return out
+    recv = gbuf.recv.take(rows, lean=not ctx.plan.glossy)
+    smp = res.take(rows)
+    F, _p, _t, wi, dist = evaluate(ctx, recv, smp)
+    V = visibility(ctx, recv, smp, wi, dist)
+    out[rows] = F * V * smp.W[:, None]
+    return np.where(np.isfinite(out), out, 0.0)

@@ -1,0 +1,123 @@
+"""ReSTIR DI (restir_gi_core/restir_di.py): resampled light candidates and their spatial reuse keep
+the direct light unbiased for every light type (image means over independent seeds against a
+path-traced reference, with the power control of stats_helpers), mixed with the path tracer's
+direct light where a pixel is not eligible (glossy surfaces); the effects plan reports the stage;
+the option off leaves images as they were."""
+import numpy as np
+import pytest
+
+from restir_gi_core import Light, RenderSettings, render_frame
+from restir_gi_core.effects import EffectsPlan
+from scenes import cornell_box, glossy_box, look_at, translate
+from stats_helpers import assert_unbiased
+
+SIZE = 32
+REF_SPP = 512
+SEEDS = 12
+
+
+def lit_box(light):
+    """The Cornell box of tests/scenes.py lit by one light of each kind."""
+    if light in ("area", "mesh"):
+        return cornell_box(light)
+    if light == "several":
+        # A bright small light, a dim large one and a point light: RIS picks among them per pixel.
+        sc = cornell_box("area")
+        sc.lights.clear()
+        sc.lights += [Light("AREA", (60, 60, 60), translate(-0.6, 0.3, 1.98), shape="DISK", size=0.2),
+                      Light("AREA", (10, 10, 10), translate(0.5, -0.3, 1.98), shape="RECTANGLE", size=0.8, size_y=0.5),
+                      Light("POINT", (5, 5, 5), translate(0.7, 0.6, 0.3))]
+        return sc
+    sc = cornell_box("area")
+    sc.lights.clear()
+    at = translate(0.2, -0.2, 1.5)
+    if light == "sun":
+        # Shining in through the open front, down onto the floor and the block.
+        m = look_at((0, -3, 3), (0, 0, 0))
+        sc.lights.append(Light("SUN", (3, 3, 3), m, angle=0.1))
+    else:
+        sc.lights.append({"point": Light("POINT", (20, 20, 20), at),
+                          "sphere": Light("POINT", (20, 20, 20), at, radius=0.3),
+                          "spot": Light("SPOT", (60, 60, 60), translate(0, 0, 1.9), spot_size=2.0, spot_blend=0.6),
+                          "disk": Light("AREA", (40, 40, 40), translate(0, 0, 1.98), shape="DISK", size=0.6),
+                          "rectangle": Light("AREA", (40, 40, 40), translate(0.3, 0, 1.98), shape="RECTANGLE",
+                                             size=0.8, size_y=0.3)}[light])
+    return sc
+
+
+# The mean is taken below the ceiling: the lamp the camera sees there is the same estimate with or
+# without DI, and its edges would cost the test its power.
+LIT = slice(SIZE // 3, None)
+
+
+def direct_mean(sc, seed, **kw):
+    kw = {"restir_direct_samples": 1, **kw}     # the first path's share is all DI then
+    s = RenderSettings(SIZE, SIZE, samples=4, max_bounces=0, seed=seed, integrator="restir", restir_di=True, **kw)
+    r = render_frame(sc, s)
+    assert r.stats["nonfinite"] == 0 and "direct_reuse" in r.stats["effects"]
+    return r.passes["Combined"][LIT, :, :3].astype(np.float64).mean()
+
+
+def reference_mean(sc):
+    return render_frame(sc, RenderSettings(SIZE, SIZE, samples=REF_SPP, max_bounces=0, seed=999)).passes[
+        "Combined"][LIT, :, :3].astype(np.float64).mean()
+
+
+@pytest.mark.parametrize("spatial", [0, 1])
+@pytest.mark.parametrize("light", ["area", "mesh", "rectangle", "disk", "point", "sphere", "spot", "sun", "several"])
+def test_resampled_direct_light_is_unbiased(light, spatial):
+    ref = reference_mean(lit_box(light))
+    rel = [direct_mean(lit_box(light), 200 + k, restir_di_spatial_passes=spatial) / ref - 1 for k in range(SEEDS)]
+    assert_unbiased(rel)
+
+
+def test_glossy_pixels_keep_the_path_tracers_direct_light_and_the_mixture_is_unbiased():
+    ref = reference_mean(glossy_box())
+    rel = [direct_mean(glossy_box(), 300 + k) / ref - 1 for k in range(SEEDS)]
+    assert_unbiased(rel)
+
+
+def test_the_check_sees_a_biased_reuse():
+    """Negative control: the biased mode's 1/M normalisation (with its Jacobian-rejected and
+    one-sided neighbours) is measurably off on the rectangle light; the test above would reject it."""
+    sc = lit_box("rectangle")
+    ref = reference_mean(sc)
+    rel = [direct_mean(lit_box("rectangle"), 400 + k, restir_unbiased=False, restir_di_spatial_passes=2) / ref - 1
+           for k in range(SEEDS)]
+    with pytest.raises(AssertionError, match="biased"):
+        assert_unbiased(rel)
+
+
+def test_more_candidates_and_chains_lower_the_error():
+    sc = lit_box("several")
+    ref = render_frame(sc, RenderSettings(SIZE, SIZE, samples=REF_SPP, max_bounces=0, seed=999)).passes["Combined"]
+
+    def err(**kw):
+        out = []
+        for k in range(4):
+            s = RenderSettings(SIZE, SIZE, max_bounces=0, seed=500 + k, integrator="restir", restir_di=True,
+                               restir_di_spatial_passes=0, restir_direct_samples=1, **kw)
+            out.append(np.mean((render_frame(lit_box("several"), s).passes["Combined"] - ref)[..., :3] ** 2))
+        return np.mean(out)
+    one = err(samples=1, restir_di_candidates=1)
+    assert err(samples=1, restir_di_candidates=8) < 0.8 * one
+    assert err(samples=4, restir_di_candidates=8) < 0.5 * err(samples=1, restir_di_candidates=8)
+
+
+def test_the_plan_runs_direct_reuse_only_when_asked_and_something_emits():
+    sc = cornell_box("area")
+    off = render_frame(sc, RenderSettings(16, 16, samples=1, max_bounces=1, integrator="restir", seed=3))
+    assert "direct_reuse" not in off.stats["effects"]
+    dark = cornell_box("area")
+    dark.lights.clear()
+    r = render_frame(dark, RenderSettings(16, 16, samples=1, max_bounces=1, integrator="restir", restir_di=True))
+    assert "direct_reuse" not in r.stats["effects"]
+    assert "direct_reuse" in EffectsPlan.everything().names()
+
+
+def test_option_off_leaves_the_image_unchanged_by_forcing_the_stage():
+    """Forcing every effect on (direct_reuse included) with the option off changes nothing."""
+    s = dict(samples=1, max_bounces=1, integrator="restir", seed=4)
+    a = render_frame(cornell_box("area"), RenderSettings(16, 16, **s))
+    b = render_frame(cornell_box("area"), RenderSettings(16, 16, force_all_effects=True, **s))
+    assert np.allclose(a.passes["Combined"], b.passes["Combined"], rtol=1e-5, atol=1e-6)
