@@ -85,7 +85,7 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     # The first path alone (ReSTIR DI replaces its share of the direct-light average): its radiance,
     # Diffuse Direct, and the emission its camera ray found.
     diff_direct = diffuse_direct(ctx, direct.radiance, rec["hits"])
-    first = (direct.radiance.copy(), diff_direct.copy(), rec.get("emitted", np.zeros((n, 3))).copy())
+    first_path = (direct.radiance.copy(), diff_direct.copy(), rec.get("emitted", np.zeros((n, 3))).copy())
     if direct_paths:
         total = direct.radiance.copy()
         for rays_j, keys_j, u0_j in direct_paths:
@@ -104,12 +104,12 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     own = np.zeros((n, 3))
     rows = rec.get("rows", np.zeros(0, np.int64))
     if ctx.settings.max_bounces == 0 or len(rows) == 0 or "next_hits" not in rec:
-        return direct, gbuf, res, own, diff_direct, first
+        return direct, gbuf, res, own, diff_direct, first_path
     nh = rec["next_hits"]
     hit = np.flatnonzero(nh.hit)
     rows_h = rows[hit]
     if len(hit) == 0:
-        return direct, gbuf, res, own, diff_direct, first
+        return direct, gbuf, res, own, diff_direct, first_path
     sub_rays = type(rays)(rec["origin"][hit], rec["dir"][hit], np.full(len(hit), np.float32(1e30)),
                           np.ones(len(hit), np.float32))
     sub_rays.z_offset = 0.0
@@ -155,7 +155,7 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     res.W[rows_h] = W
     res.wsum[rows_h] = np.where(W > 0, p * W, 0.0)
     res.p_hat[rows_h], res.jterm[rows_h] = p, term
-    return direct, gbuf, res, own, diff_direct, first
+    return direct, gbuf, res, own, diff_direct, first_path
 
 
 def diffuse_direct(ctx, radiance, hits) -> np.ndarray:

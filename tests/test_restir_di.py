@@ -121,3 +121,18 @@ def test_option_off_leaves_the_image_unchanged_by_forcing_the_stage():
     a = render_frame(cornell_box("area"), RenderSettings(16, 16, **s))
     b = render_frame(cornell_box("area"), RenderSettings(16, 16, force_all_effects=True, **s))
     assert np.allclose(a.passes["Combined"], b.passes["Combined"], rtol=1e-5, atol=1e-6)
+
+
+def test_direct_and_indirect_resampling_together_stay_unbiased_over_frames():
+    """ReSTIR DI with ReSTIR GI (temporal and spatial) over 4 frames of the Cornell box: the
+    per-seed frame average's image mean matches the path tracer's."""
+    from test_restir import animate
+    ref = render_frame(cornell_box("area"), RenderSettings(SIZE, SIZE, samples=REF_SPP, max_bounces=2, seed=998)).passes[
+        "Combined"][..., :3].astype(np.float64).mean()
+    s = dict(samples=2, max_bounces=2, integrator="restir", restir_di=True, restir_direct_samples=1)
+    rel = []
+    for k in range(SEEDS):
+        res = animate(lambda f: cornell_box("area"), RenderSettings(SIZE, SIZE, seed=600 + k, **s), 4)
+        assert res[-1].stats["reused_temporal"] > 0 and all(r.stats["nonfinite"] == 0 for r in res)
+        rel.append(np.mean([r.passes["Combined"][..., :3].astype(np.float64).mean() for r in res]) / ref - 1)
+    assert_unbiased(rel)
