@@ -44,6 +44,18 @@ def test_the_speed_figures_are_those_of_docs_benchmark():
     assert f"`{bench['command']}`" in README
 
 
+def test_the_direct_light_reuse_figures_are_those_of_docs_benchmark_di():
+    base = {"Cornell box": load("docs", "benchmark_di", "cornell_box.json"), "animation": load("docs", "benchmark.json")}
+    di = {"Cornell box": load("docs", "benchmark_di", "cornell_box_di.json"),
+          "animation": load("docs", "benchmark_di", "animation_di.json")}
+    for label in base:
+        cells = [c.strip() for c in row(f"DI: {label}").strip("|").split("|")]
+        a, b = base[label]["equal_time"], di[label]["equal_time"]
+        assert b["restir_di"] and not a.get("restir_di", False)
+        assert cells[1:] == [f"{x:.4f}" for x in (a["median_restir_relmse"], a["median_pt_relmse"],
+                                                   b["median_restir_relmse"], b["median_pt_relmse"])], (label, cells)
+
+
 def test_the_check_sees_a_stale_figure():
     """Negative control: the check's formatting finds a figure that is off by 0.01."""
     s = load("docs", "study", "study.json")["summary"]["sun_room"]

@@ -214,9 +214,10 @@ def test_filter_glossy_matches_cycles():
 @pytest.mark.parametrize("direct,indirect", [(0.6, 0.0), (0.0, 0.15)])
 def test_clamps_take_away_energy_as_in_cycles(direct, indirect):
     """Clamping is per contribution, so what it removes depends on how the light was sampled: our
-    area lights are sampled by area, Cycles' by solid angle (issue 13), and our direct light loses
-    more to the same clamp.  Measured here: Clamp Direct 0.6 keeps 0.82 of Cycles' image and 0.73
-    of ours; Clamp Indirect 0.15 keeps 0.87 and 0.85."""
+    lights are chosen half by power, half uniformly, Cycles' by its light tree (issue 13), and our
+    direct light loses more to the same clamp.  Measured here (the square area light sampled by solid
+    angle in both): Clamp Direct 0.6 keeps 0.82 of Cycles' image and 0.73 of ours; Clamp Indirect
+    0.15 keeps 0.87 and 0.85."""
     sc = glass_scene("glossy")
     sc.restir_gi.clamp_direct, sc.restir_gi.clamp_indirect = direct, indirect
     ours = render_ours(sc, 64, 6)
