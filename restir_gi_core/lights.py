@@ -144,34 +144,36 @@ def spherical_rectangle(p, centre, ax_u, len_u, ax_v, len_v, u1=None, u2=None):
     x, y = ax_u, ax_v
     z = np.cross(x, y)
     d = centre[None, :] - p
-    z0 = d @ z
-    flip = z0 > 0                      # z must point away from the rectangle
-    z0 = np.where(flip, -z0, z0)
-    zs = np.where(flip[:, None], -z[None, :], z[None, :])
+    z_signed = d @ z
+    z0 = -np.abs(z_signed)             # in the frame whose z points away from the rectangle
     xc, yc = d @ x, d @ y
     x0, x1 = xc - 0.5 * len_u, xc + 0.5 * len_u
     y0, y1 = yc - 0.5 * len_v, yc + 0.5 * len_v
-    nz = np.stack([-y0, x1, y1, -x0], axis=1)
+    zz = z0 * z0
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        nz = nz / np.sqrt(nz * nz + (z0 * z0)[:, None])
-        nz = np.where(np.isfinite(nz), nz, 0.0)
-        gs = [np.arcsin(np.clip(-nz[:, i] * nz[:, (i + 1) % 4], -1, 1)) for i in range(4)]
+        # The normals of the four planes through p and an edge (columns, not an (N, 4) stack).
+        nz = []
+        for c in (-y0, x1, y1, -x0):
+            v = c / np.sqrt(c * c + zz)
+            nz.append(np.where(np.isfinite(v), v, 0.0))
+        gs = [np.arcsin(np.clip(-nz[i] * nz[(i + 1) % 4], -1.0, 1.0)) for i in range(4)]
         S = -(gs[0] + gs[1] + gs[2] + gs[3])
-        tiny = (S < MIN_RECT_SOLID_ANGLE) | ((nz * nz).min(axis=1) > 1 - 1e-12)
-        t = np.sqrt((d * d).sum(axis=1))
-        planar = -t ** 3 / (z0 * len_u * len_v)
+        near_one = np.minimum(np.minimum(nz[0] * nz[0], nz[1] * nz[1]), np.minimum(nz[2] * nz[2], nz[3] * nz[3]))
+        tiny = (S < MIN_RECT_SOLID_ANGLE) | (near_one > 1 - 1e-12)
+        t2 = xc * xc + yc * yc + zz
+        planar = -(t2 * np.sqrt(t2)) / (z0 * len_u * len_v)
         pdf = np.where(tiny, planar, 1.0 / np.where(S > 0, S, 1.0))
     pdf = np.where(np.isfinite(pdf) & (pdf > 0), pdf, 0.0)
     if u1 is None:
         return None, pdf
-    b0, b1 = nz[:, 0], nz[:, 2]
+    b0, b1 = nz[0], nz[2]
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         au = u1 * S + gs[2] + gs[3]
         sa = np.sin(au)
         fu = np.where(sa != 0, (np.cos(au) * b0 + b1) / np.where(sa != 0, sa, 1.0), 0.0)
         cu = np.clip(np.copysign(1.0 / np.sqrt(fu * fu + b0 * b0), fu), -1.0, 1.0)
         xu = np.clip(-(cu * z0) / np.maximum(np.sqrt(np.maximum(1.0 - cu * cu, 0.0)), 1e-12), x0, x1)
-        d2 = xu * xu + z0 * z0
+        d2 = xu * xu + zz
         h0 = y0 / np.sqrt(d2 + y0 * y0)
         h1 = y1 / np.sqrt(d2 + y1 * y1)
         hv = h0 + u2 * (h1 - h0)
@@ -180,7 +182,8 @@ def spherical_rectangle(p, centre, ax_u, len_u, ax_v, len_v, u1=None, u2=None):
     # Tiny rectangles: their solid angle is not resolved, sample them by area (the pdf above is planar).
     xu = np.where(tiny, xc + (u1 - 0.5) * len_u, xu)
     yv = np.where(tiny, yc + (u2 - 0.5) * len_v, yv)
-    q = p + xu[:, None] * x[None, :] + yv[:, None] * y[None, :] + z0[:, None] * zs
+    # z0 times the flipped axis is the signed distance times z: the rectangle's plane.
+    q = p + xu[:, None] * x[None, :] + yv[:, None] * y[None, :] + z_signed[:, None] * z[None, :]
     q = np.where(np.isfinite(q), q, centre[None, :])
     return q, pdf
 
