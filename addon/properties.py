@@ -75,7 +75,7 @@ class RestirGISceneSettings(bpy.types.PropertyGroup):
                     "unshadowed contribution and reuse it from neighbouring pixels (diffuse and rough surfaces)")
     direct_candidates: IntProperty(name="Light Candidates", default=8, min=1, max=64,
                                    description="Light samples per pixel and chain that ReSTIR DI chooses from")
-    direct_spatial_passes: IntProperty(name="Direct Spatial Passes", default=1, min=0, max=8,
+    direct_spatial_passes: IntProperty(name="Direct Spatial Passes", default=0, min=0, max=8,
                                        description="Spatial reuse passes of the direct-light reservoirs")
     warmup_frames: IntProperty(name="Warm-up Frames", default=0, min=0, max=100,
                                description="Render this many preceding frames without output first, to build history")

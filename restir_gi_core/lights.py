@@ -478,12 +478,14 @@ class LightSet:
         return wi.astype(np.float32), dl.astype(np.float32), Le, np.where(ok, pdf, 0), np.zeros(n, bool)
 
     # -- lights hit by BSDF-sampled (or camera) rays -------------------------------------------
-    def emitted_analytic(self, o: np.ndarray, d: np.ndarray, t_hit: np.ndarray, camera: bool, t_min=None):
+    def emitted_analytic(self, o: np.ndarray, d: np.ndarray, t_hit: np.ndarray, camera: bool, t_min=None,
+                         where: bool = False):
         """Radiance of analytic lights crossed before t_hit (and after t_min, for the part of a ray
         beyond a transparent surface), with each light's NEE pdf from o for MIS.
 
-        Returns a list of (rows, Le (k, 3), light_pdf (k,)).  Camera rays see only lights whose
-        object has Ray Visibility > Camera on (off by default in Blender).
+        Returns a list of (rows, Le (k, 3), light_pdf (k,)); where: (rows, Le, light_pdf, light
+        entry, distance along the ray (inf for the sun)).  Camera rays see only lights whose object
+        has Ray Visibility > Camera on (off by default in Blender).
         """
         after = 0.0 if t_min is None else t_min
         out = []
@@ -507,7 +509,7 @@ class LightSet:
                 cos_max = np.sqrt(np.maximum(0, 1 - L.radius ** 2 / d2))
                 to_l = -oc[rows] / np.sqrt(d2)[:, None]
                 Le = L.radiance[None, :] * L.spot_mask(-to_l)[:, None]
-                out.append((rows, Le, s.uniform_cone_pdf(cos_max) * self.pmf[e]))
+                out.append((rows, Le, s.uniform_cone_pdf(cos_max) * self.pmf[e]) + ((e, t[rows]) if where else ()))
             elif L.type == "AREA":
                 den = g.matvec(d64, L.n)
                 with np.errstate(divide="ignore", invalid="ignore"):
@@ -533,13 +535,14 @@ class LightSet:
                     pdf = spherical_rectangle(o64[rows], L.pos, L.ax_u, L.len_u, L.ax_v, L.len_v)[1]
                 else:
                     pdf = tt * tt / (L.area * cos_l)
-                out.append((rows, Le, pdf * self.pmf[e]))
+                out.append((rows, Le, pdf * self.pmf[e]) + ((e, tt) if where else ()))
             elif L.type == "SUN" and L.half > DELTA_HALF_ANGLE:
                 rows = np.flatnonzero(~np.isfinite(t_hit) & (g.matvec(d64, -L.axis) >= L.cos_half))
                 if len(rows) == 0:
                     continue
                 Le = np.broadcast_to(L.radiance, (len(rows), 3))
-                out.append((rows, Le, np.full(len(rows), s.uniform_cone_pdf(np.array(L.cos_half)) * self.pmf[e])))
+                out.append((rows, Le, np.full(len(rows), s.uniform_cone_pdf(np.array(L.cos_half)) * self.pmf[e]))
+                           + ((e, np.full(len(rows), np.inf)) if where else ()))
         return out
 
     def emitter_pdf(self, tri: np.ndarray, p_from: np.ndarray, p_hit: np.ndarray, ng_hit: np.ndarray):

@@ -27,7 +27,9 @@ import numpy as np
 
 from . import bsdf
 from . import geometry as g
+from . import microfacet as mf
 from . import rng as rng_mod
+from . import shading
 from .gbuffer import Receivers, similar
 from .geometry import luminance
 from .lights import DELTA_HALF_ANGLE
@@ -74,33 +76,43 @@ class LightReservoirs:
         return LightReservoirs(**{f.name: getattr(self, f.name).copy() for f in fields(self)})
 
 
-def eligible(ctx, recv: Receivers) -> np.ndarray:
-    """(N,) bool: receivers whose direct light ReSTIR DI estimates (module doc)."""
-    ok = recv.valid & rough_enough(recv.lobes) & ~recv.lobes.transmissive()
+def eligible(ctx, recv: Receivers, bsdf_candidates: bool) -> np.ndarray:
+    """(N,) bool: receivers whose direct light ReSTIR DI estimates (module doc).  With a BSDF-sampled
+    candidate (MIS bounds every candidate's weight): every surface without a refracting or singular
+    lobe.  Without one: diffuse and rough surfaces away from area-sampled emitters."""
+    lob = recv.lobes
+    if bsdf_candidates:
+        ok = recv.valid & ~lob.transmissive()
+        if lob.mf is not None:
+            ok &= ~np.any(lob.present() & (lob.mf.alpha.astype(np.float64) ** 2 <= mf.ROUGHNESS_SQ_THRESH), axis=1)
+        return ok
+    ok = recv.valid & rough_enough(lob) & ~lob.transmissive()
     if ok.any():
         ok &= ~ctx.lights.near_area_emitter(recv.xv)
     return ok
 
 
 # -- a light sample at receivers ------------------------------------------------------------------
-def _fcos(recv: Receivers, wi: np.ndarray, glossy: bool) -> np.ndarray:
-    """(N, 3) f |cos| at the receivers for world directions wi, 0 outside the lit side."""
+def _fcos(recv: Receivers, wi: np.ndarray, glossy: bool):
+    """((N, 3) f |cos|, (N,) the BSDF's sampling pdf) at the receivers for world directions wi, 0
+    outside the lit side."""
     if glossy:
         wi_l = g.to_local(wi, recv.t, recv.b, recv.ns)
-        f, _ = bsdf.evaluate(recv.lobes, recv.wo_local, wi_l, True)
+        f, pdf = bsdf.evaluate(recv.lobes, recv.wo_local, wi_l, True)
         cos_i = wi_l[:, 2]
     else:
         cos_i = g.dot(wi, recv.ns)
-        f = g.scale(recv.lobes.diffuse, bsdf.diffuse_lobe(cos_i))
+        f, pdf = bsdf.evaluate_diffuse(recv.lobes, recv.wo_local[:, -1], cos_i)
     # Light from the side of wo only (eligible receivers refract nothing): both normals must agree.
     ok = (cos_i > 0) & (g.dot(wi, recv.ng) > 0)
-    return np.where(ok[:, None], f, 0).astype(np.float64)
+    return np.where(ok[:, None], f, 0).astype(np.float64), np.where(ok, pdf, 0).astype(np.float64)
 
 
-def evaluate(ctx, recv: Receivers, res: LightReservoirs):
+def evaluate(ctx, recv: Receivers, res: LightReservoirs, want_pdf: bool = False):
     """The samples `res` at receivers `recv` (row for row): (F (N, 3) float64 without visibility,
     p_hat (N,), jterm (N,): cos_y / d^2, 1 where the sample keeps its measure, 0 where it emits
-    nothing towards x), and the direction and distance to y (for the visibility ray)."""
+    nothing towards x), and the direction and distance to y (for the visibility ray); want_pdf:
+    and the BSDF's pdf of sampling that direction (solid angle)."""
     n = len(res)
     lights = ctx.lights
     kind = res.kind
@@ -129,10 +141,13 @@ def evaluate(ctx, recv: Receivers, res: LightReservoirs):
         else:
             Le[rows] *= L.spot_mask(-wi[rows])[:, None]
     Le = np.where(np.isfinite(Le) & (kind != NONE)[:, None] & ((~surf) | (cos_y > 0))[:, None], Le, 0.0)
-    F = _fcos(recv, wi.astype(np.float32), ctx.plan.glossy) * Le
+    fcos, bpdf = _fcos(recv, wi.astype(np.float32), ctx.plan.glossy)
+    F = fcos * Le
     F = np.where(np.isfinite(F), F, 0.0)
     p = np.maximum(luminance(F), 0.0)
     jterm = np.where(p > 0, jterm, 0.0)
+    if want_pdf:
+        return F, p, jterm, wi, dist, np.where(kind == POINT, 0.0, bpdf)    # no BSDF ray reaches a delta light
     return F, p, jterm, wi, dist
 
 
@@ -176,12 +191,76 @@ def visibility(ctx, recv: Receivers, res: LightReservoirs, wi, dist) -> np.ndarr
 
 
 # -- initial candidates ----------------------------------------------------------------------------
+def bsdf_candidate(ctx, r: Receivers, ray: dict) -> tuple:
+    """The emitter the pixel's BSDF ray found first, as a candidate (LightReservoirs rows, its BSDF
+    pdf, its light-sampling pdf), for the receivers r.  ray: the first direct-light path's BSDF ray
+    (rows of r that have one, origin, dir, pdf, hits: what trace_paths records)."""
+    n = len(r.xv)
+    lights = ctx.lights
+    c = LightReservoirs.empty(n)
+    p_b, p_l = np.zeros(n), np.zeros(n)
+    rows, o, d, pdf, hits = ray["rows"], ray["origin"], ray["dir"], ray["pdf"], ray["hits"]
+    if len(rows) == 0:
+        return c, p_b, p_l
+    t_hit = np.where(hits.hit, hits.t, np.inf).astype(np.float64)
+    best = t_hit.copy()
+    taken = np.zeros(len(rows), bool)
+    xv = np.take(r.xv, rows, axis=0).astype(np.float64)
+    if ctx.plan.analytic_lights and lights.analytic:
+        for sub, Le, lpdf, e, t in lights.emitted_analytic(o, d, hits.t, False, where=True):
+            near = t < np.where(taken[sub], best[sub], np.inf)   # the first light the ray crosses
+            sub, Le, lpdf, t = sub[near], Le[near], lpdf[near], t[near]
+            L = lights.analytic[e]
+            out = rows[sub]
+            best[sub], taken[sub] = t, True
+            c.light[out], c.tri[out] = e, -1
+            if L.type == "SUN":
+                c.kind[out] = DIRECTION
+                c.y[out] = d[sub].astype(np.float64)
+                c.Le[out] = L.radiance
+            else:
+                c.kind[out] = SURFACE
+                c.y[out] = o[sub].astype(np.float64) + d[sub].astype(np.float64) * t[:, None]
+                if L.type == "AREA":
+                    c.ny[out], c.Le[out] = L.n, L.radiance
+                else:
+                    nrm = c.y[out] - L.pos
+                    c.ny[out] = nrm / np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)[:, None]
+                    c.Le[out] = L.radiance
+            p_l[out], p_b[out] = lpdf, pdf[sub]
+    if ctx.plan.emitter_sampling:
+        em_rows = np.flatnonzero(hits.hit & ~taken)
+        if len(em_rows):
+            em = shading.emission(ctx, hits.tri[em_rows], hits.u[em_rows], hits.v[em_rows])
+            lit = em_rows[g.row_max(em) > 0]
+            em = em[g.row_max(em) > 0]
+            if len(lit):
+                surf = ctx.tracer.surface(hits, lit)
+                out = rows[lit]
+                c.kind[out], c.light[out], c.tri[out] = SURFACE, lights.emitter_group, surf.tri
+                c.y[out] = surf.p.astype(np.float64)
+                c.ny[out], c.Le[out] = surf.ng, em
+                p_l[out] = lights.emitter_pdf(surf.tri, xv[lit], surf.p, surf.ng)
+                p_b[out] = pdf[lit]
+                taken[lit] = True
+    if ctx.plan.world_lighting and lights.world is not None:
+        miss = np.flatnonzero(~hits.hit & ~taken)
+        out = rows[miss]
+        c.kind[out], c.light[out], c.tri[out] = DIRECTION, lights.world_entry, -1
+        c.y[out] = d[miss].astype(np.float64)
+        c.Le[out] = lights.world
+        p_l[out], p_b[out] = lights.world_pdf(), pdf[miss]
+    return c, p_b, p_l
+
+
 def initial_reservoirs(ctx, recv: Receivers, keys: np.ndarray, candidates: int, chain: int,
-                       light_u0=None) -> LightReservoirs:
-    """RIS over `candidates` light samples per receiver (Bitterli et al. Alg. 1-2 with the light
-    sampler as source pdf): w_j = p_hat(y_j) / (M pdf(y_j)), one chosen by its weight,
-    W = sum(w) / p_hat(y).  M = 1 per pixel and frame (the confidence of one fresh reservoir).
-    light_u0: one (N,) light choice per candidate, stratified over the pixel's chains (rng.stratum), or None."""
+                       light_u0=None, bsdf_ray=None) -> LightReservoirs:
+    """RIS over `candidates` light samples per receiver and, given the pixel's BSDF ray (bsdf_ray,
+    see bsdf_candidate), the emitter it found (Bitterli et al. Alg. 1-2 with two source pdfs, by
+    the balance heuristic): w_j = p_hat(y_j) / (M_L p_L(y_j) + M_B p_B(y_j)), one chosen by its
+    weight, W = sum(w) / p_hat(y).  M = 1 per pixel and frame (the confidence of one fresh
+    reservoir).  light_u0: one (N,) light choice per candidate, stratified over the pixel's chains
+    (rng.stratum), or None."""
     n = len(recv.xv)
     out = LightReservoirs.empty(n)
     rows = np.flatnonzero(recv.valid)
@@ -191,6 +270,25 @@ def initial_reservoirs(ctx, recv: Receivers, keys: np.ndarray, candidates: int, 
     lights = ctx.lights
     xv = r.xv.astype(np.float64)
     cand, w = [], []
+    m_b = 0.0
+    if bsdf_ray is not None:
+        # Rows of the BSDF ray, renumbered to the receivers taken here (r).
+        where = np.full(n, -1)
+        where[rows] = np.arange(len(rows))
+        keep = where[bsdf_ray["rows"]] >= 0
+        ray = {k: (v[keep] if k != "hits" else v) for k, v in bsdf_ray.items()}
+        ray["rows"] = where[bsdf_ray["rows"]][keep]
+        h = bsdf_ray["hits"]
+        ray["hits"] = type(h)(h.tri[keep], h.t[keep], h.u[keep], h.v[keep])
+        c, p_b, p_l = bsdf_candidate(ctx, r, ray)
+        F, p, jt, _wi, _d = evaluate(ctx, r, c)
+        den = candidates * p_l + p_b
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            wj = np.where((den > 0) & (p > 0) & (p_b > 0), p / den, 0.0)
+        c.p_hat[:], c.jterm[:] = p, jt
+        cand.append(c)
+        w.append(np.where(np.isfinite(wj), wj, 0.0))
+        m_b = 1.0
     for j in range(candidates):
         u = rng_mod.uniform(keys[rows], "di_candidate", chain * 64 + j, 3)
         if light_u0 is not None:
@@ -207,9 +305,10 @@ def initial_reservoirs(ctx, recv: Receivers, keys: np.ndarray, candidates: int, 
         c.y[on_tri] = ls.point[on_tri]
         c.Le[:] = ls.Le
         _fill_light_fields(lights, c, xv, ls)
-        F, p, jt, _wi, _d = evaluate(ctx, r, c)
+        F, p, jt, _wi, _d, p_b = evaluate(ctx, r, c, want_pdf=True)
+        p_b = np.where(ls.delta, 0.0, p_b)          # no BSDF ray finds a delta light
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            wj = np.where((ls.pdf > 0) & (p > 0), p / (candidates * ls.pdf.astype(np.float64)), 0.0)
+            wj = np.where((ls.pdf > 0) & (p > 0), p / (candidates * ls.pdf.astype(np.float64) + m_b * p_b), 0.0)
         wj = np.where(np.isfinite(wj), wj, 0.0)
         c.p_hat[:], c.jterm[:] = p, jt
         cand.append(c)

@@ -85,7 +85,8 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     # The first path alone (ReSTIR DI replaces its share of the direct-light average): its radiance,
     # Diffuse Direct, and the emission its camera ray found.
     diff_direct = diffuse_direct(ctx, direct.radiance, rec["hits"])
-    first_path = (direct.radiance.copy(), diff_direct.copy(), rec.get("emitted", np.zeros((n, 3))).copy())
+    first_path = (direct.radiance.copy(), diff_direct.copy(), rec.get("emitted", np.zeros((n, 3))).copy(),
+                  bsdf_ray_per_pixel(rec, n))
     if direct_paths:
         total = direct.radiance.copy()
         for rays_j, keys_j, u0_j in direct_paths:
@@ -158,6 +159,23 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     return direct, gbuf, res, own, diff_direct, first_path
 
 
+def bsdf_ray_per_pixel(rec: dict, n: int) -> tuple:
+    """The first direct-light path's BSDF ray at x_v and what it hit, as per-pixel arrays (ReSTIR
+    DI's BSDF candidate): (has a ray, origin, direction, pdf, hit triangle (-1: miss), t, u, v)."""
+    has = np.zeros(n, bool)
+    o, d = np.zeros((n, 3), np.float32), np.zeros((n, 3), np.float32)
+    pdf = np.zeros(n)
+    tri, t = np.full(n, -1, np.int32), np.zeros(n, np.float32)
+    u, v = np.zeros(n, np.float32), np.zeros(n, np.float32)
+    rows = rec.get("rows")
+    if rows is not None and len(rows) and "next_hits" in rec:
+        h = rec["next_hits"]
+        has[rows] = True
+        o[rows], d[rows], pdf[rows] = rec["origin"], rec["dir"], rec["pdf"]
+        tri[rows], t[rows], u[rows], v[rows] = h.tri, h.t, h.u, h.v
+    return has, o, d, pdf, tri, t, u, v
+
+
 def diffuse_direct(ctx, radiance, hits) -> np.ndarray:
     """Cycles' Diffuse Direct of one camera path: its direct light without the emission it sees,
     divided by the diffuse colour of the surface that path hit."""
@@ -199,13 +217,24 @@ def direct_light_reuse(ctx, gbuf, keys, chain, phase, first, direct, direct_pass
     active = np.zeros(n, bool)
     res = restir_di.LightReservoirs.empty(n)
 
+    # The BSDF ray's emitter is a candidate too, except behind transparent surfaces (its weight there
+    # holds the choices that passed them); without it, DI keeps to rough surfaces away from emitters.
+    with_bsdf = not ctx.plan.alpha
+    ray = first[3]
+
     def initial(a, b):
         gb = rows_of(gbuf, a, b)
         # Candidate j of chain c takes stratum j * chains + c: each chain's candidates spread over the
         # whole light choice (RIS needs each candidate's marginal only), the chains interleave.
         u0 = [rng_mod.stratum(phase[a:b], j * s.samples + chain, s.samples * D) for j in range(D)]
-        active[a:b] = restir_di.eligible(ctx, gb.recv)
-        res.put(np.arange(a, b), restir_di.initial_reservoirs(ctx, gb.recv, keys[a:b], D, chain, u0))
+        active[a:b] = restir_di.eligible(ctx, gb.recv, with_bsdf)
+        bsdf_ray = None
+        if with_bsdf:
+            has, o, d, pdf, tri, t, u, v = (x[a:b] for x in ray)
+            rr = np.flatnonzero(has)
+            bsdf_ray = {"rows": rr, "origin": o[rr], "dir": d[rr], "pdf": pdf[rr],
+                        "hits": Hits(tri[rr], t[rr], u[rr], v[rr])}
+        res.put(np.arange(a, b), restir_di.initial_reservoirs(ctx, gb.recv, keys[a:b], D, chain, u0, bsdf_ray))
     ctx.runner.map(initial, n)
     radius = max(3.0, s.restir_radius * max(s.width, s.height))
     for k in range(s.restir_di_spatial_passes):
@@ -222,7 +251,7 @@ def direct_light_reuse(ctx, gbuf, keys, chain, phase, first, direct, direct_pass
     if gbuf.weight is not None:       # the camera ray's weight at x_v (transparent surfaces before it)
         light *= gbuf.weight
     rows = np.flatnonzero(active)
-    radiance, diff, emitted = (a[rows] for a in first)
+    radiance, diff, emitted = (a[rows] for a in first[:3])
     paths = s.restir_direct_samples
     direct.radiance[rows] += (emitted + light[rows] - radiance) / paths
     _col, _em, inv = shading.colour(ctx, gbuf.tri[rows], gbuf.b1[rows], gbuf.b2[rows])
@@ -305,7 +334,8 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
         tick("restir_initial", t0)
         if use_di:
             t0 = time.perf_counter()
-            first = tuple(np.concatenate([p[5][i] for p in parts]) for i in range(3))
+            first = tuple(np.concatenate([p[5][i] for p in parts]) for i in range(3)) + (
+                tuple(np.concatenate([p[5][3][i] for p in parts]) for i in range(8)),)
             direct_light_reuse(ctx, gbuf, keys, c, phase, first, direct, direct_pass)
             tick("restir_di", t0)
         stats.nonfinite += direct.nonfinite
