@@ -15,7 +15,8 @@ at the top of the file (tests/test_structure.py checks it).  Nothing here import
     gbuffer
     reservoir, resampling, shift
     history
-    temporal_reuse, spatial_reuse, restir_di
+    temporal_reuse, spatial_reuse
+    restir_di
     restir_gi
     renderer
     history_io

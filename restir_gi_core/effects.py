@@ -26,7 +26,7 @@ class EffectsPlan:
     surface_detail: bool = False     # shading normals set by Normal Map / Bump nodes (needs the glossy path's frames)
     indirect: bool = False           # bounces beyond direct lighting (max_bounces > 0)
     russian_roulette: bool = False   # only useful once paths are long enough (max_bounces >= 3)
-    temporal_reuse: bool = False     # ReSTIR GI with a usable previous frame (animations)
+    temporal_reuse: bool = False     # ReSTIR GI / DI with a usable previous frame (animations)
     spatial_reuse: bool = False      # ReSTIR GI with spatial passes and neighbours
     direct_reuse: bool = False       # ReSTIR DI: direct light resampled (needs something that emits)
     depth_of_field: bool = False     # camera rays from points on a lens (an aperture > 0)
@@ -69,10 +69,12 @@ class EffectsPlan:
         mapped = [m for m, inputs in materials_table.textured.items() if "normal" in inputs]
         detail = bool(geom.count) and bool(np.isin(geom.material, mapped).any())
         alpha = bool(geom.count) and bool(materials_table.transparent[geom.material].any())
+        emits = has_lights or has_emitters or world.emits
         return cls(analytic_lights=has_lights, emitter_sampling=has_emitters,
                    world_lighting=world.emits, glossy=glossy or detail, transmission=transmission, textures=textures, surface_detail=detail,
                    indirect=max_bounces > 0,
-                   russian_roulette=max_bounces >= 3, temporal_reuse=restir and temporal and max_bounces > 0,
+                   russian_roulette=max_bounces >= 3,
+                   temporal_reuse=restir and temporal and (max_bounces > 0 or (direct and emits)),
                    spatial_reuse=restir and spatial and max_bounces > 0,
-                   direct_reuse=restir and direct and (has_lights or has_emitters or world.emits),
+                   direct_reuse=restir and direct and emits,
                    depth_of_field=camera is not None and camera.aperture_size > 0, alpha=alpha)

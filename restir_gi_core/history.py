@@ -24,6 +24,7 @@ class ChainState:
     gbuf: GBuffer
     temporal: Reservoirs
     radius: np.ndarray     # (N,) adaptive spatial radius in pixels
+    direct: object = None  # restir_di.LightReservoirs after temporal reuse (ReSTIR DI), or None
 
 
 @dataclass

@@ -19,13 +19,15 @@ from .microfacet import MicrofacetLobe
 from .gbuffer import GBuffer, Receivers
 from .history import ChainState, History
 from .reservoir import Reservoirs
+from .restir_di import LightReservoirs
 from .scene import Camera, FlatGeometry
 from .tracer import Tracer
 
-FORMAT = 9   # 2: isotropic error bounds stored as (N,); 3: suffix path records and the lighting signature;
+FORMAT = 10  # 2: isotropic error bounds stored as (N,); 3: suffix path records and the lighting signature;
              # 4: each reservoir's target and Jacobian term at its holder; 5: float32 sample points and L_o;
              # 6: each receiver's BSDF lobes; 7: with their bump- and normal-mapped normals;
-             # 8: Cycles' closures (microfacet lobes with sample weights); 9: sheen lobes (ltc_a, ltc_b)
+             # 8: Cycles' closures (microfacet lobes with sample weights); 9: sheen lobes (ltc_a, ltc_b);
+             # 10: ReSTIR DI's light reservoirs
 _GEOM = ("v0", "v1", "v2", "ng", "area", "corner_normals", "smooth", "material", "instance", "primitive",
          "inst_tri_count", "tri_lookup")
 _GBUF = ("valid", "tri", "inst", "prim", "b1", "b2", "depth")
@@ -57,6 +59,9 @@ def save(directory: str, key, hist: History) -> str:
         for k, v in ch.temporal.arrays().items():
             arrays[f"c{c}.res.{k}"] = v
         arrays[f"c{c}.radius"] = ch.radius
+        if ch.direct is not None:
+            for f in dataclasses.fields(LightReservoirs):
+                arrays[f"c{c}.di.{f.name}"] = getattr(ch.direct, f.name)
     cam = dataclasses.asdict(hist.camera)
     cam["matrix"] = np.asarray(hist.camera.matrix).tolist()
     meta = {"format": FORMAT, "key": list(hist.key), "frame": hist.frame, "camera": cam,
@@ -94,7 +99,10 @@ def load(directory: str, key, frame: int, settings, threads=None):
             recv = Receivers(*(z[f"c{c}.recv.{k}"] for k in _RECV), lobes=lobes)
             gb = GBuffer(*(z[f"c{c}.gbuf.{k}"] for k in _GBUF), recv=recv)
             res = Reservoirs(**{f.name: z[f"c{c}.res.{f.name}"] for f in dataclasses.fields(Reservoirs)})
-            chains.append(ChainState(gb, res, z[f"c{c}.radius"]))
+            direct = None
+            if f"c{c}.di.kind" in z.files:
+                direct = LightReservoirs(**{f.name: z[f"c{c}.di.{f.name}"] for f in dataclasses.fields(LightReservoirs)})
+            chains.append(ChainState(gb, res, z[f"c{c}.radius"], direct))
     cam = meta["camera"]
     camera = Camera(**{**cam, "matrix": np.array(cam["matrix"])})
     inst_keys = [(k[0], tuple(k[1]), *k[2:]) for k in meta["inst_keys"]]

@@ -50,6 +50,8 @@ class LightSample:
     tri: np.ndarray       # (N,) int32 emissive triangle sampled (-1: not a surface in the BVH)
     point: np.ndarray     # (N, 3) float32 sampled point on that triangle
     point_error: np.ndarray  # (N,) float32 its isotropic error bound (for the shadow ray's far-end offset)
+    b1: np.ndarray | None = None   # (N,) float32 its barycentrics on that triangle
+    b2: np.ndarray | None = None
 
 
 class _AnalyticLight:
@@ -341,8 +343,9 @@ class LightSet:
         tri = np.full(n, -1, np.int32)
         point = np.zeros((n, 3), np.float32)
         perr = np.zeros(n, np.float32)
+        bary1, bary2 = np.zeros(n, np.float32), np.zeros(n, np.float32)
         if self.empty or n == 0:
-            return LightSample(wi, dist, Le, pdf, delta, choice, tri, point, perr)
+            return LightSample(wi, dist, Le, pdf, delta, choice, tri, point, perr, bary1, bary2)
         # Choose the entry, then rescale u[:, 0] so it can be reused within the entry.
         k = _pick(self.cdf, u[:, 0])
         lo = np.where(k > 0, self.cdf[np.maximum(k - 1, 0)], 0.0)
@@ -352,8 +355,8 @@ class LightSet:
             idx = np.flatnonzero(k == e)
             if e == self.emitter_group:
                 p_i = np.take(p, idx, axis=0)
-                r, (t_i, q_i, qe_i) = self._sample_emitters(p_i, u0[idx], u[idx, 1], u[idx, 2])
-                tri[idx], perr[idx] = t_i, qe_i
+                r, (t_i, q_i, qe_i, b1_i, b2_i) = self._sample_emitters(p_i, u0[idx], u[idx, 1], u[idx, 2])
+                tri[idx], perr[idx], bary1[idx], bary2[idx] = t_i, qe_i, b1_i, b2_i
                 g.put_rows(point, idx, q_i)
             elif e == self.world_entry:
                 r = self._sample_world(u[idx, 1], u[idx, 2])
@@ -371,7 +374,7 @@ class LightSet:
         bad = ~np.isfinite(pdf) | ~np.isfinite(Le[:, 0] + Le[:, 1] + Le[:, 2]) | ~np.isfinite(wi[:, 0] + wi[:, 1] + wi[:, 2])
         pdf[bad] = 0
         Le[bad] = 0
-        return LightSample(wi, dist, Le, pdf, delta, choice, tri, point, perr)
+        return LightSample(wi, dist, Le, pdf, delta, choice, tri, point, perr, bary1, bary2)
 
     def _sample_world(self, u1, u2):
         n = len(u1)
@@ -404,7 +407,7 @@ class LightSet:
             Le = g.scale(np.asarray(self.emission_at(tri, b1.astype(np.float32), b2.astype(np.float32)), np.float32), ok)
         else:
             Le = g.scale(np.take(self.mt.emission, np.take(geo.material, tri), axis=0), ok)
-        return ((wi, dl, Le, np.where(ok, pdf, 0), np.zeros(n, bool)), (tri.astype(np.int32), q32, q_err))
+        return ((wi, dl, Le, np.where(ok, pdf, 0), np.zeros(n, bool)), (tri.astype(np.int32), q32, q_err, b1, b2))
 
     def _sample_analytic(self, L: _AnalyticLight, p, u1, u2):
         """p: (N, 3) float64 shading points (None for a sun, which does not need them)."""

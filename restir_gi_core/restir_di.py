@@ -1,6 +1,8 @@
 """ReSTIR DI (Bitterli et al. 2020) at each pixel's visible point x_v: a reservoir holding one light
-sample, chosen by resampled importance sampling (RIS) among light-sampler candidates, then reused
-from neighbouring pixels (spatial reuse, Alg. 4 with pairwise MIS as ReSTIR GI's).
+sample, chosen by resampled importance sampling (RIS) among light-sampler candidates and the
+pixel's BSDF ray, reused from the previous frame (temporal reuse, by the exact motion of ReSTIR
+GI's temporal pass) and optionally from neighbouring pixels (spatial reuse, Alg. 4 with pairwise
+MIS as ReSTIR GI's).
 
 A light sample y is a point on a light (an area lamp, an emissive triangle, a sphere lamp), a delta
 point light, or a direction (the sun, the world).  Its contribution at a receiver x is
@@ -16,8 +18,7 @@ Where it runs (``eligible``): receivers whose reflected light a light sample alo
 unbounded weights: diffuse and rough surfaces (ReSTIR GI's rough_enough) that refract nothing and
 lie farther than a few radii from an area-sampled emitter (LightSet.near_area_emitter).  Every other
 pixel keeps the path tracer's direct light (NEE + BSDF ray with MIS).  The choice depends on the
-material and the geometry only, so the mixture stays unbiased.  Not yet: BSDF-sampled candidates,
-temporal reuse.
+material and the geometry only, so the mixture stays unbiased.
 """
 from __future__ import annotations
 
@@ -35,7 +36,8 @@ from .geometry import luminance
 from .lights import DELTA_HALF_ANGLE
 from .resampling import combine, contribution_weight, pick, select_clean
 from .shift import jacobian_from_terms, jacobian_ok, receiver_origins, rough_enough
-from .tracer import RAY_TMAX, SHADOW_EPSILON
+from .temporal_reuse import previous_pixels
+from .tracer import RAY_TMAX, SHADOW_EPSILON, barycentric_point
 from .transparency import transmittance
 
 NONE, SURFACE, POINT, DIRECTION = 0, 1, 2, 3
@@ -55,12 +57,19 @@ class LightReservoirs:
     M: np.ndarray        # (N,) float64 confidence
     p_hat: np.ndarray    # (N,) float64 target at the holder
     jterm: np.ndarray    # (N,) float64 cos_y / d^2 at the holder (1: measure kept)
+    # Where y lies on an emissive triangle: its instance, primitive and barycentrics, by which the
+    # temporal pass finds the point on the next frame's geometry.
+    inst: np.ndarray     # (N,) int32
+    prim: np.ndarray     # (N,) int32
+    b1: np.ndarray       # (N,) float32
+    b2: np.ndarray       # (N,) float32
 
     @classmethod
     def empty(cls, n: int) -> "LightReservoirs":
         return cls(np.zeros(n, np.int8), np.full(n, -1, np.int32), np.full(n, -1, np.int32), np.zeros((n, 3)),
                    np.zeros((n, 3), np.float32), np.zeros((n, 3), np.float32), np.zeros(n), np.zeros(n), np.zeros(n),
-                   np.ones(n))
+                   np.ones(n), np.full(n, -1, np.int32), np.full(n, -1, np.int32), np.zeros(n, np.float32),
+                   np.zeros(n, np.float32))
 
     def __len__(self) -> int:
         return len(self.kind)
@@ -174,16 +183,19 @@ def _segment_ends(recv: Receivers, res: LightReservoirs, wi, dist):
     return o, dirs, tmax
 
 
-def visibility(ctx, recv: Receivers, res: LightReservoirs, wi, dist) -> np.ndarray:
+def visibility(ctx, recv: Receivers, res: LightReservoirs, wi, dist, tracer=None) -> np.ndarray:
     """(N, 3) float64: the fraction of the light of each sample that reaches its receiver (0 / 1, or
-    the transmittance of transparent surfaces on the way)."""
+    the transmittance of transparent surfaces on the way).  tracer: another frame's (visibility in
+    that frame's geometry: 0 / 1 through its ctx.visibility-like occluded())."""
     n = len(res)
     out = np.zeros((n, 3))
     rows = np.flatnonzero(res.kind != NONE)
     if len(rows) == 0:
         return out
     o, dirs, tmax = _segment_ends(recv.take(rows, lean=True), res.take(rows), wi[rows], dist[rows])
-    if ctx.plan.alpha:
+    if tracer is not None:
+        out[rows] = (~tracer.occluded(o, dirs, tmax)).astype(np.float64)[:, None]
+    elif ctx.plan.alpha:
         out[rows] = transmittance(ctx, o, dirs, tmax)
     else:
         out[rows] = (~ctx.tracer.occluded(o, dirs, tmax)).astype(np.float64)[:, None]
@@ -238,6 +250,11 @@ def bsdf_candidate(ctx, r: Receivers, ray: dict) -> tuple:
                 surf = ctx.tracer.surface(hits, lit)
                 out = rows[lit]
                 c.kind[out], c.light[out], c.tri[out] = SURFACE, lights.emitter_group, surf.tri
+                mask = np.zeros(n, bool)
+                mask[out] = True
+                full_tri, fb1, fb2 = (np.zeros(n, np.int32), np.zeros(n, np.float32), np.zeros(n, np.float32))
+                full_tri[out], fb1[out], fb2[out] = surf.tri, hits.u[lit], hits.v[lit]
+                _set_triangle(ctx, c, mask, full_tri, fb1, fb2)
                 c.y[out] = surf.p.astype(np.float64)
                 c.ny[out], c.Le[out] = surf.ng, em
                 p_l[out] = lights.emitter_pdf(surf.tri, xv[lit], surf.p, surf.ng)
@@ -303,6 +320,7 @@ def initial_reservoirs(ctx, recv: Receivers, keys: np.ndarray, candidates: int, 
                           ls.wi.astype(np.float64))
         on_tri = ls.tri >= 0
         c.y[on_tri] = ls.point[on_tri]
+        _set_triangle(ctx, c, on_tri, ls.tri, ls.b1, ls.b2)
         c.Le[:] = ls.Le
         _fill_light_fields(lights, c, xv, ls)
         F, p, jt, _wi, _d, p_b = evaluate(ctx, r, c, want_pdf=True)
@@ -337,6 +355,16 @@ def initial_reservoirs(ctx, recv: Receivers, keys: np.ndarray, candidates: int, 
     return out
 
 
+def _set_triangle(ctx, c: LightReservoirs, rows, tri, b1, b2):
+    """The instance, primitive and barycentrics of samples on emissive triangles (rows: a mask)."""
+    if not np.any(rows):
+        return
+    t = tri[rows]
+    c.inst[rows] = np.take(ctx.geom.instance, t)
+    c.prim[rows] = np.take(ctx.geom.primitive, t)
+    c.b1[rows], c.b2[rows] = b1[rows], b2[rows]
+
+
 def _fill_light_fields(lights, c: LightReservoirs, xv, ls):
     """Per-light fields of fresh candidates: the emitting normal and the radiance before its
     direction-dependent factors (spread, spot cone, one-sidedness, 1/d^2), which evaluate applies."""
@@ -360,6 +388,93 @@ def _fill_light_fields(lights, c: LightReservoirs, xv, ls):
         else:
             c.y[rows] = L.pos
             c.Le[rows] = L.intensity
+
+
+# -- temporal reuse -----------------------------------------------------------------------------
+def _repose(res: LightReservoirs, src_geom, dst_geom, inst_map):
+    """Samples moved from one frame's geometry to another's: points on emissive triangles follow
+    their (instance, primitive, barycentrics); others stay.  Returns (samples, movable (N,) bool,
+    area ratio dst / src of the triangle: the change of the area measure)."""
+    out = res.copy()
+    n = len(res)
+    on_tri = (res.kind == SURFACE) & (res.tri >= 0)
+    ratio = np.ones(n)
+    movable = res.kind != NONE
+    if on_tri.any():
+        rows = np.flatnonzero(on_tri)
+        dinst = np.where(res.inst[rows] >= 0, inst_map[np.maximum(res.inst[rows], 0)], -1)
+        dtri = dst_geom.flat_index(dinst, res.prim[rows])
+        stri = src_geom.flat_index(res.inst[rows], res.prim[rows])
+        ok = (dtri >= 0) & (stri >= 0)
+        movable[rows[~ok]] = False
+        good = rows[ok]
+        dt, st = dtri[ok], stri[ok]
+        out.y[good] = barycentric_point(dst_geom, dt, res.b1[good], res.b2[good])[0].astype(np.float64)
+        out.ny[good] = np.take(dst_geom.ng, dt, axis=0)
+        out.tri[good], out.inst[good] = dt, dinst[ok]
+        ratio[good] = dst_geom.area[dt] / np.maximum(src_geom.area[st], 1e-300)
+    return out, movable, ratio
+
+
+def temporal_reuse(ctx, gbuf, canon: LightReservoirs, active: np.ndarray, hist, chain_prev, maps,
+                   keys: np.ndarray) -> tuple:
+    """The previous frame's light sample of each pixel's visible point (temporal_reuse.previous_pixels)
+    combined with the fresh one by pairwise MIS (unbiased: the canonical sample's target in the
+    previous frame, visibility in its own geometry) or 1/M, the previous confidence capped at
+    restir_m_cap.  The lights must be those of the previous frame (the caller checks the lighting
+    signature); points on emissive triangles follow moving objects, with the change of area in
+    the Jacobian.  Returns (reservoirs, how many pixels took the previous sample)."""
+    s = ctx.settings
+    out = canon.copy()
+    prev = chain_prev.direct
+    if prev is None:
+        return out, 0
+    rows, pp = previous_pixels(ctx, gbuf, hist, chain_prev, maps)
+    keep = active[rows] & (prev.M[pp] > 0)
+    rows, pp = rows[keep], pp[keep]
+    if len(rows) == 0:
+        return out, 0
+    c2p, p2c = maps
+    glossy = ctx.plan.glossy
+    recv_q = gbuf.recv.take(rows, lean=not glossy)
+    recv_p = chain_prev.gbuf.recv.take(pp, lean=not glossy)
+    R, movable, ratio = _repose(prev.take(pp), hist.geom, ctx.geom, p2c)
+    _F, p_q, term_q, wi_q, d_q = evaluate(ctx, recv_q, R)
+    J_t = np.where(R.kind == SURFACE, jacobian_from_terms(term_q, R.jterm) * ratio, 1.0)
+    ok_t = movable & (R.W > 0) & np.where(R.kind == SURFACE, jacobian_ok(J_t), True)
+    p_q *= ok_t
+    C = canon.take(rows)
+    p_t_yc = np.zeros(len(rows))
+    if s.restir_unbiased:
+        Cp, movable_c, ratio_c = _repose(C, ctx.geom, hist.geom, c2p)
+        _Fc, pc, term_cp, wi_c, d_c = evaluate(ctx, recv_p, Cp)
+        J_c = np.where(C.kind == SURFACE, jacobian_from_terms(term_cp, C.jterm) * ratio_c, 1.0)
+        pc *= movable_c & np.where(C.kind == SURFACE, jacobian_ok(J_c), True)
+        v = np.flatnonzero(pc > 0)
+        if len(v):
+            prev_tracer = hist.tracer
+            pc[v] *= visibility(ctx, recv_p.take(v, lean=True), Cp.take(v), wi_c[v], d_c[v],
+                                tracer=prev_tracer).max(axis=1) > 0
+        p_t_yc = pc * J_c
+    u = rng_mod.uniform(keys[rows], "di_select", 2048, 1)[:, 0].astype(np.float64)
+    c_t = np.minimum(R.M, s.restir_m_cap)
+    choice, W, M, p_sel, _w = combine(C.M, C.p_hat, C.W, [c_t], [p_q], [R.W], [J_t * ok_t], [R.p_hat],
+                                      [p_t_yc], u, s.restir_unbiased)
+    took = np.flatnonzero(choice == 0)
+    if s.restir_unbiased and len(took):
+        seen = visibility(ctx, recv_q.take(took, lean=True), R.take(took), wi_q[took], d_q[took]).max(axis=1) > 0
+        W[took] *= seen
+        p_sel[took] *= seen
+        reused = int(seen.sum())
+    else:
+        reused = len(took)
+    new = C.copy()
+    new.put(took, R.take(took))
+    new.jterm[took] = term_q[took]
+    new.W, new.M, new.p_hat = W, np.minimum(M, s.restir_m_cap), p_sel
+    new.kind[~(W > 0)] = NONE
+    out.put(rows, new)
+    return out, reused
 
 
 # -- spatial reuse ------------------------------------------------------------------------------

@@ -39,6 +39,7 @@ class FrameStats:
     replays: int = 0            # suffix paths replayed by the temporal pass (both frames' scenes)
     replays_skipped: int = 0    # replays shown unnecessary (path_record.SceneChange)
     reused_spatial: int = 0
+    reused_temporal_direct: int = 0   # pixels whose ReSTIR DI sample came from the previous frame
     nonfinite: int = 0
 
 
@@ -205,12 +206,14 @@ def shade(ctx, gbuf: GBuffer, res: Reservoirs) -> np.ndarray:
     return out
 
 
-def direct_light_reuse(ctx, gbuf, keys, chain, phase, first, direct, direct_pass):
+def direct_light_reuse(ctx, gbuf, keys, chain, phase, first, direct, direct_pass, temporal=None, stats=None):
     """ReSTIR DI for one chain (restir_di.py): where the first direct-light path's visible point is
     one DI can estimate, that path's share of the pixel's direct-light average becomes its camera
     ray's own emission plus the resampled light sample (the other paths keep theirs: each path is an
     unbiased estimate of the pixel, whatever the others hit).  direct (SampleResult) and direct_pass
-    (Diffuse Direct) are updated in place.  Returns the active pixels."""
+    (Diffuse Direct) are updated in place.  temporal: (history, its chain, instance maps) when the
+    previous frame's light samples may be reused.  Returns the reservoirs after temporal reuse (the
+    history of the next frame)."""
     s = ctx.settings
     n = len(keys)
     D = s.restir_di_candidates
@@ -236,6 +239,12 @@ def direct_light_reuse(ctx, gbuf, keys, chain, phase, first, direct, direct_pass
                         "hits": Hits(tri[rr], t[rr], u[rr], v[rr])}
         res.put(np.arange(a, b), restir_di.initial_reservoirs(ctx, gb.recv, keys[a:b], D, chain, u0, bsdf_ray))
     ctx.runner.map(initial, n)
+    if temporal is not None:
+        hist, prev, maps = temporal
+        res, took = restir_di.temporal_reuse(ctx, gbuf, res, active, hist, prev, maps, keys)
+        if stats is not None:
+            stats.reused_temporal_direct += took
+    history = res
     radius = max(3.0, s.restir_radius * max(s.width, s.height))
     for k in range(s.restir_di_spatial_passes):
         res = restir_di.spatial_reuse(ctx, gbuf, res, active, keys, radius, k)
@@ -256,7 +265,7 @@ def direct_light_reuse(ctx, gbuf, keys, chain, phase, first, direct, direct_pass
     direct.radiance[rows] += (emitted + light[rows] - radiance) / paths
     _col, _em, inv = shading.colour(ctx, gbuf.tri[rows], gbuf.b1[rows], gbuf.b2[rows])
     direct_pass[rows] += (light[rows] * inv - diff) / paths
-    return active
+    return history
 
 
 def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel=None, timer=None):
@@ -332,15 +341,20 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
         direct_pass = np.concatenate([p[4] for p in parts])
         initial_keys = res.s_key.copy()
         tick("restir_initial", t0)
+        di_history = None
         if use_di:
             t0 = time.perf_counter()
             first = tuple(np.concatenate([p[5][i] for p in parts]) for i in range(3)) + (
                 tuple(np.concatenate([p[5][3][i] for p in parts]) for i in range(8)),)
-            direct_light_reuse(ctx, gbuf, keys, c, phase, first, direct, direct_pass)
+            # Light samples are reused over frames while the lights stay the same.
+            reuse = (use_hist and c < len(history.chains) and ctx.plan.temporal_reuse and lighting == history.lighting
+                     and history.chains[c].direct is not None)
+            di_history = direct_light_reuse(ctx, gbuf, keys, c, phase, first, direct, direct_pass,
+                                            (history, history.chains[c], maps) if reuse else None, stats)
             tick("restir_di", t0)
         stats.nonfinite += direct.nonfinite
         t0 = time.perf_counter()
-        if use_hist and c < len(history.chains) and ctx.plan.temporal_reuse:
+        if use_hist and c < len(history.chains) and ctx.plan.temporal_reuse and settings.max_bounces > 0:
             prev = history.chains[c]
 
             def temporal(a, b, canon=res):
@@ -399,7 +413,7 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
         # History for the next frame: the temporal reservoirs (the paper's layout).  Carrying the final,
         # spatially reused ones (as RTXDI does) would let samples migrate between pixels, which breaks
         # the per-pixel age bound.
-        chains.append(ChainState(gbuf, temporal, radius))
+        chains.append(ChainState(gbuf, temporal, radius, di_history))
         if on_sample is not None:
             on_sample(c + 1, film)
     k = max(len(chains), 1)

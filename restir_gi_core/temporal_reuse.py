@@ -74,25 +74,19 @@ def replay_needed(ctx, change, store: Reservoirs, idx, tri, b1, b2, side, xs, re
     return need
 
 
-def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refresh: bool, stats, first_pixel: int = 0,
-                  change=None):
-    """The temporal reservoirs of this frame, written over ``canon`` (returned): the canonical
-    reservoir stays where nothing is reused.  In place because nothing reads a pixel's canonical
-    reservoir after its temporal pass, and a copy plus the join of the chunks' copies moved the
-    path records (most of a reservoir's bytes) twice per frame.
-
-    gbuf, canon and u may be a range of the frame's pixels starting at first_pixel (parallel.py);
-    the previous frame's buffers are always whole frames.  change: the path_record.SceneChange
-    between the two frames (None: replay every suffix when refreshing)."""
+def previous_pixels(ctx, gbuf, hist, chain_prev, maps):
+    """(rows, pp): the pixels of gbuf whose visible point was seen in the previous frame, and the
+    previous frame's pixel that saw it (exact motion: the point's instance, primitive and
+    barycentrics on the previous geometry, projected with the previous camera; disocclusion by
+    gbuffer.similar on that pixel's G-buffer)."""
     s = ctx.settings
-    frame = hist.frame + 1
-    out = canon
-    c2p, p2c = maps
+    c2p, _p2c = maps
     pg = hist.geom
     W_, H_ = s.width, s.height
     rows = np.flatnonzero(gbuf.valid)
+    empty = np.zeros(0, np.int64)
     if len(rows) == 0 or pg.count == 0:
-        return out
+        return empty, empty
     pinst = c2p[gbuf.inst[rows]]
     ptri = pg.flat_index(pinst, gbuf.prim[rows])
     ok = ptri >= 0
@@ -109,7 +103,28 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     ng_prev = g.scale(np.take(pg.ng, ptri, axis=0), side)
     ok = pgb.valid[pp] & similar(ng_prev, dexp, np.take(gbuf.recv.material, rows),
                                  np.take(pgb.recv.ng, pp, axis=0), pgb.depth[pp], pgb.recv.material[pp])
-    rows, pp = rows[ok], pp[ok]
+    return rows[ok], pp[ok]
+
+
+def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refresh: bool, stats, first_pixel: int = 0,
+                  change=None):
+    """The temporal reservoirs of this frame, written over ``canon`` (returned): the canonical
+    reservoir stays where nothing is reused.  In place because nothing reads a pixel's canonical
+    reservoir after its temporal pass, and a copy plus the join of the chunks' copies moved the
+    path records (most of a reservoir's bytes) twice per frame.
+
+    gbuf, canon and u may be a range of the frame's pixels starting at first_pixel (parallel.py);
+    the previous frame's buffers are always whole frames.  change: the path_record.SceneChange
+    between the two frames (None: replay every suffix when refreshing)."""
+    s = ctx.settings
+    frame = hist.frame + 1
+    out = canon
+    c2p, p2c = maps
+    pg = hist.geom
+    rows, pp = previous_pixels(ctx, gbuf, hist, chain_prev, maps)
+    if len(rows) == 0:
+        return out
+    pgb = chain_prev.gbuf
     prev_res = chain_prev.temporal
     # The MIS technique set may depend on geometry only, never on the stored sample: a previous
     # reservoir that cannot be shifted (empty, too glossy, its object gone, J rejected) still takes

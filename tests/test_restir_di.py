@@ -136,3 +136,65 @@ def test_direct_and_indirect_resampling_together_stay_unbiased_over_frames():
         assert res[-1].stats["reused_temporal"] > 0 and all(r.stats["nonfinite"] == 0 for r in res)
         rel.append(np.mean([r.passes["Combined"][..., :3].astype(np.float64).mean() for r in res]) / ref - 1)
     assert_unbiased(rel)
+
+
+def _moving_camera_box(frame):
+    sc = cornell_box("area")
+    sc.camera.matrix = look_at((0.05 * frame, -3.9, 1.0), (0, 0, 1.0))
+    return sc
+
+
+def test_light_samples_are_reused_over_frames_without_bias():
+    """Temporal reuse of light samples (the camera moves, the lights stay): the previous frame's
+    sample is taken in many pixels, and the per-seed frame average's mean matches the path tracer."""
+    from test_restir import animate
+    frames = 5
+    ref = np.mean([render_frame(_moving_camera_box(f), RenderSettings(SIZE, SIZE, samples=REF_SPP, max_bounces=0,
+                                                                      seed=990 + f)).passes["Combined"][LIT, :, :3]
+                   .astype(np.float64).mean() for f in range(1, frames + 1)])
+    s = dict(samples=2, max_bounces=0, integrator="restir", restir_di=True, restir_direct_samples=1)
+    rel = []
+    for k in range(SEEDS):
+        res = animate(_moving_camera_box, RenderSettings(SIZE, SIZE, seed=700 + k, **s), frames)
+        assert res[-1].stats["reused_temporal_direct"] > SIZE * SIZE // 4
+        rel.append(np.mean([r.passes["Combined"][LIT, :, :3].astype(np.float64).mean() for r in res]) / ref - 1)
+    assert_unbiased(rel)
+
+
+def _back_wall(frame=1):
+    """The several-lights box seen close up on its back wall: no edges in the picture, so the error
+    left is the light sampling's (not the pixel footprint's)."""
+    sc = lit_box("several")
+    sc.camera.matrix = look_at((0, -0.5, 1.0), (0, 1, 1.0))
+    return sc
+
+
+def test_temporal_reuse_lowers_the_error_of_a_still_scene():
+    ref = render_frame(_back_wall(), RenderSettings(SIZE, SIZE, samples=REF_SPP, max_bounces=0, seed=999)).passes[
+        "Combined"][..., :3]
+    from test_restir import animate
+    s = dict(samples=1, max_bounces=0, integrator="restir", restir_di=True, restir_direct_samples=1)
+
+    def err(temporal):
+        out = []
+        for k in range(4):
+            res = animate(_back_wall, RenderSettings(SIZE, SIZE, seed=800 + k, restir_temporal=temporal, **s), 6)
+            assert (res[-1].stats["reused_temporal_direct"] > 0) == temporal
+            out.append(np.mean((res[-1].passes["Combined"][..., :3] - ref) ** 2))
+        return np.mean(out)
+    # Measured: 0.0146 with the history, 0.0175 without (frame 6).  Light choice is not what is left:
+    # 64 candidates on one frame give 0.0138, against 0.0153 with 8 (the rest is mostly visibility,
+    # which RIS without it in the target does not reduce).
+    with_history, without = err(True), err(False)
+    assert with_history < 0.9 * without, (with_history, without)
+
+
+def test_light_reservoirs_survive_the_disk_cache(tmp_path):
+    from restir_gi_core import history_io
+    s = RenderSettings(16, 16, samples=1, max_bounces=0, integrator="restir", restir_di=True, seed=5)
+    r = render_frame(cornell_box("area"), s)
+    path = history_io.save(str(tmp_path), ("k",), r.history)
+    back = history_io.load(str(tmp_path), ("k",), r.history.frame, s)
+    assert path and back is not None
+    a, b = r.history.chains[0].direct, back.chains[0].direct
+    assert b is not None and np.array_equal(a.y, b.y) and np.array_equal(a.W, b.W) and np.array_equal(a.kind, b.kind)
