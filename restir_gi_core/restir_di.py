@@ -508,15 +508,12 @@ def spatial_reuse(ctx, gbuf, res: LightReservoirs, active: np.ndarray, keys: np.
     ng_q, mat_q, dq = np.take(gbuf.recv.ng, rows, axis=0), np.take(gbuf.recv.material, rows), np.take(gbuf.depth, rows)
     own = res.take(rows)
     unbiased = s.restir_unbiased
-    o_q = receiver_origins(recv_q) if unbiased else None
     cols = {name: [np.zeros(n) for _ in range(k)] for name in ("c_i", "p_q_yi", "W_i", "J_i", "p_i_own", "p_i_yc")}
-    shifted = []
     for j in range(k):
         src_all = np.maximum(nb[j], 0)
         live = np.flatnonzero((nb[j] >= 0) & np.take(active, src_all) & similar(
             np.take(gbuf.recv.ng, src_all, axis=0), np.take(gbuf.depth, src_all), np.take(gbuf.recv.material, src_all),
             ng_q, dq, mat_q))
-        shifted.append(live)
         if len(live) == 0:
             continue
         src = nb[j][live]
