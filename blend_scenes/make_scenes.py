@@ -10,6 +10,8 @@ image textures and depth of field.  Cycles renders all of them, as the ground tr
                        emissive panel (mesh light), rendered with ReSTIR GI at 640 x 360 (one
                        reservoir chain per pixel): the default scene of ``build.py render``.
 * light_types.blend  - point, spot, disk, rectangle and sun lights on a floor and a wall.
+* many_lights.blend  - a hall lit by 56 small ceiling lamps and 8 emissive strips, boxes casting
+                       shadows, the camera walking in over frames 1-8.
 * features.blend     - what users' scenes call for: image textures (sRGB colour, Non-Color roughness
                        through a Mapping node), a tangent-space normal map, an alpha cut-out, a glass
                        sphere, a sun, an area light, a dim world and depth of field; the camera moves
@@ -234,6 +236,42 @@ def light_types():
     return sc
 
 
+def many_lights():
+    """A low hall lit by 56 small ceiling lamps of different colours and powers and 8 emissive
+    strips along the walls, with boxes casting shadows; the camera walks in over frames 1-8.  The
+    case where choosing among many lights matters most (ReSTIR DI, light selection)."""
+    sc = reset()
+    white = diffuse("White", (0.75, 0.75, 0.75))
+    grey = diffuse("Grey", (0.45, 0.45, 0.5))
+    quad("Floor", (-5, -5, 0), (5, -5, 0), (5, 5, 0), (-5, 5, 0), white)
+    quad("Ceiling", (-5, -5, 2.4), (-5, 5, 2.4), (5, 5, 2.4), (5, -5, 2.4), white)
+    quad("Back", (-5, 5, 0), (5, 5, 0), (5, 5, 2.4), (-5, 5, 2.4), white)
+    quad("Left", (-5, -5, 0), (-5, 5, 0), (-5, 5, 2.4), (-5, -5, 2.4), white)
+    quad("Right", (5, -5, 0), (5, -5, 2.4), (5, 5, 2.4), (5, 5, 0), white)
+    for k, (x, y) in enumerate(((-2.5, 1.5), (0.5, 2.5), (2.8, 0.5), (-1.0, -0.5), (1.8, -2.0))):
+        box(f"Box{k}", (0.6, 0.6, 0.4 + 0.25 * k), grey, (x, y, 0.2 + 0.125 * k), rotation_z=0.3 * k)
+    colours = ((1.0, 0.85, 0.7), (0.7, 0.85, 1.0), (1.0, 0.6, 0.5), (0.8, 1.0, 0.7))
+    for i in range(7):
+        for j in range(8):
+            k = i * 8 + j
+            add_light(sc, f"Lamp{k:02d}", "AREA", 0.8 + 3.2 * ((k * 37) % 11) / 10.0,
+                      (-4.2 + 1.4 * i, -4.2 + 1.2 * j, 2.38), shape="SQUARE", size=0.15, color=colours[k % 4])
+    for k in range(8):
+        x = -4.4 + 1.25 * k
+        side = -4.98 if k % 2 else 4.98
+        quad(f"Strip{k}", (side, x, 0.9), (side, x + 0.5, 0.9), (side, x + 0.5, 0.95), (side, x, 0.95),
+             emission(f"StripGlow{k}", colours[k % 4], 6.0))
+    cam = camera((0.0, -4.6, 1.5), (82, 0, 0), lens=24)
+    sc.frame_start, sc.frame_end = 1, 8
+    for f in range(1, 9):
+        cam.location.y = -4.6 + 0.12 * (f - 1)
+        cam.keyframe_insert("location", frame=f)
+    set_render(sc, 160, 90, 16, 4)
+    sc.restir_gi.integrator = "RESTIR"
+    sc.frame_set(1)
+    return sc
+
+
 def packed_image(name, px, colorspace):
     """An 8-bit RGBA image from float pixels (h, w, 4) in 0..1 (stored values), packed into the .blend."""
     import numpy as np
@@ -362,7 +400,7 @@ def features():
 
 
 SCENES = {"cornell_box": cornell_box, "sun_room": sun_room, "animation": animation, "light_types": light_types,
-          "features": features}
+          "features": features, "many_lights": many_lights}
 
 
 def main(names=None):

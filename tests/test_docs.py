@@ -46,10 +46,12 @@ def test_the_speed_figures_are_those_of_docs_benchmark():
 
 def test_the_direct_light_reuse_figures_are_those_of_docs_benchmark_di():
     base = {"Cornell box": load("docs", "benchmark_di", "cornell_box.json"), "animation": load("docs", "benchmark.json"),
-            "light types": load("docs", "benchmark_di", "light_types.json")}
+            "light types": load("docs", "benchmark_di", "light_types.json"),
+            "many lights": load("docs", "benchmark_di", "many_lights.json")}
     di = {"Cornell box": load("docs", "benchmark_di", "cornell_box_di.json"),
           "animation": load("docs", "benchmark_di", "animation_di.json"),
-          "light types": load("docs", "benchmark_di", "light_types_di.json")}
+          "light types": load("docs", "benchmark_di", "light_types_di.json"),
+          "many lights": load("docs", "benchmark_di", "many_lights_di.json")}
     for label in base:
         cells = [c.strip() for c in row(f"DI: {label}").strip("|").split("|")]
         a, b = base[label]["equal_time"], di[label]["equal_time"]
