@@ -26,6 +26,7 @@ REFERENCES = {
     "animation": (64, 36, 5, 4, 16384),
     "light_types": (64, 36, 1, 2, 16384),
     "features": (64, 36, 8, 6, 16384),
+    "many_lights": (64, 36, 5, 4, 16384),
 }
 
 
