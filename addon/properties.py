@@ -32,6 +32,10 @@ class RestirGISceneSettings(bpy.types.PropertyGroup):
     caustics_refractive: BoolProperty(
         name="Refractive Caustics", default=True,
         description="Use refractive caustics, resulting in a brighter image (more noise but added realism)")
+    use_light_tree: BoolProperty(
+        name="Light Tree", default=True,
+        description="Sample multiple lights more efficiently based on estimated contribution at every shading "
+                    "point (as Cycles' Light Tree)")
     clamp_direct: FloatProperty(
         name="Direct Light", default=0.0, min=0.0, soft_max=100.0,
         description="If non-zero, the maximum value for a direct sample, higher values are clamped to it "
@@ -99,6 +103,7 @@ def to_render_settings(props, width, height, film_transparent=False):
                                transmission_bounces=props.transmission_bounces,
                                caustics_reflective=props.caustics_reflective,
                                caustics_refractive=props.caustics_refractive, clamp_direct=props.clamp_direct,
+                               light_tree=props.use_light_tree,
                                clamp_indirect=props.clamp_indirect, filter_glossy=props.filter_glossy,
                                integrator=props.integrator.lower(), force_all_effects=props.force_all_effects,
                                film_transparent=film_transparent, restir_temporal=props.use_temporal,

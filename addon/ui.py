@@ -75,6 +75,16 @@ class RESTIR_GI_RENDER_PT_restir(RestirGIButtonsPanel, bpy.types.Panel):
         col.prop(p, "history_dir")
 
 
+class RESTIR_GI_RENDER_PT_sampling_lights(RestirGIButtonsPanel, bpy.types.Panel):
+    """Sampling > Lights, as Cycles: the light tree."""
+    bl_label = "Lights"
+    bl_parent_id = "RESTIR_GI_RENDER_PT_sampling"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        self.split_layout().prop(context.scene.restir_gi, "use_light_tree")
+
+
 class RESTIR_GI_RENDER_PT_light_paths(RestirGIButtonsPanel, bpy.types.Panel):
     bl_label = "Light Paths"
 
@@ -172,7 +182,8 @@ class RESTIR_GI_WORLD_PT_surface(RestirGISurfacePanel, bpy.types.Panel):
             draw_node_surface(self.layout, world, "world")
 
 
-classes = (RESTIR_GI_RENDER_PT_sampling, RESTIR_GI_RENDER_PT_restir, RESTIR_GI_RENDER_PT_light_paths,
+classes = (RESTIR_GI_RENDER_PT_sampling, RESTIR_GI_RENDER_PT_restir, RESTIR_GI_RENDER_PT_sampling_lights,
+           RESTIR_GI_RENDER_PT_light_paths,
            RESTIR_GI_RENDER_PT_light_paths_clamping, RESTIR_GI_RENDER_PT_light_paths_caustics,
            RESTIR_GI_VIEW_LAYER_PT_passes_data, RESTIR_GI_RENDER_PT_debug, RESTIR_GI_MATERIAL_PT_surface,
            RESTIR_GI_WORLD_PT_surface)

@@ -4,12 +4,12 @@ Import hierarchy, one layer per line, lowest first: a module imports only module
 at the top of the file (tests/test_structure.py checks it).  Nothing here imports bpy.
 
     geometry, rng, sampling, parallel, settings, effects, textures, microfacet_lut, procedural
-    nodes, microfacet
+    nodes, microfacet, light_tree
     sheen
     closures, layering, microfacet_tables
     scene
-    tracer, bsdf, camera, lights, film
-    path_record, shading
+    tracer, bsdf, camera, film
+    path_record, shading, lights
     transparency, denoising
     path_tracer
     gbuffer

@@ -17,8 +17,10 @@ with P = colour * energy * 2^exposure:
 * emissive triangles: radiance = Emission Color * Strength, two-sided; sampled by area x luminance.
 * world: uniform radiance, sampled uniformly over the sphere.
 
-Lights are chosen for NEE with probability half proportional to a power estimate, half uniform (a
-sampling choice, not a bias).  Every pdf returned is in solid angle at the shading point and includes that choice.
+Choosing a light for NEE (a sampling choice, not a bias): first among 'local' lights (all with a
+position), each sun and the world, half by a power estimate and half uniformly; then among the local
+ones by a light tree's importance at the shading point (light_tree.py), as Cycles does.  Every pdf
+returned is in solid angle at the shading point and includes that choice (selection_pmf).
 """
 from __future__ import annotations
 
@@ -29,7 +31,9 @@ import numpy as np
 from . import geometry as g
 from . import sampling as s
 from .geometry import luminance
+from .light_tree import FlatSelection, LightTree
 from .scene import Light
+from .tracer import RAY_TMAX, _build_scene
 
 DELTA_HALF_ANGLE = 1e-6  # a sun below this half-angle is a delta light (as Cycles treats angle 0)
 
@@ -140,15 +144,16 @@ def spherical_rectangle(p, centre, ax_u, len_u, ax_v, len_v, u1=None, u2=None):
     """Urena, Fajardo and King 2013, "An Area-Preserving Parametrization for Spherical Rectangles",
     in the cancellation-free form of Cycles' area_light_rect_sample (asin of the internal angles).
 
-    p (N, 3) float64 shading points; the rectangle: centre, unit axes ax_u, ax_v, side lengths.
+    p (N, 3) float64 shading points; the rectangle: centre, unit axes ax_u, ax_v, side lengths, one
+    for all points or one per point ((N, 3) and (N,) arrays).
     Returns (points (N, 3) on the rectangle, or None without u1/u2; solid-angle pdf (N,)): uniform
     in the solid angle the rectangle subtends at p."""
-    x, y = ax_u, ax_v
-    z = np.cross(x, y)
-    d = centre[None, :] - p
-    z_signed = d @ z
+    z = np.cross(ax_u, ax_v)
+    x, y, z = (np.broadcast_to(a, p.shape) for a in (ax_u, ax_v, z))
+    d = centre - p
+    z_signed = g.dot(d, z)
     z0 = -np.abs(z_signed)             # in the frame whose z points away from the rectangle
-    xc, yc = d @ x, d @ y
+    xc, yc = g.dot(d, x), g.dot(d, y)
     x0, x1 = xc - 0.5 * len_u, xc + 0.5 * len_u
     y0, y1 = yc - 0.5 * len_v, yc + 0.5 * len_v
     zz = z0 * z0
@@ -185,8 +190,8 @@ def spherical_rectangle(p, centre, ax_u, len_u, ax_v, len_v, u1=None, u2=None):
     xu = np.where(tiny, xc + (u1 - 0.5) * len_u, xu)
     yv = np.where(tiny, yc + (u2 - 0.5) * len_v, yv)
     # z0 times the flipped axis is the signed distance times z: the rectangle's plane.
-    q = p + xu[:, None] * x[None, :] + yv[:, None] * y[None, :] + z_signed[:, None] * z[None, :]
-    q = np.where(np.isfinite(q), q, centre[None, :])
+    q = p + xu[:, None] * x + yv[:, None] * y + z_signed[:, None] * z
+    q = np.where(np.isfinite(q), q, np.broadcast_to(centre, q.shape))
     return q, pdf
 
 
@@ -220,56 +225,171 @@ class LightSet:
     """
 
     def __init__(self, lights, geom, materials_table, world_color, scene_radius: float,
-                 use_lights=True, use_emitters=True, use_world=True, emission_at=None):
+                 use_lights=True, use_emitters=True, use_world=True, emission_at=None, light_tree=True):
         """emission_at(tri, b1, b2) -> (N, 3): the emitted radiance at points of flat triangles
-        (shading.emission), for emitters whose Emission is textured; None: the table's constants."""
+        (shading.emission), for emitters whose Emission is textured; None: the table's constants.
+        light_tree: choose among local lights by a light tree (else by a constant pmf, FlatSelection)."""
+        self.use_tree = light_tree
         self.emission_at = emission_at
         self.analytic = [_AnalyticLight(l, scene_radius) for l in lights] if use_lights else []
         self.analytic = [l for l in self.analytic if l.power > 0]
         self.geom = geom
         self.mt = materials_table
         self.world = np.asarray(world_color, np.float32) if use_world and max(world_color) > 0 else None
-        weights = [l.power for l in self.analytic]
-        # Emissive triangles, chosen within the group by area x luminance (degenerate ones are
-        # already gone from the flat geometry, so no area is zero here).
+        # Emissive triangles, weighted by area x luminance (degenerate ones are already gone from
+        # the flat geometry, so no area is zero here).
         self.emitter_tris = np.zeros(0, np.int64)
-        self.emitter_group = -1
+        self.emitter_group = len(self.analytic)      # the entry of every emissive triangle
+        emitter_energy = np.zeros(0)
         if use_emitters and geom.count:
             em_lum = luminance(materials_table.emission[geom.material].astype(np.float64))
             textured = self._textured_emitters(geom, materials_table)
             if len(textured):
-                # Textured emission: chosen by its mean over four points of each triangle (any
-                # choice weight is unbiased; one that is 0 leaves that triangle to BSDF rays).
+                # Textured emission: weighted by its mean over four points of each triangle (any
+                # weight is unbiased; one that is 0 leaves that triangle to BSDF rays).
                 em_lum[textured] = self._mean_luminance(textured)
             w = geom.area * em_lum
-            tri = np.flatnonzero(w > 0)
-            if len(tri):
-                self.emitter_tris = tri
-                pm = w[tri] / w[tri].sum()
-                self.emitter_cdf = np.cumsum(pm)
-                self.emitter_cdf[-1] = 1.0
-                self.emitter_pmf_full = np.zeros(geom.count)
-                self.emitter_pmf_full[tri] = pm
-                self.emitter_group = len(weights)
-                weights.append(np.pi * w[tri].sum())
+            tri = np.flatnonzero(np.isfinite(w) & (w > 0))
+            self.emitter_tris = tri
+            emitter_energy = np.pi * w[tri]
+        if not len(self.emitter_tris):
+            self.emitter_group = -1
         self.world_entry = -1
         if self.world is not None:
-            self.world_entry = len(weights)
-            weights.append(luminance(self.world.astype(np.float64)) * 4 * np.pi ** 2 * scene_radius ** 2)
-        weights = np.array(weights, np.float64)
+            self.world_entry = len(self.analytic) + 1
+        self._build_selection(emitter_energy, scene_radius)
+        self._build_rectangles()
+        self._spheres = self._area_emitter_spheres()
+
+    # -- choosing a light ------------------------------------------------------------------------
+    def _build_selection(self, emitter_energy, scene_radius):
+        """Two levels: a top choice among 'local' (every light with a position: point, spot, area
+        lights and emissive triangles, in one light tree), each sun and the world, half by power and
+        half uniform; then, for local, the light tree's choice at the shading point."""
+        local = [e for e, L in enumerate(self.analytic) if L.type != "SUN"]
+        n_tri = len(self.emitter_tris)
+        self.tree = None
+        self.leaf_entry = np.zeros(0, np.int64)     # tree emitter -> entry (analytic index or emitter_group)
+        self.tree_index_of_entry = np.full(len(self.analytic), -1, np.int64)
+        self.tree_index_of_tri = np.full(self.geom.count if n_tri else 0, -1, np.int64)
+        top_weights, self.top_entry = [], []        # top_entry: -2 local, else an entry
+        if local or n_tri:
+            lo, hi, energy, axis, t_o, t_e = self._tree_emitters(local, emitter_energy)
+            self.tree = LightTree(lo, hi, energy, axis, t_o, t_e) if self.use_tree else \
+                FlatSelection(energy, np.r_[np.full(len(local), -1), np.zeros(n_tri, np.int64)])
+            self.leaf_entry = np.array(local + [self.emitter_group] * n_tri, np.int64)
+            self.tree_index_of_entry[local] = np.arange(len(local))
+            if n_tri:
+                self.tree_index_of_tri[self.emitter_tris] = len(local) + np.arange(n_tri)
+            top_weights.append(energy.sum())
+            self.top_entry.append(-2)
+        for e, L in enumerate(self.analytic):
+            if L.type == "SUN":
+                top_weights.append(L.power)
+                self.top_entry.append(e)
+        if self.world is not None:
+            top_weights.append(luminance(self.world.astype(np.float64)) * 4 * np.pi ** 2 * scene_radius ** 2)
+            self.top_entry.append(self.world_entry)
+        weights = np.array(top_weights, np.float64)
         self.count = len(weights)
+        self.top_pmf = np.zeros(0)
+        self.local_pmf = 0.0
         if self.count:
             weights = np.where(np.isfinite(weights) & (weights > 0), weights, 0)
             if weights.sum() <= 0:
                 weights = np.ones(self.count)
-            # Defensive mixture: half by power, half uniform, so a dim light near the shading point is
-            # not starved by a strong one far away (power alone knows nothing of distance).
-            self.pmf = 0.5 * weights / weights.sum() + 0.5 / self.count
-            self.cdf = np.cumsum(self.pmf)
-            self.cdf[-1] = 1.0
-        else:
-            self.pmf = np.zeros(0)
-        self._spheres = self._area_emitter_spheres()
+            # Defensive mixture: half by power, half uniform, so a dim sun is not starved by a
+            # strong lamp (power alone knows nothing of distance; the tree does, within local).
+            self.top_pmf = 0.5 * weights / weights.sum() + 0.5 / self.count
+            self.top_cdf = np.cumsum(self.top_pmf)
+            self.top_cdf[-1] = 1.0
+            if self.tree is not None:
+                self.local_pmf = float(self.top_pmf[0])
+        self.entry_top_pmf = {e: float(pm) for e, pm in zip(self.top_entry, self.top_pmf) if e != -2}
+
+    def _build_rectangles(self):
+        """Rectangles sampled by solid angle, as arrays: NEE and BSDF-ray hits handle all of them in
+        one vectorized pass (rather than one pass per light, which costs more than the maths when
+        a scene has dozens of small lamps)."""
+        ent = [e for e, L in enumerate(self.analytic) if L.type == "AREA" and L.solid_angle_sampled]
+        self.rect_entry = np.array(ent, np.int64)
+        self.rect_slot = np.full(len(self.analytic) + 2, -1, np.int64)   # entry -> slot (-1: not one)
+        self.rect_slot[self.rect_entry] = np.arange(len(ent))
+        Ls = [self.analytic[e] for e in ent]
+        col = lambda f: np.array([np.ravel(f(L)) for L in Ls], np.float64).reshape(len(Ls), 3)  # noqa: E731
+        self.rect_pos, self.rect_n = col(lambda L: L.pos), col(lambda L: L.n)
+        self.rect_ax_u, self.rect_ax_v = col(lambda L: L.ax_u), col(lambda L: L.ax_v)
+        self.rect_len_u = np.array([L.len_u for L in Ls], np.float64)
+        self.rect_len_v = np.array([L.len_v for L in Ls], np.float64)
+        self.rect_radiance = col(lambda L: L.radiance)
+        self.rect_camera = np.array([L.visible_camera for L in Ls], bool)
+        self._rect_scene = None
+
+    def _rect_choice_pmf(self, p, slot):
+        """(N,) selection pmf of rectangles of slots slot (N,) at points p (N, 3)."""
+        entry = self.rect_entry[slot]
+        if self.tree is not None and self.local_pmf > 0:
+            return self.local_pmf * self.tree.pmf(p, self.tree_index_of_entry[entry])
+        return np.zeros(len(p))
+
+    def _tree_emitters(self, local, emitter_energy):
+        """Bounding boxes, energies and orientation cones of the local lights then the emissive
+        triangles (light_tree.LightTree's inputs)."""
+        lo, hi, energy, axis, t_o, t_e = [], [], [], [], [], []
+        for e in local:
+            L = self.analytic[e]
+            if L.type == "AREA":
+                corners = L.pos + np.array([su * 0.5 * L.u + sv * 0.5 * L.v for su in (-1, 1) for sv in (-1, 1)])
+                lo.append(corners.min(axis=0))
+                hi.append(corners.max(axis=0))
+                axis.append(L.n)
+                t_o.append(0.0)
+                t_e.append(min(np.pi / 2, 0.5 * L.spread))
+            else:
+                lo.append(L.pos - L.radius)
+                hi.append(L.pos + L.radius)
+                if L.type == "SPOT":
+                    axis.append(L.axis)
+                    t_o.append(0.0)
+                    t_e.append(min(np.pi, np.arccos(np.clip(L.cos_half_spot, -1, 1))))
+                else:
+                    axis.append(np.array([0.0, 0.0, 1.0]))
+                    t_o.append(np.pi)
+                    t_e.append(np.pi / 2)
+            energy.append(L.power)
+        lo = np.array(lo, np.float64).reshape(-1, 3)
+        hi = np.array(hi, np.float64).reshape(-1, 3)
+        axis = np.array(axis, np.float64).reshape(-1, 3)
+        t = self.emitter_tris
+        if len(t):
+            v = np.stack([self.geom.v0[t], self.geom.v1[t], self.geom.v2[t]], axis=1).astype(np.float64)
+            lo = np.concatenate([lo, v.min(axis=1)])
+            hi = np.concatenate([hi, v.max(axis=1)])
+            # Two-sided: an axis in the triangle's plane with theta_o = pi/2 holds both normals (Cycles).
+            edge = v[:, 0] - v[:, 1]
+            en = np.linalg.norm(edge, axis=1)
+            axis = np.concatenate([axis, edge / np.where(en > 0, en, 1)[:, None]])
+            t_o += [np.pi / 2] * len(t)
+            t_e += [np.pi / 2] * len(t)
+            energy = np.concatenate([np.array(energy, np.float64), emitter_energy])
+        return lo, hi, np.asarray(energy, np.float64), axis, np.array(t_o), np.array(t_e)
+
+    def selection_pmf(self, p: np.ndarray, entry: int, tri: np.ndarray | None = None) -> np.ndarray:
+        """(N,) probability that NEE at points p (N, 3) picks light entry (and, for the emissive
+        triangles' entry, triangle tri (N,)): the pmf the light sample's pdf includes."""
+        n = len(p)
+        if entry in self.entry_top_pmf:
+            return np.full(n, self.entry_top_pmf[entry])
+        if self.tree is None:
+            return np.zeros(n)
+        if entry == self.emitter_group and entry >= 0:
+            k = np.take(self.tree_index_of_tri, np.asarray(tri, np.int64))
+            pm = self.tree.pmf(p, np.maximum(k, 0))
+            return self.local_pmf * np.where(k >= 0, pm, 0.0)
+        k = self.tree_index_of_entry[entry] if 0 <= entry < len(self.analytic) else -1
+        if k < 0:
+            return np.zeros(n)
+        return self.local_pmf * self.tree.pmf(p, np.full(n, k))
 
     def _textured_emitters(self, geom, mt) -> np.ndarray:
         """Triangles whose material's emission is an expression (textured)."""
@@ -346,16 +466,43 @@ class LightSet:
         bary1, bary2 = np.zeros(n, np.float32), np.zeros(n, np.float32)
         if self.empty or n == 0:
             return LightSample(wi, dist, Le, pdf, delta, choice, tri, point, perr, bary1, bary2)
-        # Choose the entry, then rescale u[:, 0] so it can be reused within the entry.
-        k = _pick(self.cdf, u[:, 0])
-        lo = np.where(k > 0, self.cdf[np.maximum(k - 1, 0)], 0.0)
-        u0 = np.clip((u[:, 0] - lo) / np.maximum(self.pmf[k], 1e-300), 0, 1 - 1e-7).astype(np.float32)
-        choice[:] = k
-        for e in np.flatnonzero(np.bincount(k, minlength=self.count)):   # the entries chosen (no sort)
-            idx = np.flatnonzero(k == e)
+        # The top choice, then (for local lights) the tree's choice with u[:, 0] rescaled.
+        k = _pick(self.top_cdf, u[:, 0])
+        lo = np.where(k > 0, self.top_cdf[np.maximum(k - 1, 0)], 0.0)
+        u0 = np.clip((u[:, 0] - lo) / np.maximum(self.top_pmf[k], 1e-300), 0, 1 - 1e-12)
+        entry = np.asarray(self.top_entry, np.int64)[k]
+        sel = self.top_pmf[k]
+        chosen_tri = np.full(n, -1, np.int64)
+        local = np.flatnonzero(entry == -2)
+        if len(local):
+            em, pm, _ = self.tree.sample(np.take(p, local, axis=0), u0[local])
+            entry[local] = np.where(em >= 0, self.leaf_entry[np.maximum(em, 0)], -1)
+            sel[local] *= pm
+            on_tri = em >= len(self.leaf_entry) - len(self.emitter_tris)
+            chosen_tri[local[on_tri]] = self.emitter_tris[em[on_tri] - (len(self.leaf_entry) - len(self.emitter_tris))]
+        choice[:] = entry
+        slot = np.where(entry >= 0, self.rect_slot[np.maximum(entry, 0)], -1)
+        rect_rows = np.flatnonzero(slot >= 0)
+        if len(rect_rows):
+            k = slot[rect_rows]
+            p_i = np.take(p, rect_rows, axis=0).astype(np.float64)
+            q, pdf_i = spherical_rectangle(p_i, self.rect_pos[k], self.rect_ax_u[k], self.rect_len_u[k],
+                                           self.rect_ax_v[k], self.rect_len_v[k],
+                                           u[rect_rows, 1].astype(np.float64), u[rect_rows, 2].astype(np.float64))
+            dv = q - p_i
+            dl = np.sqrt(g.dot(dv, dv))
+            w_i = dv / np.where(dl > 0, dl, 1)[:, None]
+            cos_l = -g.dot(w_i, self.rect_n[k])                  # > 0 when p is in front of the light
+            ok = (cos_l > 1e-7) & (dl > 0) & np.isfinite(pdf_i)
+            g.put_rows(wi, rect_rows, w_i.astype(np.float32))
+            dist[rect_rows] = dl
+            g.put_rows(Le, rect_rows, (self.rect_radiance[k] * ok[:, None]).astype(np.float32))
+            pdf[rect_rows] = np.where(ok, pdf_i, 0) * sel[rect_rows]
+        for e in np.unique(entry[(entry >= 0) & (slot < 0)]).tolist():
+            idx = np.flatnonzero(entry == e)
             if e == self.emitter_group:
                 p_i = np.take(p, idx, axis=0)
-                r, (t_i, q_i, qe_i, b1_i, b2_i) = self._sample_emitters(p_i, u0[idx], u[idx, 1], u[idx, 2])
+                r, (t_i, q_i, qe_i, b1_i, b2_i) = self._sample_emitters(p_i, chosen_tri[idx], u[idx, 1], u[idx, 2])
                 tri[idx], perr[idx], bary1[idx], bary2[idx] = t_i, qe_i, b1_i, b2_i
                 g.put_rows(point, idx, q_i)
             elif e == self.world_entry:
@@ -368,7 +515,7 @@ class LightSet:
             g.put_rows(wi, idx, w_i)
             dist[idx] = d_i
             g.put_rows(Le, idx, np.broadcast_to(L_i, (len(idx), 3)))
-            pdf[idx] = pdf_i * self.pmf[e]
+            pdf[idx] = pdf_i * sel[idx]
             delta[idx] = delta_i
         # A non-finite component anywhere in a row makes the row's sum non-finite: one pass each.
         bad = ~np.isfinite(pdf) | ~np.isfinite(Le[:, 0] + Le[:, 1] + Le[:, 2]) | ~np.isfinite(wi[:, 0] + wi[:, 1] + wi[:, 2])
@@ -382,12 +529,11 @@ class LightSet:
         return (wi, np.full(n, np.inf, np.float32), np.broadcast_to(self.world, (n, 3)),
                 np.full(n, 1 / (4 * np.pi), np.float32), np.zeros(n, bool))
 
-    def _sample_emitters(self, p, u0, u1, u2):
-        """p: (N, 3) float32 shading points.  The connection is float32 (the difference of two float32
-        points is correctly rounded), its pdf float64."""
+    def _sample_emitters(self, p, tri, u1, u2):
+        """Points on the chosen emissive triangles tri (N,) for shading points p (N, 3) float32.  The
+        connection is float32 (the difference of two float32 points is correctly rounded), its pdf
+        (float64, solid angle, without the choice) too."""
         n = len(p)
-        j = _pick(self.emitter_cdf, u0)
-        tri = self.emitter_tris[j]
         b1, b2 = s.uniform_triangle(u1, u2)
         geo = self.geom
         b0 = (np.float32(1) - b1 - b2).astype(np.float32)
@@ -401,7 +547,7 @@ class LightSet:
         wi = g.scale(d, one / np.where(dl > 0, dl, one))
         cos_l = np.abs(g.dot(wi, np.take(geo.ng, tri, axis=0)))
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            pdf = self.emitter_pmf_full[tri] * d2.astype(np.float64) / (geo.area[tri] * cos_l.astype(np.float64))
+            pdf = d2.astype(np.float64) / (geo.area[tri] * cos_l.astype(np.float64))
         ok = (dl > 0) & (cos_l > 1e-7) & np.isfinite(pdf)
         if self.emission_at is not None:
             Le = g.scale(np.asarray(self.emission_at(tri, b1.astype(np.float32), b2.astype(np.float32)), np.float32), ok)
@@ -494,8 +640,12 @@ class LightSet:
         out = []
         o64 = o.astype(np.float64)
         d64 = d.astype(np.float64)
+        if len(self.rect_entry):
+            out += self._rectangles_hit(o64, d64, t_hit, camera, after, where)
         for e, L in enumerate(self.analytic):
             if camera and not L.visible_camera:
+                continue
+            if self.rect_slot[e] >= 0:
                 continue
             if L.type in ("POINT", "SPOT") and L.radius > 0:
                 oc = o64 - L.pos
@@ -512,7 +662,8 @@ class LightSet:
                 cos_max = np.sqrt(np.maximum(0, 1 - L.radius ** 2 / d2))
                 to_l = -oc[rows] / np.sqrt(d2)[:, None]
                 Le = L.radiance[None, :] * L.spot_mask(-to_l)[:, None]
-                out.append((rows, Le, s.uniform_cone_pdf(cos_max) * self.pmf[e]) + ((e, t[rows]) if where else ()))
+                out.append((rows, Le, s.uniform_cone_pdf(cos_max) * self.selection_pmf(o64[rows], e))
+                           + ((e, t[rows]) if where else ()))
             elif L.type == "AREA":
                 den = g.matvec(d64, L.n)
                 with np.errstate(divide="ignore", invalid="ignore"):
@@ -538,14 +689,76 @@ class LightSet:
                     pdf = spherical_rectangle(o64[rows], L.pos, L.ax_u, L.len_u, L.ax_v, L.len_v)[1]
                 else:
                     pdf = tt * tt / (L.area * cos_l)
-                out.append((rows, Le, pdf * self.pmf[e]) + ((e, tt) if where else ()))
+                out.append((rows, Le, pdf * self.selection_pmf(o64[rows], e)) + ((e, tt) if where else ()))
             elif L.type == "SUN" and L.half > DELTA_HALF_ANGLE:
                 rows = np.flatnonzero(~np.isfinite(t_hit) & (g.matvec(d64, -L.axis) >= L.cos_half))
                 if len(rows) == 0:
                     continue
                 Le = np.broadcast_to(L.radiance, (len(rows), 3))
-                out.append((rows, Le, np.full(len(rows), s.uniform_cone_pdf(np.array(L.cos_half)) * self.pmf[e]))
+                out.append((rows, Le, np.full(len(rows), s.uniform_cone_pdf(np.array(L.cos_half)) * self.entry_top_pmf[e]))
                            + ((e, np.full(len(rows), np.inf)) if where else ()))
+        return out
+
+    def _rect_bvh(self):
+        """An Embree BVH of the rectangles (two triangles each, 2k and 2k + 1 for slot k), built at
+        the first BSDF ray that needs it."""
+        if self._rect_scene is None:
+            c, hu, hv = self.rect_pos, 0.5 * self.rect_len_u[:, None] * self.rect_ax_u, 0.5 * self.rect_len_v[:, None] * self.rect_ax_v
+            p00, p10, p11, p01 = c - hu - hv, c + hu - hv, c + hu + hv, c - hu + hv
+            v0 = np.stack([p00, p00], axis=1).reshape(-1, 3)
+            v1 = np.stack([p10, p11], axis=1).reshape(-1, 3)
+            v2 = np.stack([p11, p01], axis=1).reshape(-1, 3)
+            self._rect_scene = _build_scene(v0.astype(np.float32), v1.astype(np.float32), v2.astype(np.float32), True)
+        return self._rect_scene
+
+    def _rectangles_hit(self, o64, d64, t_hit, camera, after, where):
+        """emitted_analytic's entries for the solid-angle rectangles: every rectangle whose front a
+        ray crosses between after and t_hit.  Embree finds the nearest; rays that hit one go on past
+        it (lights do not occlude each other), so a ray seen through a light still finds the next."""
+        out = []
+        scene = self._rect_bvh()
+        n = len(o64)
+        t_hit = np.asarray(t_hit, np.float64)
+        t_lo = np.broadcast_to(np.asarray(after, np.float64), (n,)).copy()
+        todo = np.arange(n)
+        found_r, found_k, found_t = [], [], []
+        last = np.full(n, -1, np.int64)
+        for _ in range(len(self.rect_entry) + 1):
+            todo = todo[t_lo[todo] < t_hit[todo]]
+            if len(todo) == 0:
+                break
+            org = (o64[todo] + t_lo[todo, None] * d64[todo]).astype(np.float32)
+            dirs = np.ascontiguousarray(d64[todo], np.float32)
+            tmax = np.where(np.isfinite(t_hit[todo]), t_hit[todo] - t_lo[todo], RAY_TMAX).astype(np.float32)
+            res = scene.run(org, dirs, dists=tmax, output=1)
+            hit = res["geomID"] >= 0
+            todo, k = todo[hit], (res["primID"][hit] // 2).astype(np.int64)
+            t = t_lo[todo] + res["tfar"][hit].astype(np.float64)
+            keep = (g.dot(d64[todo], self.rect_n[k]) < 0) & (k != last[todo]) & (t < t_hit[todo])
+            if camera:
+                keep &= self.rect_camera[k]
+            found_r.append(todo[keep])
+            found_k.append(k[keep])
+            found_t.append(t[keep])
+            last[todo] = k
+            t_lo[todo] = t * (1 + 1e-6) + 1e-9           # past this rectangle
+        rows = np.concatenate(found_r) if found_r else np.zeros(0, np.int64)
+        if len(rows) == 0:
+            return out
+        k = np.concatenate(found_k)
+        tt = np.concatenate(found_t)
+        o_r = o64[rows]
+        pdf = spherical_rectangle(o_r, self.rect_pos[k], self.rect_ax_u[k], self.rect_len_u[k],
+                                  self.rect_ax_v[k], self.rect_len_v[k])[1] * self._rect_choice_pmf(o_r, k)
+        Le = self.rect_radiance[k]
+        # One entry per light, so that no row repeats within an entry (callers add with fancy indexing).
+        order = np.argsort(k, kind="stable")
+        ks, start = np.unique(k[order], return_index=True)
+        for j, (kk, a) in enumerate(zip(ks.tolist(), start.tolist())):
+            b = start[j + 1] if j + 1 < len(start) else len(order)
+            sel = order[a:b]
+            e = int(self.rect_entry[kk])
+            out.append((rows[sel], Le[sel], pdf[sel]) + ((e, tt[sel]) if where else ()))
         return out
 
     def emitter_pdf(self, tri: np.ndarray, p_from: np.ndarray, p_hit: np.ndarray, ng_hit: np.ndarray):
@@ -556,8 +769,8 @@ class LightSet:
         d2 = g.dot(d, d)
         cos_l = np.abs(g.dot(d, ng_hit)) / np.sqrt(np.maximum(d2, 1e-300))
         with np.errstate(divide="ignore", invalid="ignore"):
-            pdf = self.pmf[self.emitter_group] * self.emitter_pmf_full[tri] * d2 / (self.geom.area[tri] * cos_l)
+            pdf = self.selection_pmf(p_from, self.emitter_group, tri) * d2 / (self.geom.area[tri] * cos_l)
         return np.where(np.isfinite(pdf), pdf, 0)
 
     def world_pdf(self) -> float:
-        return self.pmf[self.world_entry] / (4 * np.pi) if self.world_entry >= 0 else 0.0
+        return self.entry_top_pmf[self.world_entry] / (4 * np.pi) if self.world_entry >= 0 else 0.0

@@ -75,7 +75,8 @@ class RenderContext:
         self.lights = LightSet(scene.lights, self.geom, self.mt, scene.world.color, self.radius,
                                use_lights=self.plan.analytic_lights, use_emitters=self.plan.emitter_sampling,
                                use_world=self.plan.world_lighting,
-                               emission_at=lambda tri, b1, b2: shading.emission(self, tri, b1, b2))
+                               emission_at=lambda tri, b1, b2: shading.emission(self, tri, b1, b2),
+                               light_tree=settings.light_tree)
 
     def scene_radius(self, scene: Scene) -> float:
         pts = [self.geom.v0, self.geom.v1, self.geom.v2] if self.geom.count else []

@@ -22,6 +22,7 @@ class RenderSettings:
     # (Cycles' own defaults: caustics on, Clamp Direct 0, Clamp Indirect 10, Filter Glossy 1).
     caustics_reflective: bool = True   # glossy reflection seen through a diffuse bounce
     caustics_refractive: bool = True   # refraction seen through a diffuse bounce
+    light_tree: bool = True            # Cycles' use_light_tree: choose among many lights by a light tree
     clamp_direct: float = 0.0          # Cycles' sample_clamp_direct (0: off)
     clamp_indirect: float = 0.0        # Cycles' sample_clamp_indirect (0: off)
     filter_glossy: float = 0.0         # Cycles' blur_glossy (0: off)

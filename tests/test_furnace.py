@@ -45,7 +45,10 @@ def test_stratified_light_choice_lowers_direct_light_noise():
 
     def img(r):
         return r.passes["Combined"][..., :3].astype(np.float64)
-    s = dict(width=16, height=16, max_bounces=0)
+    # A constant light choice (Light Tree off): the light tree makes the choice follow each light's
+    # contribution, which leaves stratification little to remove here (measured: 0.00251 against
+    # 0.00259 with the tree on).
+    s = dict(width=16, height=16, max_bounces=0, light_tree=False)
     ref = img(render_frame(scene(), RenderSettings(samples=1024, seed=999, **s)))
     strat, plain = [], []
     for k in range(12):

@@ -173,7 +173,10 @@ def test_temporal_reuse_lowers_the_error_of_a_still_scene():
     ref = render_frame(_back_wall(), RenderSettings(SIZE, SIZE, samples=REF_SPP, max_bounces=0, seed=999)).passes[
         "Combined"][..., :3]
     from test_restir import animate
-    s = dict(samples=1, max_bounces=0, integrator="restir", restir_di=True, restir_direct_samples=1)
+    # Two light candidates: with the light tree's choice, eight already leave little for history to add
+    # here (measured, frame 6: 0.0142 with the history against 0.0157 without; with two, below).
+    s = dict(samples=1, max_bounces=0, integrator="restir", restir_di=True, restir_direct_samples=1,
+             restir_di_candidates=2)
 
     def err(temporal):
         out = []
@@ -182,11 +185,9 @@ def test_temporal_reuse_lowers_the_error_of_a_still_scene():
             assert (res[-1].stats["reused_temporal_direct"] > 0) == temporal
             out.append(np.mean((res[-1].passes["Combined"][..., :3] - ref) ** 2))
         return np.mean(out)
-    # Measured: 0.0146 with the history, 0.0175 without (frame 6).  Light choice is not what is left:
-    # 64 candidates on one frame give 0.0138, against 0.0153 with 8 (the rest is mostly visibility,
-    # which RIS without it in the target does not reduce).
+    # Measured: 0.0215 with the history, 0.0392 without (frame 6).
     with_history, without = err(True), err(False)
-    assert with_history < 0.9 * without, (with_history, without)
+    assert with_history < 0.75 * without, (with_history, without)
 
 
 def test_light_reservoirs_survive_the_disk_cache(tmp_path):
@@ -198,3 +199,58 @@ def test_light_reservoirs_survive_the_disk_cache(tmp_path):
     assert path and back is not None
     a, b = r.history.chains[0].direct, back.chains[0].direct
     assert b is not None and np.array_equal(a.y, b.y) and np.array_equal(a.W, b.W) and np.array_equal(a.kind, b.kind)
+
+
+@pytest.mark.parametrize("light", ["emission", "point"])
+def test_furnace_with_direct_reuse(light):
+    """pbrt-v4's closed-sphere furnace (tests/test_furnace.py) with ReSTIR DI and GI on, over three
+    frames of history: the sphere's own emission (emitter triangles as DI candidates) or a point
+    light at its centre gives the closed-form radiance."""
+    from scenes import furnace_sphere
+    sc = furnace_sphere(albedo=0.5, emission=0.5) if light == "emission" else \
+        furnace_sphere(albedo=0.5, point_intensity=np.pi)
+    s = RenderSettings(10, 10, samples=16, max_bounces=3, seed=3, integrator="restir", restir_di=True)
+    hist = None
+    for f in range(1, 4):
+        sc.frame = f
+        r = render_frame(sc, s, history=hist)
+        hist = r.history
+        assert r.stats["nonfinite"] == 0 and "direct_reuse" in r.stats["effects"]
+    expected = 0.5 * sum(0.5 ** k for k in range(5)) if light == "emission" else sum(0.5 ** (k + 1) for k in range(4))
+    assert r.stats["reused_temporal_direct"] > 0
+    assert abs(r.passes["Combined"][..., :3].mean() - expected) < 0.025 * expected / 0.5
+
+
+def _switching_lights(frame, at=4):
+    """The Cornell box whose ceiling light goes off at frame `at` while a point light comes on."""
+    sc = cornell_box("area")
+    if frame >= at:
+        sc.lights[0].strength = (0.0, 0.0, 0.0)
+    sc.lights.append(Light("POINT", (25.0, 25.0, 25.0) if frame >= at else (0.0, 0.0, 0.0), translate(0.5, -0.5, 1.0)))
+    return sc
+
+
+@pytest.mark.parametrize("policy,settled_from", [("every_frame", 4), ("every_n", 6)])
+def test_lights_switched_on_and_off_reach_their_new_level(policy, settled_from):
+    """ReSTIR DI + GI over 7 frames, the ceiling light off and a point light on from frame 4: every
+    frame's mean is that frame's path-traced level within the noise, from the first refresh of L_o
+    after the switch on (at once when refreshing every frame; from frame 6 when every 3rd).  The
+    light reservoirs are reused only while the lighting is unchanged; GI's reused paths carry the
+    old L_o until their refresh, as the paper's policy does."""
+    from test_restir import animate
+    frames, size = 7, 20
+    s = dict(samples=4, max_bounces=1, integrator="restir", restir_di=True, restir_refresh=policy,
+             restir_refresh_period=3)
+    refs = np.array([render_frame(_switching_lights(f), RenderSettings(size, size, samples=256, max_bounces=1, seed=99))
+                     .passes["Combined"][..., :3].astype(np.float64).mean() for f in range(1, frames + 1)])
+    assert refs[4] < 0.8 * refs[1] or refs[4] > 1.25 * refs[1]     # the switch changes the level
+    means = np.mean([[r.passes["Combined"][..., :3].astype(np.float64).mean()
+                      for r in animate(_switching_lights, RenderSettings(size, size, seed=40 + k, **s), frames)]
+                     for k in range(3)], axis=0)
+    ratio = means / refs
+    print(policy, "frame mean / reference:", np.round(ratio, 3).tolist())
+    settled = np.r_[0:3, settled_from - 1:frames]
+    assert np.all(np.abs(ratio[settled] - 1) < 0.06), ratio
+    if policy == "every_n":
+        # The check sees stale light: before the refresh, the old ceiling light lingers (11 %, measured).
+        assert np.max(np.abs(ratio[3:5] - 1)) > 0.06, ratio
