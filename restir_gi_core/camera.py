@@ -182,12 +182,20 @@ def project(cam: Camera, width: int, height: int, points: np.ndarray, pixel_aspe
     return col, row, depth
 
 
-def sample_rays(cam: Camera, settings, seed: int, sample: int, pixels: tuple | None = None):
+def sample_rays(cam: Camera, settings, seed: int, sample: int, pixels: tuple | None = None, count: int = 0,
+                stratum: int | None = None):
     """The path keys and jittered camera rays of one sample (one path or reservoir chain per pixel);
-    pixels = (a, b): of pixels a..b-1 only (the same keys and rays as those rows of the whole frame)."""
+    pixels = (a, b): of pixels a..b-1 only (the same keys and rays as those rows of the whole frame).
+    count > 1: the jitter and the lens position are number `stratum` (default: sample) of `count`
+    stratified across the pixel's camera paths (rng.stratified_2d)."""
     a, b = pixels if pixels is not None else (0, settings.width * settings.height)
     keys = rng.path_keys(seed, sample, b, first=a)
-    lens = rng.uniform(keys, "lens", 0, 2) if cam.aperture_size > 0 else None
-    rays = generate_rays(cam, settings.width, settings.height, rng.uniform(keys, "pixel_jitter", 0, 2),
-                         settings.pixel_aspect, (a, b), lens)
+    if count > 1:
+        k = sample if stratum is None else stratum
+        jitter = rng.stratified_2d(seed, "pixel_jitter", 0, k, count, b, a)
+        lens = rng.stratified_2d(seed, "lens", 0, k, count, b, a) if cam.aperture_size > 0 else None
+    else:
+        jitter = rng.uniform(keys, "pixel_jitter", 0, 2)
+        lens = rng.uniform(keys, "lens", 0, 2) if cam.aperture_size > 0 else None
+    rays = generate_rays(cam, settings.width, settings.height, jitter, settings.pixel_aspect, (a, b), lens)
     return keys, rays

@@ -148,7 +148,8 @@ def next_event(ctx, surf: Surface, lobes, ng, ns, t, b, wo_l, beta, u, acc: Accu
 def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=None, prev_pdf=None,
                 prev_p=None, skip_first_emission: bool = False, want_aovs: bool = True,
                 max_bounces: int | None = None, record: dict | None = None,
-                light_u0: np.ndarray | None = None, path=None, nee_only: bool = False) -> SampleResult:
+                light_u0: np.ndarray | None = None, path=None, nee_only: bool = False,
+                first_u: dict | None = None) -> SampleResult:
     """Trace one path per ray and return per-ray radiance (and first-hit AOVs).
 
     keys: one random key per ray (rng.path_keys).  A path suffix starts with first_bounce > 0:
@@ -160,6 +161,9 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
     light_u0: the light-choice number of the first vertex's light sample (one per ray), when the
     caller stratifies it across a pixel's samples (rng.stratum); the light choice is most of the
     direct-light noise where lights differ a lot in power (sun + a lamp).
+    first_u: {"light_sample" / "bsdf": (N, 2)}: the 2D numbers of the first vertex's light sample
+    position and BSDF direction, when the caller stratifies them across a pixel's samples
+    (rng.stratified_2d).
     path: a path_record.PathRecord of max_bounces + 2 - first_bounce vertices, filled with each
     path's vertices and shadow rays (the temporal pass skips replays that cannot differ).
     nee_only (with max_bounces = 0): direct light from the light sample alone, without MIS and
@@ -313,6 +317,8 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
             u = rng_mod.uniform(keys, "light_sample", depth, 3)
             if first and light_u0 is not None:
                 u[:, 0] = light_u0[pix]
+            if first and first_u is not None and "light_sample" in first_u:
+                u[:, 1:3] = first_u["light_sample"][pix]
             next_event(ctx, surf, lob, ng, ns, t, b, wo_l, beta, u, acc, pix, path, depth - first_bounce,
                        mis=True if solo is None else ~solo, passes=passes)
         if solo is not None:
@@ -331,8 +337,10 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
                 t, b = g.orthonormal_basis(ns)
                 wo_l = g.to_local(wo, t, b, ns)
             solo = None
-        wi_l, f, pdf, delta, transmit, diffuse = bsdf.sample(lob, wo_l, rng_mod.uniform(keys, "bsdf", depth, 3),
-                                                             plan.glossy)
+        u_bsdf = rng_mod.uniform(keys, "bsdf", depth, 3)
+        if first and first_u is not None and "bsdf" in first_u:
+            u_bsdf[:, 1:3] = first_u["bsdf"][pix]
+        wi_l, f, pdf, delta, transmit, diffuse = bsdf.sample(lob, wo_l, u_bsdf, plan.glossy)
         wi = g.to_world(wi_l, t, b, ns).astype(np.float32)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             w = np.where(pdf > 0, 1 / np.where(pdf > 0, pdf, 1), 0).astype(np.float32)
@@ -370,7 +378,8 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
 def render_samples(ctx, camera, film, seed: int, on_sample=None, should_cancel=None, timer=None):
     """The path tracer's samples of one frame, added to `film`: ``settings.samples`` paths per pixel,
     each sample traced over pixel chunks on all threads (parallel.py).  The first vertex's light
-    choice is stratified over the pixel's samples (rng.stratum).  should_cancel() is polled before
+    choice is stratified over the pixel's samples (rng.stratum), and so are the pixel jitter (and
+    lens position), its light sample's position and its BSDF direction (rng.stratified_2d).  should_cancel() is polled before
     every sample, on_sample(k, film) runs after each.  Returns (non-finite contributions zeroed,
     cancelled)."""
     s = ctx.settings
@@ -381,15 +390,19 @@ def render_samples(ctx, camera, film, seed: int, on_sample=None, should_cancel=N
         if should_cancel is not None and should_cancel():
             return nonfinite, True
         t0 = time.perf_counter()
-        keys, rays = sample_rays(camera, s, seed, k)
+        keys, rays = sample_rays(camera, s, seed, k, count=s.samples)
         u0 = rng_mod.stratum(phase, k, s.samples)
+        # The first vertex's light sample and BSDF direction, stratified over the pixel's samples too.
+        strata = {p: rng_mod.stratified_2d(seed, p, 0, k, s.samples, n) for p in ("light_sample", "bsdf")} \
+            if s.samples > 1 else None
         if timer is not None:
             timer.add("camera_rays", time.perf_counter() - t0)
         t0 = time.perf_counter()
 
         def sample_rows(a, b):
             rec = {} if s.denoising_passes else None
-            r = trace_paths(ctx, rays.rows(a, b), keys[a:b], light_u0=u0[a:b], record=rec)
+            r = trace_paths(ctx, rays.rows(a, b), keys[a:b], light_u0=u0[a:b], record=rec,
+                            first_u=None if strata is None else {p: v[a:b] for p, v in strata.items()})
             film.add_rows(a, b, r.radiance, r.alpha, r.depth, r.normal)
             if rec is not None:
                 add_denoising_features(ctx, film, a, b, rays.rows(a, b), keys[a:b], rec["hits"], camera)

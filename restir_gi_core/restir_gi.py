@@ -64,7 +64,7 @@ def reuse_weight(lobes) -> np.ndarray:
     return np.where(lobes.transmissive() | singular, 0, 1 - share).astype(np.float32)
 
 
-def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aovs=True, out=None):
+def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aovs=True, out=None, first_u=None):
     """Direct light at x_v and one BSDF-sampled reconnection candidate per pixel (paper Alg. 2).
 
     Direct light (which ReSTIR GI does not resample) is the mean of 1 + len(direct_paths) camera
@@ -72,8 +72,9 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     candidate), the others NEE only (trace_paths nee_only) -- each through its own jittered pixel
     position: one camera position with several light samples left the edges of visible emitters aliased
     (most of the remaining direct-light error of the bundled animation).  The chain's G-buffer
-    and candidate come from the first path.  light_u0 / direct_paths = [(rays, keys, light_u0)]
-    carry stratified light choices (rng.stratum).
+    and candidate come from the first path.  light_u0 / direct_paths = [(rays, keys, light_u0,
+    light sample position (N, 2) or None)] carry stratified light choices (rng.stratum) and
+    positions (rng.stratified_2d); first_u: the first path's (trace_paths).
 
     Returns (direct SampleResult, G-buffer, initial reservoirs, own path-sample contribution,
     the Diffuse Direct pass of the direct paths, the first path's (radiance, Diffuse Direct, camera
@@ -82,7 +83,8 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     """
     n = len(rays.origin)
     rec = {}
-    direct = trace_paths(ctx, rays, keys, max_bounces=0, record=rec, want_aovs=want_aovs, light_u0=light_u0)
+    direct = trace_paths(ctx, rays, keys, max_bounces=0, record=rec, want_aovs=want_aovs, light_u0=light_u0,
+                         first_u=first_u)
     # The first path alone (ReSTIR DI replaces its share of the direct-light average): its radiance,
     # Diffuse Direct, and the emission its camera ray found.
     diff_direct = diffuse_direct(ctx, direct.radiance, rec["hits"])
@@ -90,10 +92,10 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
                   bsdf_ray_per_pixel(rec, n))
     if direct_paths:
         total = direct.radiance.copy()
-        for rays_j, keys_j, u0_j in direct_paths:
+        for rays_j, keys_j, u0_j, u2_j in direct_paths:
             rec_j = {}
             extra = trace_paths(ctx, rays_j, keys_j, max_bounces=0, want_aovs=False, light_u0=u0_j, record=rec_j,
-                                nee_only=True)
+                                nee_only=True, first_u=None if u2_j is None else {"light_sample": u2_j})
             total += extra.radiance
             diff_direct += diffuse_direct(ctx, extra.radiance, rec_j["hits"])
             direct.nonfinite += extra.nonfinite
@@ -325,10 +327,18 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
         def initial(a, b):
             # Every stage runs over pixel chunks on all threads (parallel.py); chunk results are joined.
             u0 = [rng_mod.stratum(phase[a:b], c * D + j, settings.samples * D) for j in range(D)]
-            _k, rays = sample_rays(scene.camera, settings, seed, c, (a, b))
-            extra = [sample_rays(scene.camera, settings, seed, rng_mod.DIRECT_STREAM + c * D + j, (a, b))[::-1]
-                     + (u0[j],) for j in range(1, D)]
-            out = initial_candidates(ctx, rays, keys[a:b], u0[0], extra, out=rows_of(res, a, b))
+            # The N x D camera paths of a pixel also stratify their jitter and light sample position
+            # (rng.stratified_2d), and the chains their first BSDF direction, as the path tracer's samples.
+            count = settings.samples * D
+            _k, rays = sample_rays(scene.camera, settings, seed, c, (a, b), count=count, stratum=c * D)
+            light2 = [rng_mod.stratified_2d(seed, "light_sample", 0, c * D + j, count, b, a) if count > 1 else None
+                      for j in range(D)]
+            first_u = None if count <= 1 else {"light_sample": light2[0]}
+            if first_u is not None and settings.samples > 1:
+                first_u["bsdf"] = rng_mod.stratified_2d(seed, "bsdf", 0, c, settings.samples, b, a)
+            extra = [sample_rays(scene.camera, settings, seed, rng_mod.DIRECT_STREAM + c * D + j, (a, b), count=count,
+                                 stratum=c * D + j)[::-1] + (u0[j], light2[j]) for j in range(1, D)]
+            out = initial_candidates(ctx, rays, keys[a:b], u0[0], extra, out=rows_of(res, a, b), first_u=first_u)
             if settings.denoising_passes:
                 gb = out[1]
                 first = Hits(gb.tri.astype(np.int32), np.zeros(b - a, np.float32), gb.b1, gb.b2)

@@ -12,7 +12,8 @@ import numpy as np
 
 PURPOSES = {name: i for i, name in enumerate((
     "pixel_jitter", "bsdf", "light_sample", "russian_roulette", "restir_select", "restir_neighbours",
-    "restir_age", "misc", "light_strata", "lens", "transparency", "di_candidate", "di_select", "di_neighbours"))}
+    "restir_age", "misc", "light_strata", "lens", "transparency", "di_candidate", "di_select", "di_neighbours",
+    "strata_order"))}
 # Sample indices of the key streams that are not a path of the "samples" loop.
 PIXEL_STREAM = 0xFFFFFFFF           # one key per pixel, shared by all its samples
 DIRECT_STREAM = 1 << 24             # ReSTIR GI's extra direct-light camera paths
@@ -83,3 +84,87 @@ def stratum(phase: np.ndarray, index: int, count: int) -> np.ndarray:
     set of `count` values puts exactly one in each stratum."""
     x = phase + np.float32(index / count)
     return np.where(x >= 1, x - 1, x).astype(np.float32)
+
+
+# Sobol's second dimension: direction numbers v_b = v_{b-1} ^ (v_{b-1} >> 1) from v_0 = 2^31 (the
+# Pascal matrix mod 2); the first dimension is the van der Corput sequence (bit reversal).
+_SOBOL2 = [np.uint32(0x80000000)]
+for _ in range(31):
+    _SOBOL2.append(np.uint32(int(_SOBOL2[-1]) ^ (int(_SOBOL2[-1]) >> 1)))
+
+
+def _sobol02(j: np.ndarray):
+    """The j-th point (uint32 arrays) of the (0, 2)-sequence of Sobol's first two dimensions."""
+    j = j.astype(np.uint32)
+    x = np.zeros_like(j)
+    y = np.zeros_like(j)
+    for b in range(32):
+        bit = (j >> np.uint32(b)) & np.uint32(1)
+        if not bit.any():
+            break
+        on = bit.astype(bool)
+        x[on] ^= np.uint32(1 << (31 - b))
+        y[on] ^= _SOBOL2[b]
+    return x, y
+
+
+def _permute(i: np.ndarray, length: int, p: np.ndarray) -> np.ndarray:
+    """Kensler's hashed permutation of [0, length) ("Correlated Multi-Jittered Sampling", 2013),
+    per row: element i of the permutation keyed by p (uint32 arrays), by cycle-walking a bijection of
+    the next power of two.  Random orders per purpose keep the strata of different dimensions from
+    lining up (a fixed or affine order correlates them)."""
+    w = np.uint32(max(length - 1, 0))
+    for sh in (1, 2, 4, 8, 16):
+        w |= w >> np.uint32(sh)
+    i = i.astype(np.uint32).copy()
+    out = np.zeros_like(i)
+    todo = np.arange(len(i))
+    p_all = p.astype(np.uint32)
+    with np.errstate(over="ignore"):
+        x = i
+        for _ in range(64):
+            p = p_all[todo]
+            x = x ^ p
+            x = x * np.uint32(0xE170893D)
+            x ^= p >> np.uint32(16)
+            x ^= (x & w) >> np.uint32(4)
+            x ^= p >> np.uint32(8)
+            x = x * np.uint32(0x0929EB3F)
+            x ^= p >> np.uint32(23)
+            x ^= (x & w) >> np.uint32(1)
+            x = x * (np.uint32(1) | p >> np.uint32(27))
+            x = x * np.uint32(0x6935FA69)
+            x ^= (x & w) >> np.uint32(11)
+            x = x * np.uint32(0x74DCB303)
+            x ^= (x & w) >> np.uint32(2)
+            x = x * np.uint32(0x9E501CC3)
+            x ^= (x & w) >> np.uint32(2)
+            x = x * np.uint32(0xC860A3DF)
+            x &= w
+            x ^= x >> np.uint32(5)
+            done = x < np.uint32(length)
+            out[todo[done]] = (x[done] + p[done]) % np.uint32(length)
+            todo, x = todo[~done], x[~done]
+            if len(todo) == 0:
+                break
+    return out
+
+
+def stratified_2d(seed: int, purpose: str, bounce: int, index: int, count: int, n: int, first: int = 0) -> np.ndarray:
+    """(n - first, 2) float32: sample `index` of `count` of each pixel first..n-1, a 2D point set
+    stratified across the pixel's samples: the first `count` points of Sobol's (0, 2)-sequence, in
+    an order permuted per pixel and purpose (so that different dimensions' strata do not line up),
+    each digitally shifted by a random 24-bit XOR per pixel and purpose.  The shift makes every
+    value alone uniform (a cancelled, partial set of samples stays unbiased); the set of `count`
+    puts one point in each elementary interval of a (0, 2)-net when count is a power of two.
+    Cycles stratifies across a pixel's samples with Sobol points the same way (its sampler)."""
+    keys = path_keys(seed, PIXEL_STREAM, n, first)
+    shift = uniform(keys, purpose, bounce, 2)
+    order = uniform(keys, "strata_order", (PURPOSES[purpose] << 8) | (bounce & 0xFF), 2)
+    j = _permute(np.full(len(keys), int(index) % max(int(count), 1), np.uint32), int(count),
+                 (order[:, 0] * (1 << 24)).astype(np.uint32) << np.uint32(8) | (order[:, 1] * 256).astype(np.uint32))
+    x, y = _sobol02(j)
+    bx = (x >> np.uint32(8)) ^ (shift[:, 0] * (1 << 24)).astype(np.uint32)
+    by = (y >> np.uint32(8)) ^ (shift[:, 1] * (1 << 24)).astype(np.uint32)
+    scale = np.float32(1.0 / (1 << 24))
+    return np.stack([bx.astype(np.float32) * scale, by.astype(np.float32) * scale], axis=1)

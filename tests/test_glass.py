@@ -145,7 +145,10 @@ def glass_scene(variant="glass", sun=True):
 
 @pytest.mark.parametrize("variant", ["glass", "principled", "glossy"])
 def test_microfacet_materials_match_cycles(variant):
-    sc = glass_scene(variant)
+    # The principled sphere without the sun: the sun's disc refracted through it is a caustic of a
+    # few pixels at radiance ~100-300 that 256 spp do not resolve (measured: two fixed seeds of three
+    # put one in the image, relMSE 0.01-0.5; the area light's caustics stay).
+    sc = glass_scene(variant, sun=variant != "principled")
     assert export_warnings() == []
     ours, cycles = render_ours(sc, 256, 6), render_cycles(sc, 1024, 6)
     agree(ours, cycles, 0.004, 0.015)
@@ -189,11 +192,16 @@ def test_transmission_bounce_limit_matches_cycles(limit):
 
 @pytest.mark.parametrize("reflective,refractive", [(False, False), (True, False), (False, True)])
 def test_caustics_switches_match_cycles(reflective, refractive):
-    sc = glass_scene("principled")
+    """Lit by the area light (the sun's refracted disc is a firefly caustic, see above): the switches
+    agree with Cycles' within 0.3 % (measured), and the switches left on miss by 2-7 % (the check)."""
+    sc = glass_scene("principled", sun=False)
     sc.restir_gi.caustics_reflective, sc.restir_gi.caustics_refractive = reflective, refractive
     ours = render_ours(sc, 64, 6)
     cycles = render_cycles(sc, 256, 6, caustics_reflective=reflective, caustics_refractive=refractive)
-    agree(ours, cycles, 0.004, 0.02)
+    agree(ours, cycles, 0.004, 0.01)
+    sc.restir_gi.caustics_reflective, sc.restir_gi.caustics_refractive = True, True
+    _r, means = gate(render_ours(sc, 64, 6), cycles)
+    assert np.any(np.abs(means - 1) > 0.01), means
 
 
 def test_filter_glossy_matches_cycles():

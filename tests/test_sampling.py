@@ -195,6 +195,61 @@ def test_stratified_light_choice_covers_every_stratum_and_each_sample_is_uniform
     assert not np.array_equal(phase, rng.pixel_phase(12, n))
 
 
+@pytest.mark.parametrize("count", [16, 32, 6])
+def test_stratified_2d_points_form_nets_and_each_sample_is_uniform(count):
+    """rng.stratified_2d: with a power-of-two count every pixel's points put one point in each
+    elementary interval of a (0, 2)-net (2^a x 2^b cells, a + b = log2 count); any count: the
+    points are distinct Sobol points, each sample index alone is uniform in both dimensions, and
+    different purposes get different orders (their strata do not line up)."""
+    from scipy import stats
+    from restir_gi_core import rng
+    n = 4000
+    pts = np.stack([rng.stratified_2d(7, "light_sample", 0, k, count, n) for k in range(count)], axis=1)
+    assert (pts >= 0).all() and (pts < 1).all()
+    m = count.bit_length() - 1
+    if 1 << m == count:
+        for a in range(m + 1):
+            cell = np.floor(pts[..., 0] * (1 << a)).astype(int) * (count >> a) + np.floor(pts[..., 1] * (count >> a)).astype(int)
+            assert (np.sort(cell, axis=1) == np.arange(count)).all(), a
+    else:
+        # Distinct points of the net of the next power of two.
+        P = 1 << (m + 1)
+        cell = np.floor(pts[..., 0] * P).astype(int)
+        assert all(len(set(c)) == count for c in cell)
+    for k in range(count):
+        for d in range(2):
+            assert stats.kstest(pts[:, k, d], "uniform").pvalue > 1e-4
+    other = np.stack([rng.stratified_2d(7, "bsdf", 0, k, count, n) for k in range(count)], axis=1)
+    order_a = np.argsort(pts[..., 0], axis=1)
+    order_b = np.argsort(other[..., 0], axis=1)
+    assert np.mean(np.all(order_a == order_b, axis=1)) < 0.05
+    # Negative control: plain independent uniforms are not a net.
+    if count == 16:
+        u = rng.uniform(rng.path_keys(7, 0, n * count), "misc", 0, 2).reshape(n, count, 2)
+        cell = np.floor(u[..., 0] * 4).astype(int) * 4 + np.floor(u[..., 1] * 4).astype(int)
+        assert np.mean([len(set(c)) == count for c in cell]) < 0.01
+
+
+def test_stratified_samples_lower_the_path_tracers_error_without_bias():
+    """16 samples of one render (stratified jitter, light sample and first bounce) against 16
+    single-sample renders averaged (the same estimator without stratification): lower error, and
+    image means that agree with a reference."""
+    from restir_gi_core import RenderSettings, render_frame
+    from scenes import cornell_box
+    s = dict(width=16, height=16, max_bounces=1)
+    sc = cornell_box("area")
+    ref = render_frame(sc, RenderSettings(samples=2048, seed=999, **s)).passes["Combined"][..., :3].astype(np.float64)
+    strat, plain = [], []
+    for k in range(6):
+        strat.append(render_frame(sc, RenderSettings(samples=16, seed=10 + k, **s)).passes["Combined"][..., :3])
+        plain.append(np.mean([render_frame(sc, RenderSettings(samples=1, seed=1000 + 16 * k + j, **s))
+                              .passes["Combined"][..., :3] for j in range(16)], axis=0))
+    mse = [np.mean([(np.asarray(a, np.float64) - ref) ** 2 for a in runs]) for runs in (strat, plain)]
+    assert mse[0] < 0.85 * mse[1], mse
+    m = np.array([np.asarray(a, np.float64).mean() for a in strat]) / ref.mean() - 1
+    assert abs(m.mean()) < 4 * m.std(ddof=1) / np.sqrt(len(m)) + 0.005, m
+
+
 def test_counter_based_uniforms_are_uniform_and_independent():
     """rng.uniform: each dimension uniform, and no dependence between the dimensions of one draw
     (two of them share a 64-bit hash), between purposes, between bounces, or between neighbouring

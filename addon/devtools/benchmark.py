@@ -7,6 +7,11 @@ with the path tracer, on the bundled indirect-lit animation (blend_scenes/animat
               and relMSE against a high-spp path-traced reference of frame F are compared with the
               path tracer's at the smallest number of samples whose measured time is at least
               that, for several seeds.
+* per-sample: ``--per-sample``, on every bundled scene with a Cycles reference (tests/references, at
+              its size, frame and bounces): our path tracer and Cycles at the same spp, both against
+              that 16384-spp Cycles reference (relMSE over seeds: the per-sample error); then samples
+              per second of both at 160x90, side by side.  Cycles' time per sample is the difference
+              of two renders (4N and N spp) over 3N, which cancels its fixed synchronisation cost.
 Render time is stats["render_seconds"] (export, flatten and BVH build apart), as everywhere.
 """
 from __future__ import annotations
@@ -18,11 +23,13 @@ import statistics
 import sys
 import time
 
+import numpy as np
 from restir_gi_core import RenderSettings, render_frame
 
 from .harness import ROOT
-from .images import rel_mse
-from .study.methods import export_frames
+from .images import read_exr, rel_mse
+from .study.methods import export_frames, scene_path
+from .study.references import cycles_render
 
 
 def speed(scenes, width, height, repeats, direct_samples=4, restir_di=False):
@@ -91,6 +98,46 @@ def equal_time(scenes, width, height, seeds, ref_spp, direct_samples=4, restir_d
             "median_pt_relmse": statistics.median(r["pt_relmse"] for r in rows)}
 
 
+def per_sample(spp, seeds, speed_spp=4):
+    """Per-sample error and samples per second, ours (path tracer, light tree on) against Cycles."""
+    ref_dir = os.path.join(ROOT, "tests", "references")
+    out = {"spp": spp, "seeds": seeds, "scenes": {}}
+    for name in sorted(f[:-5] for f in os.listdir(ref_dir) if f.endswith(".json")):
+        with open(os.path.join(ref_dir, name + ".json")) as f:
+            meta = json.load(f)
+        ref = read_exr(os.path.join(ref_dir, name + ".exr"))["RGBA"][..., :3].astype(np.float64)
+        w, h, frame, bounces = meta["width"], meta["height"], meta["frame"], meta["max_bounces"]
+        path = scene_path(name)
+        sc = export_frames(path, [frame])[0]
+        ours, cyc = [], []
+        for k in range(seeds):
+            r = render_frame(sc, RenderSettings(w, h, samples=spp, max_bounces=bounces, seed=300 + k))
+            ours.append(rel_mse(r.passes["Combined"][..., :3], ref))
+            img, _ = cycles_render(path, frame, w, h, bounces, samples=spp, seed=400 + k)
+            cyc.append(rel_mse(img, ref))
+        # Samples per second at 160x90 (the same frame), medians of three.
+        sc = export_frames(path, [frame])[0]
+        t_ours = statistics.median(render_frame(sc, RenderSettings(160, 90, samples=speed_spp, max_bounces=bounces,
+                                                                   seed=k)).stats["render_seconds"] for k in range(3))
+        t_c = []
+        for k in range(3):
+            _, a = cycles_render(path, frame, 160, 90, bounces, samples=speed_spp, seed=k)
+            _, b = cycles_render(path, frame, 160, 90, bounces, samples=4 * speed_spp, seed=k)
+            t_c.append(max(b - a, 1e-6) / (3 * speed_spp))
+        row = {"size": f"{w}x{h}", "frame": frame, "max_bounces": bounces,
+               "ours_relmse": statistics.median(ours), "cycles_relmse": statistics.median(cyc),
+               "ours_samples_per_second_160x90": 160 * 90 * speed_spp / t_ours,
+               "cycles_samples_per_second_160x90": 160 * 90 / statistics.median(t_c)}
+        row["error_ratio"] = row["ours_relmse"] / row["cycles_relmse"]
+        row["speed_ratio"] = row["ours_samples_per_second_160x90"] / row["cycles_samples_per_second_160x90"]
+        out["scenes"][name] = row
+        print(f"  {name}: {spp} spp relMSE ours {row['ours_relmse']:.5f}, Cycles {row['cycles_relmse']:.5f} "
+              f"(ours / Cycles {row['error_ratio']:.2f}); samples/s at 160x90 ours "
+              f"{row['ours_samples_per_second_160x90']:.0f}, Cycles {row['cycles_samples_per_second_160x90']:.0f} "
+              f"(ours / Cycles {row['speed_ratio']:.2f})", flush=True)
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="build.py benchmark")
     ap.add_argument("--scene", default=os.path.join(ROOT, "blend_scenes", "animation.blend"))
@@ -103,6 +150,9 @@ def main(argv=None):
     ap.add_argument("--restir-di", action="store_true", help="ReSTIR DI on (restir_di.py)")
     ap.add_argument("--skip-speed", action="store_true")
     ap.add_argument("--skip-equal-time", action="store_true")
+    ap.add_argument("--per-sample", action="store_true",
+                    help="per-sample error and samples per second against Cycles on every bundled scene")
+    ap.add_argument("--per-sample-spp", type=int, default=16)
     ap.add_argument("--out", default=os.path.join(ROOT, "out", "benchmark.json"))
     a = ap.parse_args(argv)
     command = ("python3 build.py benchmark " + " ".join(argv if argv is not None else sys.argv[1:])).strip()
@@ -128,6 +178,9 @@ def main(argv=None):
                                          a.direct_samples, a.restir_di)
         et = report["equal_time"]
         print(f"median relMSE: ReSTIR GI {et['median_restir_relmse']:.4f}, path tracing {et['median_pt_relmse']:.4f}")
+    if a.per_sample:
+        print(f"per sample ({a.per_sample_spp} spp against the Cycles references; samples/s at 160x90):", flush=True)
+        report["per_sample"] = per_sample(a.per_sample_spp, a.seeds)
     os.makedirs(os.path.dirname(a.out), exist_ok=True)
     with open(a.out, "w") as f:
         json.dump(report, f, indent=1)
