@@ -16,7 +16,9 @@ from tqdm import tqdm
 from ..harness import ROOT
 from ..images import rel_mse
 from . import plots
-from .methods import EXPORT_SECONDS, SCENES, export_frames, path_trace, pt_budgets, restir_sequence, restir_variants, scene_path
+from .denoise import oidn
+from .methods import (DENOISED, DI, EXPORT_SECONDS, SCENES, chains, export_frames, path_trace, pt_budgets, restir_sequence,
+                      restir_variants, scene_path)
 from .metrics import method_row
 from .references import cycles_render, reference
 from .report import write_report, write_tables
@@ -42,49 +44,72 @@ def study_scene(path, a, out, rows, frame_rows, progress):
                 {"stages": r.stats["stages"]})
             progress.step(f"{name}: path tracing {spp} spp")
     per_frame = {}
+    n_chains = {}
     for label, kw in restir_variants(a.quick):
+        n_chains[label] = chains(kw)
         for k in range(a.seeds):
             seq = restir_sequence(frames, w, h, 2000 + 31 * k, bounces, **kw)
             r = seq[-1]
-            add(label, f"frame {last.frame}", r.passes["Combined"][..., :3], r.stats["render_seconds"],
-                {"stages": r.stats["stages"], "effects": r.stats["effects"]})
+            img, secs = r.passes["Combined"][..., :3], r.stats["render_seconds"]
+            extra = {"stages": r.stats["stages"], "effects": r.stats["effects"]}
+            if label in DENOISED:     # OIDN on our Denoising Albedo / Normal; its time is added to the render's
+                img, extra["denoise_seconds"] = oidn(img, r.passes["Denoising Albedo"], r.passes["Denoising Normal"])
+                secs += extra["denoise_seconds"]
+            add(label, f"frame {last.frame}", img, secs, extra)
             if label == "ReSTIR GI":
                 per_frame[k] = [(fr.frame, res.passes["Combined"][..., :3], res.stats["render_seconds"])
-                                for fr, res in zip(frames, seq)]
+                                for fr, res in zip(frames, seq) if fr.frame in error_frames(a.frames)]
             progress.step(f"{name}: {label}")
-    # The reference gets more samples until its standard error is <= 1/10 of the smallest RMSE reported.
+    # Cycles at ReSTIR GI's time.
+    restir_t = float(np.median([s for _, s, _ in results[("ReSTIR GI", f"frame {last.frame}")]]))
+    limit = max(restir_t, 0.01)
+    oidn_check = []
+    for k in range(a.seeds):
+        # One render gives both rows: Cycles' noisy image and its own OIDN denoiser's output of the
+        # same samples.  The denoise time is that of the same filter on the same inputs through the
+        # compositor (denoise.py), measured as for ours; the two images must agree.
+        p, t = cycles_render(path, last.frame, w, h, bounces, time_limit=limit, seed=50 + k, denoise=True)
+        dn, dn_t = oidn(p["Noisy Image"], p["Denoising Albedo"], p["Denoising Normal"])
+        oidn_check.append(rel_mse(dn, p["Combined"]))
+        # Cycles' render time is its time limit (it excludes synchronisation, like our export and BVH).
+        add("Cycles (equal time)", f"{limit:.3f} s limit", p["Noisy Image"], limit, {"wall_seconds_with_sync": t})
+        add("Cycles + OIDN (equal time)", f"{limit:.3f} s limit", p["Combined"], limit + dn_t,
+            {"wall_seconds_with_sync": t, "denoise_seconds": dn_t})
+        progress.step(f"{name}: Cycles equal time")
+    # Our reference gets more samples until its standard error is <= 1/10 of the smallest RMSE reported.
     cache = os.path.join(out, "cache")
+    # Denoised images are left out: their error is mostly OIDN's blur, far below what a reference
+    # could be converged to (the report gives the reference's share of their relMSE).
     ref, spp_used, se = reference(cache, name, last, w, h, bounces, a.reference_spp)
-    errs = [rel_mse(img, ref) for v in results.values() for img, _, _ in v]
+
+    def errors():
+        return [rel_mse(img, ref) for (label, _), v in results.items() if label not in DENOISED for img, _, _ in v]
+    errs = errors()
     while se > 0.1 * math.sqrt(min(errs)) and spp_used < 64 * a.reference_spp:
         need = int(spp_used * (se / (0.1 * math.sqrt(min(errs)))) ** 2 * 1.1) + 1   # SE ~ 1/sqrt(spp)
         ref, spp_used, se = reference(cache, name, last, w, h, bounces, min(max(need, spp_used * 2), 64 * a.reference_spp))
-        errs = [rel_mse(img, ref) for v in results.values() for img, _, _ in v]
+        errs = errors()
     progress.step(f"{name}: reference {spp_used} spp")
-    # Cycles: a high-spp reference (the check of ours) and equal-time runs.
+    # Cycles at high spp: the check of ours.
     cyc_ref, cyc_ref_t = cycles_render(path, last.frame, w, h, bounces, samples=a.cycles_reference_spp, seed=7)
     check = rel_mse(cyc_ref, ref)
     print(f"\n{name}: relMSE(our reference, Cycles reference) = {check:.5f}  "
           f"(ours {spp_used} spp, relative std error {se:.4f}; Cycles {a.cycles_reference_spp} spp)", flush=True)
-    restir_t = float(np.median([s for _, s, _ in results[("ReSTIR GI", f"frame {last.frame}")]]))
-    limit = max(restir_t, 0.01)
-    for k in range(a.seeds):
-        img, t = cycles_render(path, last.frame, w, h, bounces, time_limit=limit, seed=50 + k)
-        # Cycles' render time is its time limit (it excludes synchronisation, like our export and BVH).
-        add("Cycles (equal time)", f"{limit:.3f} s limit", img, limit, {"wall_seconds_with_sync": t})
-        progress.step(f"{name}: Cycles equal time")
-    summary = [method_row(name, label, budget, runs, ref, EXPORT_SECONDS.get(name, 0.0))
+    summary = [method_row(name, label, budget, runs, ref, EXPORT_SECONDS.get(name, 0.0), n_chains.get(label, 0))
                for (label, budget), runs in results.items()]
     rows.extend(summary)
+    by_frame = {sc.frame: sc for sc in frames}
     for k, seq in per_frame.items():
-        for sc, (frame, img, t) in zip(frames, seq):
-            fref, _, _ = reference(cache, name, sc, w, h, bounces, a.frame_reference_spp)
+        for frame, img, t in seq:
+            fref, _, _ = reference(cache, name, by_frame[frame], w, h, bounces, a.frame_reference_spp)
             frame_rows.append({"scene": name, "seed": k, "frame": frame, "method": "ReSTIR GI",
                                "relmse": rel_mse(img, fref), "seconds": t})
-    # Path tracing on every frame at ReSTIR GI's time per frame.
+    # Path tracing on those frames at ReSTIR GI's time per frame.
     pt_spp = [(int(b.split()[0]), np.median([r[1] for r in runs])) for (l, b), runs in results.items() if l == "Path tracing"]
     per_spp = float(np.median([s / n for n, s in pt_spp]))
     for sc in frames:
+        if sc.frame not in error_frames(a.frames):
+            continue
         fref, _, _ = reference(cache, name, sc, w, h, bounces, a.frame_reference_spp)
         r = path_trace(sc, w, h, max(1, int(round(restir_t / max(per_spp, 1e-9)))), 77, bounces)
         frame_rows.append({"scene": name, "seed": 0, "frame": sc.frame, "method": "Path tracing (equal time)",
@@ -93,8 +118,20 @@ def study_scene(path, a, out, rows, frame_rows, progress):
     plots.crops(out, name, ref, results, last.frame)
     return {"reference_spp": spp_used, "reference_std_error": se, "cycles_reference_spp": a.cycles_reference_spp,
             "relmse_reference_vs_cycles": check, "cycles_reference_seconds": cyc_ref_t,
+            "relmse_cycles_oidn_vs_compositor_oidn": float(max(oidn_check)), "reference_noise_share": se ** 2 / min(errs),
             "export_seconds": EXPORT_SECONDS.get(name, 0.0),
             "bvh_seconds": float(np.median([r["bvh_seconds"] for r in summary]))}
+
+
+def error_frames(frames) -> list:
+    """The frames whose error the per-frame plot shows: the 1st, 2nd, 4th, 8th, ... of the range and
+    its last (each needs a reference of its own)."""
+    first, last = frames
+    out, k = {first, last}, 1
+    while first + k - 1 < last:
+        out.add(first + k - 1)
+        k *= 2
+    return sorted(out)
 
 
 def effects_table(path, a) -> list:
@@ -144,13 +181,13 @@ def main(argv=None):
     if a.report_only:
         write_report(a.out, doc)
         return 0
-    a.width, a.height = (int(v) for v in (a.resolution or ("48x27" if a.quick else "64x36")).lower().split("x"))
+    a.width, a.height = (int(v) for v in (a.resolution or ("48x27" if a.quick else "160x90")).lower().split("x"))
     f = a.frames or ("1-4" if a.quick else "1-8")
     a.frames = tuple(int(v) for v in f.split("-")) if "-" in f else (int(f), int(f))
-    a.seeds = a.seeds or (3 if a.quick else 5)
+    a.seeds = a.seeds or 3
     a.reference_spp = 256 if a.quick else 1024
-    a.frame_reference_spp = 64 if a.quick else 256
-    a.cycles_reference_spp = 1024 if a.quick else 4096
+    a.frame_reference_spp = 64 if a.quick else 128
+    a.cycles_reference_spp = 1024
     paths = [scene_path(s) for s in a.scenes] or [scene_path(n) for n in (["cornell_box", "animation"] if a.quick else SCENES)]
     for p in paths:
         if not os.path.isfile(p):
@@ -160,7 +197,11 @@ def main(argv=None):
     os.makedirs(a.out, exist_ok=True)
     per_scene = len(pt_budgets(a.quick)) * a.seeds + len(restir_variants(a.quick)) * a.seeds + a.seeds + 2
     progress = Progress(per_scene * len(names))
-    rows, frame_rows, meta = [], [], {"references": {}, "stages": {}, "effects": []}
+    rows, frame_rows, meta = [], [], {"references": {}, "stages": {}, "effects": [],
+                                      "settings": {"resolution": f"{a.width}x{a.height}", "frames": list(a.frames),
+                                                   "seeds": a.seeds, "bounces": 4,
+                                                   "variants": dict(restir_variants(a.quick)),
+                                                   "default_direct_samples": RenderSettings().restir_direct_samples}}
     t0 = time.perf_counter()
     for path, name in zip(paths, names):
         meta["references"][name] = study_scene(path, a, a.out, rows, frame_rows, progress)
@@ -169,8 +210,9 @@ def main(argv=None):
     # Stage breakdown from one ReSTIR GI and one path-traced frame of the last scene.
     sc_frames = export_frames(paths[-1], range(a.frames[0], a.frames[1] + 1))
     build = ("flatten", "bvh_build")
-    seq = restir_sequence(sc_frames, a.width, a.height, 5, 4)
-    meta["stages"]["ReSTIR GI"] = {k: v for k, v in seq[-1].stats["stages"].items() if k not in build}
+    for label, kw in (("ReSTIR GI", {}), ("ReSTIR DI + GI", DI)):
+        seq = restir_sequence(sc_frames, a.width, a.height, 5, 4, **kw)
+        meta["stages"][label] = {k: v for k, v in seq[-1].stats["stages"].items() if k not in build}
     pt = path_trace(sc_frames[-1], a.width, a.height, 4, 5, 4)
     meta["stages"]["Path tracing 4 spp"] = {k: v for k, v in pt.stats["stages"].items() if k not in build}
     meta["seconds"] = time.perf_counter() - t0

@@ -11,7 +11,7 @@ from restir_gi_core import RenderSettings, render_frame
 from ...export import export_scene
 from ..harness import ROOT, ensure_addon
 
-SCENES = ("cornell_box", "sun_room", "animation", "features")
+SCENES = ("cornell_box", "sun_room", "animation", "features", "many_lights")
 EXPORT_SECONDS = {}   # scene name -> median export seconds per frame (reported apart from render time)
 
 
@@ -44,7 +44,7 @@ def export_frames(path: str, frames) -> list:
 
 
 def pt_budgets(quick: bool) -> list:
-    return [1, 2, 4, 8] if quick else [1, 2, 4, 8, 16, 32]
+    return [1, 2, 4, 8] if quick else [1, 2, 4, 8, 16]
 
 
 def path_trace(scene, w, h, spp, seed, bounces):
@@ -66,16 +66,31 @@ def restir_sequence(frames, w, h, seed, bounces, **kw) -> list:
     return out
 
 
+# ReSTIR DI replaces the share of the first direct-light camera path only, so its rows keep that one.
+DI = dict(restir_di=True, restir_direct_samples=1)
+DENOISED = ("ReSTIR GI + OIDN", "Cycles + OIDN (equal time)")   # rows denoised by OIDN (denoise.py)
+
+
 def restir_variants(quick: bool) -> list:
-    """(label, RenderSettings overrides) of the ReSTIR GI variants."""
+    """(label, RenderSettings overrides) of the ReSTIR variants.  DI on/off x GI reuse on/off:
+    "ReSTIR GI" (GI reuse, DI off), "ReSTIR DI + GI", "ReSTIR DI only" and "ReSTIR GI initial only"
+    (no reuse).  DI's temporal reuse runs only where GI's does (both need a history, which
+    restir_temporal gates: History.usable_for), so "ReSTIR DI only" reuses light samples through
+    DI's spatial pass (restir_di_spatial_passes=1) with GI's temporal and spatial reuse off.
+    "ReSTIR GI + OIDN" is "ReSTIR GI" with the Denoising Data passes, denoised by OIDN afterwards."""
     m = [("ReSTIR GI", dict()),
          ("ReSTIR GI biased", dict(restir_unbiased=False)),
          ("ReSTIR GI initial only", dict(restir_temporal=False, restir_spatial_passes=0)),
          ("ReSTIR GI temporal only", dict(restir_spatial_passes=0)),
-         ("ReSTIR GI spatial only", dict(restir_temporal=False))]
+         ("ReSTIR GI spatial only", dict(restir_temporal=False)),
+         ("ReSTIR DI + GI", dict(DI)),
+         ("ReSTIR DI only", dict(DI, restir_temporal=False, restir_spatial_passes=0, restir_di_spatial_passes=1)),
+         ("ReSTIR GI + OIDN", dict(denoising_passes=True))]
     if not quick:
-        m += [("ReSTIR GI M cap 5", dict(restir_m_cap=5)), ("ReSTIR GI M cap 50", dict(restir_m_cap=50)),
-              ("ReSTIR GI 2 neighbours", dict(restir_neighbours=2)), ("ReSTIR GI 10 neighbours", dict(restir_neighbours=10)),
-              ("ReSTIR GI 2 spatial passes", dict(restir_spatial_passes=2)),
-              ("ReSTIR GI 2 chains", dict(samples=2)), ("ReSTIR GI 4 chains", dict(samples=4))]
+        m += [("ReSTIR GI M cap 5", dict(restir_m_cap=5)), ("ReSTIR GI 2 spatial passes", dict(restir_spatial_passes=2))]
     return m
+
+
+def chains(overrides: dict) -> int:
+    """Reservoir chains (samples) per pixel of a ReSTIR variant."""
+    return overrides.get("samples", 1)

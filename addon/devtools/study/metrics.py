@@ -23,9 +23,11 @@ def flip_mean(img, ref):
     return float(mean), err
 
 
-def method_row(scene: str, label: str, budget: str, runs: list, ref: np.ndarray, export_seconds: float) -> dict:
-    """One row of the study's tables: a method at one budget over its seeds.  runs: (image, render
-    seconds, extra) per seed."""
+def method_row(scene: str, label: str, budget: str, runs: list, ref: np.ndarray, export_seconds: float,
+               chains: int = 0) -> dict:
+    """One row of the study's tables: a method at one budget over its seeds.  runs: (image, seconds,
+    extra) per seed, the seconds including extra["denoise_seconds"] where OIDN ran.  chains: ReSTIR
+    reservoir chains per pixel (0: not ReSTIR)."""
     imgs = np.stack([r[0] for r in runs])
     secs = np.array([r[1] for r in runs])
     bvh = [r[2].get("stages", {}).get("bvh_build", 0.0) + r[2].get("stages", {}).get("flatten", 0.0) for r in runs]
@@ -41,7 +43,8 @@ def method_row(scene: str, label: str, budget: str, runs: list, ref: np.ndarray,
             "relmse_per_pixel": float(np.mean([rel_mse_per_pixel(i, ref) for i in imgs])),
             "flip": float(np.mean([flip_mean(i, ref)[0] for i in imgs])), "bias2": bias2, "variance": var,
             "efficiency": float(1 / (np.mean(e) * np.median(secs))), "seeds": k,
-            "bvh_seconds": float(np.median(bvh)), "export_seconds": export_seconds}
+            "bvh_seconds": float(np.median(bvh)), "export_seconds": export_seconds, "chains": chains,
+            "denoise_seconds": float(np.median([r[2].get("denoise_seconds", 0.0) for r in runs]))}
 
 
 def equal_error_seconds(pt_rows: list, relmse: float) -> float:

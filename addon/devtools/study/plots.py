@@ -42,7 +42,8 @@ def error_vs_time(out, rows):
             if r["method"] == "Path tracing":
                 continue
             ax.errorbar([r["seconds"]], [r["relmse"]], yerr=[[min(r["relmse_ci95"], r["relmse"] * 0.95)], [r["relmse_ci95"]]],
-                        fmt="s" if "Cycles" in r["method"] else "^", label=r["method"], capsize=3)
+                        fmt=("*" if "OIDN" in r["method"] else "s" if "Cycles" in r["method"] else "^"),
+                        label=r["method"], capsize=3)
         ax.set_xscale("log")
         _label_error_axes(ax, sc, "render seconds (export and BVH excluded)", 6)
     fig.tight_layout()
@@ -83,18 +84,20 @@ def stage_times(out, stages: dict):
 
 
 def crops(out, name, ref, results, frame):
-    """The reference beside path tracing, ReSTIR GI and Cycles at equal time, with FLIP maps."""
-    pick = [("Path tracing", "4 spp"), ("ReSTIR GI", f"frame {frame}"), ("Cycles (equal time)", None)]
+    """The reference beside path tracing, ReSTIR GI (with and without ReSTIR DI) and Cycles at equal
+    time, and both denoised, with FLIP maps (the methods the run has)."""
+    pick = [("Path tracing", "4 spp"), ("ReSTIR GI", f"frame {frame}"), ("ReSTIR DI + GI", f"frame {frame}"),
+            ("Cycles (equal time)", None), ("ReSTIR GI + OIDN", f"frame {frame}"), ("Cycles + OIDN (equal time)", None)]
+    pick = [(label, budget) for label, budget in pick
+            if any(k[0] == label and (budget is None or k[1] == budget) for k in results)]
     tm = lambda x: np.clip(x, 0, 1) ** (1 / 2.2)  # noqa: E731  (display only)
-    fig, ax = plt.subplots(2, 4, figsize=(16, 5.5))
+    fig, ax = plt.subplots(2, 1 + len(pick), figsize=(4 * (1 + len(pick)), 5.5), squeeze=False)
     ax[0, 0].imshow(tm(ref))
     ax[0, 0].set_title("reference")
     ax[1, 0].axis("off")
     col = 1
     for label, budget in pick:
-        key = next((k for k in results if k[0] == label and (budget is None or k[1] == budget)), None)
-        if key is None:
-            continue
+        key = next(k for k in results if k[0] == label and (budget is None or k[1] == budget))
         img = results[key][0][0]
         _, err = flip_mean(img, ref)
         ax[0, col].imshow(tm(img))

@@ -53,11 +53,23 @@ def reference(cache_dir, name, scene, w, h, bounces, min_spp):
     return mean, spp, std_error
 
 
-def cycles_render(blend, frame, w, h, bounces, samples=None, time_limit=0.0, seed=0):
-    """Cycles' image of a frame, at a sample count or within a time limit: (RGB image, wall seconds)."""
+def cycles_render(blend, frame, w, h, bounces, samples=None, time_limit=0.0, seed=0, denoise=False):
+    """Cycles' image of a frame, at a sample count or within a time limit: (RGB image, wall seconds).
+    denoise: Cycles' own OIDN denoiser on (Render > Denoise, its defaults: albedo and normal guides,
+    prefilter Accurate); then (passes, wall seconds) with the denoised 'Combined', the 'Noisy Image'
+    the same samples gave, and the 'Denoising Albedo' / 'Denoising Normal' guides (RGB each).  The
+    time limit covers the sampling only: the denoiser runs after it."""
     sc = open_scene(blend)
     sc.render.resolution_x, sc.render.resolution_y = w, h
     configure_cycles(sc, samples or 1 << 20, bounces, seed=seed, time_limit=time_limit, threads=os.cpu_count() or 2)
+    if denoise:
+        sc.cycles.use_denoising = True
+        sc.cycles.denoiser = "OPENIMAGEDENOISE"
+        sc.view_layers[0].cycles.denoising_store_passes = True
     t0 = time.perf_counter()
-    img = render_still(sc, frame=frame)["Combined"]
-    return img[..., :3].astype(np.float64), time.perf_counter() - t0
+    passes = render_still(sc, frame=frame)
+    t = time.perf_counter() - t0
+    if denoise:
+        return {k: passes[k][..., :3].astype(np.float64)
+                for k in ("Combined", "Noisy Image", "Denoising Albedo", "Denoising Normal")}, t
+    return passes["Combined"][..., :3].astype(np.float64), t
