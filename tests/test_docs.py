@@ -7,7 +7,8 @@ import re
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 README = open(os.path.join(ROOT, "README.md")).read()
-ROWS = {"sun room": "sun_room", "Cornell box": "cornell_box", "animation": "animation"}
+ROWS = {"sun room": "sun_room", "Cornell box": "cornell_box", "animation": "animation", "features": "features",
+        "many lights": "many_lights"}
 
 
 def load(*path):
@@ -27,7 +28,9 @@ def test_the_study_figures_are_those_of_docs_study():
     for label, scene in ROWS.items():
         s = study["summary"][scene]
         cells = [c.strip() for c in row(label).strip("|").split("|")]
-        assert cells[1:] == [f"{s['restir_over_cycles']:.2f}×", f"{s['restir_over_pt']:.2f}×"], (label, cells)
+        di_over_cycles = s["restir_di_over_pt"] / s["cycles_over_pt"]
+        assert cells[1:] == [f"{s['restir_over_cycles']:.2f}×", f"{di_over_cycles:.2f}×", f"{s['restir_over_pt']:.2f}×",
+                             f"{s['restir_di_over_pt']:.2f}×", f"{s['restir_equal_sample']:.2f}×"], (label, cells)
     checks = [r["relmse_reference_vs_cycles"] for r in study["references"].values()]
     assert f"relMSE {min(checks):.5f}–{max(checks):.5f}" in README
     assert f"`{study['command']}`" in README
@@ -44,20 +47,14 @@ def test_the_speed_figures_are_those_of_docs_benchmark():
     assert f"`{bench['command']}`" in README
 
 
-def test_the_direct_light_reuse_figures_are_those_of_docs_benchmark_di():
-    base = {"Cornell box": load("docs", "benchmark_di", "cornell_box.json"), "animation": load("docs", "benchmark.json"),
-            "light types": load("docs", "benchmark_di", "light_types.json"),
-            "many lights": load("docs", "benchmark_di", "many_lights.json")}
-    di = {"Cornell box": load("docs", "benchmark_di", "cornell_box_di.json"),
-          "animation": load("docs", "benchmark_di", "animation_di.json"),
-          "light types": load("docs", "benchmark_di", "light_types_di.json"),
-          "many lights": load("docs", "benchmark_di", "many_lights_di.json")}
-    for label in base:
-        cells = [c.strip() for c in row(f"DI: {label}").strip("|").split("|")]
-        a, b = base[label]["equal_time"], di[label]["equal_time"]
-        assert b["restir_di"] and not a.get("restir_di", False)
-        assert cells[1:] == [f"{x:.4f}" for x in (a["median_restir_relmse"], a["median_pt_relmse"],
-                                                   b["median_restir_relmse"], b["median_pt_relmse"])], (label, cells)
+def test_the_per_sample_figures_are_those_of_docs_benchmark_per_sample():
+    bench = load("docs", "benchmark_per_sample.json")
+    for scene, r in bench["per_sample"]["scenes"].items():
+        cells = [c.strip() for c in row(f"per sample: {scene}").strip("|").split("|")]
+        assert cells[1:] == [f"{r['ours_relmse']:.4f}", f"{r['cycles_relmse']:.4f}", f"{r['error_ratio']:.2f}",
+                             f"{r['ours_samples_per_second_160x90'] / 1e3:.0f} k", f"{r['cycles_samples_per_second_160x90'] / 1e3:.0f} k",
+                             f"{r['speed_ratio']:.2f}"], (scene, cells)
+    assert f"`{bench['command']}`" in README
 
 
 def test_the_check_sees_a_stale_figure():
@@ -70,3 +67,11 @@ def test_every_picture_and_link_in_the_readme_exists():
     for target in re.findall(r"\]\(([^)#]+)\)", README):
         if not target.startswith("http"):
             assert os.path.exists(os.path.join(ROOT, target)), target
+
+
+def test_the_direct_light_reuse_speed_is_that_of_docs_benchmark_speed_di():
+    bench = load("docs", "benchmark_speed_di.json")
+    assert bench["speed"]["settings"]["restir_di"] and bench["speed"]["settings"]["restir_direct_samples"] == 1
+    assert f"**{bench['speed']['median_frame_seconds']:.2f} s**" in README
+    assert f"alone {bench['speed']['median_stage_seconds']['restir_di']:.2f} s" in README
+    assert f"`{bench['command']}`" in README

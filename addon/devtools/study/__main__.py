@@ -85,9 +85,9 @@ def study_scene(path, a, out, rows, frame_rows, progress):
     def errors():
         return [rel_mse(img, ref) for (label, _), v in results.items() if label not in DENOISED for img, _, _ in v]
     errs = errors()
-    while se > 0.1 * math.sqrt(min(errs)) and spp_used < 64 * a.reference_spp:
+    while se > 0.1 * math.sqrt(min(errs)) and spp_used < a.max_reference_spp:
         need = int(spp_used * (se / (0.1 * math.sqrt(min(errs)))) ** 2 * 1.1) + 1   # SE ~ 1/sqrt(spp)
-        ref, spp_used, se = reference(cache, name, last, w, h, bounces, min(max(need, spp_used * 2), 64 * a.reference_spp))
+        ref, spp_used, se = reference(cache, name, last, w, h, bounces, min(max(need, spp_used * 2), a.max_reference_spp))
         errs = errors()
     progress.step(f"{name}: reference {spp_used} spp")
     # Cycles at high spp: the check of ours.
@@ -174,6 +174,8 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, default=None)
     ap.add_argument("--quick", action="store_true", help="small images, few budgets: a minute")
     ap.add_argument("--out", default=DOCS_STUDY)
+    ap.add_argument("--max-reference-spp", type=int, default=None,
+                    help="cap on our reference's samples (default 64 x 1024); the report gives its standard error")
     ap.add_argument("--report-only", action="store_true", help="rewrite the markdown report from DIR's outputs")
     a = ap.parse_args(argv)
     doc = (os.path.join(ROOT, "docs", "accuracy_vs_time.md") if os.path.abspath(a.out) == DOCS_STUDY
@@ -187,6 +189,7 @@ def main(argv=None):
     a.seeds = a.seeds or 3
     a.reference_spp = 256 if a.quick else 1024
     a.frame_reference_spp = 64 if a.quick else 128
+    a.max_reference_spp = a.max_reference_spp or 64 * a.reference_spp
     a.cycles_reference_spp = 1024
     paths = [scene_path(s) for s in a.scenes] or [scene_path(n) for n in (["cornell_box", "animation"] if a.quick else SCENES)]
     for p in paths:
