@@ -598,29 +598,21 @@ class LightSet:
             ok = outside & (pdf > 0) & np.isfinite(pdf)
             Le = L.radiance[None, :] * (mask * ok)[:, None]
             return wi.astype(np.float32), tnear.astype(np.float32), Le, np.where(ok, pdf, 0), np.zeros(n, bool)
-        if L.solid_angle_sampled:
-            q, pdf = spherical_rectangle(p, L.pos, L.ax_u, L.len_u, L.ax_v, L.len_v,
-                                         u1.astype(np.float64), u2.astype(np.float64))
-            d = q - p
-            d2 = g.dot(d, d)
-            dl = np.sqrt(d2)
-            wi = d / np.where(dl > 0, dl, 1)[:, None]
-            cos_l = -g.matvec(wi, L.n)                 # > 0 when p is in front of the light
+        # Disks, ellipses and narrowed spreads (solid-angle rectangles are sampled in sample()).
+        # Uniform over the ellipse / the rectangle.
+        if L.ellipse:
+            x, y = s.concentric_disk(u1.astype(np.float64), u2.astype(np.float64))
+            x, y = 0.5 * x, 0.5 * y
         else:
-            # Uniform over the ellipse / the rectangle.
-            if L.ellipse:
-                x, y = s.concentric_disk(u1.astype(np.float64), u2.astype(np.float64))
-                x, y = 0.5 * x, 0.5 * y
-            else:
-                x, y = u1.astype(np.float64) - 0.5, u2.astype(np.float64) - 0.5
-            q = L.pos + x[:, None] * L.u + y[:, None] * L.v
-            d = q - p
-            d2 = g.dot(d, d)
-            dl = np.sqrt(d2)
-            wi = d / np.where(dl > 0, dl, 1)[:, None]
-            cos_l = -g.matvec(wi, L.n)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                pdf = d2 / (L.area * cos_l)
+            x, y = u1.astype(np.float64) - 0.5, u2.astype(np.float64) - 0.5
+        q = L.pos + x[:, None] * L.u + y[:, None] * L.v
+        d = q - p
+        d2 = g.dot(d, d)
+        dl = np.sqrt(d2)
+        wi = d / np.where(dl > 0, dl, 1)[:, None]
+        cos_l = -g.matvec(wi, L.n)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            pdf = d2 / (L.area * cos_l)
         ok = (cos_l > 1e-7) & (dl > 0) & np.isfinite(pdf)
         att = L.spread_attenuation(np.where(ok, cos_l, 1.0))
         Le = L.radiance[None, :] * (att * ok)[:, None]
@@ -685,10 +677,7 @@ class LightSet:
                 cos_l = -den[rows]
                 tt = t[rows]
                 Le = L.radiance[None, :] * L.spread_attenuation(cos_l)[:, None]
-                if L.solid_angle_sampled:
-                    pdf = spherical_rectangle(o64[rows], L.pos, L.ax_u, L.len_u, L.ax_v, L.len_v)[1]
-                else:
-                    pdf = tt * tt / (L.area * cos_l)
+                pdf = tt * tt / (L.area * cos_l)      # by area (solid-angle rectangles: _rectangles_hit)
                 out.append((rows, Le, pdf * self.selection_pmf(o64[rows], e)) + ((e, tt) if where else ()))
             elif L.type == "SUN" and L.half > DELTA_HALF_ANGLE:
                 rows = np.flatnonzero(~np.isfinite(t_hit) & (g.matvec(d64, -L.axis) >= L.cos_half))

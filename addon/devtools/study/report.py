@@ -185,7 +185,7 @@ def write_report(out, doc_path):
             share = r["reference_std_error"] ** 2 / d if isinstance(d, (int, float)) and d > 0 else float("nan")
             line += f" {_f(share, 3)} | {_e(r.get('relmse_cycles_oidn_vs_compositor_oidn'))} |"
         L.append(line)
-    L += ["", "Our reference gets samples (up to 64× its first count) until its relative std error is at most 1/10 of the"
+    L += ["", "Our reference gets samples (up to 64× its first count, or the command's --max-reference-spp) until its relative std error is at most 1/10 of the"
           " smallest relative RMSE of the undenoised runs: its own noise, which every relMSE includes, is then at most 1 % of"
           " theirs (the *std error² / smallest undenoised relMSE* column)"
           + ("; the denoised runs' error is far smaller, and *std error² / relMSE of ReSTIR GI + OIDN* is the share of that"
