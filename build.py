@@ -149,11 +149,22 @@ def cmd_lock(_args) -> int:
 
 
 # -- test --------------------------------------------------------------------------------------
+def parallel_args(pytest_args: list[str]) -> list[str]:
+    """pytest-xdist options: one worker per core (at most 4), unless the caller chose (-n, -p no:xdist).
+
+    Each test renders small single-chunk images on one thread, so two workers use both cores; worksteal
+    keeps the long statistical tests from ending up on one worker."""
+    workers = min(os.cpu_count() or 1, 4)
+    chosen = any(a == "-n" or a.startswith("-n") and a[2:].isdigit() or a.startswith("--numprocesses")
+                 or a in ("no:xdist", "-pno:xdist") for a in pytest_args)
+    return [] if chosen or workers < 2 else ["-n", str(workers), "--dist", "worksteal"]
+
+
 def cmd_test(args) -> int:
     rc = cmd_setup()
     if rc:
         return rc
-    rc = run([venv_python(), "-m", "pytest", "tests", *args.pytest_args])
+    rc = run([venv_python(), "-m", "pytest", "tests", *parallel_args(args.pytest_args), *args.pytest_args])
     if rc == 5:
         print("error: pytest collected no tests", file=sys.stderr)
         return 1
