@@ -12,10 +12,12 @@ node P + j, P a power of two), its leaves are single emitters, and empty leaves 
 sampling and in pdf evaluation alike; both use the same arithmetic, so the pdf is exactly the
 probability with which sample() picks a leaf.
 
-The importance uses the receiver's position only (not its normal): the pdf must be evaluated wherever
-MIS needs it, and not every caller knows the normal.  That is what Cycles computes for a surface with
-transmission.  A small share of every step follows energy alone (ENERGY_SHARE), so a leaf of nonzero
-energy never gets probability zero from rounding at a bound's edge.
+The importance uses the receiver's position and, where the caller gives it, its normal (Cycles'
+cos(theta_i') bound: a cluster wholly behind an opaque surface gets none, one low on its horizon
+little).  A zero normal means none: a surface that refracts (light arrives from both sides) and the
+callers that know no surface.  Sampling and every MIS pdf of one vertex must pass the same normal.
+A small share of every step follows energy alone (ENERGY_SHARE), so a leaf of nonzero energy never
+gets probability zero from rounding at a bound's edge, nor behind its receiver's normal.
 """
 from __future__ import annotations
 
@@ -123,7 +125,8 @@ class LightTree:
                 self.axis[l], self.theta_o[l], self.theta_e[l], self.energy[l],
                 self.axis[r], self.theta_o[r], self.theta_e[r], self.energy[r])
         # Per node, packed as rows of one array so that a level gathers once: the box centre, half
-        # its diagonal squared, the cone axis, cos/sin theta_o, the cone limits and the energy.
+        # its diagonal squared, the cone axis, cos/sin theta_o, the cone limits, the energy and
+        # the box's half extents.
         with np.errstate(invalid="ignore"):
             centre = np.where(np.isfinite(self.lo), 0.5 * (self.lo + self.hi), 0.0)
             ext = np.where(np.isfinite(self.lo), self.hi - centre, 0.0)
@@ -133,19 +136,19 @@ class LightTree:
             centre[:, 0], centre[:, 1], centre[:, 2], r2, self.axis[:, 0], self.axis[:, 1], self.axis[:, 2],
             np.cos(self.theta_o), np.sin(self.theta_o), np.cos(t_oe), (self.theta_o + self.theta_e > np.pi).astype(float),
             np.cos(self.theta_e - self.theta_o), self.theta_e - self.theta_o, self.energy / max(self.energy[1], 1e-300),
-            0.25 * r2]).astype(np.float32)
+            0.25 * r2, ext[:, 0], ext[:, 1], ext[:, 2]]).astype(np.float32)
         # float32 (relative to the tree's centre): the importance only ranks, and sampling and pdf
         # evaluation run the same arithmetic, so the pmf stays exactly the sampling probability.
         self.origin = self.packed[:3, 1].astype(np.float64)
         self.packed[:3] = (centre - self.origin).T.astype(np.float32)
 
-    # -- importance (Cycles light_tree_importance, receiver normal omitted) ------------------------
+    # -- importance (Cycles light_tree_importance) -----------------------------------------------
     def importance(self, p, node: np.ndarray):
         """(max, min) importance (float32) of nodes node (N,) at points p: the three float32 columns
-        of the points relative to self.origin."""
-        px, py, pz = p
+        of the points relative to self.origin, then three columns of receiver normals (or None)."""
+        px, py, pz = p[:3]
         (cx, cy, cz, r2, ax, ay, az, cos_o, sin_o, cos_oe, wide, cos_eo, te_minus_to, e,
-         quarter_r2) = np.take(self.packed, node, axis=1)
+         quarter_r2, ex, ey, ez) = np.take(self.packed, node, axis=1)
         vx, vy, vz = cx - px, cy - py, cz - pz                      # point to centroid
         d2 = vx * vx + vy * vy + vz * vz
         inv_d = np.float32(1) / np.sqrt(np.where(d2 > 0, d2, np.float32(1)))
@@ -166,15 +169,33 @@ class LightTree:
         lower = (te_minus_to >= 0) & (cos_t >= 0) & (cos_u >= 0) & (cos_tpu >= cos_eo)
         sin_tpu = np.sqrt(np.maximum(1 - cos_tpu * cos_tpu, 0))
         i_min = np.where(lower, np.abs((cos_tpu * cos_o - sin_tpu * sin_o) * e_over_d2), 0.0)
+        if p[3] is not None:
+            # The receiver's cosine bounds (Cycles): cos(max(theta_i - theta_u, 0)) for the upper,
+            # cos(min(theta_i + theta_u, pi/2)) for the lower; none when the box is wholly below.
+            nx, ny, nz = p[3:]
+            has_n = (nx != 0) | (ny != 0) | (nz != 0)
+            cos_i = (nx * vx + ny * vy + nz * vz) * inv_d
+            sin_i = np.sqrt(np.maximum(1 - cos_i * cos_i, 0))
+            cos_in_max = np.where(cos_i >= cos_u, 1.0, cos_i * cos_u + sin_i * sin_u)
+            cos_in_min = np.maximum(cos_i * cos_u - sin_i * sin_u, 0)
+            # The box wholly behind the receiver's plane (Cycles' bbox_is_visible): nothing.
+            below = (nx * vx + ny * vy + nz * vz) + (np.abs(nx) * ex + np.abs(ny) * ey + np.abs(nz) * ez) <= 0
+            behind = (cos_in_max < 0) | below
+            i_max = np.where(has_n, np.where(behind, 0.0, i_max * cos_in_max), i_max)
+            i_min = np.where(has_n, np.where(behind, 0.0, i_min * cos_in_min), i_min)
         i_max = np.where(np.isfinite(i_max), i_max, 0.0)
         i_min = np.where(np.isfinite(i_min), i_min, 0.0)
         return i_max, i_min
 
-    def _twice(self, p: np.ndarray):
-        """The columns of points p (N, 3) relative to the tree's origin, float32, each repeated
-        twice: for both children at once."""
+    def _twice(self, p: np.ndarray, nrm=None):
+        """The columns of points p (N, 3) relative to the tree's origin, then of the receiver normals
+        nrm (N, 3) (None: three Nones), float32, each repeated twice: for both children at once."""
         p = (np.asarray(p, np.float64) - self.origin).astype(np.float32)
-        return tuple(np.concatenate([p[:, k], p[:, k]]) for k in range(3))
+        cols = tuple(np.concatenate([p[:, k], p[:, k]]) for k in range(3))
+        if nrm is None:
+            return cols + (None, None, None)
+        nrm = np.asarray(nrm, np.float32)
+        return cols + tuple(np.concatenate([nrm[:, k], nrm[:, k]]) for k in range(3))
 
     def left_probability(self, p2, node: np.ndarray) -> np.ndarray:
         """(N,) probability of going to the left child of inner nodes node at points p2 (_twice)."""
@@ -191,10 +212,11 @@ class LightTree:
         p_tree = np.where(tmax > 0, 0.5 * (p_max + p_min), p_energy)
         return (1 - ENERGY_SHARE) * p_tree + ENERGY_SHARE * p_energy
 
-    def sample(self, p: np.ndarray, u: np.ndarray):
-        """Emitters chosen at points p (N, 3) with uniforms u (N,): (emitter (N,) int64, pmf (N,),
-        u rescaled to [0, 1) for reuse).  An emitter of -1 (pmf 0) only when all energy is zero."""
-        p2 = self._twice(p)
+    def sample(self, p: np.ndarray, u: np.ndarray, nrm=None):
+        """Emitters chosen at points p (N, 3) with receiver normals nrm (N, 3; zero rows or None: no
+        normal) and uniforms u (N,): (emitter (N,) int64, pmf (N,), u rescaled to [0, 1) for reuse).
+        An emitter of -1 (pmf 0) only when all energy is zero."""
+        p2 = self._twice(p, nrm)
         u = np.asarray(u, np.float64).copy()
         node = np.ones(len(p), np.int64)
         pmf = np.ones(len(p))
@@ -211,9 +233,9 @@ class LightTree:
         pmf = np.where(emitter >= 0, pmf, 0.0)
         return emitter, pmf, u
 
-    def pmf(self, p: np.ndarray, emitter: np.ndarray) -> np.ndarray:
-        """(N,) probability that sample(p) picks emitter (N,) (or one emitter for all rows)."""
-        p2 = self._twice(p)
+    def pmf(self, p: np.ndarray, emitter: np.ndarray, nrm=None) -> np.ndarray:
+        """(N,) probability that sample(p, nrm) picks emitter (N,) (or one emitter for all rows)."""
+        p2 = self._twice(p, nrm)
         leaf = np.broadcast_to(self.leaf_of[np.asarray(emitter)], (len(p),)) + self.leaves
         out = np.ones(len(p))
         for level in range(self.depth):
@@ -248,12 +270,12 @@ class FlatSelection:
         self.cdf = np.cumsum(self.table)
         self.cdf[-1] = 1.0
 
-    def sample(self, p, u):
+    def sample(self, p, u, nrm=None):
         u = np.asarray(u, np.float64)
         k = np.minimum(np.searchsorted(self.cdf, u, side="right"), self.count - 1)
         lo = np.where(k > 0, self.cdf[np.maximum(k - 1, 0)], 0.0)
         pm = self.table[k]
         return k, pm, np.clip((u - lo) / np.maximum(pm, 1e-300), 0, 1 - 1e-12)
 
-    def pmf(self, p, emitter):
+    def pmf(self, p, emitter, nrm=None):
         return np.broadcast_to(self.table[np.asarray(emitter)], (len(p),)).astype(np.float64)

@@ -206,6 +206,16 @@ def _spread_normalisation(spread: float) -> float:
     return np.pi / integral if integral > 0 else 0.0
 
 
+def receiver_normals(ns: np.ndarray, refracts: np.ndarray) -> np.ndarray:
+    """The normals the light tree weighs a receiver's lights by: the shading normal, or zero (no
+    normal) where the surface refracts and light arrives from both sides."""
+    return np.where(np.asarray(refracts)[:, None], np.float32(0), np.asarray(ns, np.float32))
+
+
+def _rows(a, rows):
+    return None if a is None else np.take(a, rows, axis=0)
+
+
 def _pick(cdf: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Index of the first cdf entry above u (searchsorted 'right', clamped to the last entry); a few
     comparisons for a short cdf instead of a binary search per row."""
@@ -325,11 +335,11 @@ class LightSet:
         self.rect_camera = np.array([L.visible_camera for L in Ls], bool)
         self._rect_scene = None
 
-    def _rect_choice_pmf(self, p, slot):
-        """(N,) selection pmf of rectangles of slots slot (N,) at points p (N, 3)."""
+    def _rect_choice_pmf(self, p, slot, nrm=None):
+        """(N,) selection pmf of rectangles of slots slot (N,) at points p (N, 3), normals nrm."""
         entry = self.rect_entry[slot]
         if self.tree is not None and self.local_pmf > 0:
-            return self.local_pmf * self.tree.pmf(p, self.tree_index_of_entry[entry])
+            return self.local_pmf * self.tree.pmf(p, self.tree_index_of_entry[entry], nrm)
         return np.zeros(len(p))
 
     def _tree_emitters(self, local, emitter_energy):
@@ -374,9 +384,10 @@ class LightSet:
             energy = np.concatenate([np.array(energy, np.float64), emitter_energy])
         return lo, hi, np.asarray(energy, np.float64), axis, np.array(t_o), np.array(t_e)
 
-    def selection_pmf(self, p: np.ndarray, entry: int, tri: np.ndarray | None = None) -> np.ndarray:
-        """(N,) probability that NEE at points p (N, 3) picks light entry (and, for the emissive
-        triangles' entry, triangle tri (N,)): the pmf the light sample's pdf includes."""
+    def selection_pmf(self, p: np.ndarray, entry: int, tri: np.ndarray | None = None, nrm=None) -> np.ndarray:
+        """(N,) probability that NEE at points p (N, 3) with receiver normals nrm (see sample) picks
+        light entry (and, for the emissive triangles' entry, triangle tri (N,)): the pmf the light
+        sample's pdf includes."""
         n = len(p)
         if entry in self.entry_top_pmf:
             return np.full(n, self.entry_top_pmf[entry])
@@ -384,12 +395,12 @@ class LightSet:
             return np.zeros(n)
         if entry == self.emitter_group and entry >= 0:
             k = np.take(self.tree_index_of_tri, np.asarray(tri, np.int64))
-            pm = self.tree.pmf(p, np.maximum(k, 0))
+            pm = self.tree.pmf(p, np.maximum(k, 0), nrm)
             return self.local_pmf * np.where(k >= 0, pm, 0.0)
         k = self.tree_index_of_entry[entry] if 0 <= entry < len(self.analytic) else -1
         if k < 0:
             return np.zeros(n)
-        return self.local_pmf * self.tree.pmf(p, np.full(n, k))
+        return self.local_pmf * self.tree.pmf(p, np.full(n, k), nrm)
 
     def _textured_emitters(self, geom, mt) -> np.ndarray:
         """Triangles whose material's emission is an expression (textured)."""
@@ -450,8 +461,10 @@ class LightSet:
         return near
 
     # -- next-event estimation ---------------------------------------------------------------
-    def sample(self, p: np.ndarray, u: np.ndarray) -> LightSample:
-        """One light sample per shading point p (N, 3); u: (N, 3) uniforms."""
+    def sample(self, p: np.ndarray, u: np.ndarray, nrm=None) -> LightSample:
+        """One light sample per shading point p (N, 3); u: (N, 3) uniforms.  nrm: the receivers'
+        normals for the light tree (receiver_normals; None: positions only).  Every MIS pdf of these
+        points (selection_pmf, emitted_analytic, emitter_pdf) must be given the same."""
         n = len(p)
         wi = np.zeros((n, 3), np.float32)
         wi[:, 2] = 1
@@ -475,7 +488,8 @@ class LightSet:
         chosen_tri = np.full(n, -1, np.int64)
         local = np.flatnonzero(entry == -2)
         if len(local):
-            em, pm, _ = self.tree.sample(np.take(p, local, axis=0), u0[local])
+            em, pm, _ = self.tree.sample(np.take(p, local, axis=0), u0[local],
+                                         None if nrm is None else np.take(nrm, local, axis=0))
             entry[local] = np.where(em >= 0, self.leaf_entry[np.maximum(em, 0)], -1)
             sel[local] *= pm
             on_tri = em >= len(self.leaf_entry) - len(self.emitter_tris)
@@ -620,12 +634,12 @@ class LightSet:
 
     # -- lights hit by BSDF-sampled (or camera) rays -------------------------------------------
     def emitted_analytic(self, o: np.ndarray, d: np.ndarray, t_hit: np.ndarray, camera: bool, t_min=None,
-                         where: bool = False):
+                         where: bool = False, nrm=None):
         """Radiance of analytic lights crossed before t_hit (and after t_min, for the part of a ray
         beyond a transparent surface), with each light's NEE pdf from o for MIS.
 
         Returns a list of (rows, Le (k, 3), light_pdf (k,)); where: (rows, Le, light_pdf, light
-        entry, distance along the ray (inf for the sun)).  Camera rays see only lights whose object
+        entry, distance along the ray (inf for the sun)).  nrm: the normals at o (as sample's).  Camera rays see only lights whose object
         has Ray Visibility > Camera on (off by default in Blender).
         """
         after = 0.0 if t_min is None else t_min
@@ -633,7 +647,7 @@ class LightSet:
         o64 = o.astype(np.float64)
         d64 = d.astype(np.float64)
         if len(self.rect_entry):
-            out += self._rectangles_hit(o64, d64, t_hit, camera, after, where)
+            out += self._rectangles_hit(o64, d64, t_hit, camera, after, where, nrm)
         for e, L in enumerate(self.analytic):
             if camera and not L.visible_camera:
                 continue
@@ -654,7 +668,7 @@ class LightSet:
                 cos_max = np.sqrt(np.maximum(0, 1 - L.radius ** 2 / d2))
                 to_l = -oc[rows] / np.sqrt(d2)[:, None]
                 Le = L.radiance[None, :] * L.spot_mask(-to_l)[:, None]
-                out.append((rows, Le, s.uniform_cone_pdf(cos_max) * self.selection_pmf(o64[rows], e))
+                out.append((rows, Le, s.uniform_cone_pdf(cos_max) * self.selection_pmf(o64[rows], e, None, _rows(nrm, rows)))
                            + ((e, t[rows]) if where else ()))
             elif L.type == "AREA":
                 den = g.matvec(d64, L.n)
@@ -678,7 +692,8 @@ class LightSet:
                 tt = t[rows]
                 Le = L.radiance[None, :] * L.spread_attenuation(cos_l)[:, None]
                 pdf = tt * tt / (L.area * cos_l)      # by area (solid-angle rectangles: _rectangles_hit)
-                out.append((rows, Le, pdf * self.selection_pmf(o64[rows], e)) + ((e, tt) if where else ()))
+                out.append((rows, Le, pdf * self.selection_pmf(o64[rows], e, None, _rows(nrm, rows)))
+                           + ((e, tt) if where else ()))
             elif L.type == "SUN" and L.half > DELTA_HALF_ANGLE:
                 rows = np.flatnonzero(~np.isfinite(t_hit) & (g.matvec(d64, -L.axis) >= L.cos_half))
                 if len(rows) == 0:
@@ -700,7 +715,7 @@ class LightSet:
             self._rect_scene = _build_scene(v0.astype(np.float32), v1.astype(np.float32), v2.astype(np.float32), True)
         return self._rect_scene
 
-    def _rectangles_hit(self, o64, d64, t_hit, camera, after, where):
+    def _rectangles_hit(self, o64, d64, t_hit, camera, after, where, nrm=None):
         """emitted_analytic's entries for the solid-angle rectangles: every rectangle whose front a
         ray crosses between after and t_hit.  Embree finds the nearest; rays that hit one go on past
         it (lights do not occlude each other), so a ray seen through a light still finds the next."""
@@ -738,7 +753,7 @@ class LightSet:
         tt = np.concatenate(found_t)
         o_r = o64[rows]
         pdf = spherical_rectangle(o_r, self.rect_pos[k], self.rect_ax_u[k], self.rect_len_u[k],
-                                  self.rect_ax_v[k], self.rect_len_v[k])[1] * self._rect_choice_pmf(o_r, k)
+                                  self.rect_ax_v[k], self.rect_len_v[k])[1] * self._rect_choice_pmf(o_r, k, _rows(nrm, rows))
         Le = self.rect_radiance[k]
         # One entry per light, so that no row repeats within an entry (callers add with fancy indexing).
         order = np.argsort(k, kind="stable")
@@ -750,15 +765,16 @@ class LightSet:
             out.append((rows[sel], Le[sel], pdf[sel]) + ((e, tt[sel]) if where else ()))
         return out
 
-    def emitter_pdf(self, tri: np.ndarray, p_from: np.ndarray, p_hit: np.ndarray, ng_hit: np.ndarray):
-        """NEE pdf (solid angle, incl. choice) of reaching emissive triangle tri at p_hit from p_from."""
+    def emitter_pdf(self, tri: np.ndarray, p_from: np.ndarray, p_hit: np.ndarray, ng_hit: np.ndarray, nrm=None):
+        """NEE pdf (solid angle, incl. choice) of reaching emissive triangle tri at p_hit from p_from
+        (normals nrm there, as sample's)."""
         if self.emitter_group < 0:
             return np.zeros(len(tri))
         d = p_hit.astype(np.float64) - p_from.astype(np.float64)
         d2 = g.dot(d, d)
         cos_l = np.abs(g.dot(d, ng_hit)) / np.sqrt(np.maximum(d2, 1e-300))
         with np.errstate(divide="ignore", invalid="ignore"):
-            pdf = self.selection_pmf(p_from, self.emitter_group, tri) * d2 / (self.geom.area[tri] * cos_l)
+            pdf = self.selection_pmf(p_from, self.emitter_group, tri, nrm) * d2 / (self.geom.area[tri] * cos_l)
         return np.where(np.isfinite(pdf), pdf, 0)
 
     def world_pdf(self) -> float:

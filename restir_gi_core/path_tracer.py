@@ -21,6 +21,7 @@ from .shading import shading_frame
 from . import denoising
 from . import transparency
 from .camera import Rays, sample_rays
+from .lights import receiver_normals
 from .path_record import PathRecord
 from .tracer import RAY_TMAX, SHADOW_EPSILON, Hits, Surface
 
@@ -60,6 +61,10 @@ class SampleResult:
                    sum(p.nonfinite for p in parts))
 
 
+def _rows(a, rows):
+    return None if a is None else np.take(a, rows, axis=0)
+
+
 class Accumulator:
     """Adds per-path contributions into per-pixel float64 radiance, zeroing and counting non-finite
     ones, and clamping them as Cycles' Clamp Direct / Indirect do (film_clamp_light: a contribution
@@ -91,13 +96,14 @@ class Accumulator:
 
 
 def next_event(ctx, surf: Surface, lobes, ng, ns, t, b, wo_l, beta, u, acc: Accumulator, pix, path=None,
-               vertex: int = 0, mis=True, passes=None):
+               vertex: int = 0, mis=True, passes=None, nrm=None):
     """One light sample at each surface point, with MIS against the BSDF (power heuristic); adds to acc.
     path (a PathRecord of the rows pix) receives the shadow rays as vertex `vertex`'s.  mis (bool or
     per row) False: the light sample is the only estimator of direct light there (no BSDF ray follows).
-    passes: the transparent bounces of each path so far (its shadow ray may pass the rest)."""
+    passes: the transparent bounces of each path so far (its shadow ray may pass the rest).  nrm: the
+    light tree's receiver normals (lights.receiver_normals)."""
     lights = ctx.lights
-    ls = lights.sample(surf.p, u)
+    ls = lights.sample(surf.p, u, nrm)
     if ctx.plan.glossy:
         wi_l = g.to_local(ls.wi, t, b, ns)
         f, bpdf = bsdf.evaluate(lobes, wo_l, wi_l, True)
@@ -146,7 +152,7 @@ def next_event(ctx, surf: Surface, lobes, ng, ns, t, b, wo_l, beta, u, acc: Accu
 
 
 def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=None, prev_pdf=None,
-                prev_p=None, skip_first_emission: bool = False, want_aovs: bool = True,
+                prev_p=None, prev_n=None, skip_first_emission: bool = False, want_aovs: bool = True,
                 max_bounces: int | None = None, record: dict | None = None,
                 light_u0: np.ndarray | None = None, path=None, nee_only: bool = False,
                 first_u: dict | None = None) -> SampleResult:
@@ -154,7 +160,8 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
 
     keys: one random key per ray (rng.path_keys).  A path suffix starts with first_bounce > 0:
     the rays then leave surface vertex x_{first_bounce - 1}, first_hits may hold their already-traced
-    hits, prev_pdf / prev_p the BSDF pdf and position at that vertex (for MIS at emitter hits), and
+    hits, prev_pdf / prev_p / prev_n the BSDF pdf, position and light-tree normal at that vertex (for
+    MIS at emitter hits), and
     skip_first_emission drops the emission of the first surface reached (ReSTIR GI counts it as direct
     light of x_v instead).  max_bounces overrides the setting; record (a dict) receives the first
     vertex's hits and the continuing rays (ReSTIR GI's initial candidates come from there).
@@ -203,7 +210,8 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
                 """Emission of a surface the path passes, and of the lights before it."""
                 if plan.analytic_lights and lights.analytic:
                     for r2, Le, lpdf in lights.emitted_analytic(np.take(o, rows, axis=0), np.take(d, rows, axis=0),
-                                                                cur.t[rows], camera, t0[rows]):
+                                                                cur.t[rows], camera, t0[rows],
+                                                                nrm=None if camera else _rows(prev_n, rows)):
                         rr = rows[r2]
                         w = np.ones(len(rr)) if camera else power_heuristic(prev_pdf[rr], lpdf)
                         acc.add(pix[rr], beta[rr] * Le * w[:, None])
@@ -216,7 +224,8 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
                     w = np.ones(len(rr))
                 elif plan.emitter_sampling:
                     se = Surface.at(ctx.geom, cur.tri[rr], cur.u[rr], cur.v[rr])
-                    w = power_heuristic(prev_pdf[rr], lights.emitter_pdf(se.tri, prev_p[rr], se.p, se.ng))
+                    w = power_heuristic(prev_pdf[rr], lights.emitter_pdf(se.tri, prev_p[rr], se.p, se.ng,
+                                                                         _rows(prev_n, rr)))
                 else:
                     w = power_heuristic(prev_pdf[rr], np.zeros(len(rr)))
                 acc.add(pix[rr], g.scale(np.take(beta, rr, axis=0) * np.take(em_p, er, axis=0), w))
@@ -229,7 +238,8 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
         if first and skip_first_emission:
             pass
         elif plan.analytic_lights and lights.analytic:
-            for rows, Le, lpdf in lights.emitted_analytic(o, d, hits.t, camera, t_from):
+            for rows, Le, lpdf in lights.emitted_analytic(o, d, hits.t, camera, t_from,
+                                                          nrm=None if camera else prev_n):
                 w = np.ones(len(rows)) if camera else power_heuristic(prev_pdf[rows], lpdf)
                 acc.add(pix[rows], beta[rows] * Le * w[:, None])
         miss = np.flatnonzero(~hits.hit)
@@ -264,7 +274,8 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
                 w = np.ones(len(erows))
             elif plan.emitter_sampling:
                 se = surf.take(erows) if surf is not None else ctx.tracer.surface(hits, idx[erows])
-                w = power_heuristic(prev_pdf[idx[erows]], lights.emitter_pdf(se.tri, prev_p[idx[erows]], se.p, se.ng))
+                w = power_heuristic(prev_pdf[idx[erows]], lights.emitter_pdf(se.tri, prev_p[idx[erows]], se.p, se.ng,
+                                                                             _rows(prev_n, idx[erows])))
             else:
                 w = power_heuristic(prev_pdf[idx[erows]], np.zeros(len(erows)))
             acc.add(pix[idx[erows]], g.scale(np.take(beta, idx[erows], axis=0) * np.take(em, erows, axis=0), w))
@@ -312,6 +323,7 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
             record["frame"] = (idx, surf, ng, ns, t, b, wo_l, lob)   # the G-buffer reuses the first vertex's
         if record is not None and camera:
             record["emitted"] = acc.L.copy()     # what the camera ray itself found (ReSTIR DI adds the rest)
+        recv_n = receiver_normals(ns, lob.transmissive())
         if plan.next_event and not lights.empty:
             acc.at_bounce(depth)
             u = rng_mod.uniform(keys, "light_sample", depth, 3)
@@ -320,7 +332,7 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
             if first and first_u is not None and "light_sample" in first_u:
                 u[:, 1:3] = first_u["light_sample"][pix]
             next_event(ctx, surf, lob, ng, ns, t, b, wo_l, beta, u, acc, pix, path, depth - first_bounce,
-                       mis=True if solo is None else ~solo, passes=passes)
+                       mis=True if solo is None else ~solo, passes=passes, nrm=recv_n)
         if solo is not None:
             if solo.all():
                 break
@@ -328,6 +340,7 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
             cont = np.flatnonzero(~solo)
             surf, wo, lob = surf.take(cont), np.take(wo, cont, axis=0), lob.take(cont)
             ng, ns = np.take(ng, cont, axis=0), np.take(ns, cont, axis=0)
+            recv_n = np.take(recv_n, cont, axis=0)
             pix, beta, keys, passes, crossings = (pix[cont], np.take(beta, cont, axis=0), keys[cont], passes[cont],
                                                   crossings[cont])
             min_pdf = min_pdf[cont]
@@ -361,8 +374,9 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
         # hit next: a pdf this large gives its emission an MIS weight of 1.
         prev_pdf = np.where(delta[keep], DELTA_PDF, pdf[keep].astype(np.float64))
         prev_p = np.take(surf.p, keep, axis=0)
+        prev_n = np.take(recv_n, keep, axis=0)
         if record is not None and first:
-            record.update(rows=pix[keep], origin=o, dir=d, pdf=prev_pdf, vertex=prev_p,
+            record.update(rows=pix[keep], origin=o, dir=d, pdf=prev_pdf, vertex=prev_p, normal=prev_n,
                           bsdf_weight=np.take(bsdf_weight, keep, axis=0))
         if len(keep) == 0:
             break

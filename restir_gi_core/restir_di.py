@@ -33,7 +33,7 @@ from . import rng as rng_mod
 from . import shading
 from .gbuffer import Receivers, similar
 from .geometry import luminance
-from .lights import DELTA_HALF_ANGLE
+from .lights import DELTA_HALF_ANGLE, receiver_normals
 from .resampling import combine, contribution_weight, pick, select_clean
 from .shift import jacobian_from_terms, jacobian_ok, receiver_origins, rough_enough
 from .temporal_reuse import previous_pixels
@@ -218,8 +218,9 @@ def bsdf_candidate(ctx, r: Receivers, ray: dict) -> tuple:
     best = t_hit.copy()
     taken = np.zeros(len(rows), bool)
     xv = np.take(r.xv, rows, axis=0).astype(np.float64)
+    nrm = receiver_normals(np.take(r.ns, rows, axis=0), np.take(r.lobes.transmissive(), rows))
     if ctx.plan.analytic_lights and lights.analytic:
-        for sub, Le, lpdf, e, t in lights.emitted_analytic(o, d, hits.t, False, where=True):
+        for sub, Le, lpdf, e, t in lights.emitted_analytic(o, d, hits.t, False, where=True, nrm=nrm):
             near = t < np.where(taken[sub], best[sub], np.inf)   # the first light the ray crosses
             sub, Le, lpdf, t = sub[near], Le[near], lpdf[near], t[near]
             L = lights.analytic[e]
@@ -257,7 +258,7 @@ def bsdf_candidate(ctx, r: Receivers, ray: dict) -> tuple:
                 _set_triangle(ctx, c, mask, full_tri, fb1, fb2)
                 c.y[out] = surf.p.astype(np.float64)
                 c.ny[out], c.Le[out] = surf.ng, em
-                p_l[out] = lights.emitter_pdf(surf.tri, xv[lit], surf.p, surf.ng)
+                p_l[out] = lights.emitter_pdf(surf.tri, xv[lit], surf.p, surf.ng, nrm[lit])
                 p_b[out] = pdf[lit]
                 taken[lit] = True
     if ctx.plan.world_lighting and lights.world is not None:
@@ -286,6 +287,7 @@ def initial_reservoirs(ctx, recv: Receivers, keys: np.ndarray, candidates: int, 
     r = recv.take(rows, lean=not ctx.plan.glossy)
     lights = ctx.lights
     xv = r.xv.astype(np.float64)
+    nrm = receiver_normals(r.ns, r.lobes.transmissive())
     cand, w = [], []
     m_b = 0.0
     if bsdf_ray is not None:
@@ -310,7 +312,7 @@ def initial_reservoirs(ctx, recv: Receivers, keys: np.ndarray, candidates: int, 
         u = rng_mod.uniform(keys[rows], "di_candidate", chain * 64 + j, 3)
         if light_u0 is not None:
             u[:, 0] = light_u0[j][rows]
-        ls = lights.sample(r.xv, u)
+        ls = lights.sample(r.xv, u, nrm)
         c = LightReservoirs.empty(len(rows))
         c.light[:] = ls.light
         c.tri[:] = ls.tri

@@ -122,7 +122,8 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     path = PathRecord(res.path_pt, res.path_kind, res.path_tri, rows=rows_h)
     rec_s = {}
     suffix = trace_paths(ctx, sub_rays, keys[rows_h], first_bounce=1, first_hits=first, skip_first_emission=True,
-                         want_aovs=False, prev_pdf=rec["pdf"][hit], prev_p=rec["vertex"][hit], path=path, record=rec_s)
+                         want_aovs=False, prev_pdf=rec["pdf"][hit], prev_p=rec["vertex"][hit],
+                         prev_n=rec["normal"][hit], path=path, record=rec_s)
     # x_s's surface as the suffix computed it (every first hit is a surface hit).
     if "frame" in rec_s and len(rec_s["frame"][0]) == len(hit):
         surf, lob_s = rec_s["frame"][1], rec_s["frame"][7]

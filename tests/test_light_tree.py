@@ -45,11 +45,13 @@ def many_lights_scene(seed=3, light_tree=True):
     return LightSet(lights, geom, MaterialTable.from_materials(mats), (0, 0, 0), 10.0, light_tree=light_tree), geom
 
 
-def selection_histogram(ls, geom, p, n, seed):
-    """Counts of each local emitter picked by NEE at point p, in the tree's emitter order, and the
-    pmf selection_pmf gives each."""
+def selection_histogram(ls, geom, p, n, seed, normal=None):
+    """Counts of each local emitter picked by NEE at point p (receiver normal `normal`), in the tree's
+    emitter order, and the pmf selection_pmf gives each."""
     pts = np.tile(np.asarray(p, np.float32), (n, 1))
-    smp = ls.sample(pts, np.random.default_rng(seed).random((n, 3)).astype(np.float32))
+    nrm = None if normal is None else np.tile(np.asarray(normal, np.float32), (n, 1))
+    one_n = None if normal is None else np.asarray(normal, np.float32)[None, :]
+    smp = ls.sample(pts, np.random.default_rng(seed).random((n, 3)).astype(np.float32), nrm)
     k = np.where(smp.light == ls.emitter_group, ls.tree_index_of_tri[np.maximum(smp.tri, 0)],
                  ls.tree_index_of_entry[np.clip(smp.light, 0, len(ls.analytic) - 1)])
     counts = np.bincount(k[smp.light >= 0], minlength=ls.tree.count)
@@ -59,21 +61,25 @@ def selection_histogram(ls, geom, p, n, seed):
         tri = None
         if e == ls.emitter_group:
             tri = ls.emitter_tris[[j - (ls.tree.count - len(ls.emitter_tris))]]
-        pmf[j] = ls.selection_pmf(one, int(e), tri)[0]
+        pmf[j] = ls.selection_pmf(one, int(e), tri, one_n)[0]
     return counts, pmf
 
 
 POINTS = [(0.0, 0.0, 0.0), (3.5, -3.0, 0.6), (-3.9, 3.9, 2.9), (0.2, 0.1, 3.3)]
+# Receiver normals: none, and one tilted so that some lights lie behind the surface.
+NORMALS = [None, (0.6, 0.0, 0.8)]
 
 
 @pytest.mark.parametrize("light_tree", [True, False])
+@pytest.mark.parametrize("normal", NORMALS)
 @pytest.mark.parametrize("p", POINTS)
-def test_selection_pmf_is_what_sampling_does(p, light_tree):
-    """For the tree and for the constant choice of Light Tree off (FlatSelection)."""
+def test_selection_pmf_is_what_sampling_does(p, normal, light_tree):
+    """For the tree and for the constant choice of Light Tree off (FlatSelection), with and without
+    a receiver normal."""
     ls, geom = many_lights_scene(light_tree=light_tree)
     assert ls.tree.count == 76 and ls.count == 1          # everything is local: one top entry
     n = 400_000
-    counts, pmf = selection_histogram(ls, geom, p, n, seed=7)
+    counts, pmf = selection_histogram(ls, geom, p, n, seed=7, normal=normal)
     assert pmf.sum() == pytest.approx(1.0, abs=1e-9)
     assert counts.sum() == n
     # Chi-square over the emitters (those expected fewer than 5 times pooled into one cell).
@@ -107,6 +113,22 @@ def test_the_tree_prefers_the_lights_near_the_point():
     above = np.array([[0.0, 0.0, 20.0]])
     lamp_mass = sum(ls.selection_pmf(above, e)[0] for e in range(40))
     assert lamp_mass < 0.1
+
+
+def test_the_receiver_normal_turns_the_choice_away_from_lights_behind():
+    """At a point facing down (away from the ceiling lamps), the normal takes probability from the
+    lamps (0.48 of the mass against 0.83 without it, measured: near the top of the tree the point
+    lies inside the clusters' bounding spheres, which rule nothing out); facing up they get more."""
+    ls, geom = many_lights_scene()
+    p = np.array([[0.0, 0.0, 1.0]])
+    lamps = lambda nrm: sum(ls.selection_pmf(p, e, None, nrm)[0] for e in range(40))  # noqa: E731
+    none = lamps(None)
+    down = lamps(np.array([[0, 0, -1]], np.float32))
+    up = lamps(np.array([[0, 0, 1]], np.float32))
+    assert down < 0.7 * none, (down, none)
+    assert up > none, (up, none)
+    # A zero normal means none.
+    assert lamps(np.zeros((1, 3), np.float32)) == pytest.approx(none, rel=1e-12)
 
 
 def test_merged_cones_bound_both():
@@ -145,7 +167,8 @@ def test_every_leaf_has_probability_where_it_can_light():
 
 def test_nee_through_the_tree_is_unbiased():
     """Irradiance at a point from 12 point lights of radius 0 (a closed form) by NEE through the
-    tree: within 4 standard errors, while a pmf scaled by 1.05 is caught."""
+    tree, weighed with the receiver's normal: within 4 standard errors, while a pmf scaled by 1.05
+    is caught."""
     rng = np.random.default_rng(5)
     lights = [Light("POINT", tuple([float(rng.uniform(10, 100))] * 3), at(*rng.uniform([-3, -3, 1], [3, 3, 3])))
               for _ in range(12)]
@@ -157,7 +180,8 @@ def test_nee_through_the_tree_is_unbiased():
         d = L.matrix[:3, 3] - p
         exact += L.strength[0] / (4 * np.pi) * max(d @ nrm, 0) / np.linalg.norm(d) ** 3
     n = 400_000
-    smp = ls.sample(np.tile(p.astype(np.float32), (n, 1)), rng.random((n, 3)).astype(np.float32))
+    normals = np.tile(nrm.astype(np.float32), (n, 1))
+    smp = ls.sample(np.tile(p.astype(np.float32), (n, 1)), rng.random((n, 3)).astype(np.float32), normals)
     cos = np.maximum(smp.wi.astype(float) @ nrm, 0)
     # Point lights are delta: Le is the intensity over d^2 already, the pdf the choice only.
     e = smp.Le[:, 0].astype(float) * cos / smp.pdf
@@ -166,7 +190,7 @@ def test_nee_through_the_tree_is_unbiased():
     assert abs(mean / 1.05 - exact) > 4 * se
     # The tree's pmf is not the power share: the check above is of the tree, not of a constant.
     shares = np.array([L.strength[0] for L in lights]) / sum(L.strength[0] for L in lights)
-    picked = np.array([ls.selection_pmf(p[None], e)[0] for e in range(12)])
+    picked = np.array([ls.selection_pmf(p[None], e, None, normals[:1])[0] for e in range(12)])
     assert np.max(np.abs(picked - shares)) > 0.02
 
 
