@@ -81,6 +81,10 @@ class RestirGISceneSettings(bpy.types.PropertyGroup):
                                    description="Light samples per pixel and chain that ReSTIR DI chooses from")
     direct_spatial_passes: IntProperty(name="Direct Spatial Passes", default=0, min=0, max=8,
                                        description="Spatial reuse passes of the direct-light reservoirs")
+    boiling_filter: FloatProperty(
+        name="Boiling Filter", default=0.0, min=0.0, max=1.0, subtype="FACTOR",
+        description="Drop reservoirs far brighter than their 16x16 neighbourhood before they are reused "
+                    "(RTXDI's boiling filter; 0 = off, RTXDI uses 0.2). Removes spreading fireflies at the cost of some energy")
     warmup_frames: IntProperty(name="Warm-up Frames", default=0, min=0, max=100,
                                description="Render this many preceding frames without output first, to build history")
     history_dir: StringProperty(name="History Cache", subtype="DIR_PATH", default="",
@@ -113,6 +117,7 @@ def to_render_settings(props, width, height, film_transparent=False):
                                restir_target=props.target.lower(), restir_direct_samples=props.direct_samples,
                                restir_di=props.use_direct_reuse, restir_di_candidates=props.direct_candidates,
                                restir_di_spatial_passes=props.direct_spatial_passes,
+                               restir_boiling_filter=props.boiling_filter,
                                denoising_passes=props.use_denoising_passes)
 
 

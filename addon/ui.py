@@ -70,6 +70,7 @@ class RESTIR_GI_RENDER_PT_restir(RestirGIButtonsPanel, bpy.types.Panel):
         col.prop(p, "direct_samples")
         col = layout.column()
         col.prop(p, "unbiased")
+        col.prop(p, "boiling_filter")
         col.prop(p, "target")
         col.prop(p, "warmup_frames")
         col.prop(p, "history_dir")

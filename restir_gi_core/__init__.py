@@ -3,7 +3,7 @@
 Import hierarchy, one layer per line, lowest first: a module imports only modules of lower layers,
 at the top of the file (tests/test_structure.py checks it).  Nothing here imports bpy.
 
-    geometry, rng, sampling, parallel, settings, effects, textures, microfacet_lut, procedural
+    geometry, rng, sampling, parallel, settings, effects, textures, microfacet_lut, procedural, boiling_filter
     nodes, microfacet, light_tree
     sheen
     closures, layering, microfacet_tables

@@ -119,6 +119,7 @@ def render_frame(scene: Scene, settings: RenderSettings,
             nonfinite = rstats.nonfinite
             stats_extra = {"reused_temporal": rstats.reused_temporal, "reused_spatial": rstats.reused_spatial,
                            "reused_temporal_direct": rstats.reused_temporal_direct,
+                           "boiling_dropped": rstats.boiling_dropped,
                            "replays": rstats.replays, "replays_skipped": rstats.replays_skipped}
         else:
             nonfinite, cancelled = render_samples(ctx, scene.camera, film, seed, on_sample, should_cancel, timer)

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import geometry as g
+from .boiling_filter import boiling
+from .geometry import luminance
 from . import microfacet as mf
 from . import restir_di
 from . import rng as rng_mod
@@ -40,6 +42,7 @@ class FrameStats:
     replays_skipped: int = 0    # replays shown unnecessary (path_record.SceneChange)
     reused_spatial: int = 0
     reused_temporal_direct: int = 0   # pixels whose ReSTIR DI sample came from the previous frame
+    boiling_dropped: int = 0          # reservoirs (GI and DI) the boiling filter emptied
     nonfinite: int = 0
 
 
@@ -209,6 +212,17 @@ def shade(ctx, gbuf: GBuffer, res: Reservoirs) -> np.ndarray:
     return out
 
 
+def drop_boiling(res: Reservoirs, settings, stats=None):
+    """RTXDI's boiling filter on GI reservoirs after temporal reuse (boiling_filter.py): the weight is
+    lum(L_o) W; a dropped reservoir keeps its M, as a zero candidate would."""
+    weight = luminance(res.Lo.astype(np.float64)) * res.W
+    drop = np.flatnonzero(boiling(np.where(res.has_sample, weight, 0.0), settings.width, settings.height,
+                                  settings.restir_boiling_filter))
+    res.W[drop], res.wsum[drop], res.p_hat[drop] = 0.0, 0.0, 0.0
+    if stats is not None:
+        stats.boiling_dropped += len(drop)
+
+
 def direct_light_reuse(ctx, gbuf, keys, chain, phase, first, direct, direct_pass, temporal=None, stats=None):
     """ReSTIR DI for one chain (restir_di.py): where the first direct-light path's visible point is
     one DI can estimate, that path's share of the pixel's direct-light average becomes its camera
@@ -247,6 +261,13 @@ def direct_light_reuse(ctx, gbuf, keys, chain, phase, first, direct, direct_pass
         res, took = restir_di.temporal_reuse(ctx, gbuf, res, active, hist, prev, maps, keys)
         if stats is not None:
             stats.reused_temporal_direct += took
+    if s.restir_boiling_filter > 0:
+        weight = np.where(res.kind != restir_di.NONE, res.p_hat * res.W, 0.0)
+        drop = np.flatnonzero(boiling(weight, s.width, s.height, s.restir_boiling_filter))
+        res.W[drop], res.p_hat[drop] = 0.0, 0.0
+        res.kind[drop] = restir_di.NONE
+        if stats is not None:
+            stats.boiling_dropped += len(drop)
     history = res
     radius = max(3.0, s.restir_radius * max(s.width, s.height))
     for k in range(s.restir_di_spatial_passes):
@@ -379,6 +400,8 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
                 stats.reused_temporal += st.reused_temporal
                 stats.replays += st.replays
                 stats.replays_skipped += st.replays_skipped
+        if settings.restir_boiling_filter > 0:
+            drop_boiling(res, settings, stats)
         tick("temporal_reuse", t0)
         temporal = res
         radius = (history.chains[c].radius.copy() if use_hist and c < len(history.chains)

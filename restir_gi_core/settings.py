@@ -45,6 +45,7 @@ class RenderSettings:
     restir_refresh_period: int = 6       # for every_n (the paper validates every 6th frame)
     restir_target: str = "brdf"          # brdf: lum(L_o) max(eps, f cos); radiance: lum(L_o) (Eq. 10)
     restir_direct_samples: int = 4       # camera paths per chain for direct light (without ReSTIR DI)
+    restir_boiling_filter: float = 0.0   # RTXDI's boiling filter strength, 0 = off (boiling_filter.py)
     # ReSTIR DI (restir_di.py): direct light resampled from light-sample candidates, reused spatially
     restir_di: bool = False
     restir_di_candidates: int = 8        # light samples per pixel and chain
@@ -72,6 +73,8 @@ class RenderSettings:
             raise ValueError("spatial passes and neighbours must be >= 0 and the M cap >= 1")
         if self.restir_refresh_period < 1 or self.restir_max_age < 1 or self.restir_direct_samples < 1:
             raise ValueError("the refresh period, the age limit and the direct light samples must be >= 1")
+        if not 0.0 <= self.restir_boiling_filter <= 1.0:
+            raise ValueError(f"the boiling filter strength must be in [0, 1], got {self.restir_boiling_filter}")
         if self.restir_di_candidates < 1 or self.restir_di_spatial_passes < 0:
             raise ValueError("ReSTIR DI needs at least 1 candidate and 0 or more spatial passes")
         return self

@@ -1,0 +1,90 @@
+"""RTXDI's boiling filter (restir_gi_core/boiling_filter.py): which reservoirs it drops, and what it
+does to a frame: it removes the bright outliers reuse would spread and little else."""
+import numpy as np
+import pytest
+
+from restir_gi_core import RenderSettings, render_frame
+from restir_gi_core.boiling_filter import boiling, multiplier
+from scenes import glass_box, moving_block_box
+
+
+def test_threshold_is_rtxdis():
+    assert multiplier(1.0) == pytest.approx(1.0)
+    assert multiplier(0.2) == pytest.approx(41.0)
+    assert multiplier(0.0) > 1e6          # strength -> 0: nothing is dropped
+
+
+def test_drops_what_is_far_above_its_group_only():
+    w, h = 32, 32                          # four 16 x 16 groups
+    weight = np.ones((h, w))
+    weight[3, 4] = 60.0                    # group 0: 60 / mean 1.23 > 41
+    weight[5, 20] = 30.0                   # group 1: 30 < 41 x its mean
+    out = boiling(weight.ravel(), w, h, 0.2).reshape(h, w)
+    assert out[3, 4] and not out[5, 20]
+    assert out.sum() == 1
+    # At strength 1 everything above its group's mean goes, the outliers and nothing of value 1.
+    out1 = boiling(weight.ravel(), w, h, 1.0).reshape(h, w)
+    assert out1[3, 4] and out1[5, 20] and out1.sum() == 2
+
+
+def test_zero_weights_do_not_lower_the_average():
+    """RTXDI averages the nonzero weights: a group of empty reservoirs with two samples, 1 and 2,
+    has the average 1.5, so at strength 1 only the 2 goes (counting the zeros, both would)."""
+    w, h = 16, 16
+    weight = np.zeros(w * h)
+    weight[10], weight[200] = 1.0, 2.0
+    out = boiling(weight, w, h, 1.0)
+    assert out[200] and not out[10] and out.sum() == 1
+
+
+def test_odd_sizes_and_non_finite_weights():
+    """A partial group averages its own pixels.  (An outlier counts in its group's mean, so at 0.2
+    it can only be dropped in a group of more than 41 nonzero weights: strength 1 here.)"""
+    w, h = 21, 7                           # partial groups at the right and the bottom
+    weight = np.ones(w * h)
+    weight[w * 6 + 20] = 1e3               # with 34 others in its 5 x 7 group: its mean is 29.5
+    weight[w * 6 + 15] = 20.0              # group 0 (16 x 7): mean 1.17, so 20 goes too
+    weight[5] = np.nan
+    out = boiling(weight, w, h, 1.0)
+    assert out[w * 6 + 20] and out[w * 6 + 15] and out[5] and out.sum() == 3
+    weight[w * 6 + 15] = 1.0
+    out = boiling(weight, w, h, 0.2)
+    assert not out[w * 6 + 20] and out[5] and out.sum() == 1
+
+
+def _frames(builder, strength, seed, frames=5, w=48, h=36):
+    st = RenderSettings(w, h, samples=1, max_bounces=3, integrator="restir", seed=seed,
+                        restir_boiling_filter=strength)
+    out, hist = [], None
+    for f in range(1, frames + 1):
+        sc = builder(f)
+        sc.frame = f
+        r = render_frame(sc, st, history=hist)
+        hist = r.history
+        out.append(r)
+    return out
+
+
+def test_the_filter_removes_a_caustics_outliers_and_little_energy():
+    """The moving glass ball's caustics under ReSTIR GI: at RTXDI's strength 0.2 the brightest pixel
+    of the last frame falls (12.5 -> 4.9 over three seeds, measured) while the image mean moves by a
+    few percent (2.4 %); on the diffuse box nothing boils and the image stays as it is."""
+    peak, mean, dropped = {}, {}, {}
+    for s in (0.0, 0.2):
+        runs = [_frames(glass_box, s, seed) for seed in range(3)]
+        last = [r[-1].passes["Combined"][..., :3].astype(np.float64) for r in runs]
+        peak[s] = np.mean([im.max() for im in last])
+        mean[s] = np.mean([im.mean() for im in last])
+        dropped[s] = sum(fr.stats["boiling_dropped"] for r in runs for fr in r)
+    assert dropped[0.0] == 0 and dropped[0.2] > 0
+    assert peak[0.2] < 0.6 * peak[0.0], peak
+    assert abs(mean[0.2] / mean[0.0] - 1) < 0.06, mean
+    for seed in range(2):
+        plain = _frames(moving_block_box, 0.0, seed)[-1].passes["Combined"]
+        filtered = _frames(moving_block_box, 0.2, seed)
+        assert abs(filtered[-1].passes["Combined"][..., :3].mean() / plain[..., :3].mean() - 1) < 0.01
+
+
+def test_strength_outside_zero_one_is_refused():
+    with pytest.raises(ValueError, match="boiling filter"):
+        RenderSettings(8, 8, restir_boiling_filter=1.5).validate()
