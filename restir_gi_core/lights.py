@@ -550,8 +550,15 @@ class LightSet:
         n = len(p)
         b1, b2 = s.uniform_triangle(u1, u2)
         geo = self.geom
-        b0 = (np.float32(1) - b1 - b2).astype(np.float32)
         p0, p1, p2 = (np.take(v, tri, axis=0) for v in (geo.v0, geo.v1, geo.v2))
+        by_angle, omega = self._by_solid_angle(p, tri, p0, p1, p2)
+        rows = np.flatnonzero(by_angle)
+        if len(rows):
+            b1 = np.asarray(b1, np.float32).copy()
+            b2 = np.asarray(b2, np.float32).copy()
+            b1[rows], b2[rows] = self._spherical_triangle_points(p[rows], p0[rows], p1[rows], p2[rows],
+                                                                 np.take(geo.ng, tri[rows], axis=0), u1[rows], u2[rows])
+        b0 = (np.float32(1) - b1 - b2).astype(np.float32)
         q32 = g.lincomb(b0, p0, b1, p1, b2, p2).astype(np.float32, copy=False)
         q_err = g.point_error_bound(b0, b1, b2, p0, p1, p2).astype(np.float32)
         one = np.float32(1)
@@ -562,12 +569,59 @@ class LightSet:
         cos_l = np.abs(g.dot(wi, np.take(geo.ng, tri, axis=0)))
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             pdf = d2.astype(np.float64) / (geo.area[tri] * cos_l.astype(np.float64))
+            pdf = np.where(by_angle, 1.0 / np.where(by_angle, omega, 1.0), pdf)
         ok = (dl > 0) & (cos_l > 1e-7) & np.isfinite(pdf)
         if self.emission_at is not None:
             Le = g.scale(np.asarray(self.emission_at(tri, b1.astype(np.float32), b2.astype(np.float32)), np.float32), ok)
         else:
             Le = g.scale(np.take(self.mt.emission, np.take(geo.material, tri), axis=0), ok)
         return ((wi, dl, Le, np.where(ok, pdf, 0), np.zeros(n, bool)), (tri.astype(np.int32), q32, q_err, b1, b2))
+
+    # Emissive triangles are sampled by the solid angle they subtend where a point is closer to a
+    # triangle's plane than the triangle's longest edge (Cycles' heuristic, in lengths), and by area
+    # farther away, where the two differ little and area sampling costs less.
+    MIN_SOLID_ANGLE = 1e-6     # sr: below, float64 Arvo sampling is no better than area sampling
+
+    def _by_solid_angle(self, p, tri, p0=None, p1=None, p2=None):
+        """((N,) bool: the triangles tri sampled by solid angle from points p (N, 3), (N,) their solid
+        angles there).  A function of (p, tri) alone: sampling and emitter_pdf agree on it."""
+        geo = self.geom
+        if p0 is None:
+            p0, p1, p2 = (np.take(v, tri, axis=0) for v in (geo.v0, geo.v1, geo.v2))
+        pd = np.asarray(p, np.float32).astype(np.float64)
+        v0, v1, v2 = (np.asarray(v, np.float64) for v in (p0, p1, p2))
+        longest2 = np.maximum(np.maximum(g.dot(v1 - v0, v1 - v0), g.dot(v2 - v0, v2 - v0)), g.dot(v2 - v1, v2 - v1))
+        plane = g.dot(np.take(geo.ng, tri, axis=0).astype(np.float64), v0 - pd)
+        near = plane * plane < longest2
+        omega = np.zeros(len(pd))
+        rows = np.flatnonzero(near)
+        if len(rows):
+            a, b, c = (s._unit(v[rows] - pd[rows]) for v in (v0, v1, v2))
+            omega[rows] = s.spherical_triangle_solid_angle(a, b, c)
+        return near & (omega > self.MIN_SOLID_ANGLE) & np.isfinite(omega), omega
+
+    @staticmethod
+    def _spherical_triangle_points(p, p0, p1, p2, ng, u1, u2):
+        """Barycentrics (b1, b2 float32) of the points of triangles (p0, p1, p2) seen from p along
+        directions uniform in their solid angle (sampling.spherical_triangle)."""
+        pd = np.asarray(p, np.float32).astype(np.float64)
+        v0, v1, v2 = (np.asarray(v, np.float64) for v in (p0, p1, p2))
+        d, _omega = s.spherical_triangle(s._unit(v0 - pd), s._unit(v1 - pd), s._unit(v2 - pd),
+                                         np.asarray(u1, np.float64), np.asarray(u2, np.float64))
+        n = np.asarray(ng, np.float64)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = g.dot(n, v0 - pd) / g.dot(n, d)
+        q = pd + np.where(np.isfinite(t), t, 0.0)[:, None] * d
+        e1, e2, w = v1 - v0, v2 - v0, q - v0
+        d00, d01, d11 = g.dot(e1, e1), g.dot(e1, e2), g.dot(e2, e2)
+        d20, d21 = g.dot(w, e1), g.dot(w, e2)
+        den = d00 * d11 - d01 * d01
+        den = np.where(den != 0, den, 1.0)
+        b1 = np.clip((d11 * d20 - d01 * d21) / den, 0.0, 1.0)
+        b2 = np.clip((d00 * d21 - d01 * d20) / den, 0.0, 1.0)
+        over = b1 + b2
+        scale = np.where(over > 1, 1 / np.where(over > 0, over, 1), 1.0)
+        return (b1 * scale).astype(np.float32), (b2 * scale).astype(np.float32)
 
     def _sample_analytic(self, L: _AnalyticLight, p, u1, u2):
         """p: (N, 3) float64 shading points (None for a sun, which does not need them)."""
@@ -773,8 +827,10 @@ class LightSet:
         d = p_hit.astype(np.float64) - p_from.astype(np.float64)
         d2 = g.dot(d, d)
         cos_l = np.abs(g.dot(d, ng_hit)) / np.sqrt(np.maximum(d2, 1e-300))
+        by_angle, omega = self._by_solid_angle(p_from, tri)
         with np.errstate(divide="ignore", invalid="ignore"):
-            pdf = self.selection_pmf(p_from, self.emitter_group, tri, nrm) * d2 / (self.geom.area[tri] * cos_l)
+            pdf = np.where(by_angle, 1.0 / np.where(by_angle, omega, 1.0), d2 / (self.geom.area[tri] * cos_l))
+            pdf = self.selection_pmf(p_from, self.emitter_group, tri, nrm) * pdf
         return np.where(np.isfinite(pdf), pdf, 0)
 
     def world_pdf(self) -> float:

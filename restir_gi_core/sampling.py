@@ -67,6 +67,45 @@ def uniform_triangle(u1: np.ndarray, u2: np.ndarray) -> tuple[np.ndarray, np.nda
 MIN_ALPHA = 1e-3  # below this the lobe is numerically a mirror; clamped like Cycles' 1e-4-ish floor
 
 
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.sqrt(np.einsum("ij,ij->i", v, v))
+    return v / np.where(n > 0, n, 1.0)[:, None]
+
+
+def spherical_triangle_solid_angle(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """(N,) solid angle of the spherical triangles of unit vectors a, b, c (N, 3) (Van Oosterom and
+    Strackee 1983): 2 atan2(|a . (b x c)|, 1 + a.b + b.c + c.a)."""
+    triple = np.abs(np.einsum("ij,ij->i", a, np.cross(b, c)))
+    den = 1 + np.einsum("ij,ij->i", a, b) + np.einsum("ij,ij->i", b, c) + np.einsum("ij,ij->i", c, a)
+    return 2 * np.arctan2(triple, den)
+
+
+def spherical_triangle(a: np.ndarray, b: np.ndarray, c: np.ndarray, u1: np.ndarray, u2: np.ndarray):
+    """Directions uniform in the solid angle of the spherical triangles of unit vectors a, b, c
+    (N, 3) float64 (Arvo, "Stratified Sampling of Spherical Triangles", 1995, as Cycles'
+    triangle_light_sample): u1 picks the sub-triangle of area u1 x solid angle at vertex a, u2
+    the point along its edge from b.  Returns (directions (N, 3), solid angles (N,))."""
+    omega = spherical_triangle_solid_angle(a, b, c)
+    cos_c = np.einsum("ij,ij->i", a, b)
+    cos_b = np.einsum("ij,ij->i", a, c)
+    cos_alpha = np.clip(np.einsum("ij,ij->i", _unit(np.cross(a, b)), _unit(np.cross(a, c))), -1.0, 1.0)
+    sin_alpha = np.sqrt(np.maximum(1 - cos_alpha * cos_alpha, 0))
+    alpha = np.arccos(cos_alpha)
+    phi = u1 * omega - alpha
+    sin_phi, cos_phi = np.sin(phi), np.cos(phi)
+    uu = cos_phi - cos_alpha
+    vv = sin_phi + sin_alpha * cos_c
+    num = (vv * cos_phi - uu * sin_phi) * cos_alpha - vv
+    den = (vv * sin_phi + uu * cos_phi) * sin_alpha
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = np.clip(np.where(den != 0, num / np.where(den != 0, den, 1.0), 1.0), -1.0, 1.0)
+    c_new = q[:, None] * a + np.sqrt(np.maximum(1 - q * q, 0))[:, None] * _unit(c - cos_b[:, None] * a)
+    cb = np.einsum("ij,ij->i", c_new, b)
+    z = 1 - u2 * (1 - cb)
+    d = z[:, None] * b + np.sqrt(np.maximum(1 - z * z, 0))[:, None] * _unit(c_new - cb[:, None] * b)
+    return _unit(d), omega
+
+
 def ggx_alpha(roughness) -> np.ndarray:
     return np.maximum(np.asarray(roughness, np.float32) ** 2, np.float32(MIN_ALPHA))
 

@@ -211,3 +211,73 @@ def test_rectangles_are_sampled_by_solid_angle_and_disks_by_area():
                    Light("AREA", (5, 5, 5), at(0, 0, 1), shape="SQUARE", size=1.0, spread=0.5)],
                   Scene().flatten(), MaterialTable.from_materials([]), (0, 0, 0), 10.0)
     assert [L.solid_angle_sampled for L in ls.analytic] == [True, False, False]
+
+
+# -- emissive triangles by solid angle -------------------------------------------------------------
+def _triangle_emitter(verts, emission=(3.0, 3.0, 3.0)):
+    from restir_gi_core.scene import Instance, Material, Mesh
+    mesh = Mesh(np.array(verts, np.float32), np.array([[0, 1, 2]], np.int32))
+    mats = [Material("glow", diffuse=(0, 0, 0), emission=emission)]
+    sc = Scene(meshes={"tri": mesh}, instances=[Instance("tri", np.eye(4), [0])], materials=mats)
+    geom = sc.flatten()
+    return LightSet([], geom, MaterialTable.from_materials(mats), (0, 0, 0), 10.0), geom
+
+
+BIG_TRIANGLE = [[-1.0, -0.8, 0.3], [1.2, -0.6, 0.3], [0.1, 1.3, 0.3]]
+
+
+@pytest.mark.parametrize("p, n", [((0.1, 0.0, 0.0), (0.0, 0.0, 1.0)),       # under it, close: by solid angle
+                                  ((0.3, 0.2, 0.0), (0.25, 0.0, 0.97)),    # tilted, the triangle above its horizon
+                                  ((3.0, 2.0, 0.0), (0.0, 0.0, 1.0))])      # far to the side: by area
+def test_emissive_triangle_matches_lambert_polygon_formula(p, n):
+    ls, geom = _triangle_emitter(BIG_TRIANGLE)
+    p, n = np.asarray(p, float), np.asarray(n, float) / np.linalg.norm(n)
+    pts = np.tile(p.astype(np.float32), (N, 1))
+    smp = ls.sample(pts, np.random.default_rng(4).random((N, 3)).astype(np.float32))
+    cos = np.maximum(smp.wi.astype(float) @ n, 0)
+    e = smp.Le[:, 0].astype(float) * cos / np.where(smp.pdf > 0, smp.pdf, 1) * (smp.pdf > 0)
+    mean, se = e.mean(), e.std() / np.sqrt(N)
+    exact = 3.0 * polygon_irradiance(BIG_TRIANGLE, p, n)     # emitted radiance 3 (Cycles' emission strength 1 = 1 W/m^2/sr)
+    assert abs(mean - exact) < 4 * se + 1e-4 * exact, (mean, exact, se)
+    assert abs(mean / 1.02 - exact) > 4 * se
+
+
+def test_close_triangles_are_sampled_by_solid_angle_with_less_noise():
+    """Under a large emissive triangle, solid-angle samples (Arvo) land uniformly in solid angle,
+    their pdf is 1 / solid angle, emitter_pdf gives the same pdf for the points they reach, and the
+    irradiance estimate has far less variance than area sampling's (0.031x, measured)."""
+    from scipy import stats
+    from restir_gi_core import sampling as s
+    ls, geom = _triangle_emitter(BIG_TRIANGLE)
+    p = np.array([0.05, 0.1, 0.02], np.float32)
+    pts = np.tile(p, (N, 1))
+    smp = ls.sample(pts, np.random.default_rng(9).random((N, 3)).astype(np.float32))
+    v = np.array(BIG_TRIANGLE)
+    omega = s.spherical_triangle_solid_angle(*(s._unit((v[k] - p)[None, :]) for k in range(3)))[0]
+    assert np.allclose(smp.pdf, 1 / omega, rtol=1e-4)
+    ng = np.tile(geom.ng[0], (N, 1))
+    back = ls.emitter_pdf(np.zeros(N, np.int64), pts, smp.point, ng)
+    assert np.allclose(back, smp.pdf, rtol=1e-4)
+    # Uniform in solid angle: the azimuth around the normal's axis splits the solid angle into
+    # 8 sectors; each expects its own solid angle (from the sub-triangles of a fan around the foot).
+    foot = np.array([p[0], p[1], 0.3])
+    ang = np.arctan2(smp.point[:, 1] - foot[1], smp.point[:, 0] - foot[0])
+    edges = np.linspace(-np.pi, np.pi, 9)
+    hist, _ = np.histogram(ang, edges)
+    # Expected shares by Monte Carlo over the triangle's area weighted by the solid-angle density.
+    rng = np.random.default_rng(1)
+    b1, b2 = s.uniform_triangle(rng.random(2_000_000), rng.random(2_000_000))
+    q = (1 - b1 - b2)[:, None] * v[0] + b1[:, None] * v[1] + b2[:, None] * v[2]
+    d = q - p
+    dens = np.abs(d[:, 2]) / np.linalg.norm(d, axis=1) ** 3        # d omega / dA = cos / d^2
+    share, _ = np.histogram(np.arctan2(q[:, 1] - foot[1], q[:, 0] - foot[0]), edges, weights=dens)
+    assert stats.chisquare(hist, N * share / share.sum()).pvalue > 1e-3
+    area_hist, _ = np.histogram(np.arctan2(q[:N, 1] - foot[1], q[:N, 0] - foot[0]), edges)
+    assert stats.chisquare(area_hist, N * share / share.sum()).pvalue < 1e-6    # negative control
+    # Less variance than area sampling of the same triangle.
+    nrm = np.array([0.0, 0.0, 1.0])
+    e_sa = smp.Le[:, 0].astype(float) * np.maximum(smp.wi.astype(float) @ nrm, 0) / smp.pdf
+    dq = q[:N] - p
+    dl = np.linalg.norm(dq, axis=1)
+    e_area = 3.0 * np.abs(dq[:, 2]) / dl * (dq[:, 2] / dl) / dl ** 2 * geom.area[0]
+    assert e_sa.var() < 0.5 * e_area.var(), (e_sa.var(), e_area.var())
