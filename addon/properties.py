@@ -77,7 +77,7 @@ class RestirGISceneSettings(bpy.types.PropertyGroup):
         name="Resample Direct Light", default=False,
         description="ReSTIR DI: choose each pixel's light sample among several candidates by its "
                     "unshadowed contribution and reuse it from neighbouring pixels (diffuse and rough surfaces)")
-    direct_candidates: IntProperty(name="Light Candidates", default=8, min=1, max=64,
+    direct_candidates: IntProperty(name="Light Candidates", default=4, min=1, max=64,
                                    description="Light samples per pixel and chain that ReSTIR DI chooses from")
     direct_spatial_passes: IntProperty(name="Direct Spatial Passes", default=0, min=0, max=8,
                                        description="Spatial reuse passes of the direct-light reservoirs")

@@ -578,8 +578,10 @@ class LightSet:
         return ((wi, dl, Le, np.where(ok, pdf, 0), np.zeros(n, bool)), (tri.astype(np.int32), q32, q_err, b1, b2))
 
     # Emissive triangles are sampled by the solid angle they subtend where a point is closer to a
-    # triangle's plane than the triangle's longest edge (Cycles' heuristic, in lengths), and by area
-    # farther away, where the two differ little and area sampling costs less.
+    # triangle's centroid than the triangle's longest edge, and by area farther away, where d^2 / cos
+    # varies little over the triangle and area sampling costs less.  (Cycles compares the distance to
+    # the triangle's plane with the edge, in mixed units; the distance to the centroid keeps points far
+    # along the plane, which see the triangle edge-on, on the cheap sampler.)
     MIN_SOLID_ANGLE = 1e-6     # sr: below, float64 Arvo sampling is no better than area sampling
 
     def _by_solid_angle(self, p, tri, p0=None, p1=None, p2=None):
@@ -591,8 +593,8 @@ class LightSet:
         pd = np.asarray(p, np.float32).astype(np.float64)
         v0, v1, v2 = (np.asarray(v, np.float64) for v in (p0, p1, p2))
         longest2 = np.maximum(np.maximum(g.dot(v1 - v0, v1 - v0), g.dot(v2 - v0, v2 - v0)), g.dot(v2 - v1, v2 - v1))
-        plane = g.dot(np.take(geo.ng, tri, axis=0).astype(np.float64), v0 - pd)
-        near = plane * plane < longest2
+        to_c = (v0 + v1 + v2) * (1.0 / 3.0) - pd
+        near = g.dot(to_c, to_c) < longest2
         omega = np.zeros(len(pd))
         rows = np.flatnonzero(near)
         if len(rows):

@@ -228,7 +228,7 @@ BIG_TRIANGLE = [[-1.0, -0.8, 0.3], [1.2, -0.6, 0.3], [0.1, 1.3, 0.3]]
 
 @pytest.mark.parametrize("p, n", [((0.1, 0.0, 0.0), (0.0, 0.0, 1.0)),       # under it, close: by solid angle
                                   ((0.3, 0.2, 0.0), (0.25, 0.0, 0.97)),    # tilted, the triangle above its horizon
-                                  ((3.0, 2.0, 0.0), (0.0, 0.0, 1.0))])      # far to the side: by area
+                                  ((3.0, 2.0, 0.0), (0.0, 0.0, 1.0))])      # farther than its longest edge: by area
 def test_emissive_triangle_matches_lambert_polygon_formula(p, n):
     ls, geom = _triangle_emitter(BIG_TRIANGLE)
     p, n = np.asarray(p, float), np.asarray(n, float) / np.linalg.norm(n)

@@ -12,7 +12,7 @@ from scenes import cornell_box, glossy_box, look_at, translate
 from stats_helpers import assert_unbiased
 
 SIZE = 32
-REF_SPP = 512
+REF_SPP = 2048     # its noise is common to every seed: at 512 it decided some t-tests (sphere: ref +0.1 %)
 SEEDS = 12
 
 
@@ -66,8 +66,11 @@ def reference_mean(sc):
 @pytest.mark.parametrize("spatial", [0, 1])
 @pytest.mark.parametrize("light", ["area", "mesh", "rectangle", "disk", "point", "sphere", "spot", "sun", "several"])
 def test_resampled_direct_light_is_unbiased(light, spatial):
+    """Twice the usual seeds: 18 cases at alpha = 0.01 would otherwise see a chance failure often
+    (the disk with spatial reuse gave p = 0.004 on 12 seeds, p = 0.89 on 36; the sphere p = 0.19 on
+    48 seeds against a 4096-spp reference)."""
     ref = reference_mean(lit_box(light))
-    rel = [direct_mean(lit_box(light), 200 + k, restir_di_spatial_passes=spatial) / ref - 1 for k in range(SEEDS)]
+    rel = [direct_mean(lit_box(light), 200 + k, restir_di_spatial_passes=spatial) / ref - 1 for k in range(2 * SEEDS)]
     assert_unbiased(rel)
 
 
