@@ -317,6 +317,13 @@ class LightSet:
                 self.local_pmf = float(self.top_pmf[0])
         self.entry_top_pmf = {e: float(pm) for e, pm in zip(self.top_entry, self.top_pmf) if e != -2}
 
+    @property
+    def shaped_entries(self) -> list:
+        """Entries of the spot lights and of the area lights of narrowed spread: the lights whose
+        emitted radiance depends on the direction (spot_mask, spread_attenuation)."""
+        return [e for e, L in enumerate(self.analytic)
+                if L.type == "SPOT" or (L.type == "AREA" and np.isfinite(L.tan_half_spread))]
+
     def _build_rectangles(self):
         """Rectangles sampled by solid angle, as arrays: NEE and BSDF-ray hits handle all of them in
         one vectorized pass (rather than one pass per light, which costs more than the maths when

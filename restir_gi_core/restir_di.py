@@ -140,11 +140,12 @@ def evaluate(ctx, recv: Receivers, res: LightReservoirs, want_pdf: bool = False)
         cos_y = np.where(res.tri >= 0, np.abs(cos_y), cos_y)      # emissive triangles emit on both sides
         jterm = np.where(surf, np.where(cos_y > 0, cos_y / (dist * dist), 0.0), jterm)
         Le *= np.where(kind == POINT, 1.0 / (dist * dist), 1.0)[:, None]
-    for e in np.unique(res.light[(kind == SURFACE) | (kind == POINT)]).tolist():
-        if e < 0 or e >= len(lights.analytic):
-            continue
+    # Only spots and area lights of narrowed spread shape their emission (the others: a constant).
+    for e in lights.shaped_entries:
         L = lights.analytic[e]
         rows = np.flatnonzero((res.light == e) & ((kind == SURFACE) | (kind == POINT)))
+        if len(rows) == 0:
+            continue
         if L.type == "AREA":
             Le[rows] *= L.spread_attenuation(np.maximum(cos_y[rows], 1e-12))[:, None]
         else:

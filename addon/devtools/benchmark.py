@@ -12,6 +12,8 @@ with the path tracer, on the bundled indirect-lit animation (blend_scenes/animat
               that 16384-spp Cycles reference (relMSE over seeds: the per-sample error); then samples
               per second of both at 160x90, side by side.  Cycles' time per sample is the difference
               of two renders (4N and N spp) over 3N, which cancels its fixed synchronisation cost.
+* profile:    ``--profile MD``: cProfile of one frame of the path tracer, ReSTIR GI and ReSTIR DI + GI at
+              160x90 and 640x360, on one thread: stage seconds and the functions with the most own time.
 Render time is stats["render_seconds"] (export, flatten and BVH build apart), as everywhere.
 """
 from __future__ import annotations
@@ -138,6 +140,55 @@ def per_sample(spp, seeds, speed_spp=4):
     return out
 
 
+def profile(scene_path_, frames_n, sizes=((160, 90), (640, 360)), top=25):
+    """cProfile of one frame (the last of frames_n, after the history of the others) on one thread,
+    for the path tracer (4 spp) and ReSTIR GI with and without DI, at each size: the stage seconds
+    and the functions that take the most time of their own.  One thread, so that time is charged to
+    the numpy and Embree calls that spend it (with two, the chunk workers hide it)."""
+    import cProfile
+    import pstats
+    frames = export_frames(scene_path_, range(1, frames_n + 1))
+    variants = (("path tracer, 4 spp", dict(integrator="pt", samples=4)),
+                ("ReSTIR GI", dict(integrator="restir")),
+                ("ReSTIR DI + GI", dict(integrator="restir", restir_di=True, restir_direct_samples=1)))
+    out = []
+    for w, h in sizes:
+        for label, kw in variants:
+            st = RenderSettings(w, h, max_bounces=4, threads=1, **{"samples": 1, **kw})
+            hist, pr = None, cProfile.Profile()
+            for i, sc in enumerate(frames):
+                if i == len(frames) - 1:
+                    pr.enable()
+                r = render_frame(sc, st, history=hist)
+                hist = r.history
+            pr.disable()
+            rows = []
+            for (file, line, fn), (cc, nc, tt, ct, _callers) in pstats.Stats(pr).stats.items():
+                rows.append({"function": fn, "where": f"{os.path.relpath(file, ROOT) if file.startswith(ROOT) else os.path.basename(file)}:{line}",
+                             "calls": nc, "own_seconds": tt, "cumulative_seconds": ct})
+            rows.sort(key=lambda r: -r["own_seconds"])
+            out.append({"size": f"{w}x{h}", "method": label, "render_seconds": r.stats["render_seconds"],
+                        "stage_seconds": r.stats.get("stages", {}), "top": rows[:top]})
+            print(f"  {w}x{h} {label}: {r.stats['render_seconds']:.3f} s; most own time: "
+                  + ", ".join(f"{x['function']} {x['own_seconds']:.3f}" for x in rows[:5]), flush=True)
+    return out
+
+
+def profile_markdown(prof: list, command: str) -> str:
+    lines = ["# Where a frame's time goes", "",
+             f"Produced by `{command}`: cProfile of the last frame (after the history of the others), on one",
+             "thread, so that the time is charged to the numpy and Embree calls that spend it. *Own* is a",
+             "function's time without its callees; numpy's ufuncs appear as `reduce`, `take` and the like.", ""]
+    for p in prof:
+        lines += [f"## {p['method']}, {p['size']}: {p['render_seconds']:.3f} s", "",
+                  "Stages: " + ", ".join(f"{k} {v:.3f} s" for k, v in sorted(p["stage_seconds"].items(), key=lambda kv: -kv[1])), "",
+                  "| function | where | calls | own s | with callees s |", "|---|---|---|---|---|"]
+        lines += [f"| {r['function']} | {r['where']} | {r['calls']} | {r['own_seconds']:.3f} | {r['cumulative_seconds']:.3f} |"
+                  for r in p["top"]]
+        lines.append("")
+    return "\n".join(lines)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="build.py benchmark")
     ap.add_argument("--scene", default=os.path.join(ROOT, "blend_scenes", "animation.blend"))
@@ -153,6 +204,8 @@ def main(argv=None):
     ap.add_argument("--per-sample", action="store_true",
                     help="per-sample error and samples per second against Cycles on every bundled scene")
     ap.add_argument("--per-sample-spp", type=int, default=16)
+    ap.add_argument("--profile", metavar="MD",
+                    help="also profile one frame per integrator at 160x90 and 640x360 (one thread) into this markdown file")
     ap.add_argument("--out", default=os.path.join(ROOT, "out", "benchmark.json"))
     a = ap.parse_args(argv)
     command = ("python3 build.py benchmark " + " ".join(argv if argv is not None else sys.argv[1:])).strip()
@@ -181,6 +234,12 @@ def main(argv=None):
     if a.per_sample:
         print(f"per sample ({a.per_sample_spp} spp against the Cycles references; samples/s at 160x90):", flush=True)
         report["per_sample"] = per_sample(a.per_sample_spp, a.seeds)
+    if a.profile:
+        print("profile (one thread, the last frame):", flush=True)
+        report["profile"] = profile(a.scene, a.frames)
+        with open(a.profile, "w") as f:
+            f.write(profile_markdown(report["profile"], command) + "\n")
+        print("written", a.profile)
     os.makedirs(os.path.dirname(a.out), exist_ok=True)
     with open(a.out, "w") as f:
         json.dump(report, f, indent=1)
