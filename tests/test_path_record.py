@@ -292,14 +292,15 @@ def _floor_by_a_light_panel():
 def test_light_sample_alone_keeps_mis_next_to_an_emitter(monkeypatch):
     """Next to the foot of a large emitter a light sample alone varies without bound (its value
     ~ x z / d^4 over the panel), so such points keep MIS: the per-pixel variance stays that of MIS.
-    Negative control: without that rule the variance grows several times (fireflies)."""
+    Negative control: without that rule the variance grows (fireflies): 1.9x, measured, since the
+    triangles nearest a point are sampled by solid angle (several times before)."""
     from restir_gi_core.lights import LightSet
     mis = _pixel_variance(_direct_images(_floor_by_a_light_panel(), False, 64, 7, 16))
     alone = _pixel_variance(_direct_images(_floor_by_a_light_panel(), True, 64, 7, 16))
     assert alone < 1.3 * mis, (alone, mis)
     monkeypatch.setattr(LightSet, "near_area_emitter", lambda self, p: np.zeros(len(p), bool))
     unguarded = _pixel_variance(_direct_images(_floor_by_a_light_panel(), True, 64, 7, 16))
-    assert unguarded > 2 * mis, (unguarded, mis)
+    assert unguarded > 1.5 * mis, (unguarded, mis)
 
 
 def test_near_area_emitter():
