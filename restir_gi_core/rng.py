@@ -8,6 +8,8 @@ which keeps refreshing L_o on moving geometry unbiased.  The mixer is SplitMix64
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 PURPOSES = {name: i for i, name in enumerate((
@@ -108,6 +110,15 @@ def _sobol02(j: np.ndarray):
     return x, y
 
 
+@functools.lru_cache(maxsize=32)
+def _sobol02_table(count: int):
+    """The first `count` points of _sobol02, computed once: stratified_2d gathers from them (a
+    gather per pixel instead of a masked XOR per bit)."""
+    x, y = _sobol02(np.arange(count, dtype=np.uint32))
+    x.flags.writeable = y.flags.writeable = False
+    return x, y
+
+
 def _permute(i: np.ndarray, length: int, p: np.ndarray) -> np.ndarray:
     """Kensler's hashed permutation of [0, length) ("Correlated Multi-Jittered Sampling", 2013),
     per row: element i of the permutation keyed by p (uint32 arrays), by cycle-walking a bijection of
@@ -150,6 +161,20 @@ def _permute(i: np.ndarray, length: int, p: np.ndarray) -> np.ndarray:
     return out
 
 
+@functools.lru_cache(maxsize=12)
+def _pixel_scrambles(seed: int, purpose: str, bounce: int, n: int, first: int):
+    """stratified_2d's per-pixel digital shifts (x, y) and permutation keys (uint32), the same for
+    every sample index of a (seed, purpose, bounce, pixel range): computed once for all of them."""
+    keys = path_keys(seed, PIXEL_STREAM, n, first)
+    shift = uniform(keys, purpose, bounce, 2)
+    order = uniform(keys, "strata_order", (PURPOSES[purpose] << 8) | (bounce & 0xFF), 2)
+    out = ((shift[:, 0] * (1 << 24)).astype(np.uint32), (shift[:, 1] * (1 << 24)).astype(np.uint32),
+           (order[:, 0] * (1 << 24)).astype(np.uint32) << np.uint32(8) | (order[:, 1] * 256).astype(np.uint32))
+    for a in out:
+        a.flags.writeable = False
+    return out
+
+
 def stratified_2d(seed: int, purpose: str, bounce: int, index: int, count: int, n: int, first: int = 0) -> np.ndarray:
     """(n - first, 2) float32: sample `index` of `count` of each pixel first..n-1, a 2D point set
     stratified across the pixel's samples: the first `count` points of Sobol's (0, 2)-sequence, in
@@ -158,13 +183,11 @@ def stratified_2d(seed: int, purpose: str, bounce: int, index: int, count: int, 
     value alone uniform (a cancelled, partial set of samples stays unbiased); the set of `count`
     puts one point in each elementary interval of a (0, 2)-net when count is a power of two.
     Cycles stratifies across a pixel's samples with Sobol points the same way (its sampler)."""
-    keys = path_keys(seed, PIXEL_STREAM, n, first)
-    shift = uniform(keys, purpose, bounce, 2)
-    order = uniform(keys, "strata_order", (PURPOSES[purpose] << 8) | (bounce & 0xFF), 2)
-    j = _permute(np.full(len(keys), int(index) % max(int(count), 1), np.uint32), int(count),
-                 (order[:, 0] * (1 << 24)).astype(np.uint32) << np.uint32(8) | (order[:, 1] * 256).astype(np.uint32))
-    x, y = _sobol02(j)
-    bx = (x >> np.uint32(8)) ^ (shift[:, 0] * (1 << 24)).astype(np.uint32)
-    by = (y >> np.uint32(8)) ^ (shift[:, 1] * (1 << 24)).astype(np.uint32)
+    sx, sy, perm = _pixel_scrambles(int(seed), purpose, int(bounce), int(n), int(first))
+    j = _permute(np.full(len(perm), int(index) % max(int(count), 1), np.uint32), int(count), perm)
+    tx, ty = _sobol02_table(max(int(count), 1))
+    x, y = tx[j], ty[j]
+    bx = (x >> np.uint32(8)) ^ sx
+    by = (y >> np.uint32(8)) ^ sy
     scale = np.float32(1.0 / (1 << 24))
     return np.stack([bx.astype(np.float32) * scale, by.astype(np.float32) * scale], axis=1)
