@@ -88,3 +88,28 @@ def test_the_filter_removes_a_caustics_outliers_and_little_energy():
 def test_strength_outside_zero_one_is_refused():
     with pytest.raises(ValueError, match="boiling filter"):
         RenderSettings(8, 8, restir_boiling_filter=1.5).validate()
+
+
+def test_the_filter_applies_to_direct_light_reservoirs_too():
+    """ReSTIR DI's reservoirs (GI off: no bounces) go through the same filter: at strength 1 every
+    reservoir above its group's average goes, which the image shows as lost direct light; at 0
+    nothing is dropped and the image is the unfiltered one."""
+    from scenes import cornell_box
+
+    def frames(strength):
+        st = RenderSettings(32, 32, samples=1, max_bounces=0, integrator="restir", seed=3, restir_di=True,
+                            restir_direct_samples=1, restir_boiling_filter=strength)
+        out, hist = [], None
+        for f in (1, 2):
+            sc = cornell_box()
+            sc.frame = f
+            r = render_frame(sc, st, history=hist)
+            hist = r.history
+            out.append(r)
+        return out
+    off, full = frames(0.0), frames(1.0)
+    assert "direct_reuse" in full[-1].stats["effects"]
+    assert sum(r.stats["boiling_dropped"] for r in off) == 0
+    assert sum(r.stats["boiling_dropped"] for r in full) > 100
+    lit = lambda rs: rs[-1].passes["Combined"][..., :3].astype(np.float64).mean()  # noqa: E731
+    assert lit(full) < 0.9 * lit(off), (lit(full), lit(off))
