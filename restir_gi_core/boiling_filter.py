@@ -8,8 +8,9 @@ nonzero reservoir weights over 16 x 16 pixel groups and empties every reservoir 
 above that average times 10 / strength - 9 (strength in (0, 1]: 1 drops everything above the
 average, 0.2, RTXDI's default, drops what is 41x above).  The weight here is the luminance of the
 reservoir's estimate without the receiver's BSDF: lum(L_o) W for GI (as RTXDI's GI filter), p_hat W
-for DI.  An emptied reservoir keeps its confidence M (as a candidate of value zero would), so the
-pixel refills from its neighbours in spatial reuse and from fresh candidates on the next frame.
+for DI.  An emptied reservoir has confidence M = 0 too (RTXDI's empty reservoir): the pixel refills
+from its neighbours in spatial reuse, and on the next frame its fresh candidates get the whole
+weight (with M kept, the history's M / (M + 1) share would keep it dark for many frames).
 
 The filter is biased: it removes energy.  Whether it pays is measured (the study's boiling-filter
 row); it is off by default (strength 0).

@@ -602,6 +602,10 @@ class LightSet:
         longest2 = np.maximum(np.maximum(g.dot(v1 - v0, v1 - v0), g.dot(v2 - v0, v2 - v0)), g.dot(v2 - v1, v2 - v1))
         to_c = (v0 + v1 + v2) * (1.0 / 3.0) - pd
         near = g.dot(to_c, to_c) < longest2
+        # Off the triangle's plane only: on it (a point of the emitter itself) the corners are
+        # coplanar with p and the solid-angle formula gives 2 pi instead of 0.
+        plane = g.dot(np.take(geo.ng, tri, axis=0).astype(np.float64), v0 - pd)
+        near &= np.abs(plane) > 1e-4 * np.sqrt(longest2)
         omega = np.zeros(len(pd))
         rows = np.flatnonzero(near)
         if len(rows):

@@ -124,6 +124,7 @@ def render_frame(scene: Scene, settings: RenderSettings,
         else:
             nonfinite, cancelled = render_samples(ctx, scene.camera, film, seed, on_sample, should_cancel, timer)
     finally:
+        rng_mod.release_scrambles()
         if new_history is None:
             ctx.close()           # the new history keeps this frame's context alive otherwise
     seconds = time.perf_counter() - t_start

@@ -238,8 +238,8 @@ def bsdf_candidate(ctx, r: Receivers, ray: dict) -> tuple:
                 if L.type == "AREA":
                     c.ny[out], c.Le[out] = L.n, L.radiance
                 else:
-                    nrm = c.y[out] - L.pos
-                    c.ny[out] = nrm / np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)[:, None]
+                    radial = c.y[out] - L.pos
+                    c.ny[out] = radial / np.maximum(np.linalg.norm(radial, axis=1), 1e-300)[:, None]
                     c.Le[out] = L.radiance
             p_l[out], p_b[out] = lpdf, pdf[sub]
     if ctx.plan.emitter_sampling:

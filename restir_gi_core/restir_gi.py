@@ -214,11 +214,11 @@ def shade(ctx, gbuf: GBuffer, res: Reservoirs) -> np.ndarray:
 
 def drop_boiling(res: Reservoirs, settings, stats=None):
     """RTXDI's boiling filter on GI reservoirs after temporal reuse (boiling_filter.py): the weight is
-    lum(L_o) W; a dropped reservoir keeps its M, as a zero candidate would."""
+    lum(L_o) W; a dropped reservoir is emptied, M = 0 included (RTXDI_EmptyGIReservoir)."""
     weight = luminance(res.Lo.astype(np.float64)) * res.W
     drop = np.flatnonzero(boiling(np.where(res.has_sample, weight, 0.0), settings.width, settings.height,
                                   settings.restir_boiling_filter))
-    res.W[drop], res.wsum[drop], res.p_hat[drop] = 0.0, 0.0, 0.0
+    res.W[drop], res.wsum[drop], res.p_hat[drop], res.M[drop] = 0.0, 0.0, 0.0, 0.0
     if stats is not None:
         stats.boiling_dropped += len(drop)
 
@@ -264,7 +264,7 @@ def direct_light_reuse(ctx, gbuf, keys, chain, phase, first, direct, direct_pass
     if s.restir_boiling_filter > 0:
         weight = np.where(res.kind != restir_di.NONE, res.p_hat * res.W, 0.0)
         drop = np.flatnonzero(boiling(weight, s.width, s.height, s.restir_boiling_filter))
-        res.W[drop], res.p_hat[drop] = 0.0, 0.0
+        res.W[drop], res.p_hat[drop], res.M[drop] = 0.0, 0.0, 0.0
         res.kind[drop] = restir_di.NONE
         if stats is not None:
             stats.boiling_dropped += len(drop)

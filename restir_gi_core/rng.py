@@ -175,6 +175,12 @@ def _pixel_scrambles(seed: int, purpose: str, bounce: int, n: int, first: int):
     return out
 
 
+def release_scrambles():
+    """Drop the cached per-pixel scrambles (the renderer calls this at the end of each frame: a
+    whole 4K frame's entries take about 100 MB each)."""
+    _pixel_scrambles.cache_clear()
+
+
 def stratified_2d(seed: int, purpose: str, bounce: int, index: int, count: int, n: int, first: int = 0) -> np.ndarray:
     """(n - first, 2) float32: sample `index` of `count` of each pixel first..n-1, a 2D point set
     stratified across the pixel's samples: the first `count` points of Sobol's (0, 2)-sequence, in

@@ -113,3 +113,29 @@ def test_the_filter_applies_to_direct_light_reservoirs_too():
     assert sum(r.stats["boiling_dropped"] for r in full) > 100
     lit = lambda rs: rs[-1].passes["Combined"][..., :3].astype(np.float64).mean()  # noqa: E731
     assert lit(full) < 0.9 * lit(off), (lit(full), lit(off))
+
+
+def test_a_dropped_pixel_recovers_on_the_next_frame():
+    """An emptied reservoir has M = 0 (RTXDI's empty reservoir): with the filter at strength 1 on one
+    frame only, the next frame's direct light is back near the unfiltered level (with M kept, the
+    history's M / (M + 1) share kept it at 0.44 of it, measured)."""
+    from scenes import cornell_box
+
+    def run(strengths, seed):
+        out, hist = [], None
+        for f, s in enumerate(strengths, start=1):
+            st = RenderSettings(32, 32, samples=1, max_bounces=0, integrator="restir", seed=seed, restir_di=True,
+                                restir_direct_samples=1, restir_boiling_filter=s)
+            sc = cornell_box()
+            sc.frame = f
+            r = render_frame(sc, st, history=hist)
+            hist = r.history
+            out.append(r.passes["Combined"][..., :3].astype(np.float64).mean())
+        return out
+    ratio = []
+    for seed in range(3):
+        plain = run([0.0] * 8, seed)
+        once = run([0.0] * 6 + [1.0, 0.0], seed)
+        ratio.append(once[-1] / plain[-1])
+        assert once[-2] < 0.9 * plain[-2]       # the filtered frame itself is darker
+    assert np.mean(ratio) > 0.9, ratio

@@ -281,3 +281,18 @@ def test_close_triangles_are_sampled_by_solid_angle_with_less_noise():
     dl = np.linalg.norm(dq, axis=1)
     e_area = 3.0 * np.abs(dq[:, 2]) / dl * (dq[:, 2] / dl) / dl ** 2 * geom.area[0]
     assert e_sa.var() < 0.5 * e_area.var(), (e_sa.var(), e_area.var())
+
+
+def test_an_emissive_triangle_sends_no_light_to_its_own_points():
+    """Points on the emitter itself (its plane: the corners coplanar with the point) are sampled by
+    area, where cos_l = 0 gives nothing; the solid-angle formula would give 2 pi there.  Points just
+    off the plane keep solid-angle sampling: test_emissive_triangle_matches_lambert_polygon_formula."""
+    for verts in (BIG_TRIANGLE, [[-1.0, -0.8, 0.3], [1.2, -0.6, 0.5], [0.1, 1.3, 0.1]]):
+        ls, geom = _triangle_emitter(verts)
+        v = np.array(verts)
+        b = np.random.default_rng(2).dirichlet((1, 1, 1), 2000)
+        pts = (b @ v).astype(np.float32)
+        smp = ls.sample(pts, np.random.default_rng(3).random((len(pts), 3)).astype(np.float32))
+        n = geom.ng[0].astype(float)
+        e = smp.Le[:, 0].astype(float) * np.abs(smp.wi.astype(float) @ n) / np.where(smp.pdf > 0, smp.pdf, 1) * (smp.pdf > 0)
+        assert e.mean() < 1e-6, e.mean()      # 0.45 and 1.77 without the guard (measured)

@@ -20,6 +20,11 @@ def lit_box(light):
     """The Cornell box of tests/scenes.py lit by one light of each kind."""
     if light in ("area", "mesh"):
         return cornell_box(light)
+    if light == "mesh_and_sphere":
+        # An emissive quad and a sphere lamp: the BSDF candidate may find either kind.
+        sc = cornell_box("mesh")
+        sc.lights.append(Light("POINT", (10, 10, 10), translate(0.4, 0.2, 1.2), radius=0.2))
+        return sc
     if light == "several":
         # A bright small light, a dim large one and a point light: RIS picks among them per pixel.
         sc = cornell_box("area")
@@ -64,7 +69,8 @@ def reference_mean(sc):
 
 
 @pytest.mark.parametrize("spatial", [0, 1])
-@pytest.mark.parametrize("light", ["area", "mesh", "rectangle", "disk", "point", "sphere", "spot", "sun", "several"])
+@pytest.mark.parametrize("light", ["area", "mesh", "rectangle", "disk", "point", "sphere", "spot", "sun", "several",
+                                   "mesh_and_sphere"])
 def test_resampled_direct_light_is_unbiased(light, spatial):
     """Twice the usual seeds: 18 cases at alpha = 0.01 would otherwise see a chance failure often
     (the disk with spatial reuse gave p = 0.004 on 12 seeds, p = 0.89 on 36; the sphere p = 0.19 on
