@@ -41,6 +41,11 @@ def put_rows(dst: np.ndarray, idx: np.ndarray, src: np.ndarray):
         dst[:, k][idx] = src[:, k]
 
 
+def take_rows(a, rows):
+    """np.take(a, rows, axis=0), or None for an optional array that is None."""
+    return None if a is None else np.take(a, rows, axis=0)
+
+
 def lincomb(a: np.ndarray, x: np.ndarray, b: np.ndarray, y: np.ndarray, c: np.ndarray, z: np.ndarray) -> np.ndarray:
     """a[:, None] x + b[:, None] y + c[:, None] z for (N, 3) x, y, z, column by column (see scale)."""
     o = np.empty(x.shape, np.result_type(a, x, b, y, c, z))

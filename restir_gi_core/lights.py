@@ -212,10 +212,6 @@ def receiver_normals(ns: np.ndarray, refracts: np.ndarray) -> np.ndarray:
     return np.where(np.asarray(refracts)[:, None], np.float32(0), np.asarray(ns, np.float32))
 
 
-def _rows(a, rows):
-    return None if a is None else np.take(a, rows, axis=0)
-
-
 def _pick(cdf: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Index of the first cdf entry above u (searchsorted 'right', clamped to the last entry); a few
     comparisons for a short cdf instead of a binary search per row."""
@@ -269,6 +265,10 @@ class LightSet:
             self.world_entry = len(self.analytic) + 1
         self._build_selection(emitter_energy, scene_radius)
         self._build_rectangles()
+        # The lights whose emitted radiance depends on the direction (spot_mask, spread_attenuation):
+        # spots and area lights of narrowed spread.
+        self.shaped_entries = [e for e, L in enumerate(self.analytic)
+                               if L.type == "SPOT" or (L.type == "AREA" and np.isfinite(L.tan_half_spread))]
         self._spheres = self._area_emitter_spheres()
 
     # -- choosing a light ------------------------------------------------------------------------
@@ -316,13 +316,6 @@ class LightSet:
             if self.tree is not None:
                 self.local_pmf = float(self.top_pmf[0])
         self.entry_top_pmf = {e: float(pm) for e, pm in zip(self.top_entry, self.top_pmf) if e != -2}
-
-    @property
-    def shaped_entries(self) -> list:
-        """Entries of the spot lights and of the area lights of narrowed spread: the lights whose
-        emitted radiance depends on the direction (spot_mask, spread_attenuation)."""
-        return [e for e, L in enumerate(self.analytic)
-                if L.type == "SPOT" or (L.type == "AREA" and np.isfinite(L.tan_half_spread))]
 
     def _build_rectangles(self):
         """Rectangles sampled by solid angle, as arrays: NEE and BSDF-ray hits handle all of them in
@@ -609,7 +602,7 @@ class LightSet:
         omega = np.zeros(len(pd))
         rows = np.flatnonzero(near)
         if len(rows):
-            a, b, c = (s._unit(v[rows] - pd[rows]) for v in (v0, v1, v2))
+            a, b, c = (s.unit_rows(v[rows] - pd[rows]) for v in (v0, v1, v2))
             omega[rows] = s.spherical_triangle_solid_angle(a, b, c)
         return near & (omega > self.MIN_SOLID_ANGLE) & np.isfinite(omega), omega
 
@@ -619,7 +612,7 @@ class LightSet:
         directions uniform in their solid angle (sampling.spherical_triangle)."""
         pd = np.asarray(p, np.float32).astype(np.float64)
         v0, v1, v2 = (np.asarray(v, np.float64) for v in (p0, p1, p2))
-        d, _omega = s.spherical_triangle(s._unit(v0 - pd), s._unit(v1 - pd), s._unit(v2 - pd),
+        d, _omega = s.spherical_triangle(s.unit_rows(v0 - pd), s.unit_rows(v1 - pd), s.unit_rows(v2 - pd),
                                          np.asarray(u1, np.float64), np.asarray(u2, np.float64))
         n = np.asarray(ng, np.float64)
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -735,7 +728,7 @@ class LightSet:
                 cos_max = np.sqrt(np.maximum(0, 1 - L.radius ** 2 / d2))
                 to_l = -oc[rows] / np.sqrt(d2)[:, None]
                 Le = L.radiance[None, :] * L.spot_mask(-to_l)[:, None]
-                out.append((rows, Le, s.uniform_cone_pdf(cos_max) * self.selection_pmf(o64[rows], e, None, _rows(nrm, rows)))
+                out.append((rows, Le, s.uniform_cone_pdf(cos_max) * self.selection_pmf(o64[rows], e, None, g.take_rows(nrm, rows)))
                            + ((e, t[rows]) if where else ()))
             elif L.type == "AREA":
                 den = g.matvec(d64, L.n)
@@ -759,7 +752,7 @@ class LightSet:
                 tt = t[rows]
                 Le = L.radiance[None, :] * L.spread_attenuation(cos_l)[:, None]
                 pdf = tt * tt / (L.area * cos_l)      # by area (solid-angle rectangles: _rectangles_hit)
-                out.append((rows, Le, pdf * self.selection_pmf(o64[rows], e, None, _rows(nrm, rows)))
+                out.append((rows, Le, pdf * self.selection_pmf(o64[rows], e, None, g.take_rows(nrm, rows)))
                            + ((e, tt) if where else ()))
             elif L.type == "SUN" and L.half > DELTA_HALF_ANGLE:
                 rows = np.flatnonzero(~np.isfinite(t_hit) & (g.matvec(d64, -L.axis) >= L.cos_half))
@@ -820,7 +813,7 @@ class LightSet:
         tt = np.concatenate(found_t)
         o_r = o64[rows]
         pdf = spherical_rectangle(o_r, self.rect_pos[k], self.rect_ax_u[k], self.rect_len_u[k],
-                                  self.rect_ax_v[k], self.rect_len_v[k])[1] * self._rect_choice_pmf(o_r, k, _rows(nrm, rows))
+                                  self.rect_ax_v[k], self.rect_len_v[k])[1] * self._rect_choice_pmf(o_r, k, g.take_rows(nrm, rows))
         Le = self.rect_radiance[k]
         # One entry per light, so that no row repeats within an entry (callers add with fancy indexing).
         order = np.argsort(k, kind="stable")

@@ -61,10 +61,6 @@ class SampleResult:
                    sum(p.nonfinite for p in parts))
 
 
-def _rows(a, rows):
-    return None if a is None else np.take(a, rows, axis=0)
-
-
 class Accumulator:
     """Adds per-path contributions into per-pixel float64 radiance, zeroing and counting non-finite
     ones, and clamping them as Cycles' Clamp Direct / Indirect do (film_clamp_light: a contribution
@@ -211,7 +207,7 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
                 if plan.analytic_lights and lights.analytic:
                     for r2, Le, lpdf in lights.emitted_analytic(np.take(o, rows, axis=0), np.take(d, rows, axis=0),
                                                                 cur.t[rows], camera, t0[rows],
-                                                                nrm=None if camera else _rows(prev_n, rows)):
+                                                                nrm=None if camera else g.take_rows(prev_n, rows)):
                         rr = rows[r2]
                         w = np.ones(len(rr)) if camera else power_heuristic(prev_pdf[rr], lpdf)
                         acc.add(pix[rr], beta[rr] * Le * w[:, None])
@@ -225,7 +221,7 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
                 elif plan.emitter_sampling:
                     se = Surface.at(ctx.geom, cur.tri[rr], cur.u[rr], cur.v[rr])
                     w = power_heuristic(prev_pdf[rr], lights.emitter_pdf(se.tri, prev_p[rr], se.p, se.ng,
-                                                                         _rows(prev_n, rr)))
+                                                                         g.take_rows(prev_n, rr)))
                 else:
                     w = power_heuristic(prev_pdf[rr], np.zeros(len(rr)))
                 acc.add(pix[rr], g.scale(np.take(beta, rr, axis=0) * np.take(em_p, er, axis=0), w))
@@ -275,7 +271,7 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
             elif plan.emitter_sampling:
                 se = surf.take(erows) if surf is not None else ctx.tracer.surface(hits, idx[erows])
                 w = power_heuristic(prev_pdf[idx[erows]], lights.emitter_pdf(se.tri, prev_p[idx[erows]], se.p, se.ng,
-                                                                             _rows(prev_n, idx[erows])))
+                                                                             g.take_rows(prev_n, idx[erows])))
             else:
                 w = power_heuristic(prev_pdf[idx[erows]], np.zeros(len(erows)))
             acc.add(pix[idx[erows]], g.scale(np.take(beta, idx[erows], axis=0) * np.take(em, erows, axis=0), w))

@@ -67,7 +67,9 @@ def uniform_triangle(u1: np.ndarray, u2: np.ndarray) -> tuple[np.ndarray, np.nda
 MIN_ALPHA = 1e-3  # below this the lobe is numerically a mirror; clamped like Cycles' 1e-4-ish floor
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
+def unit_rows(v: np.ndarray) -> np.ndarray:
+    """Rows of (N, 3) float64 v normalised, zero rows left zero (geometry.safe_normalize sits in
+    this same layer, so the spherical-triangle maths keeps its own)."""
     n = np.sqrt(np.einsum("ij,ij->i", v, v))
     return v / np.where(n > 0, n, 1.0)[:, None]
 
@@ -88,7 +90,7 @@ def spherical_triangle(a: np.ndarray, b: np.ndarray, c: np.ndarray, u1: np.ndarr
     omega = spherical_triangle_solid_angle(a, b, c)
     cos_c = np.einsum("ij,ij->i", a, b)
     cos_b = np.einsum("ij,ij->i", a, c)
-    cos_alpha = np.clip(np.einsum("ij,ij->i", _unit(np.cross(a, b)), _unit(np.cross(a, c))), -1.0, 1.0)
+    cos_alpha = np.clip(np.einsum("ij,ij->i", unit_rows(np.cross(a, b)), unit_rows(np.cross(a, c))), -1.0, 1.0)
     sin_alpha = np.sqrt(np.maximum(1 - cos_alpha * cos_alpha, 0))
     alpha = np.arccos(cos_alpha)
     phi = u1 * omega - alpha
@@ -99,11 +101,11 @@ def spherical_triangle(a: np.ndarray, b: np.ndarray, c: np.ndarray, u1: np.ndarr
     den = (vv * sin_phi + uu * cos_phi) * sin_alpha
     with np.errstate(divide="ignore", invalid="ignore"):
         q = np.clip(np.where(den != 0, num / np.where(den != 0, den, 1.0), 1.0), -1.0, 1.0)
-    c_new = q[:, None] * a + np.sqrt(np.maximum(1 - q * q, 0))[:, None] * _unit(c - cos_b[:, None] * a)
+    c_new = q[:, None] * a + np.sqrt(np.maximum(1 - q * q, 0))[:, None] * unit_rows(c - cos_b[:, None] * a)
     cb = np.einsum("ij,ij->i", c_new, b)
     z = 1 - u2 * (1 - cb)
-    d = z[:, None] * b + np.sqrt(np.maximum(1 - z * z, 0))[:, None] * _unit(c_new - cb[:, None] * b)
-    return _unit(d), omega
+    d = z[:, None] * b + np.sqrt(np.maximum(1 - z * z, 0))[:, None] * unit_rows(c_new - cb[:, None] * b)
+    return unit_rows(d), omega
 
 
 def ggx_alpha(roughness) -> np.ndarray:

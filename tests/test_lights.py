@@ -253,7 +253,7 @@ def test_close_triangles_are_sampled_by_solid_angle_with_less_noise():
     pts = np.tile(p, (N, 1))
     smp = ls.sample(pts, np.random.default_rng(9).random((N, 3)).astype(np.float32))
     v = np.array(BIG_TRIANGLE)
-    omega = s.spherical_triangle_solid_angle(*(s._unit((v[k] - p)[None, :]) for k in range(3)))[0]
+    omega = s.spherical_triangle_solid_angle(*(s.unit_rows((v[k] - p)[None, :]) for k in range(3)))[0]
     assert np.allclose(smp.pdf, 1 / omega, rtol=1e-4)
     ng = np.tile(geom.ng[0], (N, 1))
     back = ls.emitter_pdf(np.zeros(N, np.int64), pts, smp.point, ng)
