@@ -3,7 +3,20 @@ from __future__ import annotations
 
 import numpy as np
 
-from restir_gi_core import Camera, Instance, Light, Material, Mesh, Scene
+from restir_gi_core import Camera, Instance, Light, Material, Mesh, Scene, render_frame
+
+
+def animate(builder, settings, frames: int, start: int = 1) -> list:
+    """Render consecutive frames carrying the ReSTIR history; returns the FrameResults.  builder(f)
+    makes frame f's scene; settings: RenderSettings, or settings(f) for the ones of frame f."""
+    out, hist = [], None
+    for f in range(start, start + frames):
+        sc = builder(f)
+        sc.frame = f
+        r = render_frame(sc, settings(f) if callable(settings) else settings, history=hist)
+        hist = r.history
+        out.append(r)
+    return out
 
 
 def look_at(eye, target, up=(0, 0, 1)) -> np.ndarray:

@@ -3,9 +3,9 @@ does to a frame: it removes the bright outliers reuse would spread and little el
 import numpy as np
 import pytest
 
-from restir_gi_core import RenderSettings, render_frame
+from restir_gi_core import RenderSettings
 from restir_gi_core.boiling_filter import boiling, multiplier
-from scenes import glass_box, moving_block_box
+from scenes import animate, cornell_box, glass_box, moving_block_box
 
 
 def test_threshold_is_rtxdis():
@@ -53,16 +53,14 @@ def test_odd_sizes_and_non_finite_weights():
 
 
 def _frames(builder, strength, seed, frames=5, w=48, h=36):
-    st = RenderSettings(w, h, samples=1, max_bounces=3, integrator="restir", seed=seed,
-                        restir_boiling_filter=strength)
-    out, hist = [], None
-    for f in range(1, frames + 1):
-        sc = builder(f)
-        sc.frame = f
-        r = render_frame(sc, st, history=hist)
-        hist = r.history
-        out.append(r)
-    return out
+    return animate(builder, RenderSettings(w, h, samples=1, max_bounces=3, integrator="restir", seed=seed,
+                                           restir_boiling_filter=strength), frames)
+
+
+def _direct_settings(strength, seed):
+    """ReSTIR DI alone (no bounces) with the boiling filter at `strength`."""
+    return RenderSettings(32, 32, samples=1, max_bounces=0, integrator="restir", seed=seed, restir_di=True,
+                          restir_direct_samples=1, restir_boiling_filter=strength)
 
 
 def test_the_filter_removes_a_caustics_outliers_and_little_energy():
@@ -94,20 +92,7 @@ def test_the_filter_applies_to_direct_light_reservoirs_too():
     """ReSTIR DI's reservoirs (GI off: no bounces) go through the same filter: at strength 1 every
     reservoir above its group's average goes, which the image shows as lost direct light; at 0
     nothing is dropped and the image is the unfiltered one."""
-    from scenes import cornell_box
-
-    def frames(strength):
-        st = RenderSettings(32, 32, samples=1, max_bounces=0, integrator="restir", seed=3, restir_di=True,
-                            restir_direct_samples=1, restir_boiling_filter=strength)
-        out, hist = [], None
-        for f in (1, 2):
-            sc = cornell_box()
-            sc.frame = f
-            r = render_frame(sc, st, history=hist)
-            hist = r.history
-            out.append(r)
-        return out
-    off, full = frames(0.0), frames(1.0)
+    off, full = (animate(lambda f: cornell_box(), _direct_settings(s, 3), 2) for s in (0.0, 1.0))
     assert "direct_reuse" in full[-1].stats["effects"]
     assert sum(r.stats["boiling_dropped"] for r in off) == 0
     assert sum(r.stats["boiling_dropped"] for r in full) > 100
@@ -119,19 +104,9 @@ def test_a_dropped_pixel_recovers_on_the_next_frame():
     """An emptied reservoir has M = 0 (RTXDI's empty reservoir): with the filter at strength 1 on one
     frame only, the next frame's direct light is back near the unfiltered level (with M kept, the
     history's M / (M + 1) share kept it at 0.44 of it, measured)."""
-    from scenes import cornell_box
-
     def run(strengths, seed):
-        out, hist = [], None
-        for f, s in enumerate(strengths, start=1):
-            st = RenderSettings(32, 32, samples=1, max_bounces=0, integrator="restir", seed=seed, restir_di=True,
-                                restir_direct_samples=1, restir_boiling_filter=s)
-            sc = cornell_box()
-            sc.frame = f
-            r = render_frame(sc, st, history=hist)
-            hist = r.history
-            out.append(r.passes["Combined"][..., :3].astype(np.float64).mean())
-        return out
+        rs = animate(lambda f: cornell_box(), lambda f: _direct_settings(strengths[f - 1], seed), len(strengths))
+        return [r.passes["Combined"][..., :3].astype(np.float64).mean() for r in rs]
     ratio = []
     for seed in range(3):
         plain = run([0.0] * 8, seed)

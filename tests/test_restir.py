@@ -7,7 +7,7 @@ from scipy import stats
 
 from restir_gi_core import RenderSettings, render_frame
 from restir_gi_core.effects import EffectsPlan
-from scenes import cornell_box, furnace_sphere, moving_block_box, thin_wall
+from scenes import animate, cornell_box, furnace_sphere, moving_block_box, thin_wall
 from stats_helpers import ALPHA, assert_same_mean, assert_unbiased, reservoirs_finite, t_test_p
 
 
@@ -15,18 +15,6 @@ def restir(w=16, h=16, **kw):
     base = dict(samples=1, max_bounces=2, integrator="restir")
     base.update(kw)
     return RenderSettings(w, h, **base)
-
-
-def animate(builder, settings, frames, start=1):
-    """Render consecutive frames carrying the history; returns the list of FrameResults."""
-    out, hist = [], None
-    for f in range(start, start + frames):
-        sc = builder(f)
-        sc.frame = f
-        r = render_frame(sc, settings, history=hist)
-        hist = r.history
-        out.append(r)
-    return out
 
 
 def img(r):

@@ -135,7 +135,7 @@ def test_option_off_leaves_the_image_unchanged_by_forcing_the_stage():
 def test_direct_and_indirect_resampling_together_stay_unbiased_over_frames():
     """ReSTIR DI with ReSTIR GI (temporal and spatial) over 4 frames of the Cornell box: the
     per-seed frame average's image mean matches the path tracer's."""
-    from test_restir import animate
+    from scenes import animate
     ref = render_frame(cornell_box("area"), RenderSettings(SIZE, SIZE, samples=REF_SPP, max_bounces=2, seed=998)).passes[
         "Combined"][..., :3].astype(np.float64).mean()
     s = dict(samples=2, max_bounces=2, integrator="restir", restir_di=True, restir_direct_samples=1)
@@ -156,7 +156,7 @@ def _moving_camera_box(frame):
 def test_light_samples_are_reused_over_frames_without_bias():
     """Temporal reuse of light samples (the camera moves, the lights stay): the previous frame's
     sample is taken in many pixels, and the per-seed frame average's mean matches the path tracer."""
-    from test_restir import animate
+    from scenes import animate
     frames = 5
     ref = np.mean([render_frame(_moving_camera_box(f), RenderSettings(SIZE, SIZE, samples=REF_SPP, max_bounces=0,
                                                                       seed=990 + f)).passes["Combined"][LIT, :, :3]
@@ -181,7 +181,7 @@ def _back_wall(frame=1):
 def test_temporal_reuse_lowers_the_error_of_a_still_scene():
     ref = render_frame(_back_wall(), RenderSettings(SIZE, SIZE, samples=REF_SPP, max_bounces=0, seed=999)).passes[
         "Combined"][..., :3]
-    from test_restir import animate
+    from scenes import animate
     # Two light candidates: with the light tree's choice, eight already leave little for history to add
     # here (measured, frame 6: 0.0142 with the history against 0.0157 without; with two, below).
     s = dict(samples=1, max_bounces=0, integrator="restir", restir_di=True, restir_direct_samples=1,
@@ -246,7 +246,7 @@ def test_lights_switched_on_and_off_reach_their_new_level(policy, settled_from):
     after the switch on (at once when refreshing every frame; from frame 6 when every 3rd).  The
     light reservoirs are reused only while the lighting is unchanged; GI's reused paths carry the
     old L_o until their refresh, as the paper's policy does."""
-    from test_restir import animate
+    from scenes import animate
     frames, size = 7, 20
     s = dict(samples=4, max_bounces=1, integrator="restir", restir_di=True, restir_refresh=policy,
              restir_refresh_period=3)
