@@ -17,7 +17,7 @@ at the top of the file (tests/test_structure.py checks it).  Nothing here import
     history
     temporal_reuse, spatial_reuse
     restir_di
-    restir_gi
+    restir_gi, render_space
     renderer
     history_io
     history_cache
@@ -25,7 +25,7 @@ at the top of the file (tests/test_structure.py checks it).  Nothing here import
 One frame: ``renderer.render_frame(scene, settings)`` builds the frame's geometry, BVH, lights and
 effects plan (``RenderContext``) and runs one integrator: ``path_tracer.render_samples`` or
 ``restir_gi.render_chains`` (initial candidates -> ``temporal_reuse`` -> ``spatial_reuse`` ->
-shading), which write ``film.Film``.  Across the frames of an animation,
+shading), which write ``film.Film``.  It renders in a camera-relative space (``render_space``).  Across the frames of an animation,
 ``history_cache.HistoryCache`` owns the ReSTIR GI history.
 """
 from .scene import Camera, Instance, Light, Material, Mesh, Scene, World

@@ -43,6 +43,10 @@ class History:
     stale: bool = False   # the scene changed since the stored L_o were last replayed
     context: object = None  # the previous frame's RenderContext (replays in the previous scene); None from disk
     lighting: bytes | None = None  # lighting_signature of that frame
+    origin: np.ndarray = None      # world position of the frame's render-space origin (render_space.py)
+
+    def __post_init__(self):
+        self.origin = np.zeros(3) if self.origin is None else np.asarray(self.origin, np.float64).reshape(3)
 
     def usable_for(self, settings, frame: int, camera_name: str) -> bool:
         """May a frame rendered with `settings` reuse this history?  Only the next frame, through the
@@ -81,10 +85,13 @@ def lighting_signature(ctx, scene) -> bytes:
     the world, material values, the effects plan, the bounce limit and the scene radius (which sets
     the light-choice weights)."""
     h = hashlib.sha1()
+    origin = np.asarray(getattr(scene, "origin", np.zeros(3)), np.float64)
     for l in scene.lights:
         h.update(repr((l.type, l.strength, l.radius, l.spot_size, l.spot_blend, l.angle, l.shape, l.size,
                        l.size_y, l.spread, l.normalize, l.visible_camera)).encode())
-        h.update(np.asarray(l.matrix, np.float64).tobytes())
+        world = np.array(l.matrix, np.float64)      # in world space: the same lights seen from a new origin
+        world[:3, 3] += origin
+        h.update(world.tobytes())
     h.update(np.asarray(scene.world.color, np.float64).tobytes())
     h.update(ctx.mt.signature())
     for img in getattr(ctx.geom, "images", []):
@@ -95,7 +102,9 @@ def lighting_signature(ctx, scene) -> bytes:
                    ctx.settings.transmission_bounces, ctx.settings.caustics_reflective,
                    ctx.settings.caustics_refractive, ctx.settings.clamp_direct, ctx.settings.clamp_indirect,
                    ctx.settings.filter_glossy)).encode())
-    h.update(np.float64(ctx.radius).tobytes())
+    # Six digits: the radius comes from float32 render-space bounds, whose rounding changes when
+    # the origin moves (render_space.py) though the scene did not.
+    h.update(f"{ctx.radius:.6g}".encode())
     return h.digest()
 
 

@@ -23,11 +23,11 @@ from .restir_di import LightReservoirs
 from .scene import Camera, FlatGeometry
 from .tracer import Tracer
 
-FORMAT = 10  # 2: isotropic error bounds stored as (N,); 3: suffix path records and the lighting signature;
+FORMAT = 11  # 2: isotropic error bounds stored as (N,); 3: suffix path records and the lighting signature;
              # 4: each reservoir's target and Jacobian term at its holder; 5: float32 sample points and L_o;
              # 6: each receiver's BSDF lobes; 7: with their bump- and normal-mapped normals;
              # 8: Cycles' closures (microfacet lobes with sample weights); 9: sheen lobes (ltc_a, ltc_b);
-             # 10: ReSTIR DI's light reservoirs
+             # 10: ReSTIR DI's light reservoirs; 11: the render-space origin
 _GEOM = ("v0", "v1", "v2", "ng", "area", "corner_normals", "smooth", "material", "instance", "primitive",
          "inst_tri_count", "tri_lookup")
 _GBUF = ("valid", "tri", "inst", "prim", "b1", "b2", "depth")
@@ -67,7 +67,8 @@ def save(directory: str, key, hist: History) -> str:
     meta = {"format": FORMAT, "key": list(hist.key), "frame": hist.frame, "camera": cam,
             "camera_name": hist.camera_name, "inst_keys": [list(k[:1]) + [list(k[1])] + list(k[2:]) for k in hist.inst_keys],
             "chains": len(hist.chains), "signature": hist.scene_signature.hex(), "stale": hist.stale,
-            "lighting": hist.lighting.hex() if hist.lighting is not None else None}
+            "lighting": hist.lighting.hex() if hist.lighting is not None else None,
+            "origin": [float(x) for x in hist.origin]}
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
     path = path_for(directory, key)
     fd, tmp = tempfile.mkstemp(dir=directory, suffix=".tmp.npz")
@@ -108,4 +109,5 @@ def load(directory: str, key, frame: int, settings, threads=None):
     inst_keys = [(k[0], tuple(k[1]), *k[2:]) for k in meta["inst_keys"]]
     return History(tuple(meta["key"]), meta["frame"], camera, meta["camera_name"], geom, Tracer(geom, threads=threads),
                    inst_keys, chains, bytes.fromhex(meta["signature"]), meta["stale"],
-                   lighting=bytes.fromhex(meta["lighting"]) if meta.get("lighting") else None)
+                   lighting=bytes.fromhex(meta["lighting"]) if meta.get("lighting") else None,
+                   origin=np.array(meta["origin"], np.float64))

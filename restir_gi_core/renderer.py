@@ -13,6 +13,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from . import bsdf
+from . import render_space
 from . import shading
 from . import rng as rng_mod
 from . import transparency
@@ -55,6 +56,7 @@ class RenderContext:
     def __init__(self, scene: Scene, settings: RenderSettings, timer: StageTimer, temporal_available: bool = False):
         t0 = time.perf_counter()
         self.settings = settings
+        self.origin = np.asarray(scene.origin, np.float64)    # render space (render_space.py)
         self.geom = scene.flatten()
         self.mt = bsdf.MaterialTable.from_materials(self.geom.materials)
         timer.add("flatten", time.perf_counter() - t0)
@@ -107,6 +109,15 @@ def render_frame(scene: Scene, settings: RenderSettings,
     restir = settings.integrator == "restir"
     if not (restir and history is not None and history.usable_for(settings, scene.frame, scene.camera.name)):
         history = None
+    # Camera-relative rendering (render_space.py): the history's origin while the camera stays near
+    # it; a history from another origin is shifted into this frame's space (a copy this frame owns).
+    origin = render_space.choose_origin(scene.camera, history.origin if history is not None else None)
+    own_history = None
+    if history is not None and not np.array_equal(origin, history.origin):
+        t0 = time.perf_counter()
+        history = own_history = render_space.rebased_history(history, origin, settings.threads or None)
+        timer.add("history_rebase", time.perf_counter() - t0)
+    scene = render_space.translated(scene, origin)
     ctx = RenderContext(scene, settings, timer, temporal_available=history is not None)
     film = Film(settings.width, settings.height)
     seed = rng_mod.frame_seed(settings.seed, scene.frame, settings.animated_seed)
@@ -125,6 +136,8 @@ def render_frame(scene: Scene, settings: RenderSettings,
             nonfinite, cancelled = render_samples(ctx, scene.camera, film, seed, on_sample, should_cancel, timer)
     finally:
         rng_mod.release_scrambles()
+        if own_history is not None:
+            own_history.close()
         if new_history is None:
             ctx.close()           # the new history keeps this frame's context alive otherwise
     seconds = time.perf_counter() - t_start

@@ -454,5 +454,6 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
     film.extra.update({"ReSTIR M": m_pass / k, "ReSTIR Reused": reused / k, "Diffuse Direct": diff_direct / k,
                        "Diffuse Indirect": diff_indirect / k, "Diffuse Color": diff_color / k})
     new_hist = History(settings.history_key(), scene.frame, scene.camera, cam_name, ctx.geom, ctx.tracer,
-                       inst_keys, chains, sig, stale and not refresh, ctx, lighting) if chains and not cancelled else None
+                       inst_keys, chains, sig, stale and not refresh, ctx, lighting,
+                       scene.origin) if chains and not cancelled else None
     return new_hist, stats, cancelled

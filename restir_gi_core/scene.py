@@ -215,6 +215,9 @@ class Scene:
     camera: Optional[Camera] = None
     frame: int = 1
     warnings: list = field(default_factory=list)
+    # The world position of this scene's coordinate origin: zero as exported; the camera's
+    # neighbourhood once render_space.translated has moved the scene into rendering space.
+    origin: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     def flatten(self) -> "FlatGeometry":
         return FlatGeometry.from_scene(self)

@@ -111,7 +111,14 @@ def points(ctx, tri: np.ndarray, b1: np.ndarray, b2: np.ndarray, p=None, n=None,
         return _interpolate(np.take(geom.corner_normals, tri, axis=0), b0, b1, b2)
 
     attrs = {f"uv:{name}": uv(name) for name in geom.uv}
-    attrs.update({"position": pos, "normal": normal, "object": object_position, "generated": generated,
+    origin = getattr(ctx, "origin", None)
+
+    def world_position():
+        # What textures read is the world position; the renderer's points are camera-relative
+        # (render_space.py).
+        return (np.asarray(pos, np.float64) + origin).astype(np.float32)
+    world = pos if origin is None or not np.any(origin) else world_position
+    attrs.update({"position": world, "render_position": pos, "normal": normal, "object": object_position, "generated": generated,
                   "object_normal": object_normal, "normal_matrix": normal_matrix, "smooth_normal": smooth_normal,
                   "facing": facing if facing is not None else np.ones(len(tri), np.float32)})
     for name in geom.tangent:
@@ -129,7 +136,7 @@ def points(ctx, tri: np.ndarray, b1: np.ndarray, b2: np.ndarray, p=None, n=None,
         d1, d2 = steps["d"][:2] if steps else _bump_steps(geom, tri, np.asarray(at.attribute("position")))[:2]
         dp = step(k)
         return points(ctx, tri, b1 + d1 if k == 0 else b1, b2 + d2 if k == 1 else b2,
-                      (np.asarray(at.attribute("position")) + dp).astype(np.float32), at.attribute("normal"), facing)
+                      (np.asarray(at.attribute("render_position")) + dp).astype(np.float32), at.attribute("normal"), facing)
     attrs["dPdx"] = lambda: step(0)
     attrs["dPdy"] = lambda: step(1)
     at = nodes.Points(len(tri), attrs, geom.images, shifted)

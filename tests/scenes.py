@@ -284,3 +284,41 @@ def glass_box(frame: int = 1) -> Scene:
     sc.instances += [Instance("ball", ball, [len(sc.materials) - 2], "ball"),
                      Instance("frosted", np.eye(4), [len(sc.materials) - 1], "frosted")]
     return sc
+
+
+def moved(sc: Scene, offset) -> Scene:
+    """The scene moved by `offset` in world space (every instance, light and the camera), in place."""
+    off = np.asarray(offset, np.float64)
+    for x in list(sc.instances) + list(sc.lights) + ([sc.camera] if sc.camera is not None else []):
+        x.matrix = np.array(x.matrix, np.float64)
+        x.matrix[:3, 3] += off
+    return sc
+
+
+def divided_room(offset=(0.0, 0.0, 0.0)) -> Scene:
+    """Issue 14's precision scene, moved by `offset` (every object and the camera).
+
+    A 2 m room open at the top and at its +x side (the world is black), split by a 1 cm thick
+    divider at x = 0 that stops 1 mm above the floor.  The lit half has a 1 cm emissive sphere of
+    strength 2e4 at (0.5, 0.2, 0.3) (the few pixels that see it are mostly noise: a sub-pixel image
+    of it) and a sun 3 degrees above the horizon through the open side (grazing light on the
+    floor); the other half gets only what passes through the gap or over the divider.  The camera
+    looks down on both halves from above the room."""
+    box = box_mesh((-1, -1, 0), (1, 1, 2), inward=True)
+    room = Mesh(box.positions, np.delete(box.triangles, [2, 3, 8, 9], axis=0))    # no ceiling (z = 2), no +x wall
+    divider = box_mesh((-0.005, -1, 0.001), (0.005, 1, 2), inward=False)
+    lamp = sphere_mesh(2, smooth=True)
+    sc = Scene(meshes={"room": room, "divider": divider, "lamp": lamp},
+               instances=[Instance("room", np.eye(4), [0], "room"), Instance("divider", np.eye(4), [0], "divider"),
+                          Instance("lamp", translate(0.5, 0.2, 0.3) @ np.diag([0.005, 0.005, 0.005, 1]), [1], "lamp")],
+               materials=[Material("white", diffuse=(0.8, 0.8, 0.8)),
+                          Material("lamp", diffuse=(0, 0, 0), emission=(2e4, 2e4, 2e4))])
+    e = np.radians(3.0)       # the sun shines along its local -Z: from +x, 3 degrees down
+    d = np.array([-np.cos(e), 0.0, -np.sin(e)])
+    z = -d
+    x = np.cross((0.0, 1.0, 0.0), z)
+    sun = np.eye(4)
+    sun[:3, 0], sun[:3, 1], sun[:3, 2] = x / np.linalg.norm(x), np.cross(z, x / np.linalg.norm(x)), z
+    sc.lights.append(Light("SUN", (20, 20, 20), sun, name="grazing sun"))   # (moving a sun changes nothing)
+    sc.camera = Camera(matrix=look_at((0, 0, 3.2), (0, 0, 0), up=(0, 1, 0)), lens=18, clip_start=0.1)
+    return moved(sc, offset)
