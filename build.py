@@ -430,6 +430,15 @@ def cmd_acceptance(args) -> int:
     return run([venv_python(), "-m", "addon.devtools.acceptance", *args.pytest_args])
 
 
+def cmd_hard_cases(args) -> int:
+    """The named hard cases (tests/hard_cases.py), measured into docs/hard_cases.md."""
+    rc = cmd_setup()
+    if rc:
+        return rc
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([ROOT, os.path.join(ROOT, "tests")]))
+    return run([venv_python(), os.path.join(ROOT, "tests", "hard_cases.py"), *args.pytest_args], env=env)
+
+
 def cmd_tables(_args) -> int:
     """Regenerate the microfacet albedo tables (Cycles' precompute, on our own samplers)."""
     rc = cmd_setup()
@@ -494,8 +503,11 @@ def main(argv=None) -> int:
                                  "(options: build.py study --help)", add_help=False).set_defaults(fn=cmd_study)
     sub.add_parser("benchmark", help="ReSTIR GI frame time per stage and equal-time relMSE vs path tracing "
                                      "(options: build.py benchmark --help)", add_help=False).set_defaults(fn=cmd_benchmark)
+    sub.add_parser("hard-cases", help="the named hard cases, measured into docs/hard_cases.md "
+                                      "(options: build.py hard-cases --help)", add_help=False).set_defaults(
+        fn=cmd_hard_cases)
     args, extra = ap.parse_known_args(argv)
-    if extra and args.command not in ("test", "benchmark", "study", "acceptance"):
+    if extra and args.command not in ("test", "benchmark", "study", "acceptance", "hard-cases"):
         ap.error(f"unrecognized arguments: {' '.join(extra)}")
     args.pytest_args = extra
     return args.fn(args)

@@ -6,6 +6,7 @@ use.  It builds the frame's RenderContext and dispatches to one integrator's sam
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Callable, Optional
@@ -93,6 +94,21 @@ class RenderContext:
         self.tracer.close()
 
 
+def without_negative_light(scene: Scene) -> Scene:
+    """The scene with negative light colour channels at zero, and a warning naming the lights.
+    Cycles subtracts light for a negative strength; this engine's resampling needs non-negative
+    targets, so it does not, and says so instead of dropping the light silently.  The scene
+    passed in is a copy (render_space.translated): the caller's lights and warnings stay as they are."""
+    bad = [l for l in scene.lights if min(l.strength) < 0]
+    if not bad:
+        return scene
+    scene.lights = [dataclasses.replace(l, strength=tuple(max(c, 0.0) for c in l.strength))
+                    if min(l.strength) < 0 else l for l in scene.lights]
+    names = ", ".join(f"'{l.name or l.type.lower()}'" for l in bad)
+    scene.warnings = list(scene.warnings) + [f"negative light strength is not supported (treated as 0): {names}"]
+    return scene
+
+
 def render_frame(scene: Scene, settings: RenderSettings,
                  on_sample: Optional[Callable[[int, Film], None]] = None,
                  should_cancel: Optional[Callable[[], bool]] = None, history: Optional[History] = None) -> FrameResult:
@@ -117,7 +133,7 @@ def render_frame(scene: Scene, settings: RenderSettings,
         t0 = time.perf_counter()
         history = own_history = render_space.rebased_history(history, origin, settings.threads or None)
         timer.add("history_rebase", time.perf_counter() - t0)
-    scene = render_space.translated(scene, origin)
+    scene = without_negative_light(render_space.translated(scene, origin))
     ctx = RenderContext(scene, settings, timer, temporal_available=history is not None)
     film = Film(settings.width, settings.height)
     seed = rng_mod.frame_seed(settings.seed, scene.frame, settings.animated_seed)

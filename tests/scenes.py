@@ -322,3 +322,20 @@ def divided_room(offset=(0.0, 0.0, 0.0)) -> Scene:
     sc.lights.append(Light("SUN", (20, 20, 20), sun, name="grazing sun"))   # (moving a sun changes nothing)
     sc.camera = Camera(matrix=look_at((0, 0, 3.2), (0, 0, 0), up=(0, 1, 0)), lens=18, clip_start=0.1)
     return moved(sc, offset)
+
+
+def divided_room_means(result, scene, offset=(0.0, 0.0, 0.0)):
+    """(whole image, left half, right half) means of a divided_room render without the 5x5 pixels
+    around the emitter's image: a sub-pixel image of a 2e4 emitter is all noise (a few camera
+    samples hit it)."""
+    from restir_gi_core.camera import project
+    img = result.passes["Combined"][..., :3].mean(axis=2)
+    h, w = img.shape
+    lamp = np.array([0.5, 0.2, 0.3]) + np.asarray(offset, float)
+    col, row, _ = project(scene.camera, w, h, lamp[None], 1.0)
+    keep = np.ones((h, w), bool)
+    c, r = int(col[0]), int(row[0])
+    keep[max(r - 2, 0):r + 3, max(c - 2, 0):c + 3] = False
+    half = w // 2
+    return (img[keep].mean(), img[:, :half - 1][keep[:, :half - 1]].mean(),
+            img[:, half + 1:][keep[:, half + 1:]].mean())

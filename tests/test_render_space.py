@@ -10,24 +10,14 @@ from restir_gi_core.history_io import load, save
 from restir_gi_core.restir_di import SURFACE
 from restir_gi_core.scene import Camera
 from restir_gi_core.temporal_reuse import interpolate
-from scenes import animate, assign_materials, divided_room, look_at, moved, moving_block_box, translate
+from scenes import animate, assign_materials, divided_room, divided_room_means, look_at, moved, moving_block_box, translate
 
 W, H = 64, 48
 SETTINGS = {"pt": dict(samples=64), "restir": dict(samples=16)}
-LAMP = np.array([0.5, 0.2, 0.3])          # divided_room's 1 cm emitter
 
 
 def means(result, scene, offset=(0, 0, 0)):
-    """(whole image, left half, right half) means without the 5x5 pixels around the emitter's
-    image: a sub-pixel image of a 2e4 emitter is all noise (a few camera samples hit it)."""
-    img = result.passes["Combined"][..., :3].mean(axis=2)
-    col, row, _ = project(scene.camera, W, H, (LAMP + np.asarray(offset, float))[None], 1.0)
-    keep = np.ones((H, W), bool)
-    c, r = int(col[0]), int(row[0])
-    keep[max(r - 2, 0):r + 3, max(c - 2, 0):c + 3] = False
-    half = W // 2
-    return (img[keep].mean(), img[:, :half - 1][keep[:, :half - 1]].mean(),
-            img[:, half + 1:][keep[:, half + 1:]].mean())
+    return divided_room_means(result, scene, offset)
 
 
 def render(integrator, offset, seed=0):
