@@ -94,18 +94,28 @@ class RenderContext:
         self.tracer.close()
 
 
-def without_negative_light(scene: Scene) -> Scene:
-    """The scene with negative light colour channels at zero, and a warning naming the lights.
-    Cycles subtracts light for a negative strength; this engine's resampling needs non-negative
-    targets, so it does not, and says so instead of dropping the light silently.  The scene
-    passed in is a copy (render_space.translated): the caller's lights and warnings stay as they are."""
-    bad = [l for l in scene.lights if min(l.strength) < 0]
-    if not bad:
+def usable_lights(scene: Scene) -> Scene:
+    """The scene without lights it cannot render, each named in a warning: a non-finite transform
+    or strength is skipped; negative colour channels become zero (Cycles subtracts light for a
+    negative strength; this engine's resampling needs non-negative targets).  The scene passed in
+    is a copy (render_space.translated): the caller's lights and warnings stay as they are."""
+    def name(l):
+        return f"'{l.name or l.type.lower()}'"
+    broken = [l for l in scene.lights if not (np.isfinite(l.matrix).all() and np.isfinite(l.strength).all())]
+    negative = [l for l in scene.lights if np.isfinite(l.strength).all() and min(l.strength) < 0]
+    if not broken and not negative:
         return scene
-    scene.lights = [dataclasses.replace(l, strength=tuple(max(c, 0.0) for c in l.strength))
-                    if min(l.strength) < 0 else l for l in scene.lights]
-    names = ", ".join(f"'{l.name or l.type.lower()}'" for l in bad)
-    scene.warnings = list(scene.warnings) + [f"negative light strength is not supported (treated as 0): {names}"]
+    warnings = list(scene.warnings)
+    if broken:
+        warnings.append("lights with a non-finite transform or strength are skipped: "
+                        + ", ".join(name(l) for l in broken))
+    if negative:
+        warnings.append("negative light strength is not supported (treated as 0): "
+                        + ", ".join(name(l) for l in negative))
+    skip = {id(l) for l in broken}
+    scene.lights = [dataclasses.replace(l, strength=tuple(max(c, 0.0) for c in l.strength)) for l in scene.lights
+                    if id(l) not in skip]
+    scene.warnings = warnings
     return scene
 
 
@@ -120,6 +130,9 @@ def render_frame(scene: Scene, settings: RenderSettings,
     settings.validate()
     if scene.camera is None:
         raise RenderError("the scene has no camera: add one or set Scene > Camera")
+    if not np.isfinite(scene.camera.matrix).all():
+        raise RenderError(f"the camera '{scene.camera.name}' has a non-finite transform (NaN or Inf): "
+                          "check its (and its parents') location, rotation and scale")
     timer = StageTimer()
     t_start = time.perf_counter()
     restir = settings.integrator == "restir"
@@ -133,7 +146,7 @@ def render_frame(scene: Scene, settings: RenderSettings,
         t0 = time.perf_counter()
         history = own_history = render_space.rebased_history(history, origin, settings.threads or None)
         timer.add("history_rebase", time.perf_counter() - t0)
-    scene = without_negative_light(render_space.translated(scene, origin))
+    scene = usable_lights(render_space.translated(scene, origin))
     ctx = RenderContext(scene, settings, timer, temporal_available=history is not None)
     film = Film(settings.width, settings.height)
     seed = rng_mod.frame_seed(settings.seed, scene.frame, settings.animated_seed)

@@ -220,7 +220,10 @@ class Scene:
     origin: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     def flatten(self) -> "FlatGeometry":
-        return FlatGeometry.from_scene(self)
+        # NaN and Inf vertices or transforms are expected input here: their triangles are dropped
+        # and counted (FlatGeometry.dropped), so numpy's warnings about them would only be noise.
+        with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+            return FlatGeometry.from_scene(self)
 
 
 @dataclass

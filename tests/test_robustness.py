@@ -201,3 +201,25 @@ def test_restir_tiny_emitter_keeps_energy():
     ma = render_frame(base, s).passes["Combined"][..., :3].mean()
     mb = render_frame(tiny, s).passes["Combined"][..., :3].mean()
     assert abs(mb / ma - 1) < 0.05
+
+
+def test_non_finite_lights_are_skipped_and_reported():
+    for integrator in ("pt", "restir"):
+        sc = cornell_box("area")
+        base = render_frame(cornell_box("area"), RenderSettings(8, 8, samples=2, integrator=integrator))
+        m = np.eye(4)
+        m[0, 3] = np.nan
+        sc.lights.append(Light("POINT", (10, 10, 10), m, name="lost"))
+        sc.lights.append(Light("POINT", (np.inf, 1, 1), np.eye(4), name="infinite"))
+        r = render_frame(sc, RenderSettings(8, 8, samples=2, integrator=integrator))
+        assert any("'lost', 'infinite'" in w for w in r.stats["warnings"])
+        assert np.array_equal(r.passes["Combined"], base.passes["Combined"])
+        assert len(sc.lights) == 3 and not sc.warnings          # the caller's scene is untouched
+
+
+def test_a_non_finite_camera_is_a_clear_error():
+    sc = cornell_box("area")
+    sc.camera.matrix[0, 0] = np.nan
+    sc.camera.name = "Camera"
+    with pytest.raises(RenderError, match="camera 'Camera' has a non-finite transform"):
+        render_frame(sc, RenderSettings(8, 8))
