@@ -11,6 +11,8 @@ import json
 import os
 import re
 import tempfile
+import zipfile
+import zlib
 
 import numpy as np
 
@@ -83,10 +85,68 @@ def save(directory: str, key, hist: History) -> str:
 
 
 def load(directory: str, key, frame: int, settings, threads=None):
-    """The saved history if it belongs to `frame` and these settings, else None."""
+    """The saved history if it belongs to `frame` and these settings, else None.  A file that cannot
+    be read (truncated, damaged, from another writer's crash) or whose arrays do not fit together
+    raises ValueError naming the file and the problem; the caller starts afresh
+    (history_cache.HistoryCache warns)."""
     path = path_for(directory, key)
     if not os.path.exists(path):
         return None
+    try:
+        hist = _read(path, frame, settings)
+        if hist is not None:
+            _check(hist, settings.width * settings.height)
+    except (zipfile.BadZipFile, EOFError, zlib.error, json.JSONDecodeError, KeyError, TypeError, IndexError,
+            ValueError) as e:
+        raise ValueError(f"{os.path.basename(path)} is damaged or inconsistent ({type(e).__name__}: {e})") from None
+    if hist is None:
+        return None
+    geom = hist.geom
+    hist.tracer = Tracer(geom, threads=threads)
+    return hist
+
+
+def _check(hist: History, n: int):
+    """Raise ValueError unless every array of a loaded history fits the others: per-pixel arrays of
+    n rows, geometry arrays of one length, indices in range, finite non-negative weights."""
+    def need(ok, what):
+        if not ok:
+            raise ValueError(what)
+    g = hist.geom
+    t = len(g.v0)
+    for k in _GEOM[:10]:
+        need(len(getattr(g, k)) == t, f"geometry array {k} has {len(getattr(g, k))} rows, not {t}")
+    need(len(g.inst_tri_count) == len(hist.inst_keys), "instance counts do not match the instance keys")
+    need(int(g.inst_tri_count.sum()) == len(g.tri_lookup), "the triangle lookup does not match the instances")
+    need(len(g.tri_lookup) == 0 or (g.tri_lookup.min() >= -1 and g.tri_lookup.max() < t), "triangle lookup out of range")
+    need(all(np.isfinite(getattr(g, k)).all() for k in ("v0", "v1", "v2", "ng", "area")), "non-finite geometry")
+    need(np.isfinite(hist.origin).all() and np.isfinite(hist.camera.matrix).all(), "non-finite camera or origin")
+    instances = len(g.inst_tri_count)
+    for c, ch in enumerate(hist.chains):
+        gb = ch.gbuf
+        for k in _GBUF:
+            need(len(getattr(gb, k)) == n, f"chain {c}: G-buffer {k} is not one row per pixel")
+        for k in _RECV:
+            need(len(getattr(gb.recv, k)) == n, f"chain {c}: receiver {k} is not one row per pixel")
+        need(np.all((gb.tri[gb.valid] >= 0) & (gb.tri[gb.valid] < t)), f"chain {c}: G-buffer triangles out of range")
+        need(len(ch.radius) == n, f"chain {c}: spatial radii are not one per pixel")
+        res = ch.temporal
+        for k, v in res.arrays().items():
+            need(len(v) == n, f"chain {c}: reservoir {k} is not one row per pixel")
+        need(np.all(res.s_inst < instances), f"chain {c}: reservoir instances out of range")
+        for k in ("W", "M", "wsum", "p_hat"):
+            v = getattr(res, k)
+            need(np.isfinite(v).all() and (v >= 0).all(), f"chain {c}: reservoir {k} not finite and >= 0")
+        if ch.direct is not None:
+            for f in dataclasses.fields(LightReservoirs):
+                need(len(getattr(ch.direct, f.name)) == n, f"chain {c}: light reservoir {f.name} is not one per pixel")
+            need(np.all(ch.direct.tri < t), f"chain {c}: light reservoir triangles out of range")
+            for k in ("W", "M", "p_hat"):
+                v = getattr(ch.direct, k)
+                need(np.isfinite(v).all() and (v >= 0).all(), f"chain {c}: light reservoir {k} not finite and >= 0")
+
+
+def _read(path: str, frame: int, settings):
     with np.load(path, allow_pickle=False) as z:
         meta = json.loads(bytes(z["meta"]).decode())
         if meta.get("format") != FORMAT or meta["frame"] != frame or tuple(meta["key"]) != settings.history_key():
@@ -107,7 +167,6 @@ def load(directory: str, key, frame: int, settings, threads=None):
     cam = meta["camera"]
     camera = Camera(**{**cam, "matrix": np.array(cam["matrix"])})
     inst_keys = [(k[0], tuple(k[1]), *k[2:]) for k in meta["inst_keys"]]
-    return History(tuple(meta["key"]), meta["frame"], camera, meta["camera_name"], geom, Tracer(geom, threads=threads),
-                   inst_keys, chains, bytes.fromhex(meta["signature"]), meta["stale"],
+    return History(tuple(meta["key"]), meta["frame"], camera, meta["camera_name"], geom, None, inst_keys, chains, bytes.fromhex(meta["signature"]), meta["stale"],
                    lighting=bytes.fromhex(meta["lighting"]) if meta.get("lighting") else None,
                    origin=np.array(meta["origin"], np.float64))

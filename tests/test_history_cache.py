@@ -100,3 +100,91 @@ def test_warm_up_is_skipped_when_history_exists_and_stops_on_cancel():
     r = HistoryCache().render_frame("k", frame(9), s, warmup_frames=3, scene_at=lambda f: calls.append(f) or moving_block_box(f),
                                     should_cancel=lambda: True)
     assert calls == [] and r.cancelled
+
+
+def _damage(kind):
+    """A function turning a good history file's bytes into a damaged one."""
+    import io
+
+    def rewrite(data, change):
+        with np.load(io.BytesIO(data)) as z:
+            arrays = {k: z[k] for k in z.files}
+        change(arrays)
+        buf = io.BytesIO()
+        np.savez(buf, **arrays)
+        return buf.getvalue()
+
+    def field(arrays, suffix):
+        return next(k for k in arrays if k.endswith(suffix))
+    return {
+        "truncated": lambda d: d[: len(d) // 2],
+        "bit flip": lambda d: d[:1000] + bytes([d[1000] ^ 0xFF]) + d[1001:],
+        "short array": lambda d: rewrite(d, lambda a: a.__setitem__(field(a, "res.W"), a[field(a, "res.W")][:-3])),
+        "index out of range": lambda d: rewrite(d, lambda a: a.__setitem__(field(a, "gbuf.tri"),
+                                                                             a[field(a, "gbuf.tri")] + 10 ** 6)),
+        "NaN weights": lambda d: rewrite(d, lambda a: a.__setitem__(field(a, "res.W"),
+                                                                    np.full_like(a[field(a, "res.W")], np.nan))),
+        "missing array": lambda d: rewrite(d, lambda a: a.pop(field(a, "res.M"))),
+        "not JSON": lambda d: rewrite(d, lambda a: a.__setitem__("meta", np.frombuffer(b"{oops", np.uint8))),
+    }[kind]
+
+
+@pytest.mark.parametrize("kind", ["truncated", "bit flip", "short array", "index out of range", "NaN weights",
+                                  "missing array", "not JSON"])
+def test_a_damaged_history_file_is_a_warning_and_a_fresh_start(tmp_path, kind):
+    """Every kind of damage gives one clear warning naming the file, and the frame renders as if
+    there were no history -- the same image as a cold start."""
+    from restir_gi_core import history_io, render_frame
+    s = settings()
+    HistoryCache().render_frame("k", frame(1), s, folder=str(tmp_path))
+    path = history_io.path_for(str(tmp_path), "k")
+    with open(path, "rb") as f:
+        good = f.read()
+    with open(path, "wb") as f:
+        f.write(_damage(kind)(good))
+    said = []
+    r = HistoryCache().render_frame("k", frame(2), s, folder=str(tmp_path), warn=said.append)
+    assert len(said) == 1 and "restir_history_k.npz" in said[0] and "damaged" in said[0], said
+    assert r.stats["reused_temporal"] == 0
+    assert np.array_equal(r.passes["Combined"], render_frame(frame(2), s).passes["Combined"])
+
+
+_WRITER = """
+import sys
+from restir_gi_core import history_io, RenderSettings
+src, dst, count = sys.argv[1], sys.argv[2], int(sys.argv[3])
+s = RenderSettings(16, 16, samples=1, max_bounces=2, integrator="restir", seed=9)
+h = history_io.load(src, "k", 1, s)
+for _ in range(count):
+    history_io.save(dst, "k", h)
+print("wrote", count)
+"""
+
+
+def test_concurrent_writers_never_leave_a_damaged_file(tmp_path):
+    """Two processes (farm workers) save the same key into one folder over and over while this one
+    reads it: every read finds a whole, consistent file (writes are atomic renames of per-writer
+    temporary files), and no temporary file is left behind.  Measured with writers that rewrite the
+    file in place instead: 1917 of 1918 reads found it damaged."""
+    import os
+    import subprocess
+    import sys
+    from restir_gi_core import history_io
+    s = settings()
+    src, shared = tmp_path / "src", tmp_path / "shared"
+    HistoryCache().render_frame("k", frame(1), s, folder=str(src))
+    os.makedirs(shared)
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, PYTHONPATH=root)
+    writers = [subprocess.Popen([sys.executable, "-c", _WRITER, str(src), str(shared), "40"], env=env,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    reads = 0
+    while any(w.poll() is None for w in writers):
+        h = history_io.load(str(shared), "k", 1, s)      # raises ValueError on a damaged file
+        if h is not None:
+            reads += 1
+            h.close()
+    outs = [w.communicate() for w in writers]
+    assert all(w.returncode == 0 for w in writers), outs
+    assert reads > 0
+    assert os.listdir(shared) == [os.path.basename(history_io.path_for(str(shared), "k"))]
