@@ -71,8 +71,12 @@ class History:
 def scene_signature(geom, lights, world) -> bytes:
     """Changes whenever geometry, materials or lights change (a static scene needs no L_o replay)."""
     h = hashlib.sha1()
-    for a in (geom.v0, geom.v1, geom.v2, geom.material):
-        h.update(np.ascontiguousarray(a).tobytes())
+    if geom.inst_digest is not None:     # flattening's digests change with the triangles and materials
+        h.update(repr(geom.inst_digest).encode())
+        h.update(np.ascontiguousarray(geom.inst_tri_count).tobytes())
+    else:
+        for a in (geom.v0, geom.v1, geom.v2, geom.material):
+            h.update(np.ascontiguousarray(a).tobytes())
     for l in lights:
         h.update(np.asarray(l.matrix).tobytes())
         h.update(np.asarray(l.strength).tobytes())

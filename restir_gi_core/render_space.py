@@ -90,8 +90,11 @@ def _shift32(p: np.ndarray, delta: np.ndarray, rows=None) -> np.ndarray:
 
 
 def _shifted_geometry(geom: FlatGeometry, delta: np.ndarray) -> FlatGeometry:
+    # No vertex table or digests: the BVH is built from v0..v2, and the moved triangles are not
+    # bitwise those their digests stood for.
     out = dataclasses.replace(geom, v0=_shift32(geom.v0, delta), v1=_shift32(geom.v1, delta),
-                              v2=_shift32(geom.v2, delta))
+                              v2=_shift32(geom.v2, delta), vertices=None, indices=None, inst_vertices=None,
+                              inst_digest=None, bounds=None)
     if geom.inst_matrix is not None:
         m = geom.inst_matrix.copy()
         m[:, :3, 3] += delta

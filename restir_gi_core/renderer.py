@@ -7,7 +7,9 @@ use.  It builds the frame's RenderContext and dispatches to one integrator's sam
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
+import weakref
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
@@ -25,7 +27,7 @@ from .lights import LightSet
 from .parallel import runner
 from .path_tracer import render_samples
 from .restir_gi import render_chains
-from .scene import Scene
+from .scene import FLATTEN_CACHE, Scene
 from .settings import RenderSettings
 from .tracer import STATIC_CACHE, Tracer
 
@@ -58,7 +60,7 @@ class RenderContext:
         t0 = time.perf_counter()
         self.settings = settings
         self.origin = np.asarray(scene.origin, np.float64)    # render space (render_space.py)
-        self.geom = scene.flatten()
+        self.geom = FLATTEN_CACHE.flatten(scene)     # unchanged instances are copied from the last frame
         self.mt = bsdf.MaterialTable.from_materials(self.geom.materials)
         timer.add("flatten", time.perf_counter() - t0)
         t0 = time.perf_counter()
@@ -66,6 +68,7 @@ class RenderContext:
         self.tracer = Tracer(self.geom, threads=settings.threads or None, static_cache=STATIC_CACHE)
         timer.add("bvh_build", time.perf_counter() - t0)
         self.runner = runner(self.tracer.threads)   # pixel chunks on all threads (parallel.py)
+        t0 = time.perf_counter()
         restir = settings.integrator == "restir"
         auto = EffectsPlan.for_scene(scene.lights, self.geom, self.mt, scene.world, settings.max_bounces, restir,
                                      temporal_available, settings.restir_spatial_passes > 0 and settings.restir_neighbours > 0,
@@ -78,20 +81,35 @@ class RenderContext:
         self.lights = LightSet(scene.lights, self.geom, self.mt, scene.world.color, self.radius,
                                use_lights=self.plan.analytic_lights, use_emitters=self.plan.emitter_sampling,
                                use_world=self.plan.world_lighting,
-                               emission_at=lambda tri, b1, b2: shading.emission(self, tri, b1, b2),
+                               emission_at=functools.partial(_emission, weakref.ref(self)),
                                light_tree=settings.light_tree)
+        timer.add("scene_setup", time.perf_counter() - t0)
 
     def scene_radius(self, scene: Scene) -> float:
-        pts = [self.geom.v0, self.geom.v1, self.geom.v2] if self.geom.count else []
-        pts = [p.astype(np.float64) for p in pts] + [np.array([l.matrix[:3, 3] for l in scene.lights]).reshape(-1, 3)]
-        allp = np.concatenate(pts) if pts else np.zeros((1, 3))
+        # The bounds of the float32 vertices (their float32 min and max are exact) and the lights.
+        pts = [np.array([l.matrix[:3, 3] for l in scene.lights], np.float64).reshape(-1, 3)]
+        if self.geom.bounds is not None:
+            pts.append(self.geom.bounds)
+        else:
+            for v in ((self.geom.v0, self.geom.v1, self.geom.v2) if self.geom.count else ()):
+                pts += [v.min(axis=0).astype(np.float64)[None], v.max(axis=0).astype(np.float64)[None]]
+        allp = np.concatenate(pts)
         if len(allp) == 0:
             return 1.0
         r = 0.5 * float(np.linalg.norm(allp.max(axis=0) - allp.min(axis=0)))
         return r if np.isfinite(r) and r > 0 else 1.0
 
     def close(self):
+        """Release the BVH threads and what holds this context in a reference cycle (the alpha
+        visibility), so its arrays go as soon as the last history using it does."""
         self.tracer.close()
+        self.visibility = self.tracer
+
+
+def _emission(ctx_ref, tri, b1, b2):
+    """shading.emission through a weak reference: the light set holds this, and a strong one would
+    keep every frame's context alive until the garbage collector's next full pass."""
+    return shading.emission(ctx_ref(), tri, b1, b2)
 
 
 def usable_lights(scene: Scene) -> Scene:

@@ -7,6 +7,8 @@ motion.  :meth:`Scene.flatten` produces the world-space triangle soup the tracer
 """
 from __future__ import annotations
 
+import hashlib
+import threading
 from dataclasses import dataclass, field
 from typing import Optional
 
@@ -58,6 +60,22 @@ class Mesh:
         self.uv_maps = {k: np.asarray(v, np.float32).reshape(t, 3, 2) for k, v in self.uv_maps.items()}
         self.tangents = {k: (np.asarray(tan, np.float32).reshape(t, 3, 3), np.asarray(sign, np.float32).reshape(t, 3))
                          for k, (tan, sign) in self.tangents.items()}
+
+    def digest(self) -> bytes:
+        """A hash of everything flattening reads (computed on every call: arrays can be changed in
+        place, and the exporter makes new meshes every frame anyway)."""
+        h = hashlib.sha256()          # the fastest strong hash here (SHA extensions): 60 MB in 0.05 s
+        for a in (self.positions, self.triangles, self.material_index, self.corner_normals, self.smooth, self.uvs):
+            h.update(b"-" if a is None else memoryview(np.ascontiguousarray(a)).cast("B"))
+        for name in sorted(self.uv_maps):
+            h.update(name.encode())
+            h.update(memoryview(np.ascontiguousarray(self.uv_maps[name])).cast("B"))
+        for name in sorted(self.tangents):
+            tan, sign = self.tangents[name]
+            h.update(name.encode())
+            h.update(memoryview(np.ascontiguousarray(tan)).cast("B"))
+            h.update(memoryview(np.ascontiguousarray(sign)).cast("B"))
+        return h.digest()
 
     def texture_space(self) -> tuple:
         """(location, size) float64: the texture space, or Blender's automatic one (the bounding
@@ -256,6 +274,18 @@ class FlatGeometry:
     tangent_sign: dict = field(default_factory=dict)
     inst_matrix: np.ndarray = None
     inst_texspace: np.ndarray = None
+    # The same triangles as an indexed mesh, for the BVH (embreex copies an indexed mesh about twice
+    # as fast as a soup): every instance's world vertices (float32, the values v0..v2 hold) and each
+    # flat triangle's three indices into them; inst_vertices (I, 2): each instance's range of
+    # vertices.  None (histories read from disk or moved): the BVH is built from v0..v2.
+    vertices: np.ndarray = None
+    indices: np.ndarray = None
+    inst_vertices: np.ndarray = None
+    # What flattening knows for free: each instance's key digest (None: an empty mesh), equal
+    # between frames only where its world triangles and materials are (tracer.StaticGeometryCache,
+    # history.scene_signature), and the bounds (2, 3) of every triangle vertex.
+    inst_digest: list = None
+    bounds: np.ndarray = None
 
     def flat_index(self, inst: np.ndarray, prim: np.ndarray) -> np.ndarray:
         """Flat triangle of (instance, primitive) pairs; -1 where it does not exist (or was dropped)."""
@@ -273,7 +303,10 @@ class FlatGeometry:
         return len(self.v0)
 
     @classmethod
-    def from_scene(cls, scene: Scene) -> "FlatGeometry":
+    def from_scene(cls, scene: Scene, cache: "FlattenCache | None" = None) -> "FlatGeometry":
+        """The scene's triangles in world (render) space, one contiguous block per instance.  cache:
+        blocks of the previous call to take again where an instance's mesh, transform, material
+        slots and flattened attributes are the same (FlattenCache); None builds every block."""
         materials = list(scene.materials) or []
         default_id = None
 
@@ -284,105 +317,193 @@ class FlatGeometry:
                 default_id = len(materials) - 1
             return default_id
 
-        parts = {k: [] for k in ("v", "cn", "sm", "mat", "inst", "prim", "mirror")}
         # Only the UV maps some material reads are flattened ('' = each mesh's active map).
         attrs = {a for m in materials for a in material_attributes(m)}
-        uv_names = sorted({a[3:] for a in attrs if a.startswith("uv:")})
-        uv_parts = {name: [] for name in uv_names}
-        tan_names = sorted({a[len("tangent:"):] for a in attrs if a.startswith("tangent:")})
-        tan_parts = {name: [] for name in tan_names}
-        sign_parts = {name: [] for name in tan_names}
-        for ii, inst in enumerate(scene.instances):
+        uv_names = tuple(sorted({a[3:] for a in attrs if a.startswith("uv:")}))
+        tan_names = tuple(sorted({a[len("tangent:"):] for a in attrs if a.startswith("tangent:")}))
+        blocks, keys = [], []
+        for inst in scene.instances:
             mesh = scene.meshes[inst.mesh]
             if len(mesh.triangles) == 0:
+                blocks.append(None)
+                keys.append(None)
                 continue
-            m = inst.matrix
-            wp = g.transform_points(m, mesh.positions.astype(np.float64))
-            tri = wp[mesh.triangles]                              # (T, 3, 3)
-            if mesh.corner_normals is not None:
-                cn = g.transform_normals(m, mesh.corner_normals.reshape(-1, 3).astype(np.float64))
-                cn = cn.reshape(-1, 3, 3)
-                sm = mesh.smooth.copy()
-            else:
-                cn = np.zeros_like(tri)
-                sm = np.zeros(len(tri), bool)
+            # Each triangle's material: its slot's; the default surface for a slot the object does
+            # not have or one that names no material.
             slots = np.asarray(inst.materials, dtype=np.int64) if inst.materials else np.zeros(0, np.int64)
             slot = mesh.material_index.astype(np.int64)
-            mat = np.full(len(tri), -1, np.int64)
+            usable = (slots >= 0) & (slots < len(scene.materials))
             ok = (slot >= 0) & (slot < len(slots))
-            mat[ok] = slots[slot[ok]]
-            if np.any(mat < 0):
-                mat[mat < 0] = default_material()
-            parts["v"].append(tri)
-            parts["cn"].append(cn)
-            parts["sm"].append(sm)
-            parts["mat"].append(mat)
-            parts["inst"].append(np.full(len(tri), ii, np.int32))
-            parts["mirror"].append(np.full(len(tri), np.linalg.det(m[:3, :3]) < 0))
-            parts["prim"].append(np.arange(len(tri), dtype=np.int32))
-            for name in uv_names:
-                uv = mesh.uvs if name == "" else mesh.uv_maps.get(name)
-                uv_parts[name].append(uv if uv is not None else np.zeros((len(tri), 3, 2), np.float32))
-            for name in tan_names:
-                tan, sign = mesh.tangents.get(name, (None, None))
-                if tan is None:     # no tangents: Cycles' Normal Map falls back to the interpolated normal
-                    tan, sign = np.zeros((len(tri), 3, 3), np.float32), np.zeros((len(tri), 3), np.float32)
+            if ok.all() and usable.all():
+                resolved = tuple(int(x) for x in slots)
+            else:
+                resolved = tuple(int(x) if u else -1 for x, u in zip(slots, usable)) + (default_material(),)
+            key = hashlib.blake2b(repr((mesh.digest(), np.asarray(inst.matrix, np.float64).tobytes(), resolved,
+                                        uv_names, tan_names)).encode(), digest_size=20).digest()
+            block = cache.get(key) if cache is not None else None
+            if block is None:
+                table = np.array(resolved, np.int64)
+                if len(resolved) > len(slots):          # the last entry is the default surface
+                    table = np.where(table < 0, resolved[-1], table)
+                    mat = np.full(len(slot), resolved[-1], np.int64)
                 else:
-                    # World-space tangents; a mirroring transform flips the bitangent the
-                    # world-space cross product gives, so the sign flips with it (Cycles works in
-                    # object space).
-                    tan = (tan.reshape(-1, 3).astype(np.float64) @ m[:3, :3].T).reshape(-1, 3, 3)
-                    sign = sign * np.float32(-1 if np.linalg.det(m[:3, :3]) < 0 else 1)
-                tan_parts[name].append(tan)
-                sign_parts[name].append(sign)
-        counts = np.zeros(len(scene.instances), np.int64)
-        for ii, inst in enumerate(scene.instances):
-            counts[ii] = len(scene.meshes[inst.mesh].triangles)
+                    mat = np.zeros(len(slot), np.int64)
+                mat[ok] = table[slot[ok]]
+                block = _flatten_instance(mesh, inst.matrix, mat, uv_names, tan_names)
+            blocks.append(block)
+            keys.append(key)
+        counts = np.array([len(scene.meshes[i.mesh].triangles) for i in scene.instances], np.int64)
         inst_matrix = np.array([inst.matrix for inst in scene.instances], np.float64).reshape(-1, 4, 4)
-        inst_texspace = np.array([scene.meshes[inst.mesh].texture_space() for inst in scene.instances],
-                                 np.float64).reshape(-1, 2, 3)
-        if not parts["v"]:
-            e3 = np.zeros((0, 3), np.float32)
-            return cls(e3, e3, e3, e3, np.zeros(0), np.zeros((0, 3, 3), np.float32), np.zeros(0, bool),
-                       np.zeros(0, np.int32), np.zeros(0, np.int32), np.zeros(0, np.int32), materials,
-                       0, counts, np.full(int(counts.sum()), -1, np.int64),
-                       {name: np.zeros((0, 3, 2), np.float32) for name in uv_names}, list(scene.images),
-                       {name: np.zeros((0, 3, 3), np.float32) for name in tan_names},
-                       {name: np.zeros((0, 3), np.float32) for name in tan_names}, inst_matrix, inst_texspace)
-        tri = np.concatenate(parts["v"])
-        cn = np.concatenate(parts["cn"])
-        sm = np.concatenate(parts["sm"])
-        mat = np.concatenate(parts["mat"]).astype(np.int32)
-        inst = np.concatenate(parts["inst"])
-        prim = np.concatenate(parts["prim"])
+        inst_texspace = np.array([b["texspace"] if b is not None else scene.meshes[inst.mesh].texture_space()
+                                  for inst, b in zip(scene.instances, blocks)], np.float64).reshape(-1, 2, 3)
+        live = [(ii, b) for ii, b in enumerate(blocks) if b is not None]
 
-        tri32 = tri.astype(np.float32)
-        e1 = (tri32[:, 1] - tri32[:, 0]).astype(np.float64)
-        e2 = (tri32[:, 2] - tri32[:, 0]).astype(np.float64)
-        c = np.cross(e1, e2)
-        # A mirroring transform reverses the winding; the face normal stays the object's (as
-        # Cycles' Ng does), so it agrees with the transformed vertex normals.
-        c = np.where(np.concatenate(parts["mirror"])[:, None], -c, c)
-        clen = np.linalg.norm(c, axis=1)
-        with np.errstate(invalid="ignore"):
-            keep = np.isfinite(tri32).all(axis=(1, 2)) & np.isfinite(clen) & (clen > 0)
-        dropped = int((~keep).sum())
-        tri32, c, clen, cn, sm, mat, inst, prim = (a[keep] for a in (tri32, c, clen, cn, sm, mat, inst, prim))
-        uv = {name: np.ascontiguousarray(np.concatenate(p)[keep], np.float32) for name, p in uv_parts.items()}
-        tangent = {name: np.ascontiguousarray(np.concatenate(p)[keep], np.float32) for name, p in tan_parts.items()}
-        tangent_sign = {name: np.ascontiguousarray(np.concatenate(p)[keep], np.float32) for name, p in sign_parts.items()}
-        ng = (c / clen[:, None]).astype(np.float32)
-        cn = cn.astype(np.float32)
-        # Corner normals must be unit and finite; bad ones fall back to the face normal (flat).
-        cl = np.linalg.norm(cn, axis=2)
-        bad = ~(np.isfinite(cl) & (cl > 1e-12)).all(axis=1)
-        sm = sm & ~bad
-        with np.errstate(invalid="ignore", divide="ignore"):
-            cn = np.where(sm[:, None, None], cn / np.where(cl > 0, cl, 1)[:, :, None], ng[:, None, :])
-        cn = cn.astype(np.float32)
+        def cat(name, shape, dtype, sub=None):
+            parts = [(b[name] if sub is None else b[name][sub]) for _, b in live]
+            return np.concatenate(parts) if parts else np.zeros((0,) + shape, dtype)
+        inst = (np.concatenate([np.full(len(b["area"]), ii, np.int32) for ii, b in live]) if live
+                else np.zeros(0, np.int32))
+        prim = cat("prim", (), np.int32)
         lookup = np.full(int(counts.sum()), -1, np.int64)
         off = np.concatenate([[0], np.cumsum(counts)])
         lookup[off[inst] + prim] = np.arange(len(inst))
-        return cls(tri32[:, 0].copy(), tri32[:, 1].copy(), tri32[:, 2].copy(), ng, 0.5 * clen,
-                   np.ascontiguousarray(cn), sm, mat, inst, prim, materials, dropped, counts, lookup, uv,
-                   list(scene.images), tangent, tangent_sign, inst_matrix, inst_texspace)
+        nverts = [len(b["wv"]) if b is not None else 0 for b in blocks]
+        vstart = np.concatenate([[0], np.cumsum(nverts)]).astype(np.int64)
+        indices = (np.concatenate([b["idx"] + (vstart[ii] - b.get("idx_base", 0)) for ii, b in live]).astype(np.int32)
+                   if live
+                   else np.zeros((0, 3), np.int32))
+        geom = cls(cat("v0", (3,), np.float32), cat("v1", (3,), np.float32), cat("v2", (3,), np.float32),
+                   cat("ng", (3,), np.float32), cat("area", (), np.float64), cat("cn", (3, 3), np.float32),
+                   cat("sm", (), bool), cat("mat", (), np.int32), inst, prim, materials,
+                   int(sum(b["dropped"] for _, b in live)), counts, lookup,
+                   {n: cat("uv", (3, 2), np.float32, n) for n in uv_names}, list(scene.images),
+                   {n: cat("tan", (3, 3), np.float32, n) for n in tan_names},
+                   {n: cat("sign", (3,), np.float32, n) for n in tan_names}, inst_matrix, inst_texspace,
+                   cat("wv", (3,), np.float32), indices, np.stack([vstart[:-1], vstart[1:]], axis=1), keys,
+                   np.array([np.min([b["lo"] for _, b in live], axis=0), np.max([b["hi"] for _, b in live], axis=0)])
+                   if live else None)
+        if cache is not None:
+            cache.keep(geom, keys, blocks)
+        return geom
+
+
+def _flatten_instance(mesh: Mesh, m: np.ndarray, mat: np.ndarray, uv_names, tan_names) -> dict:
+    """One instance's block: world-space float32 triangles (composed in float64, then converted),
+    unit face normals, areas, unit corner normals, material indices; degenerate triangles (zero area,
+    non-finite vertices) dropped.  A mirroring transform reverses the winding; the face normal stays
+    the object's (as Cycles' Ng does), so it agrees with the transformed vertex normals."""
+    wv = g.transform_points(m, mesh.positions.astype(np.float64)).astype(np.float32)
+    v0, v1, v2 = (np.take(wv, mesh.triangles[:, k], axis=0) for k in range(3))
+    mirror = np.linalg.det(m[:3, :3]) < 0
+    c = g.cross((v1 - v0).astype(np.float64), (v2 - v0).astype(np.float64))
+    if mirror:
+        c = -c
+    clen = np.sqrt(g.dot(c, c))
+    keep = np.isfinite(clen) & (clen > 0)
+    for v in (v0, v1, v2):
+        keep &= np.isfinite(v[:, 0]) & np.isfinite(v[:, 1]) & np.isfinite(v[:, 2])
+    dropped = 0 if keep.all() else int((~keep).sum())
+    rows = np.flatnonzero(keep) if dropped else slice(None)
+    if dropped:
+        v0, v1, v2, c, clen = v0[rows], v1[rows], v2[rows], c[rows], clen[rows]
+        wv[~np.isfinite(wv).all(axis=1)] = 0       # referenced only by dropped triangles
+    ng = g.scale(c, 1 / clen).astype(np.float32)
+    # The bounds of the kept triangles: of the vertices they use (fewer rows than v0..v2).
+    used = np.zeros(len(wv), bool)
+    used[mesh.triangles[rows].ravel()] = True
+    pts = wv if used.all() else wv[used]
+    lo = pts.min(axis=0).astype(np.float64) if len(pts) else np.full(3, np.inf)
+    hi = pts.max(axis=0).astype(np.float64) if len(pts) else np.full(3, -np.inf)
+    if mesh.corner_normals is not None:
+        # Normals transform by the inverse transpose (in float32: they are unit vectors); an
+        # identity transform leaves them as they are.
+        cn = mesh.corner_normals[rows].reshape(-1, 3)
+        a = np.asarray(m, np.float64)[:3, :3]
+        if not np.array_equal(a, np.eye(3)):
+            try:
+                nm = np.linalg.inv(a).T
+            except np.linalg.LinAlgError:
+                nm = a
+            cn = g.matmul3(cn, nm.T.astype(np.float32))
+        # Corner normals must be unit and finite; bad ones fall back to the face normal (flat).
+        cl = np.sqrt(g.dot(cn, cn))
+        bad = ~(np.isfinite(cl) & (cl > 1e-12)).reshape(-1, 3).all(axis=1)
+        sm = mesh.smooth[rows] & ~bad
+        cn = g.scale(cn, (1 / np.where(cl > 0, cl, 1)).astype(np.float32)).reshape(-1, 3, 3)
+        flat = np.flatnonzero(~sm)
+        if len(flat):
+            cn[flat] = ng[flat][:, None, :]
+    else:
+        sm = np.zeros(len(v0), bool)
+        cn = np.repeat(ng[:, None, :], 3, axis=1)
+    out = {"v0": v0, "v1": v1, "v2": v2, "ng": ng, "area": 0.5 * clen,
+           "cn": np.ascontiguousarray(cn), "sm": sm, "mat": mat[rows].astype(np.int32),
+           "prim": np.arange(len(mesh.triangles), dtype=np.int32)[rows], "dropped": dropped, "uv": {}, "tan": {},
+           "sign": {}, "wv": wv, "idx": mesh.triangles[rows], "texspace": mesh.texture_space(),
+           "lo": lo, "hi": hi}
+    for name in uv_names:
+        uv = mesh.uvs if name == "" else mesh.uv_maps.get(name)
+        out["uv"][name] = (np.ascontiguousarray(uv[rows], np.float32) if uv is not None
+                           else np.zeros((len(v0), 3, 2), np.float32))
+    for name in tan_names:
+        tan, sign = mesh.tangents.get(name, (None, None))
+        if tan is None:     # no tangents: Cycles' Normal Map falls back to the interpolated normal
+            tan, sign = np.zeros((len(v0), 3, 3), np.float32), np.zeros((len(v0), 3), np.float32)
+        else:
+            # World-space tangents; a mirroring transform flips the bitangent the world-space cross
+            # product gives, so the sign flips with it (Cycles works in object space).
+            tan = (tan[rows].reshape(-1, 3).astype(np.float64) @ m[:3, :3].T).reshape(-1, 3, 3).astype(np.float32)
+            sign = (sign[rows] * np.float32(-1 if mirror else 1)).astype(np.float32)
+        out["tan"][name], out["sign"][name] = tan, sign
+    return out
+
+
+class FlattenCache:
+    """The previous frame's instance blocks, so an instance whose mesh (by content digest),
+    transform, material slots and flattened attributes did not change is copied instead of
+    transformed again.  One entry: the last frame's (its arrays are views into that frame's
+    geometry, which the ReSTIR history keeps alive anyway)."""
+
+    def __init__(self):
+        self._blocks: dict = {}
+        self.lock = threading.Lock()
+        self.reused = 0          # instance blocks taken from the previous frame by the last call
+
+    def get(self, key):
+        block = self._blocks.get(key)
+        if block is not None:
+            self.reused += 1
+        return block
+
+    def keep(self, geom: FlatGeometry, keys, blocks):
+        """Remember this frame's blocks as views into geom (the concatenated arrays)."""
+        new, start = {}, 0
+        for ii, (key, b) in enumerate(zip(keys, blocks)):
+            if b is None:
+                continue
+            n = len(b["area"])
+            sl = slice(start, start + n)
+            va, vb = geom.inst_vertices[ii]
+            new[key] = {"v0": geom.v0[sl], "v1": geom.v1[sl], "v2": geom.v2[sl], "ng": geom.ng[sl],
+                        "area": geom.area[sl], "cn": geom.corner_normals[sl], "sm": geom.smooth[sl],
+                        "mat": geom.material[sl], "prim": geom.primitive[sl], "dropped": b["dropped"],
+                        "uv": {k: v[sl] for k, v in geom.uv.items()},
+                        "tan": {k: v[sl] for k, v in geom.tangent.items()},
+                        "sign": {k: v[sl] for k, v in geom.tangent_sign.items()},
+                        "wv": geom.vertices[va:vb], "idx": geom.indices[sl], "idx_base": int(va),
+                        "texspace": b["texspace"], "lo": b["lo"], "hi": b["hi"]}
+            start += n
+        self._blocks = new
+
+    def flatten(self, scene: Scene) -> FlatGeometry:
+        with self.lock:
+            self.reused = 0
+            with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+                return FlatGeometry.from_scene(scene, self)
+
+    def clear(self):
+        with self.lock:
+            self._blocks = {}
+
+
+FLATTEN_CACHE = FlattenCache()

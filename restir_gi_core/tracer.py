@@ -47,9 +47,15 @@ class Hits:
 STATIC_SPLIT_MIN_TRIANGLES = 20000
 
 
-def _build_scene(v0, v1, v2, robust: bool):
+def _build_scene(v0, v1, v2, robust: bool, indexed=None):
+    """A committed Embree scene of triangles v0, v1, v2; indexed: the same triangles as (vertices,
+    indices), which embreex copies about twice as fast."""
     scene = rtcore_scene.EmbreeScene(robust=robust)
-    mesh_construction.TriangleMesh(scene, np.ascontiguousarray(np.stack([v0, v1, v2], axis=1), np.float32))
+    if indexed is not None:
+        mesh_construction.TriangleMesh(scene, np.ascontiguousarray(indexed[0], np.float32),
+                                       np.ascontiguousarray(indexed[1], np.int32))
+    else:
+        mesh_construction.TriangleMesh(scene, np.ascontiguousarray(np.stack([v0, v1, v2], axis=1), np.float32))
     # Commit now, single-threaded: embreex's lazy commit is not thread-safe.
     scene.run(np.zeros((1, 3), np.float32), np.array([[0, 0, 1]], np.float32), query="OCCLUDED")
     return scene
@@ -76,12 +82,15 @@ STATIC_CACHE = StaticGeometryCache()
 
 
 def _instance_hashes(geom: FlatGeometry):
-    """(start, end, digest) of each instance's contiguous block of flat triangles."""
+    """(start, end, digest) of each instance's contiguous block of flat triangles: flattening's
+    instance digests where the geometry has them, else a hash of the world vertices."""
     if geom.count == 0:
         return []
     cut = np.flatnonzero(np.diff(geom.instance)) + 1
     starts = np.concatenate([[0], cut])
     ends = np.concatenate([cut, [geom.count]])
+    if geom.inst_digest is not None:
+        return [(a, b, geom.inst_digest[int(geom.instance[a])]) for a, b in zip(starts.tolist(), ends.tolist())]
     out = []
     for a, b in zip(starts.tolist(), ends.tolist()):
         h = hashlib.sha1()
@@ -89,6 +98,24 @@ def _instance_hashes(geom: FlatGeometry):
             h.update(np.ascontiguousarray(v[a:b]).tobytes())
         out.append((a, b, h.digest()))
     return out
+
+
+def _indexed(geom: FlatGeometry, rows=None):
+    """(vertices, indices) of the flat triangles (all, or the rows of the bool mask `rows`, made of
+    whole instance blocks) as one indexed mesh, or None when the geometry has no vertex table."""
+    if geom.vertices is None or geom.indices is None or geom.inst_vertices is None:
+        return None
+    if rows is None:
+        return geom.vertices, geom.indices
+    insts = np.unique(geom.instance[rows])
+    ranges = geom.inst_vertices[insts]
+    sizes = ranges[:, 1] - ranges[:, 0]
+    verts = np.concatenate([geom.vertices[a:b] for a, b in ranges]) if len(insts) else np.zeros((0, 3), np.float32)
+    # Each instance's vertices move from its range's start to its place in the new table.
+    shift = np.zeros(len(geom.inst_vertices), np.int64)
+    shift[insts] = np.concatenate([[0], np.cumsum(sizes)[:-1]]) - ranges[:, 0]
+    idx = geom.indices[rows] + shift[geom.instance[rows]][:, None]
+    return verts, idx.astype(np.int32)
 
 
 class Tracer:
@@ -110,7 +137,7 @@ class Tracer:
             return
         split_min = STATIC_SPLIT_MIN_TRIANGLES if split_min is None else split_min
         if static_cache is None:
-            self._parts.append((_build_scene(geom.v0, geom.v1, geom.v2, robust), None))
+            self._parts.append((_build_scene(geom.v0, geom.v1, geom.v2, robust, _indexed(geom)), None))
             return
         with static_cache.lock:
             self._build_split(geom, robust, static_cache, split_min)
@@ -120,18 +147,36 @@ class Tracer:
         if geom.count < max(split_min, 1):
             # Too small to ever split: skip hashing the geometry every frame.
             static_cache.prev_hashes = set()
-            self._parts.append((_build_scene(geom.v0, geom.v1, geom.v2, robust), None))
+            self._parts.append((_build_scene(geom.v0, geom.v1, geom.v2, robust, _indexed(geom)), None))
             return
         blocks = _instance_hashes(geom)
         static = np.zeros(geom.count, bool)
         key = []
-        for a, b, digest in blocks:
-            if digest in static_cache.prev_hashes:
-                static[a:b] = True
-                key.append(digest)
+        # With nothing known of the previous frame (the first one), guess that the instances big
+        # enough to split off on their own are the ones that will stay: the next frame then finds
+        # their BVH built, instead of building it once more for the static part.
+        first = not static_cache.prev_hashes
+        unchanged = [(a, b, d) for a, b, d in blocks
+                     if d in static_cache.prev_hashes or (first and b - a >= split_min)]
         static_cache.prev_hashes = {d for _, _, d in blocks}
+        # Keep the cached static BVH while its instances are all still unchanged, in the same order
+        # (its primIDs follow that order), unless much more of the geometry has become static.
+        cached = static_cache.key[1] if (static_cache.scene is not None and static_cache.key is not None
+                                         and static_cache.key[0] == robust) else None
+        if cached:
+            want = list(cached)
+            chosen = []
+            for a, b, d in unchanged:
+                if len(chosen) < len(want) and d == want[len(chosen)]:
+                    chosen.append((a, b, d))
+            extra = sum(b - a for a, b, _ in unchanged) - sum(b - a for a, b, _ in chosen)
+            if len(chosen) == len(want) and extra < max(split_min, 0.25 * sum(b - a for a, b, _ in chosen)):
+                unchanged = chosen
+        for a, b, digest in unchanged:
+            static[a:b] = True
+            key.append(digest)
         if static.sum() < max(split_min, 1):
-            self._parts.append((_build_scene(geom.v0, geom.v1, geom.v2, robust), None))
+            self._parts.append((_build_scene(geom.v0, geom.v1, geom.v2, robust, _indexed(geom)), None))
             return
         rows_s = np.flatnonzero(static)
         rows_d = np.flatnonzero(~static)
@@ -140,11 +185,13 @@ class Tracer:
             self.static_reused = True
         else:
             static_cache.key = key
-            static_cache.scene = _build_scene(geom.v0[rows_s], geom.v1[rows_s], geom.v2[rows_s], robust)
+            static_cache.scene = _build_scene(geom.v0[rows_s], geom.v1[rows_s], geom.v2[rows_s], robust,
+                                              _indexed(geom, static))
         self.static_triangles = len(rows_s)
         self._parts.append((static_cache.scene, rows_s))
         if len(rows_d):
-            self._parts.append((_build_scene(geom.v0[rows_d], geom.v1[rows_d], geom.v2[rows_d], robust), rows_d))
+            self._parts.append((_build_scene(geom.v0[rows_d], geom.v1[rows_d], geom.v2[rows_d], robust,
+                                             _indexed(geom, ~static)), rows_d))
 
     def close(self):
         if self._pool is not None:

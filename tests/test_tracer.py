@@ -201,8 +201,28 @@ def test_static_bvh_reuse_in_an_animation_leaves_the_images_unchanged(monkeypatc
 
     split, plain = run(1), run(10 ** 9)
     assert [r.stats["bvh_static_reused"] for r in split] == [False, False, True]
-    assert split[0].stats["bvh_static_triangles"] == 0
+    # Frame 1 knows nothing of motion: it guesses that every instance big enough stays (all, here).
+    assert split[0].stats["bvh_static_triangles"] == split[0].stats["triangles"]
     assert 0 < split[2].stats["bvh_static_triangles"] < split[2].stats["triangles"]
     assert all(r.stats["bvh_static_triangles"] == 0 for r in plain)
     for a, b in zip(split, plain):
         np.testing.assert_allclose(a.passes["Combined"], b.passes["Combined"], rtol=1e-5, atol=1e-6)
+
+
+def test_the_first_frame_guesses_the_static_part_so_the_second_reuses_it(monkeypatch):
+    """Big instances go into the static BVH on frame 1 already: when only a small one moves, frame 2
+    finds the static BVH built (without the guess it was built again on frame 2)."""
+    from restir_gi_core import Instance, RenderSettings, render_frame, tracer
+    from scenes import moving_block_box, sphere_mesh, translate
+
+    def scene(f):
+        sc = moving_block_box(f)                       # the 12-triangle block moves, the walls do not
+        sc.meshes["ball"] = sphere_mesh(2)             # 320 triangles, static
+        sc.instances.append(Instance("ball", translate(0.5, 0.5, 0.3) @ np.diag([0.2, 0.2, 0.2, 1]), [0], "ball"))
+        return sc
+    monkeypatch.setattr(tracer, "STATIC_SPLIT_MIN_TRIANGLES", 100)
+    tracer.STATIC_CACHE.clear()
+    s = RenderSettings(16, 16, samples=1, max_bounces=1)
+    r1, r2 = render_frame(scene(1), s), render_frame(scene(2), s)
+    assert r1.stats["bvh_static_triangles"] == 320 and not r1.stats["bvh_static_reused"]
+    assert r2.stats["bvh_static_reused"] and r2.stats["bvh_static_triangles"] >= 320

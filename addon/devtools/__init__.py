@@ -6,6 +6,6 @@ Import hierarchy, one layer per line, lowest first (as in the add-on's ``__init_
 
     images
     harness
-    batch_render, study
+    batch_render, study, scale
     benchmark, acceptance
 """

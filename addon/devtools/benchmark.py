@@ -12,6 +12,8 @@ with the path tracer, on the bundled indirect-lit animation (blend_scenes/animat
               that 16384-spp Cycles reference (relMSE over seeds: the per-sample error); then samples
               per second of both at 160x90, side by side.  Cycles' time per sample is the difference
               of two renders (4N and N spp) over 3N, which cancels its fixed synchronisation cost.
+* scale:      ``--large-scene N``: only per-frame overhead and memory on an N-triangle scene
+              (addon/devtools/scale.py).
 * profile:    ``--profile MD``: cProfile of one frame of the path tracer, ReSTIR GI and ReSTIR DI + GI at
               160x90 and 640x360, on one thread: stage seconds and the functions with the most own time.
 Render time is stats["render_seconds"] (export, flatten and BVH build apart), as everywhere.
@@ -28,6 +30,7 @@ import time
 import numpy as np
 from restir_gi_core import RenderSettings, render_frame
 
+from . import scale
 from .harness import ROOT
 from .images import read_exr, rel_mse
 from .study.methods import export_frames, scene_path
@@ -206,10 +209,26 @@ def main(argv=None):
     ap.add_argument("--per-sample-spp", type=int, default=16)
     ap.add_argument("--profile", metavar="MD",
                     help="also profile one frame per integrator at 160x90 and 640x360 (one thread) into this markdown file")
+    ap.add_argument("--large-scene", type=int, metavar="TRIANGLES",
+                    help="only the scale benchmark: per-frame export, flatten and BVH seconds and peak memory on a "
+                         "grid of this many triangles with a moving sphere (addon/devtools/scale.py)")
+    ap.add_argument("--large-frames", type=int, default=4)
     ap.add_argument("--out", default=os.path.join(ROOT, "out", "benchmark.json"))
     a = ap.parse_args(argv)
     command = ("python3 build.py benchmark " + " ".join(argv if argv is not None else sys.argv[1:])).strip()
     report = {"command": command, "machine_cores": os.cpu_count()}
+    if a.large_scene:
+        report["large_scene"] = scale.run(a.large_scene, a.large_frames, a.repeats)
+        ls = report["large_scene"]
+        print(f"{ls['triangles']} triangles, {ls['repeats']} runs: frame 1 overhead {ls['frame_1_overhead_seconds']:.2f} s "
+              f"(median), later frames {ls['median_later_overhead_seconds']:.2f} s (median; worst "
+              f"{ls['worst_later_overhead_seconds']:.2f} s), peak RSS {ls['peak_rss_gb']:.2f} GB "
+              f"({ls['rss_before_first_frame_gb']:.2f} GB before the first frame)")
+        os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
+        with open(a.out, "w") as f:
+            json.dump(report, f, indent=1)
+        print("written", a.out)
+        return 0
     if not a.skip_speed:
         frames = export_frames(a.scene, range(1, a.frames + 1))
         # The default settings, then with one direct-light path (the frame the issue's target describes:
