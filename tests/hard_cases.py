@@ -480,6 +480,22 @@ def _glass_and_small_lamp(frame):
     return sc
 
 
+@case("near-zero light pdf", "an area lamp standing on its edge 0.1 mm above the floor, facing along it (floor "
+      "points next to it see the lamp edge-on: solid-angle pdfs near zero and infinity): ReSTIR GI's mean over "
+      "frames 2-4 against the path tracer's at 512 spp, relative difference", within(0.05))
+def near_zero_pdf():
+    def b(f):
+        sc = cornell_box("area")
+        stand = np.eye(4)
+        stand[:3, :3] = [[1, 0, 0], [0, 0, 1], [0, -1, 0]]     # local -Z (its emitting side) along +y
+        stand[:3, 3] = (0.0, -0.6, 0.3001)                       # 0.6 m square: its lower edge at z = 1e-4
+        sc.lights[0] = Light("AREA", (40.0, 40.0, 40.0), stand, size=0.6, name="standing")
+        return sc
+    ref = rgb(render(b(4), pt(samples=512, seed=5))).mean()
+    res = frames(b, restir(samples=16), 4)
+    return abs(np.mean([rgb(r).mean() for r in res[1:]]) / ref - 1)
+
+
 @case("caustic through glass", "a 2 cm lamp above a rolling glass ball, 8 frames of ReSTIR GI: frame 8's brightest "
       "pixel over the path tracer's at 16 spp (fireflies that spread and persist under reuse stand out)",
       within(2.0))

@@ -75,3 +75,32 @@ def test_the_direct_light_reuse_speed_is_that_of_docs_benchmark_speed_di():
     assert f"**{bench['speed']['median_frame_seconds']:.2f} s**" in README
     assert f"alone {bench['speed']['median_stage_seconds']['restir_di']:.2f} s" in README
     assert f"`{bench['command']}`" in README
+
+
+def test_the_scale_figures_are_those_of_docs_benchmark_scale():
+    ls = load("docs", "benchmark_scale.json")["large_scene"]
+    assert row(f"1M triangles: frame-1 overhead, median of {ls['repeats']} runs").endswith(
+        f"| {ls['frame_1_overhead_seconds']:.2f} s |")
+    assert row("1M triangles: overhead of the frames").endswith(f"| {ls['median_later_overhead_seconds']:.2f} s |")
+    assert row("1M triangles: the same, worst frame").endswith(f"| {ls['worst_later_overhead_seconds']:.2f} s |")
+    assert row("1M triangles: peak resident").endswith(f"| {ls['peak_rss_gb']:.2f} GB |")
+    assert row("1M triangles: resident memory before").endswith(f"| {ls['rss_before_first_frame_gb']:.2f} GB |")
+    assert f"`{load('docs', 'benchmark_scale.json')['command']}`" in README
+    per_tri = (ls["peak_rss_gb"] - ls["rss_before_first_frame_gb"]) * 1e3 / (ls["triangles"] / 1e6)
+    assert f"about {per_tri:.0f} bytes per triangle" in README
+
+
+def test_the_ten_million_triangle_figures_are_those_of_docs_benchmark_scale_10m():
+    b = load("docs", "benchmark_scale_10m.json")
+    ls = b["large_scene"]
+    assert row("10M triangles: frame-1 overhead").endswith(f"| {ls['frame_1_overhead_seconds']:.2f} s |")
+    assert row("10M triangles: overhead of the frames").endswith(f"| {ls['median_later_overhead_seconds']:.2f} s |")
+    assert row("10M triangles: peak resident").endswith(f"| {ls['peak_rss_gb']:.2f} GB |")
+    assert f"`{b['command']}`" in README
+
+
+def test_the_hard_case_count_is_that_of_the_registry():
+    import sys
+    sys.path.insert(0, os.path.join(ROOT, "tests"))
+    from hard_cases import CASES
+    assert f"{len(CASES)} named cases" in README
