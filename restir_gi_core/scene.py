@@ -65,6 +65,8 @@ class Mesh:
         """A hash of everything flattening reads (computed on every call: arrays can be changed in
         place, and the exporter makes new meshes every frame anyway)."""
         h = hashlib.sha256()          # the fastest strong hash here (SHA extensions): 60 MB in 0.05 s
+        h.update(repr(None if self.texspace is None else
+                      tuple(tuple(float(x) for x in np.ravel(v)) for v in self.texspace)).encode())
         for a in (self.positions, self.triangles, self.material_index, self.corner_normals, self.smooth, self.uvs):
             h.update(b"-" if a is None else memoryview(np.ascontiguousarray(a)).cast("B"))
         for name in sorted(self.uv_maps):

@@ -226,3 +226,20 @@ def test_the_first_frame_guesses_the_static_part_so_the_second_reuses_it(monkeyp
     r1, r2 = render_frame(scene(1), s), render_frame(scene(2), s)
     assert r1.stats["bvh_static_triangles"] == 320 and not r1.stats["bvh_static_reused"]
     assert r2.stats["bvh_static_reused"] and r2.stats["bvh_static_triangles"] >= 320
+
+
+def test_flattening_reuses_exactly_the_unchanged_instances():
+    """FlattenCache: a second frame in which one instance moved and one mesh's texture space changed
+    flattens to the same arrays as without the cache, taking only the untouched instances' blocks."""
+    from restir_gi_core.scene import FlatGeometry, FlattenCache
+    from scenes import moving_block_box
+    cache = FlattenCache()
+    cache.flatten(moving_block_box(1))
+    sc = moving_block_box(2)                       # the block moved
+    name = sc.instances[0].mesh
+    sc.meshes[name].texspace = ((0.1, 0.2, 0.3), (1.0, 2.0, 3.0))
+    got, want = cache.flatten(sc), FlatGeometry.from_scene(sc)
+    assert cache.reused == len(sc.instances) - 2
+    for k in ("v0", "v1", "v2", "ng", "area", "corner_normals", "smooth", "material", "instance", "primitive",
+              "tri_lookup", "inst_texspace", "vertices", "indices", "bounds"):
+        assert np.array_equal(getattr(got, k), getattr(want, k)), k
