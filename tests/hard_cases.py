@@ -310,7 +310,8 @@ def _white_furnace(**material):
     return sc
 
 
-@case("black furnace", "the closed sphere with albedo 0 and emission 1: largest |pixel - 1|", within(1e-6))
+@case("black furnace", "the closed sphere with albedo 0 and emission 1: the largest difference of a pixel from 1",
+      within(1e-6))
 def black_furnace():
     sc = furnace_sphere(albedo=0.0, emission=1.0, subdivisions=3)
     return both(lambda settings: float(np.abs(rgb(render(sc, settings(8, 8, samples=4))) - 1).max()))
@@ -527,7 +528,9 @@ def table(cases=None, progress=None) -> tuple:
         seconds = time.perf_counter() - t0
         if not ok:
             failed.append(c.name)
-        rows.append(f"| {c.name} | {c.criterion} | {shown} | {'pass' if ok else '**FAIL**'} | {seconds:.1f} |")
+        cell = lambda text: str(text).replace("|", "\\|")        # a table cell may not hold a bare |
+        rows.append(f"| {cell(c.name)} | {cell(c.criterion)} | {cell(shown)} | {'pass' if ok else '**FAIL**'} | "
+                    f"{seconds:.1f} |")
         if progress:
             progress(c.name, ok, seconds)
     head = ("| case | criterion | measured | result | seconds |\n|---|---|---|---|---|\n")

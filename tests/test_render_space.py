@@ -42,8 +42,9 @@ def at_origin(integrator):
 def test_a_far_scene_renders_as_at_the_origin(integrator, distance):
     """Issue 14's scene (1 cm emitter of strength 2e4, 1 mm gap under a 1 cm divider, light 3
     degrees above the floor) moved off the origin along all three axes.  Same seed, so the two
-    images share most paths: measured 0.2-0.4 % apart (seed-to-seed noise is 0.6-0.7 %).  In world
-    space the same scene measured +10 % (PT) and +25 % (ReSTIR GI) at 1e4, +56 % / +72 % at 1e5."""
+    images share most paths: measured 0.2-0.6 % apart (seed-to-seed noise is 0.6-0.7 %).  In world
+    space (before render_space) the same scene measured +10 % at 1e4 with both integrators, and
+    +56 % (PT) and +72 % (ReSTIR GI) at 1e5, 48x32 pixels, unmasked means."""
     offset = (distance, 0.7 * distance, -0.3 * distance)
     far = render(integrator, offset)
     base = at_origin(integrator)
