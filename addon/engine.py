@@ -128,6 +128,9 @@ class RestirGIRenderEngine(bpy.types.RenderEngine):
         stats["export_seconds"] = export_seconds
         stats["cancelled"] = fr.cancelled
         FRAME_STATS.append(stats)
+        # What the renderer found that the export did not (degenerate triangles, unusable lights).
+        for msg in stats["warnings"][len(cs.warnings):]:
+            self.report({"WARNING"}, msg)
         if stats["nonfinite"]:
             self.report({"WARNING"}, f"{stats['nonfinite']} non-finite samples were zeroed")
         self.update_stats("", f"Frame {cs.frame} | {fr.film.samples} samples | {stats['seconds']:.2f} s | "

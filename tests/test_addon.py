@@ -383,3 +383,19 @@ def test_every_bundled_scene_renders_with_restir(name, tmp_path):
     for f in os.listdir(tmp_path):
         p = read_exr(str(tmp_path / f))
         assert all(np.isfinite(v).all() for v in p.values()) and p["Combined"][..., :3].mean() > 0
+
+
+def test_the_renderers_own_warnings_are_reported(empty_scene, capfd):
+    """A warning found while rendering, not while exporting (here: a light of negative strength,
+    which the renderer treats as off), reaches Blender's report like the export's warnings (in
+    background mode Blender prints reports as "Warning: ...")."""
+    sc = empty_scene
+    add_camera(sc)
+    add_mesh(sc, "Quad", [(-1, 0, 0), (1, 0, 0), (1, 0, 1)], [(0, 1, 2)])
+    ld = bpy.data.lights.new("Minus", "POINT")
+    ld.energy = -20.0
+    sc.collection.objects.link(bpy.data.objects.new("Minus", ld))
+    capfd.readouterr()
+    bh.render_still(sc)
+    out = "".join(capfd.readouterr())
+    assert "Warning: negative light strength is not supported (treated as 0): 'Minus'" in out, out[-2000:]
