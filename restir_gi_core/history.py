@@ -68,12 +68,15 @@ class History:
         return self.tracer is None
 
 
-def scene_signature(geom, lights, world) -> bytes:
-    """Changes whenever geometry, materials or lights change (a static scene needs no L_o replay)."""
+def scene_signature(geom, lights, world, instances=None) -> bytes:
+    """Changes whenever geometry, materials or lights change (a static scene needs no L_o replay).
+    instances and lights: as exported (Scene.world_instances, world_lights), so that moving the
+    render-space origin (render_space.py) is no change; without instances, the triangles are hashed."""
     h = hashlib.sha1()
-    if geom.inst_digest is not None:     # flattening's digests change with the triangles and materials
-        h.update(repr(geom.inst_digest).encode())
-        h.update(np.ascontiguousarray(geom.inst_tri_count).tobytes())
+    if instances is not None and geom.inst_content is not None and len(instances) == len(geom.inst_content):
+        for content, inst in zip(geom.inst_content, instances):
+            h.update(content or b"-")
+            h.update(np.asarray(inst.matrix, np.float64).tobytes())
     else:
         for a in (geom.v0, geom.v1, geom.v2, geom.material):
             h.update(np.ascontiguousarray(a).tobytes())
@@ -89,13 +92,11 @@ def lighting_signature(ctx, scene) -> bytes:
     the world, material values, the effects plan, the bounce limit and the scene radius (which sets
     the light-choice weights)."""
     h = hashlib.sha1()
-    origin = np.asarray(getattr(scene, "origin", np.zeros(3)), np.float64)
-    for l in scene.lights:
+    lights = scene.world_lights if getattr(scene, "world_lights", None) is not None else scene.lights
+    for l in lights:
         h.update(repr((l.type, l.strength, l.radius, l.spot_size, l.spot_blend, l.angle, l.shape, l.size,
                        l.size_y, l.spread, l.normalize, l.visible_camera)).encode())
-        world = np.array(l.matrix, np.float64)      # in world space: the same lights seen from a new origin
-        world[:3, 3] += origin
-        h.update(world.tobytes())
+        h.update(np.asarray(l.matrix, np.float64).tobytes())   # as exported: a new origin is no change
     h.update(np.asarray(scene.world.color, np.float64).tobytes())
     h.update(ctx.mt.signature())
     for img in getattr(ctx.geom, "images", []):

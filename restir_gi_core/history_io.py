@@ -141,6 +141,7 @@ def _check(hist: History, n: int):
             for f in dataclasses.fields(LightReservoirs):
                 need(len(getattr(ch.direct, f.name)) == n, f"chain {c}: light reservoir {f.name} is not one per pixel")
             need(np.all(ch.direct.tri < t), f"chain {c}: light reservoir triangles out of range")
+            need(np.all(ch.direct.inst < instances), f"chain {c}: light reservoir instances out of range")
             for k in ("W", "M", "p_hat"):
                 v = getattr(ch.direct, k)
                 need(np.isfinite(v).all() and (v >= 0).all(), f"chain {c}: light reservoir {k} not finite and >= 0")

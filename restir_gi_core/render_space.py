@@ -70,6 +70,8 @@ def translated(scene: Scene, origin) -> Scene:
     delta = np.asarray(scene.origin, np.float64) - origin
     out = copy.copy(scene)
     out.origin = origin.copy()
+    if out.world_instances is None:
+        out.world_instances, out.world_lights = list(scene.instances), list(scene.lights)
     if not delta.any():
         return out
     out.instances = [dataclasses.replace(i, matrix=_moved(i.matrix, delta)) for i in scene.instances]
@@ -94,12 +96,13 @@ def _shifted_geometry(geom: FlatGeometry, delta: np.ndarray) -> FlatGeometry:
     # bitwise those their digests stood for.
     out = dataclasses.replace(geom, v0=_shift32(geom.v0, delta), v1=_shift32(geom.v1, delta),
                               v2=_shift32(geom.v2, delta), vertices=None, indices=None, inst_vertices=None,
-                              inst_digest=None, bounds=None)
+                              inst_digest=None, bounds=None, inst_content=None)
     if geom.inst_matrix is not None:
         m = geom.inst_matrix.copy()
         m[:, :3, 3] += delta
         out.inst_matrix = m
     out.__dict__.pop("_inst_inverse", None)     # shading's cached inverse belongs to the old matrices
+    out.inst_content = None
     return out
 
 

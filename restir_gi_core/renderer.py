@@ -97,7 +97,12 @@ class RenderContext:
         if len(allp) == 0:
             return 1.0
         r = 0.5 * float(np.linalg.norm(allp.max(axis=0) - allp.min(axis=0)))
-        return r if np.isfinite(r) and r > 0 else 1.0
+        if not (np.isfinite(r) and r > 0):
+            return 1.0
+        # On a grid of 1/64 octave (1.1 %): the bounds come from render-space float32 vertices, whose
+        # rounding changes when the origin moves (render_space.py); the radius sets light-choice
+        # weights and is part of the lighting signature, so it should not change with it.
+        return float(2.0 ** (np.round(np.log2(r) * 64) / 64))
 
     def close(self):
         """Release the BVH threads and what holds this context in a reference cycle (the alpha
@@ -120,7 +125,7 @@ def usable_lights(scene: Scene) -> Scene:
     def name(l):
         return f"'{l.name or l.type.lower()}'"
     broken = [l for l in scene.lights if not (np.isfinite(l.matrix).all() and np.isfinite(l.strength).all())]
-    negative = [l for l in scene.lights if np.isfinite(l.strength).all() and min(l.strength) < 0]
+    negative = [l for l in scene.lights if all(l is not b for b in broken) and min(l.strength) < 0]
     if not broken and not negative:
         return scene
     warnings = list(scene.warnings)
@@ -130,7 +135,7 @@ def usable_lights(scene: Scene) -> Scene:
     if negative:
         warnings.append("negative light strength is not supported (treated as 0): "
                         + ", ".join(name(l) for l in negative))
-    skip = {id(l) for l in broken}
+    skip = {id(l) for l in broken}     # (the lights' own identities: their == compares arrays)
     scene.lights = [dataclasses.replace(l, strength=tuple(max(c, 0.0) for c in l.strength)) for l in scene.lights
                     if id(l) not in skip]
     scene.warnings = warnings

@@ -302,7 +302,8 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
     inst_keys = instance_keys(scene.instances)
     cam_name = getattr(scene.camera, "name", "")
     use_hist = history is not None
-    sig = scene_signature(ctx.geom, scene.lights, scene.world)
+    sig = scene_signature(ctx.geom, scene.world_lights if scene.world_lights is not None else scene.lights,
+                          scene.world, scene.world_instances)
     lighting = lighting_signature(ctx, scene)
     refresh = False
     if use_hist:

@@ -238,6 +238,10 @@ class Scene:
     # The world position of this scene's coordinate origin: zero as exported; the camera's
     # neighbourhood once render_space.translated has moved the scene into rendering space.
     origin: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    # The instances and lights as exported, before render_space.translated moved them (None: these
+    # are they).  The signatures that compare frames hash these, so a new origin is no change.
+    world_instances: Optional[list] = None
+    world_lights: Optional[list] = None
 
     def flatten(self) -> "FlatGeometry":
         # NaN and Inf vertices or transforms are expected input here: their triangles are dropped
@@ -288,6 +292,9 @@ class FlatGeometry:
     # history.scene_signature), and the bounds (2, 3) of every triangle vertex.
     inst_digest: list = None
     bounds: np.ndarray = None
+    # Each instance's mesh, material slots and attribute digest without its transform (the scene
+    # signature adds the exported transform).
+    inst_content: list = None
 
     def flat_index(self, inst: np.ndarray, prim: np.ndarray) -> np.ndarray:
         """Flat triangle of (instance, primitive) pairs; -1 where it does not exist (or was dropped)."""
@@ -323,12 +330,13 @@ class FlatGeometry:
         attrs = {a for m in materials for a in material_attributes(m)}
         uv_names = tuple(sorted({a[3:] for a in attrs if a.startswith("uv:")}))
         tan_names = tuple(sorted({a[len("tangent:"):] for a in attrs if a.startswith("tangent:")}))
-        blocks, keys = [], []
+        blocks, keys, contents = [], [], []
         for inst in scene.instances:
             mesh = scene.meshes[inst.mesh]
             if len(mesh.triangles) == 0:
                 blocks.append(None)
                 keys.append(None)
+                contents.append(None)
                 continue
             # Each triangle's material: its slot's; the default surface for a slot the object does
             # not have or one that names no material.
@@ -340,8 +348,10 @@ class FlatGeometry:
                 resolved = tuple(int(x) for x in slots)
             else:
                 resolved = tuple(int(x) if u else -1 for x, u in zip(slots, usable)) + (default_material(),)
-            key = hashlib.blake2b(repr((mesh.digest(), np.asarray(inst.matrix, np.float64).tobytes(), resolved,
-                                        uv_names, tan_names)).encode(), digest_size=20).digest()
+            content = hashlib.blake2b(repr((mesh.digest(), resolved, uv_names, tan_names)).encode(),
+                                      digest_size=20).digest()
+            contents.append(content)
+            key = hashlib.blake2b(content + np.asarray(inst.matrix, np.float64).tobytes(), digest_size=20).digest()
             block = cache.get(key) if cache is not None else None
             if block is None:
                 table = np.array(resolved, np.int64)
@@ -359,6 +369,7 @@ class FlatGeometry:
         inst_texspace = np.array([b["texspace"] if b is not None else scene.meshes[inst.mesh].texture_space()
                                   for inst, b in zip(scene.instances, blocks)], np.float64).reshape(-1, 2, 3)
         live = [(ii, b) for ii, b in enumerate(blocks) if b is not None]
+        kept = [(ii, b) for ii, b in live if len(b["area"])]      # blocks with triangles left: the bounds
 
         def cat(name, shape, dtype, sub=None):
             parts = [(b[name] if sub is None else b[name][sub]) for _, b in live]
@@ -382,8 +393,8 @@ class FlatGeometry:
                    {n: cat("tan", (3, 3), np.float32, n) for n in tan_names},
                    {n: cat("sign", (3,), np.float32, n) for n in tan_names}, inst_matrix, inst_texspace,
                    cat("wv", (3,), np.float32), indices, np.stack([vstart[:-1], vstart[1:]], axis=1), keys,
-                   np.array([np.min([b["lo"] for _, b in live], axis=0), np.max([b["hi"] for _, b in live], axis=0)])
-                   if live else None)
+                   np.array([np.min([b["lo"] for _, b in kept], axis=0), np.max([b["hi"] for _, b in kept], axis=0)])
+                   if kept else None, contents)
         if cache is not None:
             cache.keep(geom, keys, blocks)
         return geom

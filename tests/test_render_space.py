@@ -148,6 +148,26 @@ def test_reservoirs_survive_a_move_of_the_origin():
         for key in ("reused_temporal", "reused_temporal_direct"):
             a, b = moving[f].stats[key], fixed[f].stats[key]
             assert b > 100 and abs(a / b - 1) < 0.03, (f, key, a, b)
+        # A new origin is no change of the scene: nothing is replayed (the signatures hash the
+        # exported transforms; with render-space ones every movable sample was replayed here).
+        assert moving[f].stats["replays"] == fixed[f].stats["replays"] == 0
+
+
+def test_the_lighting_signature_ignores_the_origin():
+    """The same lights seen from two origins (a sun left at the world origin while the scene is
+    3 km away: the float64 round trip of its translation is not exact) sign the same."""
+    from restir_gi_core.history import lighting_signature
+    from restir_gi_core.renderer import RenderContext, StageTimer
+    sc = moving_camera_room(5e-4, distance=2928.0)(1)
+    sc.lights[0].matrix[:3, 3] = (0.3, 0.7, 5.1)
+    s = RenderSettings(8, 8, samples=1, integrator="restir")
+    sigs = []
+    for origin in ((2928.0, 2048.0, 3.0), (2928.0, 2049.0, 3.0)):
+        t = render_space.translated(sc, np.array(origin))
+        ctx = RenderContext(t, s, StageTimer())
+        sigs.append(lighting_signature(ctx, t))
+        ctx.close()
+    assert sigs[0] == sigs[1]
 
 
 def test_a_rebased_history_is_one_consistent_space(tmp_path):
