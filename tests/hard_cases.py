@@ -16,8 +16,8 @@ import numpy as np
 
 from restir_gi_core import Camera, Instance, Light, Material, Mesh, RenderSettings, Scene, render_frame
 from restir_gi_core.camera import project
-from scenes import (box_mesh, cornell_box, divided_room, furnace_sphere, look_at, moved, quad_mesh, sphere_mesh,
-                    thin_wall, translate)
+from scenes import (box_mesh, cornell_box, divided_room, furnace_sphere, look_at, moved, quad_mesh, scaled_furnace,
+                    sphere_mesh, thin_wall, translate)
 
 
 @dataclass(frozen=True)
@@ -108,24 +108,12 @@ def tiny_bright_emitter():
     return both(m)
 
 
-def _scaled_furnace(scale, offset=0.0):
-    sc = furnace_sphere(albedo=0.5, emission=0.5, subdivisions=3)
-    m = np.eye(4) * scale
-    m[3, 3] = 1
-    m[:3, 3] = offset
-    sc.instances[0].matrix = m
-    sc.camera.matrix[:3, 3] = offset
-    sc.camera.clip_start = 0.01 * scale
-    sc.camera.clip_end = 10 * scale
-    return sc
-
-
 # Emission 0.5 and albedo 0.5 with 3 bounces: Le sum_{k=0}^{N+1} a^k (tests/test_furnace.py counts bounces as Cycles).
 _FURNACE = 0.5 * sum(0.5 ** k for k in range(5))
 
 
 def _furnace_error(scale, offset=0.0):
-    s = lambda settings: abs(rgb(render(_scaled_furnace(scale, offset), settings(10, 10, samples=32)))
+    s = lambda settings: abs(rgb(render(scaled_furnace(scale, offset), settings(10, 10, samples=32)))
                              .mean() / _FURNACE - 1)
     return both(s)
 
@@ -207,7 +195,7 @@ def flipped_normals():
 
 def _bent_furnace(bend):
     """The furnace sphere with its smooth normals tilted by up to `bend` radians at random."""
-    sc = _scaled_furnace(1.0)
+    sc = scaled_furnace(1.0)
     mesh = sc.meshes["sphere"]
     rng = np.random.default_rng(3)
     n = mesh.corner_normals.reshape(-1, 3).astype(np.float64)
@@ -390,12 +378,17 @@ def _level(builder, frame, **kw):
     return rgb(render(sc, pt(samples=64, seed=99, **kw))).mean()
 
 
+def _last_frame_against_pt(builder, count):
+    """ReSTIR GI over frames 1..count: the last frame's mean against the path tracer's, relative."""
+    res = frames(builder, restir(samples=8), count)
+    return abs(rgb(res[-1]).mean() / _level(builder, count) - 1)
+
+
 @case("light switched on", "the box's lamp off on frames 1-4, on from 5 (ReSTIR GI, default refresh): frame 5's "
       "mean against the path tracer's, relative difference", within(0.05))
 def light_switched_on():
     b = lambda f: _switched(f, on_at=5)
-    res = frames(b, restir(samples=8), 5)
-    return abs(rgb(res[4]).mean() / _level(b, 5) - 1)
+    return _last_frame_against_pt(b, 5)
 
 
 @case("light switched off", "the box's lamp on for frames 1-3, off from 4: the brightest pixel of frames 4-6",
@@ -409,8 +402,7 @@ def light_switched_off():
       within(0.05))
 def brightness_jump():
     b = lambda f: _switched(f, scale_at=5)
-    res = frames(b, restir(samples=8), 5)
-    return abs(rgb(res[4]).mean() / _level(b, 5) - 1)
+    return _last_frame_against_pt(b, 5)
 
 
 @case("camera cut", "the camera jumps to the opposite side of the box on frame 4 (the same camera object, so no "
@@ -421,8 +413,7 @@ def camera_cut():
         if f >= 4:
             sc.camera.matrix = look_at((0.0, 0.9, 1.9), (0.3, -1.0, 0.2))
         return sc
-    res = frames(b, restir(samples=8), 4)
-    return abs(rgb(res[3]).mean() / _level(b, 4) - 1)
+    return _last_frame_against_pt(b, 4)
 
 
 @case("teleporting object", "the block jumps 0.9 m on frame 4: frame 4's mean where the block was, against the "

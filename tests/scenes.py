@@ -94,6 +94,20 @@ def furnace_sphere(albedo=0.5, emission=0.0, point_intensity=None, subdivisions=
     return sc
 
 
+def scaled_furnace(scale, offset=0.0) -> Scene:
+    """The furnace (emission 0.5, albedo 0.5) scaled by `scale` and moved `offset` along every axis,
+    the camera at its centre with clip distances to match."""
+    sc = furnace_sphere(albedo=0.5, emission=0.5, subdivisions=3)
+    m = np.eye(4) * scale
+    m[3, 3] = 1
+    m[:3, 3] = offset
+    sc.instances[0].matrix = m
+    sc.camera.matrix[:3, 3] = offset
+    sc.camera.clip_start = 0.01 * scale
+    sc.camera.clip_end = 10 * scale
+    return sc
+
+
 def box_mesh(lo, hi, inward=True) -> Mesh:
     """Axis-aligned box as 12 triangles (normals inward when inward=True)."""
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from restir_gi_core import Camera, Instance, Light, Material, Mesh, RenderError, RenderSettings, Scene, render_frame
-from scenes import cornell_box, furnace_sphere, look_at, quad_mesh
+from scenes import cornell_box, look_at, quad_mesh, scaled_furnace
 from stats_helpers import reservoirs_finite
 
 
@@ -65,18 +65,6 @@ def test_tiny_bright_emitter_is_finite_and_keeps_energy():
     assert finite(b) and b.stats["nonfinite"] == 0
     ma, mb = a.passes["Combined"][..., :3].mean(), b.passes["Combined"][..., :3].mean()
     assert abs(mb / ma - 1) < 0.05
-
-
-def scaled_furnace(scale, offset):
-    """The furnace scaled by `scale` and moved `offset` along every axis, camera at its centre."""
-    sc = furnace_sphere(albedo=0.5, emission=0.5, subdivisions=3)
-    m = np.eye(4) * scale
-    m[3, 3] = 1
-    m[:3, 3] = offset
-    sc.instances[0].matrix = m
-    sc.camera.matrix[:3, 3] = offset
-    sc.camera.clip_start = 0.01 * scale
-    return sc
 
 
 @pytest.mark.parametrize("scale,offset", [(1e-3, 0.0), (1e3, 0.0), (1.0, 1e4), (10.0, 1e5), (1e3, 1e5)])
