@@ -86,9 +86,10 @@ class RestirGIRenderEngine(bpy.types.RenderEngine):
         warmed = []
 
         def scene_at(frame):
-            """A preceding frame, exported for warm-up (Blender's frame is restored afterwards)."""
+            """A preceding frame, exported for warm-up or to rebuild a history file's scene (Blender's
+            frame is restored afterwards)."""
             warmed.append(frame)
-            self.update_stats("", f"Warm-up frame {frame} for frame {cs.frame}")
+            self.update_stats("", f"Frame {cs.frame}: exporting frame {frame} for its history")
             self.frame_set(frame, 0.0)
             return export_scene(depsgraph, camera_override=self.camera_override)
 

@@ -3,7 +3,7 @@
 Import hierarchy, one layer per line, lowest first: a module imports only modules of lower layers,
 at the top of the file (tests/test_structure.py checks it).  Nothing here imports bpy.
 
-    geometry, rng, sampling, parallel, settings, effects, textures, microfacet_lut, procedural, boiling_filter
+    geometry, rng, sampling, parallel, settings, effects, textures, microfacet_lut, procedural, boiling_filter, chunk_plan
     nodes, microfacet, light_tree
     sheen
     closures, layering, microfacet_tables
@@ -26,7 +26,8 @@ One frame: ``renderer.render_frame(scene, settings)`` builds the frame's geometr
 effects plan (``RenderContext``) and runs one integrator: ``path_tracer.render_samples`` or
 ``restir_gi.render_chains`` (initial candidates -> ``temporal_reuse`` -> ``spatial_reuse`` ->
 shading), which write ``film.Film``.  It renders in a camera-relative space (``render_space``).  Across the frames of an animation,
-``history_cache.HistoryCache`` owns the ReSTIR GI history.
+``history_cache.HistoryCache`` owns the ReSTIR GI history; ``chunk_plan`` splits an animation into
+render-farm tasks that warm up.
 """
 from .scene import Camera, Instance, Light, Material, Mesh, Scene, World
 from .settings import RenderSettings

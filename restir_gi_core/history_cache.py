@@ -3,31 +3,36 @@
 Blender makes a new render engine for every frame unless Persistent Data is on, so the history must
 outlive engines: the add-on keeps one ``HistoryCache`` for the process, keyed by (scene, view layer).
 For each frame, ``render_frame`` finds a usable history -- in memory, else in an optional folder on
-disk (an interrupted render resumes), else by rendering warm-up frames (a single frame or a farm
-chunk starts with history) -- renders the frame, and keeps the frame's new history in place of the
+disk (an interrupted render resumes; a farm chunk starts from the history the chunk before it left),
+else by rendering warm-up frames (a single frame or a farm chunk starts with history) -- renders the frame, and keeps the frame's new history in place of the
 old one, which it closes.  A frame that raises leaves the cache as it was, so the same frame can be
 rendered again; a cancelled frame leaves no history (the next frame starts afresh).
 """
 from __future__ import annotations
 
+import os
 from typing import Callable, Optional
 
 from . import history_io
 from .history import History
-from .renderer import FrameResult, render_frame
+from .renderer import FrameResult, previous_context, render_frame
 
 
 class HistoryCache:
     def __init__(self):
         self._entries: dict = {}
+        self._saved: dict = {}     # key -> the history file this cache wrote last (removed by the next save)
 
     def __len__(self) -> int:
         return len(self._entries)
 
     def get(self, key, scene, settings, folder: Optional[str] = None,
-            warn: Optional[Callable[[str], None]] = None) -> Optional[History]:
+            warn: Optional[Callable[[str], None]] = None, scene_at=None) -> Optional[History]:
         """A history usable for rendering `scene` with `settings` (History.usable_for), from memory or
-        else from `folder`; None when there is none (or the settings do not reuse history)."""
+        else from `folder`; None when there is none (or the settings do not reuse history).  With
+        scene_at(f) (the Scene of frame f), a history read from disk gets its frame's render context
+        back (renderer.previous_context), so reuse replays paths in that frame's scene as it does
+        after a frame rendered here."""
         if settings.integrator != "restir" or not settings.restir_temporal:
             return None
         camera = scene.camera.name if scene.camera is not None else ""
@@ -46,6 +51,10 @@ class HistoryCache:
         if not loaded.usable_for(settings, scene.frame, camera):
             loaded.close()
             return None
+        if scene_at is not None:
+            previous = scene_at(scene.frame - 1)
+            previous.frame = scene.frame - 1
+            loaded.context = previous_context(previous, settings, loaded)
         self.put(key, loaded)
         return loaded
 
@@ -60,9 +69,19 @@ class HistoryCache:
             old.close()
         if history is not None and folder:
             try:
-                history_io.save(folder, key, history)
+                path = history_io.save(folder, key, history)
             except OSError as e:
                 _say(warn, f"could not save the history cache: {e}")
+                return
+            # Keep one file per writer: its own previous frame's file goes; files other processes wrote
+            # (the frame before a farm chunk, which a retry of the chunk reads again) stay.
+            previous = self._saved.get(key)
+            self._saved[key] = path
+            if previous is not None and previous != path:
+                try:
+                    os.remove(previous)
+                except OSError:
+                    pass
 
     def close(self, key):
         """Forget the key's history and release it."""
@@ -82,7 +101,7 @@ class HistoryCache:
         first without output: scene_at(f) gives the Scene of frame f (the add-on exports it at that
         frame).  folder: a directory that keeps the history on disk between runs.  warn(message)
         receives problems that do not stop the render (an unreadable or unwritable history cache)."""
-        history = self.get(key, scene, settings, folder, warn)
+        history = self.get(key, scene, settings, folder, warn, scene_at)
         if (history is None and warmup_frames > 0 and scene_at is not None and settings.integrator == "restir"
                 and settings.restir_temporal):
             history = self._warm_up(key, scene.frame, settings, warmup_frames, scene_at, should_cancel)

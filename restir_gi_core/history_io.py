@@ -1,8 +1,11 @@
 """ReSTIR GI history on disk, so an interrupted animation render resumes with its reservoirs.
 
-One ``.npz`` per (scene, view layer): plain arrays plus a JSON header, read with
+One ``.npz`` per (scene, view layer) and frame: plain arrays plus a JSON header, read with
 ``allow_pickle=False``; written to a temporary file and moved into place (atomic on one filesystem),
-so a crash mid-write leaves the previous file intact.
+so a crash mid-write leaves the previous file intact and a reader never sees half a file.  Files are
+per frame so that the chunks of one animation on a render farm, rendered by several processes into
+one shared folder, never write the same file: a chunk starting at frame a reads the file of frame
+a - 1 that the chunk before it left (``history_cache`` removes a writer's own older files).
 """
 from __future__ import annotations
 
@@ -38,9 +41,10 @@ _LOBES = ("diffuse", "sw_diffuse", "mf_weight", "sw_mf", "detail", "n_base", "n_
 _MICROFACET = tuple(f.name for f in dataclasses.fields(MicrofacetLobe))
 
 
-def path_for(directory: str, key) -> str:
+def path_for(directory: str, key, frame: int) -> str:
+    """The file of the history `key` left after rendering `frame`."""
     name = re.sub(r"[^A-Za-z0-9_.-]+", "_", "__".join(str(k) for k in key)) or "history"
-    return os.path.join(directory, f"restir_history_{name}.npz")
+    return os.path.join(directory, f"restir_history_{name}_f{int(frame)}.npz")
 
 
 def save(directory: str, key, hist: History) -> str:
@@ -72,7 +76,7 @@ def save(directory: str, key, hist: History) -> str:
             "lighting": hist.lighting.hex() if hist.lighting is not None else None,
             "origin": [float(x) for x in hist.origin]}
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
-    path = path_for(directory, key)
+    path = path_for(directory, key, hist.frame)
     fd, tmp = tempfile.mkstemp(dir=directory, suffix=".tmp.npz")
     os.close(fd)
     try:
@@ -89,7 +93,7 @@ def load(directory: str, key, frame: int, settings, threads=None):
     be read (truncated, damaged, from another writer's crash) or whose arrays do not fit together
     raises ValueError naming the file and the problem; the caller starts afresh
     (history_cache.HistoryCache warns)."""
-    path = path_for(directory, key)
+    path = path_for(directory, key, frame)
     if not os.path.exists(path):
         return None
     try:

@@ -22,7 +22,7 @@ from . import rng as rng_mod
 from . import transparency
 from .effects import EffectsPlan
 from .film import Film
-from .history import History
+from .history import History, scene_signature
 from .lights import LightSet
 from .parallel import runner
 from .path_tracer import render_samples
@@ -140,6 +140,22 @@ def usable_lights(scene: Scene) -> Scene:
                     if id(l) not in skip]
     scene.warnings = warnings
     return scene
+
+
+def previous_context(scene: Scene, settings: RenderSettings, history: History) -> Optional[RenderContext]:
+    """The render context of the frame a history read from disk was rendered in, built again from
+    that frame's scene (the caller exports it), so that temporal reuse replays paths in the previous
+    scene exactly as after a frame rendered in this process (History.context); a chunk on a render
+    farm that starts from a shared history folder then renders what a continuous render does.
+    None when `scene` is not the one the history saw (its scene signature differs)."""
+    scene = usable_lights(render_space.translated(scene, history.origin))
+    ctx = RenderContext(scene, settings, StageTimer(), temporal_available=True)
+    sig = scene_signature(ctx.geom, scene.world_lights if scene.world_lights is not None else scene.lights,
+                          scene.world, scene.world_instances)
+    if sig != history.scene_signature:
+        ctx.close()
+        return None
+    return ctx
 
 
 def render_frame(scene: Scene, settings: RenderSettings,

@@ -69,7 +69,7 @@ def test_history_folder_resumes_an_interrupted_render(tmp_path):
 def test_an_unreadable_history_file_is_a_warning(tmp_path):
     from restir_gi_core import history_io
     s = settings()
-    with open(history_io.path_for(str(tmp_path), "k"), "wb") as f:
+    with open(history_io.path_for(str(tmp_path), "k", 1), "wb") as f:
         f.write(b"not an npz file")
     said = []
     r = HistoryCache().render_frame("k", frame(2), s, folder=str(tmp_path), warn=said.append)
@@ -137,14 +137,14 @@ def test_a_damaged_history_file_is_a_warning_and_a_fresh_start(tmp_path, kind):
     from restir_gi_core import history_io, render_frame
     s = settings()
     HistoryCache().render_frame("k", frame(1), s, folder=str(tmp_path))
-    path = history_io.path_for(str(tmp_path), "k")
+    path = history_io.path_for(str(tmp_path), "k", 1)
     with open(path, "rb") as f:
         good = f.read()
     with open(path, "wb") as f:
         f.write(_damage(kind)(good))
     said = []
     r = HistoryCache().render_frame("k", frame(2), s, folder=str(tmp_path), warn=said.append)
-    assert len(said) == 1 and "restir_history_k.npz" in said[0] and "damaged" in said[0], said
+    assert len(said) == 1 and "restir_history_k_f1.npz" in said[0] and "damaged" in said[0], said
     assert r.stats["reused_temporal"] == 0
     assert np.array_equal(r.passes["Combined"], render_frame(frame(2), s).passes["Combined"])
 
@@ -187,4 +187,114 @@ def test_concurrent_writers_never_leave_a_damaged_file(tmp_path):
     outs = [w.communicate() for w in writers]
     assert all(w.returncode == 0 for w in writers), outs
     assert reads > 0
-    assert os.listdir(shared) == [os.path.basename(history_io.path_for(str(shared), "k"))]
+    assert os.listdir(shared) == [os.path.basename(history_io.path_for(str(shared), "k", 1))]
+
+
+# -- render farms: chunks of one animation in separate processes (restir_gi_core/chunk_plan.py) --------
+def render_chunks(chunks, s, folder=None, fail_at=None):
+    """Each chunk in its own HistoryCache (a farm task is a new process): frame -> Combined of the
+    frames it writes.  fail_at: a frame whose render raises (a worker crash), after which that
+    chunk stops."""
+    out = {}
+    for c in chunks:
+        cache = HistoryCache()
+        for f in c.frames:
+            if f == fail_at:
+                break
+            r = cache.render_frame("shot", frame(f), s, folder=folder, warmup_frames=c.warmup, scene_at=moving_block_box)
+            out[f] = r.passes["Combined"]
+    return out
+
+
+def test_chunks_warm_up_and_the_first_chunk_is_the_continuous_render():
+    """Without a shared folder, each chunk renders its warm-up frames first.  The first chunk is the
+    continuous render (which warms up the same way before its first frame), bit for bit; a later
+    chunk's first frame is finite but not identical (its history is shorter)."""
+    from restir_gi_core.chunk_plan import plan
+    s = settings()
+    continuous = render_chunks(plan("1-6", 6, 2), s)
+    chunked = render_chunks(plan("1-6", 3, 2), s)
+    assert sorted(chunked) == list(range(1, 7))
+    for f in (1, 2, 3):
+        assert np.array_equal(chunked[f], continuous[f]), f
+    assert all(np.isfinite(chunked[f]).all() for f in chunked)
+    assert not np.array_equal(chunked[4], continuous[4])
+
+
+def test_chunks_with_a_shared_history_folder_give_the_continuous_render(tmp_path):
+    """Chunks rendered one after another into one history folder: each starts from the file the chunk
+    before it left, so every frame equals the continuous render's, and the folder keeps one file per
+    chunk (each writer removes only its own older files)."""
+    import os
+    from restir_gi_core import history_io
+    from restir_gi_core.chunk_plan import plan
+    s = settings()
+    continuous = render_chunks(plan("1-8", 8, 2), s)
+    shared = render_chunks(plan("1-8", 3, 2), s, folder=str(tmp_path))
+    for f in range(1, 9):
+        assert np.array_equal(shared[f], continuous[f]), f
+    assert sorted(os.listdir(tmp_path)) == sorted(os.path.basename(history_io.path_for(str(tmp_path), "shot", f))
+                                                  for f in (3, 6, 8))
+
+
+def test_a_failed_chunk_retried_by_the_farm_resumes_correctly(tmp_path):
+    """Chunk 4-6 crashes at frame 5 (after frame 4 was saved); the farm runs the task again, in a new
+    process.  The retry reads the history chunk 1-3 left, renders the same images as the continuous
+    render, and leaves no file of the crashed attempt behind."""
+    import os
+    from restir_gi_core import history_io
+    from restir_gi_core.chunk_plan import plan
+    s = settings()
+    continuous = render_chunks(plan("1-6", 6, 2), s)
+    chunks = plan("1-6", 3, 2)
+    render_chunks(chunks[:1], s, folder=str(tmp_path))
+    crashed = render_chunks(chunks[1:], s, folder=str(tmp_path), fail_at=5)
+    assert sorted(crashed) == [4]
+    retried = render_chunks(chunks[1:], s, folder=str(tmp_path))
+    for f in (4, 5, 6):
+        assert np.array_equal(retried[f], continuous[f]), f
+    assert sorted(os.listdir(tmp_path)) == sorted(os.path.basename(history_io.path_for(str(tmp_path), "shot", f))
+                                                  for f in (3, 6))
+
+
+_CHUNK = """
+import sys
+sys.path.insert(0, sys.argv[4])
+from restir_gi_core import HistoryCache, RenderSettings
+from scenes import moving_block_box
+first, last, folder = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+s = RenderSettings(16, 16, samples=1, max_bounces=2, integrator="restir", seed=9)
+cache = HistoryCache()
+for f in range(first, last + 1):
+    sc = moving_block_box(f)
+    sc.frame = f
+    cache.render_frame("shot", sc, s, folder=folder, warmup_frames=2, scene_at=moving_block_box)
+print("chunk", first, last)
+"""
+
+
+def test_concurrent_chunks_share_a_history_folder(tmp_path):
+    """Two chunks render at the same time into one folder while this process reads every history
+    file it finds: no read sees a damaged file, and the folder ends with each chunk's last frame."""
+    import os
+    import subprocess
+    import sys
+    from restir_gi_core import history_io
+    s = settings()
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, PYTHONPATH=root)
+    workers = [subprocess.Popen([sys.executable, "-c", _CHUNK, str(a), str(b), str(tmp_path), os.path.join(root, "tests")],
+                                env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+               for a, b in ((1, 4), (5, 8))]
+    reads = 0
+    while any(w.poll() is None for w in workers):
+        for f in range(1, 9):
+            h = history_io.load(str(tmp_path), "shot", f, s)     # raises ValueError on a damaged file
+            if h is not None:
+                reads += 1
+                h.close()
+    outs = [w.communicate() for w in workers]
+    assert all(w.returncode == 0 for w in workers), outs
+    assert reads > 0
+    assert sorted(os.listdir(tmp_path)) == sorted(os.path.basename(history_io.path_for(str(tmp_path), "shot", f))
+                                                  for f in (4, 8))
