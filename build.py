@@ -10,6 +10,8 @@
     python3 build.py tables     regenerate the microfacet albedo tables (restir_gi_core/data/)
     python3 build.py benchmark  ReSTIR GI speed per stage, and equal-time error against path tracing
     python3 build.py study      accuracy versus time for every method (plots, tables, CSV)
+    python3 build.py farm-job   render-farm jobs with warm-up: an OpenJD template, a Flamenco job type
+    python3 build.py blender    Blender's command line (what farm jobs run) in the project's bpy
     python3 build.py lock       re-resolve requirements.in into the lock file (pip-tools)
     python3 build.py versions   install the extension into every supported Blender and render with it
 
@@ -439,6 +441,29 @@ def cmd_hard_cases(args) -> int:
     return run([venv_python(), os.path.join(ROOT, "tests", "hard_cases.py"), *args.pytest_args], env=env)
 
 
+def cmd_blender(argv: list) -> int:
+    """Blender's command line (the arguments a render farm passes) in the project's bpy:
+    addon/devtools/blender_cli.py.  Paths are the caller's, relative to the current directory."""
+    if argv[:1] in (["-h"], ["--help"]):
+        print("usage: build.py blender [-b] FILE.blend [-E RESTIR_GI] [--python-expr EXPR] [-o PATH] [-F FORMAT]\n"
+              "                        [-s N] [-e N] [-j N] (-a | -f FRAMES) ...\n"
+              "Blender's own arguments, acting in order, run in the project's bpy (see addon/devtools/blender_cli.py).")
+        return 0
+    rc = cmd_setup()
+    if rc:
+        return rc
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (ROOT, os.environ.get("PYTHONPATH")) if p))
+    return run([venv_python(), "-m", "addon.devtools.blender_cli", *argv], cwd=os.getcwd(), env=env)
+
+
+def cmd_farm_job(args) -> int:
+    """Render-farm jobs: an OpenJD template or a Flamenco job type (addon/devtools/farm_job.py)."""
+    rc = cmd_setup()
+    if rc:
+        return rc
+    return run([venv_python(), "-m", "addon.devtools.farm_job", *args.pytest_args])
+
+
 def cmd_tables(_args) -> int:
     """Regenerate the microfacet albedo tables (Cycles' precompute, on our own samplers)."""
     rc = cmd_setup()
@@ -455,9 +480,14 @@ def cmd_scenes(_args) -> int:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["blender"]:       # Blender's own arguments, untouched by argparse
+        return cmd_blender(argv[1:])
     ap = argparse.ArgumentParser(prog="build.py", description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="command", required=True)
     sub.add_parser("setup", help="create or update .venv").set_defaults(fn=cmd_setup)
+    sub.add_parser("blender", help="Blender's command line (-b FILE -E RESTIR_GI -s A -e B -a ...) in the project's "
+                                   "bpy, for farm job templates run locally (build.py blender -h)")
     t = sub.add_parser("test", help="run the test suite (extra arguments go to pytest)")
     t.set_defaults(fn=cmd_test)
     r = sub.add_parser("render", help="render a .blend through the add-on")
@@ -503,11 +533,13 @@ def main(argv=None) -> int:
                                  "(options: build.py study --help)", add_help=False).set_defaults(fn=cmd_study)
     sub.add_parser("benchmark", help="ReSTIR GI frame time per stage and equal-time relMSE vs path tracing "
                                      "(options: build.py benchmark --help)", add_help=False).set_defaults(fn=cmd_benchmark)
+    sub.add_parser("farm-job", help="render-farm jobs with warm-up: openjd (job.yaml) or flamenco (a job type "
+                                    "script); build.py farm-job openjd --help", add_help=False).set_defaults(fn=cmd_farm_job)
     sub.add_parser("hard-cases", help="the named hard cases, measured into docs/hard_cases.md "
                                       "(options: build.py hard-cases --help)", add_help=False).set_defaults(
         fn=cmd_hard_cases)
     args, extra = ap.parse_known_args(argv)
-    if extra and args.command not in ("test", "benchmark", "study", "acceptance", "hard-cases"):
+    if extra and args.command not in ("test", "benchmark", "study", "acceptance", "hard-cases", "farm-job"):
         ap.error(f"unrecognized arguments: {' '.join(extra)}")
     args.pytest_args = extra
     return args.fn(args)

@@ -64,9 +64,12 @@ def parse_frames(text: str) -> list:
 
 
 def plan(frames, chunk_size: int, warmup: int) -> list:
-    """The tasks of an animation: `frames` ("1-8", or (first, last)) in chunks of `chunk_size`
-    frames, each with `warmup` warm-up frames.  A chunk never spans a gap of the frame list: the
-    history of the frame before a gap is not the previous frame's."""
+    """The tasks of an animation: `frames` ("1-8", or (first, last)) in chunks of at most
+    `chunk_size` frames, each with `warmup` warm-up frames.  A chunk never spans a gap of the frame
+    list (the history of the frame before a gap is not the previous frame's).  Each contiguous range
+    of n frames gets ceil(n / chunk_size) chunks of balanced sizes, the longer ones first -- as Open
+    Job Description's CONTIGUOUS task chunking splits it (1-10 by 4: 1-4, 5-7, 8-10), so the OpenJD
+    template, the Flamenco job type and this plan give the same tasks."""
     if chunk_size < 1:
         raise ValueError(f"the chunk size must be at least 1 (got {chunk_size})")
     if warmup < 0:
@@ -74,6 +77,12 @@ def plan(frames, chunk_size: int, warmup: int) -> list:
     ranges = [tuple(frames)] if isinstance(frames, (tuple, list)) else parse_frames(frames)
     chunks = []
     for a, b in ranges:
-        for first in range(a, b + 1, chunk_size):
-            chunks.append(Chunk(first, min(first + chunk_size - 1, b), warmup))
+        n = b - a + 1
+        count = -(-n // chunk_size)
+        size, longer = divmod(n, count)
+        first = a
+        for k in range(count):
+            last = first + size + (k < longer) - 1
+            chunks.append(Chunk(first, last, warmup))
+            first = last + 1
     return chunks
