@@ -11,6 +11,7 @@
     python3 build.py benchmark  ReSTIR GI speed per stage, and equal-time error against path tracing
     python3 build.py study      accuracy versus time for every method (plots, tables, CSV)
     python3 build.py farm-job   render-farm jobs with warm-up: an OpenJD template, a Flamenco job type
+    python3 build.py farm-quality  the error at farm chunk boundaries per warm-up count
     python3 build.py blender    Blender's command line (what farm jobs run) in the project's bpy
     python3 build.py lock       re-resolve requirements.in into the lock file (pip-tools)
     python3 build.py versions   install the extension into every supported Blender and render with it
@@ -464,6 +465,14 @@ def cmd_farm_job(args) -> int:
     return run([venv_python(), "-m", "addon.devtools.farm_job", *args.pytest_args])
 
 
+def cmd_farm_quality(args) -> int:
+    """The quality at farm chunk boundaries per warm-up count (addon/devtools/farm_quality.py)."""
+    rc = cmd_setup()
+    if rc:
+        return rc
+    return run([venv_python(), "-m", "addon.devtools.farm_quality", *args.pytest_args])
+
+
 def cmd_tables(_args) -> int:
     """Regenerate the microfacet albedo tables (Cycles' precompute, on our own samplers)."""
     rc = cmd_setup()
@@ -535,11 +544,14 @@ def main(argv=None) -> int:
                                      "(options: build.py benchmark --help)", add_help=False).set_defaults(fn=cmd_benchmark)
     sub.add_parser("farm-job", help="render-farm jobs with warm-up: openjd (job.yaml) or flamenco (a job type "
                                     "script); build.py farm-job openjd --help", add_help=False).set_defaults(fn=cmd_farm_job)
+    sub.add_parser("farm-quality", help="relMSE of farm chunks' first frames against a continuous render, per "
+                                        "warm-up count, into docs/farm_boundaries.md", add_help=False).set_defaults(
+        fn=cmd_farm_quality)
     sub.add_parser("hard-cases", help="the named hard cases, measured into docs/hard_cases.md "
                                       "(options: build.py hard-cases --help)", add_help=False).set_defaults(
         fn=cmd_hard_cases)
     args, extra = ap.parse_known_args(argv)
-    if extra and args.command not in ("test", "benchmark", "study", "acceptance", "hard-cases", "farm-job"):
+    if extra and args.command not in ("test", "benchmark", "study", "acceptance", "hard-cases", "farm-job", "farm-quality"):
         ap.error(f"unrecognized arguments: {' '.join(extra)}")
     args.pytest_args = extra
     return args.fn(args)

@@ -104,3 +104,10 @@ def test_the_hard_case_count_is_that_of_the_registry():
     sys.path.insert(0, os.path.join(ROOT, "tests"))
     from hard_cases import CASES
     assert f"{len(CASES)} named cases" in README
+
+
+def test_the_farm_boundary_table_is_that_of_docs_farm_boundaries():
+    from addon.devtools.farm_quality import table
+    result = load("docs", "farm_boundaries.json")
+    assert table(result) in README
+    assert f"`{result['command']}`" in README

@@ -135,6 +135,28 @@ def test_openjd_renders_the_animation_in_two_chunks_with_warm_up(tmp_path):
     assert np.array_equal(chunked[5], combined(str(tmp_path / "from3" / "frame_0005.exr")))
 
 
+@pytest.mark.bpy
+@pytest.mark.slow
+def test_openjd_chunks_with_a_shared_history_folder_render_the_continuous_animation(tmp_path):
+    """With HistoryDir set, `openjd run` renders the chunks one after another: the second starts from
+    the history file of frame 4 the first one left (its scene exported again for the history), so
+    all 8 frames equal the continuous render's, bit for bit, and the folder keeps one file per chunk."""
+    job = write_job(tmp_path / "job", "--frames", "1-8", "--chunk", "4", "--warmup", "2", "--local",
+                    "--history-dir", str(tmp_path / "history"))
+    r = openjd_run(job, "ResolutionPercentage=5")
+    assert r.returncode == 0, r.stdout[-4000:] + r.stderr[-4000:]
+    scene = str(tmp_path / "job" / "scene" / "animation.blend")
+    render_local(tmp_path, "-b", scene, "-E", "RESTIR_GI", "--python-expr",
+                 "import bpy; s = bpy.context.scene; s.render.resolution_percentage = 5; s.restir_gi.warmup_frames = 2",
+                 "-o", str(tmp_path / "continuous" / "frame_####"), "-F", "OPEN_EXR_MULTILAYER", "-f", "1..8")
+    for f in range(1, 9):
+        name = f"frame_{f:04d}.exr"
+        assert np.array_equal(combined(str(tmp_path / "job" / "frames" / name)),
+                              combined(str(tmp_path / "continuous" / name))), f
+    assert sorted(os.listdir(tmp_path / "history")) == ["restir_history_Scene__ViewLayer_f4.npz",
+                                                       "restir_history_Scene__ViewLayer_f8.npz"]
+
+
 # -- Flamenco ------------------------------------------------------------------------------------
 def flamenco_settings(**kw):
     s = dict(frames="1-10", chunk_size=4, warmup_frames=2, history_dir="", render_output_root="/farm/out",
@@ -224,3 +246,18 @@ def test_a_flamenco_task_prints_one_saved_line_per_written_frame_and_exits(tmp_p
     saved = [SAVED.search(line).group(1) for line in (r.stdout + r.stderr).splitlines() if SAVED.search(line)]
     assert saved == [str(out / f"{f:06d}.exr") for f in range(5, 9)]
     assert sorted(os.listdir(out)) == [f"{f:06d}.exr" for f in range(5, 9)]
+
+
+# -- quality at chunk boundaries (build.py farm-quality) -----------------------------------------
+@pytest.mark.bpy
+def test_the_boundary_measurement_sees_the_continuous_chain_and_a_cold_start(tmp_path):
+    """At 32x18 over 2 seeds: a warm-up over the whole continuous history (W = a - A) is the
+    continuous chain, ratio exactly 1; a cold chunk start (W = 0) has more error than the continuous
+    frame with 4 frames of history."""
+    from addon.devtools.farm_quality import measure, table
+    r = measure("animation", (1, 8), 4, [0, 4], 2, 32, 18, 16, str(tmp_path))
+    rows = {(x["first_frame"], x["warmup"]): x for x in r["rows"]}
+    assert sorted(rows) == [(5, 0), (5, 4)]
+    assert rows[(5, 4)]["ratio"] == 1.0 and rows[(5, 4)]["whole_history"]
+    assert rows[(5, 0)]["ratio"] > 1.2
+    assert "| 4 | 1.000 (the continuous chain) |" in table(r)
