@@ -261,3 +261,17 @@ def test_the_boundary_measurement_sees_the_continuous_chain_and_a_cold_start(tmp
     assert rows[(5, 4)]["ratio"] == 1.0 and rows[(5, 4)]["whole_history"]
     assert rows[(5, 0)]["ratio"] > 1.2
     assert "| 4 | 1.000 (the continuous chain) |" in table(r)
+
+
+@pytest.mark.parametrize("args,message", [
+    (["farm-job", "openjd", "--frames", "5-3", "--out", "{tmp}"], "is before"),
+    (["farm-job", "openjd", "missing.blend", "--out", "{tmp}"], "not a .blend file"),
+    (["farm-job", "openjd", "--chunk", "0", "--out", "{tmp}"], "--chunk"),
+    (["blender", "-b", SCENE, "--bogus"], "unknown argument"),
+    (["blender", "-b", SCENE, "-f", "5..3"], "before"),
+    (["blender", "-b", "missing.blend"], "cannot open"),
+])
+def test_farm_commands_reject_bad_input_with_one_line(tmp_path, args, message):
+    r = subprocess.run([sys.executable, BUILD, *[a.replace("{tmp}", str(tmp_path)) for a in args]],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode != 0 and message in r.stderr, r.stdout[-2000:] + r.stderr[-2000:]
