@@ -7,6 +7,8 @@ instancer's name).  Modifiers are already applied in the evaluated mesh.
 """
 from __future__ import annotations
 
+import ctypes
+
 import numpy as np
 
 from ._core import core
@@ -50,6 +52,27 @@ def mesh_tangents(me, tris_loops: np.ndarray, names, warnings: list, label: str)
     return out
 
 
+def corner_triangles(me) -> np.ndarray:
+    """Blender's own triangulation of an evaluated mesh (what Cycles renders): the corner (loop)
+    indices of each triangle, (3 n,) int32.  ``loop_triangles.foreach_get`` walks the collection one
+    element at a time (0.15 s per million triangles, measured), so the triples are copied in one
+    go from Blender's array when the elements' addresses show one contiguous array of int32
+    triples (first, second and last element; nothing is read before that is checked)."""
+    lt = me.loop_triangles
+    n = len(lt)
+    if n >= 2:
+        p0, p1, last = lt[0].as_pointer(), lt[1].as_pointer(), lt[n - 1].as_pointer()
+        stride = p1 - p0
+        if p0 and stride in (12, 16) and last - p0 == (n - 1) * stride:
+            raw = np.frombuffer((ctypes.c_char * (n * stride)).from_address(p0), np.int32)
+            out = np.ascontiguousarray(raw.reshape(n, stride // 4)[:, :3]).ravel()
+            if tuple(out[-3:]) == tuple(lt[n - 1].loops) and tuple(out[:3]) == tuple(lt[0].loops):
+                return out
+    out = np.empty(n * 3, np.int32)
+    lt.foreach_get("loops", out)
+    return out
+
+
 def mesh_to_core(me, tangent_maps=(), warnings=None, label="") -> "core.Mesh":
     """Read an evaluated bpy Mesh into a core Mesh with foreach_get (no per-element Python);
     tangent_maps: the UV maps whose tangents a Normal Map reads."""
@@ -57,8 +80,7 @@ def mesh_to_core(me, tangent_maps=(), warnings=None, label="") -> "core.Mesh":
     pos = np.empty(nv * 3, np.float32)
     if nv:
         me.attributes["position"].data.foreach_get("vector", pos)
-    tris_loops = np.empty(len(me.loop_triangles) * 3, np.int32)
-    me.loop_triangles.foreach_get("loops", tris_loops)
+    tris_loops = corner_triangles(me)
     nl = len(me.loops)
     corner_vert = np.empty(nl, np.int32)
     attr = me.attributes.get(".corner_vert")

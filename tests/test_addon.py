@@ -109,6 +109,31 @@ def test_instances_share_geometry_and_modifiers_are_applied(empty_scene):
     assert np.allclose(quads[1].matrix[:3, 3], (3, 0, 0))
 
 
+def test_corner_triangles_are_blenders_triangulation(empty_scene):
+    """export.corner_triangles copies Blender's triangle array in one go; it must give exactly what
+    loop_triangles.foreach_get gives, for triangles, quads (convex and concave: Blender flips the
+    split of a concave quad), n-gons and a subdivided mesh, and for one triangle."""
+    from addon.export import corner_triangles
+    concave = [(0, 2, 0), (0.4, 0.4, 0), (2, 0, 0), (0, 0, 0)]     # reflex at corner 1
+    ngon = [(math.cos(a), math.sin(a) * (1 + 0.5 * (k % 2)), 0.1 * k) for k, a in
+            enumerate(np.linspace(0, 2 * math.pi, 9)[:-1])]
+    add_mesh(empty_scene, "concave", concave, [(0, 1, 2, 3)])
+    add_mesh(empty_scene, "ngon", ngon, [tuple(range(8))])
+    add_mesh(empty_scene, "one", [(0, 0, 0), (1, 0, 0), (0, 1, 0)], [(0, 1, 2)])
+    bpy.ops.mesh.primitive_monkey_add()
+    bpy.context.object.modifiers.new("s", "SUBSURF").levels = 2
+    dg = bpy.context.evaluated_depsgraph_get()
+    for ob in empty_scene.objects:
+        me = ob.evaluated_get(dg).data
+        want = np.empty(len(me.loop_triangles) * 3, np.int32)
+        me.loop_triangles.foreach_get("loops", want)
+        got = corner_triangles(me)
+        assert got.dtype == np.int32 and np.array_equal(got, want), ob.name
+    # The concave quad's split is Blender's flipped one (its 0-2 diagonal lies outside the quad).
+    me = empty_scene.objects["concave"].evaluated_get(dg).data
+    assert sorted(map(tuple, corner_triangles(me).reshape(-1, 3))) != [(0, 1, 2), (0, 2, 3)]
+
+
 def node_material(name, build):
     m = bpy.data.materials.new(name)
     if bpy.app.version < (5, 0, 0):          # 5.0 always uses nodes (use_nodes is deprecated)
