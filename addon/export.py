@@ -65,7 +65,7 @@ def corner_triangles(me) -> np.ndarray:
         stride = p1 - p0
         if p0 and stride in (12, 16) and last - p0 == (n - 1) * stride:
             raw = np.frombuffer((ctypes.c_char * (n * stride)).from_address(p0), np.int32)
-            out = np.ascontiguousarray(raw.reshape(n, stride // 4)[:, :3]).ravel()
+            out = raw.reshape(n, stride // 4)[:, :3].copy().ravel()      # a copy: Blender owns raw
             if tuple(out[-3:]) == tuple(lt[n - 1].loops) and tuple(out[:3]) == tuple(lt[0].loops):
                 return out
     out = np.empty(n * 3, np.int32)

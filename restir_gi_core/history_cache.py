@@ -32,7 +32,8 @@ class HistoryCache:
         else from `folder`; None when there is none (or the settings do not reuse history).  With
         scene_at(f) (the Scene of frame f), a history read from disk gets its frame's render context
         back (renderer.previous_context), so reuse replays paths in that frame's scene as it does
-        after a frame rendered here."""
+        after a frame rendered here; a file whose frame does not match that scene (an earlier render
+        of an edited scene left it) is not used, with a warning."""
         if settings.integrator != "restir" or not settings.restir_temporal:
             return None
         camera = scene.camera.name if scene.camera is not None else ""
@@ -52,9 +53,20 @@ class HistoryCache:
             loaded.close()
             return None
         if scene_at is not None:
-            previous = scene_at(scene.frame - 1)
-            previous.frame = scene.frame - 1
-            loaded.context = previous_context(previous, settings, loaded)
+            try:
+                previous = scene_at(scene.frame - 1)
+                previous.frame = scene.frame - 1
+                loaded.context = previous_context(previous, settings, loaded)
+            except Exception as e:       # the export of that frame failed: no reuse of the file
+                loaded.close()
+                _say(warn, f"ignoring the history cache of frame {scene.frame - 1}: its scene could not be "
+                           f"exported ({e})")
+                return None
+            if loaded.context is None:
+                loaded.close()
+                _say(warn, f"ignoring the history cache of frame {scene.frame - 1}: it was saved from a "
+                           "different scene (an earlier render of an edited file?)")
+                return None
         self.put(key, loaded)
         return loaded
 
@@ -73,11 +85,12 @@ class HistoryCache:
             except OSError as e:
                 _say(warn, f"could not save the history cache: {e}")
                 return
-            # Keep one file per writer: its own previous frame's file goes; files other processes wrote
-            # (the frame before a farm chunk, which a retry of the chunk reads again) stay.
+            # Keep one file per run of frames: this writer's file of the frame before goes; files other
+            # processes wrote (the frame before a farm chunk, which a retry of the chunk reads again),
+            # and this writer's last frame before a gap (another chunk starts after it), stay.
             previous = self._saved.get(key)
             self._saved[key] = path
-            if previous is not None and previous != path:
+            if previous is not None and previous == history_io.path_for(folder, key, history.frame - 1):
                 try:
                     os.remove(previous)
                 except OSError:

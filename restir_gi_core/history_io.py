@@ -10,6 +10,7 @@ a - 1 that the chunk before it left (``history_cache`` removes a writer's own ol
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import os
 import re
@@ -28,11 +29,11 @@ from .restir_di import LightReservoirs
 from .scene import Camera, FlatGeometry
 from .tracer import Tracer
 
-FORMAT = 11  # 2: isotropic error bounds stored as (N,); 3: suffix path records and the lighting signature;
+FORMAT = 12  # 2: isotropic error bounds stored as (N,); 3: suffix path records and the lighting signature;
              # 4: each reservoir's target and Jacobian term at its holder; 5: float32 sample points and L_o;
              # 6: each receiver's BSDF lobes; 7: with their bump- and normal-mapped normals;
              # 8: Cycles' closures (microfacet lobes with sample weights); 9: sheen lobes (ltc_a, ltc_b);
-             # 10: ReSTIR DI's light reservoirs; 11: the render-space origin
+             # 10: ReSTIR DI's light reservoirs; 11: the render-space origin; 12: the cache key
 _GEOM = ("v0", "v1", "v2", "ng", "area", "corner_normals", "smooth", "material", "instance", "primitive",
          "inst_tri_count", "tri_lookup")
 _GBUF = ("valid", "tri", "inst", "prim", "b1", "b2", "depth")
@@ -41,10 +42,17 @@ _LOBES = ("diffuse", "sw_diffuse", "mf_weight", "sw_mf", "detail", "n_base", "n_
 _MICROFACET = tuple(f.name for f in dataclasses.fields(MicrofacetLobe))
 
 
+def _key_text(key) -> str:
+    return repr(tuple(str(k) for k in key))
+
+
 def path_for(directory: str, key, frame: int) -> str:
-    """The file of the history `key` left after rendering `frame`."""
+    """The file of the history `key` left after rendering `frame`.  The name is readable (the key's
+    parts, sanitised) plus a hash of the exact key, so keys that sanitise alike ("Shot A", "Shot_A")
+    get different files; the header holds the key too (load checks it)."""
     name = re.sub(r"[^A-Za-z0-9_.-]+", "_", "__".join(str(k) for k in key)) or "history"
-    return os.path.join(directory, f"restir_history_{name}_f{int(frame)}.npz")
+    tag = hashlib.blake2b(_key_text(key).encode(), digest_size=4).hexdigest()
+    return os.path.join(directory, f"restir_history_{name}_{tag}_f{int(frame)}.npz")
 
 
 def save(directory: str, key, hist: History) -> str:
@@ -74,7 +82,7 @@ def save(directory: str, key, hist: History) -> str:
             "camera_name": hist.camera_name, "inst_keys": [list(k[:1]) + [list(k[1])] + list(k[2:]) for k in hist.inst_keys],
             "chains": len(hist.chains), "signature": hist.scene_signature.hex(), "stale": hist.stale,
             "lighting": hist.lighting.hex() if hist.lighting is not None else None,
-            "origin": [float(x) for x in hist.origin]}
+            "origin": [float(x) for x in hist.origin], "cache_key": _key_text(key)}
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
     path = path_for(directory, key, hist.frame)
     fd, tmp = tempfile.mkstemp(dir=directory, suffix=".tmp.npz")
@@ -97,7 +105,10 @@ def load(directory: str, key, frame: int, settings, threads=None):
     if not os.path.exists(path):
         return None
     try:
-        hist = _read(path, frame, settings)
+        try:
+            hist = _read(path, frame, settings, _key_text(key))
+        except FileNotFoundError:      # its writer replaced or removed it after the check above
+            return None
         if hist is not None:
             _check(hist, settings.width * settings.height)
     except (zipfile.BadZipFile, EOFError, zlib.error, json.JSONDecodeError, KeyError, TypeError, IndexError,
@@ -151,10 +162,11 @@ def _check(hist: History, n: int):
                 need(np.isfinite(v).all() and (v >= 0).all(), f"chain {c}: light reservoir {k} not finite and >= 0")
 
 
-def _read(path: str, frame: int, settings):
+def _read(path: str, frame: int, settings, key_text: str):
     with np.load(path, allow_pickle=False) as z:
         meta = json.loads(bytes(z["meta"]).decode())
-        if meta.get("format") != FORMAT or meta["frame"] != frame or tuple(meta["key"]) != settings.history_key():
+        if (meta.get("format") != FORMAT or meta["frame"] != frame or tuple(meta["key"]) != settings.history_key()
+                or meta.get("cache_key") != key_text):
             return None
         geom = FlatGeometry(**{k: z[f"geom.{k}"] for k in _GEOM}, materials=[])
         chains = []

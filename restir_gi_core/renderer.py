@@ -22,7 +22,7 @@ from . import rng as rng_mod
 from . import transparency
 from .effects import EffectsPlan
 from .film import Film
-from .history import History, scene_signature
+from .history import History, lighting_signature, scene_signature
 from .lights import LightSet
 from .parallel import runner
 from .path_tracer import render_samples
@@ -147,12 +147,13 @@ def previous_context(scene: Scene, settings: RenderSettings, history: History) -
     that frame's scene (the caller exports it), so that temporal reuse replays paths in the previous
     scene exactly as after a frame rendered in this process (History.context); a chunk on a render
     farm that starts from a shared history folder then renders what a continuous render does.
-    None when `scene` is not the one the history saw (its scene signature differs)."""
+    None when `scene` is not the one the history saw (its scene or lighting signature differs: a
+    file an earlier render of an edited scene left)."""
     scene = usable_lights(render_space.translated(scene, history.origin))
     ctx = RenderContext(scene, settings, StageTimer(), temporal_available=True)
     sig = scene_signature(ctx.geom, scene.world_lights if scene.world_lights is not None else scene.lights,
                           scene.world, scene.world_instances)
-    if sig != history.scene_signature:
+    if sig != history.scene_signature or lighting_signature(ctx, scene) != history.lighting:
         ctx.close()
         return None
     return ctx

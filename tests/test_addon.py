@@ -129,6 +129,7 @@ def test_corner_triangles_are_blenders_triangulation(empty_scene):
         me.loop_triangles.foreach_get("loops", want)
         got = corner_triangles(me)
         assert got.dtype == np.int32 and np.array_equal(got, want), ob.name
+        assert got.flags.owndata or got.base is not None and got.base.flags.owndata   # not Blender's memory
     # The concave quad's split is Blender's flipped one (its 0-2 diagonal lies outside the quad).
     me = empty_scene.objects["concave"].evaluated_get(dg).data
     assert sorted(map(tuple, corner_triangles(me).reshape(-1, 3))) != [(0, 1, 2), (0, 2, 3)]

@@ -144,7 +144,7 @@ def test_a_damaged_history_file_is_a_warning_and_a_fresh_start(tmp_path, kind):
         f.write(_damage(kind)(good))
     said = []
     r = HistoryCache().render_frame("k", frame(2), s, folder=str(tmp_path), warn=said.append)
-    assert len(said) == 1 and "restir_history_k_f1.npz" in said[0] and "damaged" in said[0], said
+    assert len(said) == 1 and "restir_history_k_" in said[0] and "_f1.npz" in said[0] and "damaged" in said[0], said
     assert r.stats["reused_temporal"] == 0
     assert np.array_equal(r.passes["Combined"], render_frame(frame(2), s).passes["Combined"])
 
@@ -289,7 +289,10 @@ def test_concurrent_chunks_share_a_history_folder(tmp_path):
     reads = 0
     while any(w.poll() is None for w in workers):
         for f in range(1, 9):
-            h = history_io.load(str(tmp_path), "shot", f, s)     # raises ValueError on a damaged file
+            try:
+                h = history_io.load(str(tmp_path), "shot", f, s)     # raises ValueError on a damaged file
+            except FileNotFoundError:      # removed by its writer between the check and the read
+                continue
             if h is not None:
                 reads += 1
                 h.close()
@@ -298,3 +301,73 @@ def test_concurrent_chunks_share_a_history_folder(tmp_path):
     assert reads > 0
     assert sorted(os.listdir(tmp_path)) == sorted(os.path.basename(history_io.path_for(str(tmp_path), "shot", f))
                                                   for f in (4, 8))
+
+
+def edited_box(f):
+    """moving_block_box with its light 20 % brighter: the same shot after an edit."""
+    import dataclasses
+    sc = moving_block_box(f)
+    sc.lights = [dataclasses.replace(l, strength=tuple(1.2 * c for c in l.strength)) for l in sc.lights]
+    return sc
+
+
+def test_a_history_file_of_an_edited_scene_is_not_used(tmp_path):
+    """A folder still holding frame 3 of an earlier job: a chunk of the edited scene starting at 4
+    warns, does not use the file, and warms up -- its frame 4 is that of a chunk without a folder.
+    The unedited scene still uses it."""
+    from restir_gi_core.chunk_plan import plan
+    s = settings()
+    render_chunks(plan("1-3", 3, 2), s, folder=str(tmp_path))
+    said, asked = [], []
+
+    def scene_at(f):
+        asked.append(f)
+        return edited_box(f)
+    sc4 = edited_box(4)
+    sc4.frame = 4
+    r = HistoryCache().render_frame("shot", sc4, s, folder=str(tmp_path), warmup_frames=2, scene_at=scene_at,
+                                    warn=said.append)
+    assert len(said) == 1 and "different scene" in said[0], said
+    assert asked == [3, 2, 3]        # frame 3 exported to check the file, then the warm-up frames 2 and 3
+    cold = HistoryCache().render_frame("shot", sc4, s, warmup_frames=2, scene_at=edited_box)
+    assert np.array_equal(r.passes["Combined"], cold.passes["Combined"])
+    same = HistoryCache().render_frame("shot", frame(4), s, folder=str(tmp_path), warmup_frames=2,
+                                       scene_at=moving_block_box, warn=said.append)
+    assert len(said) == 1 and same.stats["reused_temporal"] > 0
+
+
+def test_a_history_file_whose_frame_cannot_be_exported_is_a_warning():
+    import tempfile
+    s = settings()
+    folder = tempfile.mkdtemp()
+    HistoryCache().render_frame("shot", frame(1), s, folder=folder)
+    said = []
+
+    def broken(f):
+        raise RuntimeError("no such object")
+    cache = HistoryCache()
+    assert cache.get("shot", frame(2), s, folder, said.append, scene_at=broken) is None
+    assert len(said) == 1 and "could not be exported" in said[0] and len(cache) == 0
+
+
+def test_keys_that_look_alike_get_their_own_files(tmp_path):
+    from restir_gi_core import history_io
+    s = settings()
+    HistoryCache().render_frame(("Shot A", "View Layer"), frame(1), s, folder=str(tmp_path))
+    assert history_io.path_for(str(tmp_path), ("Shot A", "View Layer"), 1) != \
+        history_io.path_for(str(tmp_path), ("Shot_A", "View_Layer"), 1)
+    assert history_io.load(str(tmp_path), ("Shot_A", "View_Layer"), 1, s) is None
+    assert history_io.load(str(tmp_path), ("Shot A", "View Layer"), 1, s) is not None
+
+
+def test_a_writer_keeps_its_last_frame_before_a_gap(tmp_path):
+    """One process rendering frames 1-2 and then 5-6 (Blender's -f 1..2,5..6) keeps frame 2's file,
+    which the chunk 3-4 needs (or its retry), and removes only the file of each frame just before."""
+    import os
+    from restir_gi_core import history_io
+    s = settings()
+    cache = HistoryCache()
+    for f in (1, 2, 5, 6):
+        cache.render_frame("shot", frame(f), s, folder=str(tmp_path), warmup_frames=1, scene_at=moving_block_box)
+    assert sorted(os.listdir(tmp_path)) == sorted(os.path.basename(history_io.path_for(str(tmp_path), "shot", f))
+                                                  for f in (2, 6))

@@ -6,29 +6,36 @@ installation: the same arguments go to real Blender on a farm (``blender -b file
 ... -a``) and to this locally.  As in Blender, arguments act in the order given: a .blend path
 opens the file, ``--python-expr`` runs then, ``-s``/``-e`` set the range, ``-a`` and ``-f`` render.
 Rendering prints Blender's own ``Saved: '<file>'`` line per written frame (what a Flamenco worker
-parses for progress).  The exit status is non-zero when a frame failed, so a farm retries the task.
+parses for progress).
 
-Supported: -b/--background, a .blend file, -S/--scene, -E/--engine, --python-expr, -P/--python, -o/--render-output,
--F/--render-format, -x/--use-extension, -s/--frame-start, -e/--frame-end, -j/--frame-jump,
--a/--render-anim, -f/--render-frame (N, A..B, comma lists), and, ignored as here they change nothing,
+Exit status, as Blender's: a frame the engine fails does not change it (the farm templates check the
+engine's record after rendering, farm_job.TASK_CHECK); an error in --python-expr or -P ends the
+run with the code of --python-exit-code when it was given, and is only printed otherwise.  Stricter
+than Blender: a malformed argument (an unknown option, a bad frame range, a missing file) ends the
+run with an error instead of being skipped, and relative frames (+N, -N) are not supported.
+
+Supported: -b/--background, a .blend file, -S/--scene, -E/--engine, --python-exit-code, --python-expr,
+-P/--python, -o/--render-output, -F/--render-format, -x/--use-extension, -s/--frame-start,
+-e/--frame-end, -j/--frame-jump, -a/--render-anim, -f/--render-frame (N, A..B, comma lists; each
+frame rendered, whatever -j says, as Blender does), and, ignored as here they change nothing,
 -y/--enable-autoexec, -Y/--disable-autoexec, --factory-startup, -noaudio, --log-level N.
-Everything after ``--`` is left to scripts (sys.argv), as in Blender.
+Everything after ``--`` is left to scripts (sys.argv holds the whole command line), as in Blender.
 """
 from __future__ import annotations
 
 import runpy
 import sys
+import traceback
 
 import bpy
 
-from .. import engine
 from .harness import ensure_addon
 
 NO_OPS = {"-b", "--background", "-y", "--enable-autoexec", "-Y", "--disable-autoexec", "--factory-startup",
           "-noaudio"}
 WITH_VALUE = {"-E", "--engine", "--python-expr", "-P", "--python", "-o", "--render-output", "-F",
               "--render-format", "-S", "--scene", "-x", "--use-extension", "-s", "--frame-start", "-e", "--frame-end", "-j",
-              "--frame-jump", "-f", "--render-frame", "--log-level"}
+              "--frame-jump", "-f", "--render-frame", "--log-level", "--python-exit-code"}
 MULTILAYER = {"OPEN_EXR_MULTILAYER"}
 FRAME_SETTINGS = {"-s": "frame_start", "--frame-start": "frame_start", "-e": "frame_end", "--frame-end": "frame_end",
                   "-j": "frame_step", "--frame-jump": "frame_step"}
@@ -38,16 +45,23 @@ class CommandLineError(Exception):
     pass
 
 
+def _frame(text: str, arg: str) -> int:
+    text = text.strip()
+    if text[:1] in "+-":
+        raise CommandLineError(f"{arg}: relative frames (+N, -N) are not supported here (got {text!r})")
+    try:
+        return int(text)
+    except ValueError:
+        raise CommandLineError(f"{arg}: not a frame number: {text!r}") from None
+
+
 def frame_ranges(text: str) -> list:
     """Blender's -f syntax: "5", "1..8", "1,3,5..8" -> [(first, last), ...] in the given order."""
     out = []
     for part in text.split(","):
         a, sep, b = part.strip().partition("..")
-        try:
-            first = int(a)
-            last = int(b) if sep else first
-        except ValueError:
-            raise CommandLineError(f"-f: not a frame or frame range: {part.strip()!r}") from None
+        first = _frame(a, "-f")
+        last = _frame(b, "-f") if sep else first
         if last < first:
             raise CommandLineError(f"-f: {last} is before {first}")
         out.append((first, last))
@@ -58,27 +72,20 @@ def render_range(first: int, last: int):
     """Render frames first..last as one animation (Blender's -f renders each range this way, so the
     ReSTIR history carries across its frames), writing each frame to the output path."""
     sc = bpy.context.scene
-    keep = sc.frame_start, sc.frame_end
-    sc.frame_start, sc.frame_end = first, last
+    keep = sc.frame_start, sc.frame_end, sc.frame_step
+    sc.frame_start, sc.frame_end, sc.frame_step = first, last, 1
     try:
         render_animation()
     finally:
-        sc.frame_start, sc.frame_end = keep
+        sc.frame_start, sc.frame_end, sc.frame_step = keep
 
 
 def render_animation():
-    before = len(engine.FRAME_STATS)
-    errors = len(engine.LAST_ERRORS)
-    sc = bpy.context.scene
+    """Render the scene's frame range.  A failure is printed and the run goes on, as in Blender."""
     try:
         bpy.ops.render.render(animation=True)
     except RuntimeError as e:
-        raise CommandLineError(str(e).strip().removeprefix("Error: ")) from None
-    if len(engine.LAST_ERRORS) > errors:
-        raise CommandLineError(engine.LAST_ERRORS[-1])
-    expected = len(range(sc.frame_start, sc.frame_end + 1, sc.frame_step))
-    if sc.render.engine == "RESTIR_GI" and len(engine.FRAME_STATS) - before != expected:
-        raise CommandLineError(f"only {len(engine.FRAME_STATS) - before} of {expected} frames rendered")
+        print(f"Error: {str(e).strip().removeprefix('Error: ')}", file=sys.stderr)
 
 
 def set_format(fmt: str):
@@ -91,8 +98,31 @@ def set_format(fmt: str):
         raise CommandLineError(f"-F: unknown render format {fmt!r}") from None
 
 
+def run_python(code_or_path: str, is_file: bool, argv: list, exit_code):
+    """--python-expr / -P: the code sees Blender's whole command line in sys.argv.  An error is
+    printed; with --python-exit-code it ends the run (CommandLineError carries the code)."""
+    keep = sys.argv
+    sys.argv = ["blender", *argv]
+    try:
+        if is_file:
+            runpy.run_path(code_or_path, run_name="__main__")
+        else:
+            exec(compile(code_or_path, "<python-expr>", "exec"), {"__name__": "__main__", "bpy": bpy})
+    except Exception:
+        traceback.print_exc()
+        if exit_code:
+            raise PythonExit(exit_code) from None
+    finally:
+        sys.argv = keep
+
+
+class PythonExit(Exception):
+    pass
+
+
 def run(argv: list) -> int:
     ensure_addon()
+    exit_code = 0
     i = 0
     while i < len(argv):
         arg = argv[i]
@@ -124,10 +154,15 @@ def run(argv: list) -> int:
                 sc.render.engine = value
             except TypeError:
                 raise CommandLineError(f"-E: unknown render engine {value!r}") from None
+        elif arg == "--python-exit-code":
+            try:
+                exit_code = int(value)
+            except ValueError:
+                raise CommandLineError(f"--python-exit-code needs a number (got {value!r})") from None
         elif arg == "--python-expr":
-            exec(compile(value, "<python-expr>", "exec"), {"__name__": "__main__", "bpy": bpy})
+            run_python(value, False, argv, exit_code)
         elif arg in ("-P", "--python"):
-            runpy.run_path(value, run_name="__main__")
+            run_python(value, True, argv, exit_code)
         elif arg in ("-o", "--render-output"):
             sc.render.filepath = value
         elif arg in ("-F", "--render-format"):
@@ -135,11 +170,7 @@ def run(argv: list) -> int:
         elif arg in ("-x", "--use-extension"):
             sc.render.use_file_extension = value not in ("0", "false", "False")
         elif arg in ("-s", "--frame-start", "-e", "--frame-end", "-j", "--frame-jump"):
-            try:
-                n = int(value)
-            except ValueError:
-                raise CommandLineError(f"{arg} needs a whole number (got {value!r})") from None
-            setattr(sc, FRAME_SETTINGS[arg], n)
+            setattr(sc, FRAME_SETTINGS[arg], _frame(value, arg))
         elif arg in ("-a", "--render-anim"):
             render_animation()
         elif arg in ("-f", "--render-frame"):
@@ -157,6 +188,8 @@ def main(argv: list) -> int:
     except CommandLineError as e:
         print(f"Error: {e}", file=sys.stderr)
         rc = 1
+    except PythonExit as e:
+        rc = e.args[0]
     sys.stdout.flush()
     return rc
 

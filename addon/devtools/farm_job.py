@@ -8,18 +8,23 @@ before the chunk, without output) and an optional shared history folder.
   ``DIR/template.yaml``, the name a Deadline Cloud job bundle uses).  Its parameters follow the
   Deadline Cloud for Blender submitter (BlenderFile, Frames, OutputDir, OutputPattern, with their
   userInterface and dataFlow) and default to the command's values; a scene outside the job folder is
-  copied into ``DIR/scene/`` (OpenJD path defaults must lie inside the template's folder).  Its Render step has one task per
-  chunk (OpenJD's TASK_CHUNKING extension, CONTIGUOUS chunks) and runs a bash script on the worker,
-  which runs BlenderCommand: ``blender`` on a farm, or ``python3 build.py blender`` (Blender's
-  command line in the project's bpy) locally.  ``openjd run DIR/job.yaml --step Render`` renders it.
-* ``flamenco``: the job type script ``DIR/restir_gi_render.js`` (farm_templates/), for the
-  ``scripts/`` folder of a Flamenco Manager.
+  copied into ``DIR/scene/`` (OpenJD path defaults must lie inside the template's folder).  Its
+  Render step has one task per chunk (OpenJD's TASK_CHUNKING extension, CONTIGUOUS chunks) and runs
+  a bash script on the worker with every value as its own argument.  That runs BlenderCommand:
+  ``blender`` on a farm, or ``DIR/blender_local.sh`` (``--local``: Blender's command line in the
+  project's bpy, ``build.py blender``).  ``openjd run DIR/job.yaml --step Render`` renders it.
+* ``flamenco``: the job type script ``DIR/restir_gi_render.js`` (farm_templates/, with the task's
+  Python filled in), for the ``scripts/`` folder of a Flamenco Manager.
+
+Both run the same Python in Blender (TASK_SETUP before the frames, TASK_CHECK after), with
+``--python-exit-code 1``, so a missing extension or a failed frame fails the task.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import shlex
 import shutil
 import sys
 
@@ -36,24 +41,64 @@ def _q(value) -> str:
     return json.dumps(value)
 
 
-# The task's script.  OpenJD writes a CONTIGUOUS chunk as "A-B" (one frame: "A-A"); Blender's
-# notation is "A..B".  BlenderCommand is left unquoted so that it may be several words.
+# Python that Blender runs for each task, from --python-expr.  The values come after "--" on the
+# command line (sys.argv), never inside the code, so no path or setting can break or change it:
+# warm-up frames, history folder ("" = none), resolution % ("" = the file's), frames to write.
+# SETUP runs after the file is opened: the engine (setting it fails when the extension is not
+# installed; --python-exit-code then makes Blender exit non-zero), warm-up and history folder.
+TASK_SETUP = """import bpy, sys
+a = sys.argv[sys.argv.index("--") + 1:]
+s = bpy.context.scene
+s.render.engine = "RESTIR_GI"
+s.render.use_file_extension = True
+s.restir_gi.warmup_frames = int(a[0])
+s.restir_gi.history_dir = a[1]
+if a[2]:
+    s.render.resolution_percentage = int(a[2])"""
+# CHECK runs after the frames: Blender's exit status stays 0 when an engine fails a frame, so the
+# task fails here instead (the farm then retries it), from the engine's own record of the frames.
+TASK_CHECK = """import bpy, sys
+a = sys.argv[sys.argv.index("--") + 1:]
+engine = [c for c in bpy.types.RenderEngine.__subclasses__() if getattr(c, "bl_idname", "") == "RESTIR_GI"]
+m = sys.modules[engine[0].__module__]
+if m.LAST_ERRORS:
+    raise RuntimeError("ReSTIR GI: " + m.LAST_ERRORS[-1])
+if len(m.FRAME_STATS) < int(a[3]):
+    raise RuntimeError("ReSTIR GI rendered %d of %s frames" % (len(m.FRAME_STATS), a[3]))"""
+
+# The task's script.  OpenJD passes every value as its own argument (no shell parsing of
+# parameter values); it writes a CONTIGUOUS chunk as "A-B" (one frame: "A-A"), Blender "A..B".
 RUN_SCRIPT = r"""#!/usr/bin/env bash
+# One chunk: its warm-up frames (rendered inside the first frame, without output), then frames A..B.
+# Arguments: Blender executable, .blend, chunk A-B, output folder, output name, format,
+# resolution %, warm-up frames, history folder (empty: none).
 set -euo pipefail
-chunk='{{Task.Param.Frame}}'
-if [[ ! "$chunk" =~ ^(-?[0-9]+)-(-?[0-9]+)$ ]]; then
-  echo "error: unexpected chunk '$chunk' (expected A-B)" >&2
+blender="$1" file="$2" chunk="$3" outdir="$4" pattern="$5" format="$6" percent="$7" warmup="$8" history="$9"
+if [[ ! "$chunk" =~ ^([0-9]+)-([0-9]+)$ ]]; then
+  echo "error: unexpected chunk '$chunk' (expected A-B; negative frames are not supported)" >&2
   exit 2
 fi
 first="${BASH_REMATCH[1]}"
 last="${BASH_REMATCH[2]}"
-settings="import bpy; s = bpy.context.scene; s.render.engine = 'RESTIR_GI'; s.render.use_file_extension = True"
-settings="$settings; s.render.resolution_percentage = {{Param.ResolutionPercentage}}"
-settings="$settings; s.restir_gi.warmup_frames = {{Param.WarmupFrames}}; s.restir_gi.history_dir = r'{{Param.HistoryDir}}'"
-echo "ReSTIR GI chunk $first..$last, warm-up frames {{Param.WarmupFrames}}"
-{{Param.BlenderCommand}} -b '{{Param.BlenderFile}}' --python-expr "$settings" \
-  --render-output '{{Param.OutputDir}}/{{Param.OutputPattern}}' --render-format '{{Param.Format}}' \
-  --render-frame "$first..$last"
+setup=$(cat <<'PY'
+@SETUP@
+PY
+)
+check=$(cat <<'PY'
+@CHECK@
+PY
+)
+echo "ReSTIR GI chunk $first..$last, $warmup warm-up frames"
+exec "$blender" -b "$file" --python-exit-code 1 --python-expr "$setup" \
+  --render-output "$outdir/$pattern" --render-format "$format" --render-frame "$first..$last" \
+  --python-expr "$check" -- "$warmup" "$history" "$percent" "$((last - first + 1))"
+""".replace("@SETUP@", TASK_SETUP).replace("@CHECK@", TASK_CHECK)
+
+# `--local`: the Blender command is this wrapper (one executable, as on a farm), which runs
+# Blender's command line in the project's bpy.
+LOCAL_BLENDER = """#!/usr/bin/env bash
+# Blender's command line in the ReSTIR GI project's bpy (written by build.py farm-job openjd --local).
+exec python3 {build} blender "$@"
 """
 
 
@@ -118,10 +163,12 @@ parameterDefinitions:
     groupLabel: ReSTIR GI
   description: Frames rendered before each chunk without output, so that its first frame starts with ReSTIR history.
 - name: HistoryDir
-  type: STRING
+  type: PATH
+  objectType: DIRECTORY
+  dataFlow: INOUT
   default: {_q(history_dir)}
   userInterface:
-    control: LINE_EDIT
+    control: CHOOSE_DIRECTORY
     label: History Folder
     groupLabel: ReSTIR GI
   description: "Optional folder on shared storage: a chunk starts from the history of its previous frame when another task left it there, and warms up otherwise. Empty: no history files."
@@ -168,7 +215,7 @@ parameterDefinitions:
     control: LINE_EDIT
     label: Blender Command
     groupLabel: Blender Settings
-  description: "The Blender executable on the worker (with the ReSTIR GI extension installed), or, without a Blender installation, python3 /path/to/build.py blender."
+  description: "The Blender executable on the worker, with the ReSTIR GI extension installed (one path, no arguments). Without a Blender installation: the blender_local.sh that build.py farm-job openjd --local writes."
 steps:
 - name: Render
   parameterSpace:
@@ -190,7 +237,22 @@ steps:
     actions:
       onRun:
         command: "{{{{Task.File.Render}}}}"
+        args: ["{{{{Param.BlenderCommand}}}}", "{{{{Param.BlenderFile}}}}", "{{{{Task.Param.Frame}}}}", "{{{{Param.OutputDir}}}}",
+               "{{{{Param.OutputPattern}}}}", "{{{{Param.Format}}}}", "{{{{Param.ResolutionPercentage}}}}",
+               "{{{{Param.WarmupFrames}}}}", "{{{{Param.HistoryDir}}}}"]
 """
+
+
+def openjd_frames(text: str) -> str:
+    """A frame list in OpenJD's range syntax ("1-8,10"), from Blender's or Flamenco's ("1..8, 10")."""
+    ranges = parse_frames(text)
+    if ranges[0][0] < 0:
+        raise ValueError("negative frames are not supported (Blender's command line reads -N as relative)")
+    return ",".join(f"{a}-{b}" if b > a else f"{a}" for a, b in ranges)
+
+
+def _inside(path: str, folder: str) -> bool:
+    return os.path.commonpath([os.path.abspath(path), folder]) == folder
 
 
 def write_openjd(args) -> int:
@@ -198,14 +260,18 @@ def write_openjd(args) -> int:
     if not os.path.isfile(scene) or not scene.endswith(".blend"):
         raise SystemExit(f"error: not a .blend file: {scene}")
     try:
-        parse_frames(args.frames)
+        frames = openjd_frames(args.frames)
     except ValueError as e:
         raise SystemExit(f"error: --frames: {e}")
     if args.chunk < 1 or args.warmup < 0:
         raise SystemExit("error: --chunk must be at least 1 and --warmup 0 or more")
     out = os.path.abspath(args.out)
+    history = os.path.abspath(args.history_dir) if args.history_dir else ""
+    if history and not _inside(history, out):
+        raise SystemExit(f"error: --history-dir must lie inside the job folder {out} (OpenJD path defaults cannot "
+                         "point outside it); for another folder pass it when the job runs: -p HistoryDir=PATH")
     os.makedirs(out, exist_ok=True)
-    if os.path.commonpath([scene, out]) != out:
+    if not _inside(scene, out):
         # OpenJD's PATH defaults must lie inside the template's folder: the job folder gets a copy of
         # the scene (as a Deadline Cloud job bundle attaches it).  Files it links by relative path
         # must be packed into it (File > External Data > Pack Resources).
@@ -213,9 +279,14 @@ def write_openjd(args) -> int:
         os.makedirs(os.path.dirname(copy), exist_ok=True)
         shutil.copyfile(scene, copy)
         scene = copy
-    blender = args.blender or (f"python3 {os.path.join(ROOT, 'build.py')} blender" if args.local else "blender")
-    text = openjd_template(scene, args.frames, args.chunk, args.warmup, out, os.path.join(out, "frames"), blender,
-                           os.path.abspath(args.history_dir) if args.history_dir else "", args.format)
+    blender = args.blender or "blender"
+    if args.local and not args.blender:
+        blender = os.path.join(out, "blender_local.sh")
+        with open(blender, "w") as f:
+            f.write(LOCAL_BLENDER.format(build=shlex.quote(os.path.join(ROOT, "build.py"))))
+        os.chmod(blender, 0o755)
+    text = openjd_template(scene, frames, args.chunk, args.warmup, out, os.path.join(out, "frames"), blender,
+                           os.path.relpath(history, out) if history else "", args.format)
     for name in ("job.yaml", "template.yaml"):
         with open(os.path.join(out, name), "w") as f:
             f.write(text)
@@ -224,11 +295,20 @@ def write_openjd(args) -> int:
     return 0
 
 
+def flamenco_script() -> str:
+    """The job type script: farm_templates/restir_gi_render.js with the task's Python (TASK_SETUP,
+    TASK_CHECK) filled in, so both farms run the same code."""
+    with open(FLAMENCO_SCRIPT) as f:
+        text = f.read()
+    return text.replace("__TASK_SETUP__", json.dumps(TASK_SETUP)).replace("__TASK_CHECK__", json.dumps(TASK_CHECK))
+
+
 def write_flamenco(args) -> int:
     out = os.path.abspath(args.out)
     os.makedirs(out, exist_ok=True)
     dest = os.path.join(out, os.path.basename(FLAMENCO_SCRIPT))
-    shutil.copyfile(FLAMENCO_SCRIPT, dest)
+    with open(dest, "w") as f:
+        f.write(flamenco_script())
     print(f"wrote {dest}; copy it into the scripts/ folder next to flamenco-manager, then Refresh from Manager")
     return 0
 
@@ -241,11 +321,13 @@ def main(argv=None) -> int:
     o.add_argument("--frames", default="1-8", help="frames, e.g. 1-8 or 1-3,8,11-15 (default 1-8)")
     o.add_argument("--chunk", type=int, default=4, help="at most this many frames per task (default 4)")
     o.add_argument("--warmup", type=int, default=2, help="warm-up frames before each chunk (default 2)")
-    o.add_argument("--history-dir", help="a shared history folder (default: none)")
+    o.add_argument("--history-dir", help="a shared history folder inside the job folder (default: none; "
+                                         "another one is given when the job runs, -p HistoryDir=PATH)")
     o.add_argument("--format", default="OPEN_EXR_MULTILAYER", choices=FORMATS)
     o.add_argument("--blender", help="the Blender command on the workers (default: blender)")
     o.add_argument("--local", action="store_true",
-                   help="default the Blender command to this project's `python3 build.py blender`")
+                   help="default the Blender command to DIR/blender_local.sh, which runs this project's "
+                        "`python3 build.py blender`")
     o.add_argument("--out", required=True, help="the job folder: job.yaml, template.yaml, frames/")
     o.set_defaults(fn=write_openjd)
     fl = sub.add_parser("flamenco", help="a Flamenco job type script (restir_gi_render.js)")

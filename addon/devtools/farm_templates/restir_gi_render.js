@@ -13,7 +13,8 @@
 // Install: copy this file into the `scripts/` folder next to the flamenco-manager executable (the
 // Manager reads it on every request), then press "Refresh from Manager" in Flamenco's Blender add-on.
 // Workers need the ReSTIR GI extension installed in the Blender that `{blender}` runs.
-// Written by `python3 build.py farm-job flamenco`.
+// Written by `python3 build.py farm-job flamenco` (from addon/devtools/farm_templates/, with the
+// task's Python filled in).
 
 const JOB_TYPE = {
     label: "ReSTIR GI Render",
@@ -70,7 +71,11 @@ function compileJob(job) {
     const renderOutput = renderOutputPath(job);
     settings.render_output_path = renderOutput;   // so the job shows the output actually used
     const renderDir = path.dirname(renderOutput);
-    for (const chunk of chunkPlan(parseFrames(settings.frames), chunkSize)) {
+    const ranges = parseFrames(settings.frames);
+    if (ranges[0][0] < 0) {
+        throw "negative frames are not supported (Blender's command line reads -N as relative)";
+    }
+    for (const chunk of chunkPlan(ranges, chunkSize)) {
         job.addTask(authorRenderTask(settings, chunk, warmup, renderDir, renderOutput));
     }
 }
@@ -121,18 +126,14 @@ function chunkPlan(ranges, chunkSize) {
     return chunks;
 }
 
-// Python run by Blender after opening the file: the engine and its warm-up / history settings.
-function renderSettingsExpr(settings, warmup) {
-    const lines = [
-        "import bpy",
-        "s = bpy.context.scene",
-        "s.render.engine = 'RESTIR_GI'",
-        "s.render.use_file_extension = True",
-        `s.restir_gi.warmup_frames = ${warmup}`,
-        `s.restir_gi.history_dir = ${JSON.stringify(settings.history_dir || "")}`,
-    ];
-    return lines.join("; ");
-}
+// Python that Blender runs for each task (--python-expr), the same as the OpenJD template's
+// (addon/devtools/farm_job.py fills it in).  The values come after "--" on the command line
+// (sys.argv), never inside the code: warm-up frames, history folder ("" = none), resolution %
+// ("" = the file's), frames to write.  SETUP sets the engine (which fails, and with
+// --python-exit-code ends Blender with an error, when the extension is not installed), the warm-up
+// and the history folder; CHECK fails the task when a frame failed (Blender itself exits 0 then).
+const TASK_SETUP = __TASK_SETUP__;
+const TASK_CHECK = __TASK_CHECK__;
 
 function authorRenderTask(settings, chunk, warmup, renderDir, renderOutput) {
     const [first, last] = chunk;
@@ -145,10 +146,13 @@ function authorRenderTask(settings, chunk, warmup, renderDir, renderOutput) {
         args = args.concat(["--scene", settings.scene]);
     }
     args = args.concat([
-        "--python-expr", renderSettingsExpr(settings, warmup),
+        "--python-exit-code", "1",
+        "--python-expr", TASK_SETUP,
         "--render-output", path.join(renderDir, path.basename(renderOutput)),
         "--render-format", settings.format,
         "--render-frame", frames,   // the written frames only: warm-up frames are rendered inside the first one
+        "--python-expr", TASK_CHECK,
+        "--", `${warmup}`, settings.history_dir || "", "", `${last - first + 1}`,
     ]);
     const command = author.Command("blender-render", {
         exe: "{blender}",
