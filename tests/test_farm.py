@@ -307,7 +307,7 @@ def test_the_boundary_measurement_sees_the_continuous_chain_and_a_cold_start(tmp
     (["farm-job", "openjd", "missing.blend", "--out", "{tmp}"], "not a .blend file"),
     (["farm-job", "openjd", "--chunk", "0", "--out", "{tmp}"], "--chunk"),
     (["farm-job", "openjd", "--history-dir", "/elsewhere", "--out", "{tmp}"], "inside the job folder"),
-    (["farm-job", "openjd", "--frames", "-3-2", "--out", "{tmp}"], "negative frames"),
+    (["farm-job", "openjd", "--frames=-3-2", "--out", "{tmp}"], "negative frames"),
     (["blender", "-b", SCENE, "--bogus"], "unknown argument"),
     (["blender", "-b", SCENE, "-f", "5..3"], "before"),
     (["blender", "-b", "missing.blend"], "cannot open"),
