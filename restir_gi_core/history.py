@@ -44,6 +44,12 @@ class History:
     context: object = None  # the previous frame's RenderContext (replays in the previous scene); None from disk
     lighting: bytes | None = None  # lighting_signature of that frame
     origin: np.ndarray = None      # world position of the frame's render-space origin (render_space.py)
+    # ReSTIR DI across changes of light strength or colour (restir_di.Relight): the lighting
+    # signature without the lights' strengths, and each analytic light entry's scene-light index and
+    # stored radiance (restir_di.stored_radiance) in that frame.
+    light_layout: bytes | None = None
+    light_sources: np.ndarray = None
+    light_radiance: np.ndarray = None
 
     def __post_init__(self):
         self.origin = np.zeros(3) if self.origin is None else np.asarray(self.origin, np.float64).reshape(3)
@@ -87,15 +93,16 @@ def scene_signature(geom, lights, world, instances=None) -> bytes:
     return h.digest()
 
 
-def lighting_signature(ctx, scene) -> bytes:
+def lighting_signature(ctx, scene, strengths: bool = True) -> bytes:
     """Everything besides geometry that a path's course depends on: lights (all their parameters),
     the world, material values, the effects plan, the bounce limit and the scene radius (which sets
-    the light-choice weights)."""
+    the light-choice weights).  strengths=False leaves out the lights' strengths (colour and power):
+    what ReSTIR DI's samples may be re-weighted across (restir_di.Relight)."""
     h = hashlib.sha1()
     lights = scene.world_lights if getattr(scene, "world_lights", None) is not None else scene.lights
     for l in lights:
-        h.update(repr((l.type, l.strength, l.radius, l.spot_size, l.spot_blend, l.angle, l.shape, l.size,
-                       l.size_y, l.spread, l.normalize, l.visible_camera)).encode())
+        h.update(repr((l.type, l.strength if strengths else None, l.radius, l.spot_size, l.spot_blend, l.angle,
+                       l.shape, l.size, l.size_y, l.spread, l.normalize, l.visible_camera)).encode())
         h.update(np.asarray(l.matrix, np.float64).tobytes())   # as exported: a new origin is no change
     h.update(np.asarray(scene.world.color, np.float64).tobytes())
     h.update(ctx.mt.signature())

@@ -29,11 +29,12 @@ from .restir_di import LightReservoirs
 from .scene import Camera, FlatGeometry
 from .tracer import Tracer
 
-FORMAT = 12  # 2: isotropic error bounds stored as (N,); 3: suffix path records and the lighting signature;
+FORMAT = 13  # 2: isotropic error bounds stored as (N,); 3: suffix path records and the lighting signature;
              # 4: each reservoir's target and Jacobian term at its holder; 5: float32 sample points and L_o;
              # 6: each receiver's BSDF lobes; 7: with their bump- and normal-mapped normals;
              # 8: Cycles' closures (microfacet lobes with sample weights); 9: sheen lobes (ltc_a, ltc_b);
-             # 10: ReSTIR DI's light reservoirs; 11: the render-space origin; 12: the cache key
+             # 10: ReSTIR DI's light reservoirs; 11: the render-space origin; 12: the cache key;
+             # 13: the light layout, sources and radiance (ReSTIR DI across light strength changes)
 _GEOM = ("v0", "v1", "v2", "ng", "area", "corner_normals", "smooth", "material", "instance", "primitive",
          "inst_tri_count", "tri_lookup")
 _GBUF = ("valid", "tri", "inst", "prim", "b1", "b2", "depth")
@@ -82,7 +83,11 @@ def save(directory: str, key, hist: History) -> str:
             "camera_name": hist.camera_name, "inst_keys": [list(k[:1]) + [list(k[1])] + list(k[2:]) for k in hist.inst_keys],
             "chains": len(hist.chains), "signature": hist.scene_signature.hex(), "stale": hist.stale,
             "lighting": hist.lighting.hex() if hist.lighting is not None else None,
-            "origin": [float(x) for x in hist.origin], "cache_key": _key_text(key)}
+            "origin": [float(x) for x in hist.origin], "cache_key": _key_text(key),
+            "light_layout": hist.light_layout.hex() if hist.light_layout is not None else None}
+    if hist.light_sources is not None:
+        arrays["lights.sources"] = hist.light_sources
+        arrays["lights.radiance"] = hist.light_radiance
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
     path = path_for(directory, key, hist.frame)
     fd, tmp = tempfile.mkstemp(dir=directory, suffix=".tmp.npz")
@@ -160,6 +165,9 @@ def _check(hist: History, n: int):
             for k in ("W", "M", "p_hat"):
                 v = getattr(ch.direct, k)
                 need(np.isfinite(v).all() and (v >= 0).all(), f"chain {c}: light reservoir {k} not finite and >= 0")
+    if hist.light_sources is not None:
+        need(hist.light_radiance is not None and hist.light_radiance.shape == (len(hist.light_sources), 3)
+             and np.isfinite(hist.light_radiance).all(), "light entries and their radiance do not match")
 
 
 def _read(path: str, frame: int, settings, key_text: str):
@@ -181,9 +189,13 @@ def _read(path: str, frame: int, settings, key_text: str):
             if f"c{c}.di.kind" in z.files:
                 direct = LightReservoirs(**{f.name: z[f"c{c}.di.{f.name}"] for f in dataclasses.fields(LightReservoirs)})
             chains.append(ChainState(gb, res, z[f"c{c}.radius"], direct))
+        sources = z["lights.sources"].astype(np.int64) if "lights.sources" in z.files else None
+        radiance = z["lights.radiance"].astype(np.float64) if "lights.radiance" in z.files else None
     cam = meta["camera"]
     camera = Camera(**{**cam, "matrix": np.array(cam["matrix"])})
     inst_keys = [(k[0], tuple(k[1]), *k[2:]) for k in meta["inst_keys"]]
     return History(tuple(meta["key"]), meta["frame"], camera, meta["camera_name"], geom, None, inst_keys, chains, bytes.fromhex(meta["signature"]), meta["stale"],
                    lighting=bytes.fromhex(meta["lighting"]) if meta.get("lighting") else None,
-                   origin=np.array(meta["origin"], np.float64))
+                   origin=np.array(meta["origin"], np.float64),
+                   light_layout=bytes.fromhex(meta["light_layout"]) if meta.get("light_layout") else None,
+                   light_sources=sources, light_radiance=radiance)

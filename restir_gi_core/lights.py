@@ -238,6 +238,8 @@ class LightSet:
         self.use_tree = light_tree
         self.emission_at = emission_at
         self.analytic = [_AnalyticLight(l, scene_radius) for l in lights] if use_lights else []
+        for i, L in enumerate(self.analytic):
+            L.source = i                 # its index in `lights` (entries skip the lights that are off)
         self.analytic = [l for l in self.analytic if l.power > 0]
         self.geom = geom
         self.mt = materials_table

@@ -368,6 +368,65 @@ def _set_triangle(ctx, c: LightReservoirs, rows, tri, b1, b2):
     c.b1[rows], c.b2[rows] = b1[rows], b2[rows]
 
 
+def stored_radiance(L) -> np.ndarray:
+    """What a sample on analytic light L keeps as Le (3,): the radiance before its direction-dependent
+    factors -- radiance for area, sphere and sun-disc lights, irradiance for a delta sun, intensity
+    for a point or spot."""
+    if L.type == "AREA":
+        return np.asarray(L.radiance, np.float64)
+    if L.type == "SUN":
+        return np.asarray(L.radiance if L.half > DELTA_HALF_ANGLE else L.irradiance, np.float64)
+    return np.asarray(L.radiance if L.radius > 0 else L.intensity, np.float64)
+
+
+class Relight:
+    """Light samples reused across a change of light strength or colour, everything else about the
+    lights unchanged (history.lighting_signature without strengths).  A light's radiance is linear
+    in its strength and the rest of a sample (point, normal, spread, spot cone) does not depend on it,
+    so a previous sample on analytic light entry e is the same point on the same light, with this
+    frame's stored radiance; a light switched off leaves its samples nothing.  The other way, for
+    the MIS weight of this frame's sample in the previous frame's domain (temporal_reuse), a
+    sample's radiance is the previous frame's, zero for a light that was off.  Entry numbers differ
+    between the frames when a light switches on or off (LightSet skips lights that are off), so
+    entries are matched by their scene light (LightSet's `source`)."""
+
+    def __init__(self, lights, prev_sources: np.ndarray, prev_radiance: np.ndarray):
+        cur_sources = np.array([L.source for L in lights.analytic], np.int64)
+        self.cur_radiance = np.array([stored_radiance(L) for L in lights.analytic], np.float64).reshape(-1, 3)
+        n_prev, n_cur = len(prev_sources), len(cur_sources)
+        by_source = {int(src): e for e, src in enumerate(cur_sources)}
+        # previous entry -> this frame's (-1: the light is off now); emitter group and world follow
+        self.to_current = np.array([by_source.get(int(src), -1) for src in prev_sources] + [n_cur, n_cur + 1],
+                                   np.int64)
+        prev_by_source = {int(src): e for e, src in enumerate(prev_sources)}
+        # this frame's entry -> the previous frame's radiance (zero: off then)
+        self.prev_radiance = np.zeros((n_cur, 3))
+        for e, src in enumerate(cur_sources):
+            if int(src) in prev_by_source:
+                self.prev_radiance[e] = prev_radiance[prev_by_source[int(src)]]
+        self.n_prev, self.n_cur = n_prev, n_cur
+
+    def previous_to_current(self, R: LightReservoirs) -> LightReservoirs:
+        """Previous samples (entry numbers of the previous frame) as this frame's."""
+        R = R.copy()
+        has = (R.kind != NONE) & (R.light >= 0) & (R.light <= self.n_prev + 1)
+        e = np.where(has, R.light, 0)
+        R.light = np.where(has, self.to_current[e], R.light).astype(np.int32)
+        analytic = has & (e < self.n_prev)
+        gone = analytic & (R.light < 0)
+        R.kind[gone] = NONE
+        live = np.flatnonzero(analytic & ~gone)
+        R.Le[live] = self.cur_radiance[R.light[live]]
+        return R
+
+    def in_previous(self, C: LightReservoirs) -> LightReservoirs:
+        """This frame's samples with the radiance their lights had in the previous frame."""
+        C = C.copy()
+        live = np.flatnonzero((C.kind != NONE) & (C.light >= 0) & (C.light < self.n_cur))
+        C.Le[live] = self.prev_radiance[C.light[live]]
+        return C
+
+
 def _fill_light_fields(lights, c: LightReservoirs, xv, ls):
     """Per-light fields of fresh candidates: the emitting normal and the radiance before its
     direction-dependent factors (spread, spot cone, one-sidedness, 1/d^2), which evaluate applies."""
@@ -379,18 +438,14 @@ def _fill_light_fields(lights, c: LightReservoirs, xv, ls):
         if e == lights.world_entry:
             continue
         L = lights.analytic[e]
+        c.Le[rows] = stored_radiance(L)
         if L.type == "AREA":
             c.ny[rows] = L.n
-            c.Le[rows] = L.radiance
-        elif L.type == "SUN":
-            c.Le[rows] = L.radiance if L.half > DELTA_HALF_ANGLE else L.irradiance
-        elif L.radius > 0:
+        elif L.type != "SUN" and L.radius > 0:
             nrm = c.y[rows] - L.pos
             c.ny[rows] = nrm / np.maximum(np.linalg.norm(nrm, axis=1), 1e-300)[:, None]
-            c.Le[rows] = L.radiance
-        else:
+        elif L.type != "SUN":
             c.y[rows] = L.pos
-            c.Le[rows] = L.intensity
 
 
 # -- temporal reuse -----------------------------------------------------------------------------
@@ -420,13 +475,14 @@ def _repose(res: LightReservoirs, src_geom, dst_geom, inst_map):
 
 
 def temporal_reuse(ctx, gbuf, canon: LightReservoirs, active: np.ndarray, hist, chain_prev, maps,
-                   keys: np.ndarray) -> tuple:
+                   keys: np.ndarray, relight: "Relight | None" = None) -> tuple:
     """The previous frame's light sample of each pixel's visible point (temporal_reuse.previous_pixels)
     combined with the fresh one by pairwise MIS (unbiased: the canonical sample's target in the
     previous frame, visibility in its own geometry) or 1/M, the previous confidence capped at
     restir_m_cap.  The lights must be those of the previous frame (the caller checks the lighting
-    signature); points on emissive triangles follow moving objects, with the change of area in
-    the Jacobian.  Returns (reservoirs, how many pixels took the previous sample)."""
+    signature), or differ in strength only: then relight (Relight) gives each side the radiance of
+    its frame.  Points on emissive triangles follow moving objects, with the change of area in the
+    Jacobian.  Returns (reservoirs, how many pixels took the previous sample)."""
     s = ctx.settings
     out = canon.copy()
     prev = chain_prev.direct
@@ -442,6 +498,8 @@ def temporal_reuse(ctx, gbuf, canon: LightReservoirs, active: np.ndarray, hist, 
     recv_q = gbuf.recv.take(rows, lean=not glossy)
     recv_p = chain_prev.gbuf.recv.take(pp, lean=not glossy)
     R, movable, ratio = _repose(prev.take(pp), hist.geom, ctx.geom, p2c)
+    if relight is not None:
+        R = relight.previous_to_current(R)
     _F, p_q, term_q, wi_q, d_q = evaluate(ctx, recv_q, R)
     J_t = np.where(R.kind == SURFACE, jacobian_from_terms(term_q, R.jterm) * ratio, 1.0)
     ok_t = movable & (R.W > 0) & np.where(R.kind == SURFACE, jacobian_ok(J_t), True)
@@ -450,6 +508,8 @@ def temporal_reuse(ctx, gbuf, canon: LightReservoirs, active: np.ndarray, hist, 
     p_t_yc = np.zeros(len(rows))
     if s.restir_unbiased:
         Cp, movable_c, ratio_c = _repose(C, ctx.geom, hist.geom, c2p)
+        if relight is not None:
+            Cp = relight.in_previous(Cp)
         _Fc, pc, term_cp, wi_c, d_c = evaluate(ctx, recv_p, Cp)
         J_c = np.where(C.kind == SURFACE, jacobian_from_terms(term_cp, C.jterm) * ratio_c, 1.0)
         pc *= movable_c & np.where(C.kind == SURFACE, jacobian_ok(J_c), True)

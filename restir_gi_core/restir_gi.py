@@ -257,8 +257,8 @@ def direct_light_reuse(ctx, gbuf, keys, chain, phase, first, direct, direct_pass
         res.put(np.arange(a, b), restir_di.initial_reservoirs(ctx, gb.recv, keys[a:b], D, chain, u0, bsdf_ray))
     ctx.runner.map(initial, n)
     if temporal is not None:
-        hist, prev, maps = temporal
-        res, took = restir_di.temporal_reuse(ctx, gbuf, res, active, hist, prev, maps, keys)
+        hist, prev, maps, relight = temporal
+        res, took = restir_di.temporal_reuse(ctx, gbuf, res, active, hist, prev, maps, keys, relight)
         if stats is not None:
             stats.reused_temporal_direct += took
     if s.restir_boiling_filter > 0:
@@ -305,6 +305,13 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
     sig = scene_signature(ctx.geom, scene.world_lights if scene.world_lights is not None else scene.lights,
                           scene.world, scene.world_instances)
     lighting = lighting_signature(ctx, scene)
+    light_layout = lighting_signature(ctx, scene, strengths=False)
+    # ReSTIR DI reuses light samples while the lights stay the same, or change in strength or
+    # colour only (restir_di.Relight re-weights them then).
+    relight = None
+    if (history is not None and history.lighting != lighting and history.light_layout is not None
+            and history.light_layout == light_layout):
+        relight = restir_di.Relight(ctx.lights, history.light_sources, history.light_radiance)
     refresh = False
     if use_hist:
         maps = instance_maps(history.inst_keys, inst_keys, history.geom, ctx.geom)
@@ -380,10 +387,11 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
             first = tuple(np.concatenate([p[5][i] for p in parts]) for i in range(3)) + (
                 tuple(np.concatenate([p[5][3][i] for p in parts]) for i in range(8)),)
             # Light samples are reused over frames while the lights stay the same.
-            reuse = (use_hist and c < len(history.chains) and ctx.plan.temporal_reuse and lighting == history.lighting
+            reuse = (use_hist and c < len(history.chains) and ctx.plan.temporal_reuse
+                     and (lighting == history.lighting or relight is not None)
                      and history.chains[c].direct is not None)
             di_history = direct_light_reuse(ctx, gbuf, keys, c, phase, first, direct, direct_pass,
-                                            (history, history.chains[c], maps) if reuse else None, stats)
+                                            (history, history.chains[c], maps, relight) if reuse else None, stats)
             tick("restir_di", t0)
         stats.nonfinite += direct.nonfinite
         t0 = time.perf_counter()
@@ -455,6 +463,9 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
     film.extra.update({"ReSTIR M": m_pass / k, "ReSTIR Reused": reused / k, "Diffuse Direct": diff_direct / k,
                        "Diffuse Indirect": diff_indirect / k, "Diffuse Color": diff_color / k})
     new_hist = History(settings.history_key(), scene.frame, scene.camera, cam_name, ctx.geom, ctx.tracer,
-                       inst_keys, chains, sig, stale and not refresh, ctx, lighting,
-                       scene.origin) if chains and not cancelled else None
+                       inst_keys, chains, sig, stale and not refresh, ctx, lighting, scene.origin,
+                       light_layout,
+                       np.array([L.source for L in ctx.lights.analytic], np.int64),
+                       np.array([restir_di.stored_radiance(L) for L in ctx.lights.analytic], np.float64).reshape(-1, 3)
+                       ) if chains and not cancelled else None
     return new_hist, stats, cancelled

@@ -170,6 +170,62 @@ def test_light_samples_are_reused_over_frames_without_bias():
     assert_unbiased(rel)
 
 
+def _changing_lights(frame):
+    """The several-lights box, the camera moving, and every light changing strength or colour from
+    frame to frame: the small bright disk is off on frames 1-2 (so the other lights' entry numbers
+    change when it comes on), the large one changes colour, the point light dims."""
+    sc = lit_box("several")
+    sc.camera.matrix = look_at((0.05 * frame, -3.9, 1.0), (0, 0, 1.0))
+    disk, panel, point = sc.lights
+    disk.strength = (0.0, 0.0, 0.0) if frame < 3 else (60.0, 60.0, 60.0)
+    k = (1.0, 0.5, 1.5, 0.8, 1.2, 0.6)[frame - 1]
+    panel.strength = (10.0, 10.0 * k, 10.0 / k)
+    point.strength = (5.0 * k,) * 3
+    return sc
+
+
+def _changing_lights_error(frames, seeds, base_seed):
+    from scenes import animate
+    ref = np.array([render_frame(_changing_lights(f), RenderSettings(SIZE, SIZE, samples=REF_SPP, max_bounces=0,
+                                                                     seed=990 + f)).passes["Combined"][LIT, :, :3]
+                    .astype(np.float64).mean() for f in range(1, frames + 1)])
+    s = dict(samples=2, max_bounces=0, integrator="restir", restir_di=True, restir_direct_samples=1)
+    rel, reused = [], []
+    for k in range(seeds):
+        res = animate(_changing_lights, RenderSettings(SIZE, SIZE, seed=760 + base_seed + k, **s), frames)
+        reused.append([r.stats["reused_temporal_direct"] for r in res])
+        means = np.array([r.passes["Combined"][LIT, :, :3].astype(np.float64).mean() for r in res])
+        rel.append(np.mean(means[2:] / ref[2:]) - 1)         # the frames after the disk came on
+    return rel, np.array(reused)
+
+
+def test_light_samples_are_reused_across_changes_of_strength_and_colour():
+    """restir_di.Relight: with every light changing strength or colour on every frame (and one coming
+    on), light samples are still reused from the previous frame, and the frames' means match the
+    path tracer's.  Before, any change of a light restarted every pixel's light reservoir."""
+    rel, reused = _changing_lights_error(6, SEEDS, 0)
+    # Frame 3, where the bright disk comes on, takes fewer previous samples (its fresh candidates win).
+    assert (reused[:, [1, 3, 4, 5]] > SIZE * SIZE // 4).all() and (reused[:, 2] > 0).all(), reused
+    assert_unbiased(rel)
+
+
+def test_the_check_sees_light_samples_reused_with_their_old_radiance():
+    """Negative control: reusing the previous samples with the radiance they had (entries matched,
+    radiance not updated) is measurably off, and the test above would reject it."""
+    from restir_gi_core import restir_di
+    relit = restir_di.Relight.previous_to_current
+
+    def stale(self, R):
+        out = relit(self, R)
+        out.Le = np.where((out.kind != restir_di.NONE)[:, None], R.Le, out.Le)
+        return out
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(restir_di.Relight, "previous_to_current", stale)
+        rel, _ = _changing_lights_error(6, SEEDS, 100)
+    with pytest.raises(AssertionError, match="biased"):
+        assert_unbiased(rel)
+
+
 def _back_wall(frame=1):
     """The several-lights box seen close up on its back wall: no edges in the picture, so the error
     left is the light sampling's (not the pixel footprint's)."""
@@ -244,8 +300,8 @@ def test_lights_switched_on_and_off_reach_their_new_level(policy, settled_from):
     """ReSTIR DI + GI over 7 frames, the ceiling light off and a point light on from frame 4: every
     frame's mean is that frame's path-traced level within the noise, from the first refresh of L_o
     after the switch on (at once when refreshing every frame; from frame 6 when every 3rd).  The
-    light reservoirs are reused only while the lighting is unchanged; GI's reused paths carry the
-    old L_o until their refresh, as the paper's policy does."""
+    light reservoirs are reused across the switch with each frame's radiance (restir_di.Relight);
+    GI's reused paths carry the old L_o until their refresh, as the paper's policy does."""
     from scenes import animate
     frames, size = 7, 20
     s = dict(samples=4, max_bounces=1, integrator="restir", restir_di=True, restir_refresh=policy,
