@@ -184,35 +184,35 @@ def _changing_lights(frame):
     return sc
 
 
-def _changing_lights_error(frames, seeds, base_seed):
+def _changing_lights_error(ref, seeds, base_seed):
+    """Per seed: the mean over frames 3-6 (the disk on) of frame mean / reference - 1, and each
+    frame's count of pixels that took the previous light sample."""
     from scenes import animate
-    ref = np.array([render_frame(_changing_lights(f), RenderSettings(SIZE, SIZE, samples=REF_SPP, max_bounces=0,
-                                                                     seed=990 + f)).passes["Combined"][LIT, :, :3]
-                    .astype(np.float64).mean() for f in range(1, frames + 1)])
     s = dict(samples=2, max_bounces=0, integrator="restir", restir_di=True, restir_direct_samples=1)
     rel, reused = [], []
     for k in range(seeds):
-        res = animate(_changing_lights, RenderSettings(SIZE, SIZE, seed=760 + base_seed + k, **s), frames)
+        res = animate(_changing_lights, RenderSettings(SIZE, SIZE, seed=760 + base_seed + k, **s), 6)
         reused.append([r.stats["reused_temporal_direct"] for r in res])
-        means = np.array([r.passes["Combined"][LIT, :, :3].astype(np.float64).mean() for r in res])
-        rel.append(np.mean(means[2:] / ref[2:]) - 1)         # the frames after the disk came on
+        means = np.array([r.passes["Combined"][LIT, :, :3].astype(np.float64).mean() for r in res[2:]])
+        rel.append(np.mean(means / ref) - 1)
     return rel, np.array(reused)
 
 
 def test_light_samples_are_reused_across_changes_of_strength_and_colour():
     """restir_di.Relight: with every light changing strength or colour on every frame (and one coming
     on), light samples are still reused from the previous frame, and the frames' means match the
-    path tracer's.  Before, any change of a light restarted every pixel's light reservoir."""
-    rel, reused = _changing_lights_error(6, SEEDS, 0)
+    path tracer's.  Before, any change of a light restarted every pixel's light reservoir.
+    Negative control (sharing the references, the costly part): reusing the previous samples with
+    the radiance they had (entries matched, radiance not updated) is rejected as biased."""
+    from restir_gi_core import restir_di
+    ref = np.array([render_frame(_changing_lights(f), RenderSettings(SIZE, SIZE, samples=REF_SPP, max_bounces=0,
+                                                                     seed=990 + f)).passes["Combined"][LIT, :, :3]
+                    .astype(np.float64).mean() for f in range(3, 7)])
+    rel, reused = _changing_lights_error(ref, SEEDS, 0)
     # Frame 3, where the bright disk comes on, takes fewer previous samples (its fresh candidates win).
     assert (reused[:, [1, 3, 4, 5]] > SIZE * SIZE // 4).all() and (reused[:, 2] > 0).all(), reused
     assert_unbiased(rel)
 
-
-def test_the_check_sees_light_samples_reused_with_their_old_radiance():
-    """Negative control: reusing the previous samples with the radiance they had (entries matched,
-    radiance not updated) is measurably off, and the test above would reject it."""
-    from restir_gi_core import restir_di
     relit = restir_di.Relight.previous_to_current
 
     def stale(self, R):
@@ -221,9 +221,9 @@ def test_the_check_sees_light_samples_reused_with_their_old_radiance():
         return out
     with pytest.MonkeyPatch.context() as m:
         m.setattr(restir_di.Relight, "previous_to_current", stale)
-        rel, _ = _changing_lights_error(6, SEEDS, 100)
+        rel_stale, _ = _changing_lights_error(ref, SEEDS, 100)
     with pytest.raises(AssertionError, match="biased"):
-        assert_unbiased(rel)
+        assert_unbiased(rel_stale)
 
 
 def _back_wall(frame=1):
