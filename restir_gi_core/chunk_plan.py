@@ -10,8 +10,8 @@ continuous render does, and every frame keeps its own noise pattern (the seed fo
 With a shared history folder a chunk instead starts from the history the chunk before it left
 (``history_io``: one file per frame), when that chunk has already finished.
 
-The Flamenco job type (``addon/devtools/farm/restir_gi_render.js``) and the OpenJD template
-(``addon/devtools/farm_job.py``) split frames the same way; the tests compare them with ``plan``.
+The Flamenco job type and the OpenJD template (``farm_job`` and ``farm_templates`` in the add-on's
+devtools) split frames the same way; the tests compare them with ``plan``.
 """
 from __future__ import annotations
 

@@ -99,7 +99,7 @@ def test_openjd_parameters_reach_blender_as_they_are(tmp_path):
     through a shell: nothing is run, nothing is expanded."""
     job = write_job(tmp_path, "--frames", "1-2", "--chunk", "2")
     marker = tmp_path / "PWNED"
-    weird = f"/x/it's $HOME; touch {marker}; 'q"
+    weird = f"{tmp_path}/it's $HOME; touch {marker}; 'q"
     argv_dump = tmp_path / "argv.py"
     argv_dump.write_text("import json, sys\nprint('ARGV ' + json.dumps(sys.argv[1:]))\n")
     dumper = tmp_path / "blender"
@@ -188,8 +188,8 @@ def test_openjd_chunks_with_a_shared_history_folder_render_the_continuous_animat
 
 # -- Flamenco ------------------------------------------------------------------------------------
 def flamenco_settings(**kw):
-    s = dict(frames="1-10", chunk_size=4, warmup_frames=2, history_dir="", render_output_root="/farm/out",
-             add_path_components=0, render_output_path="/farm/out/shot/{timestamp}/######", blendfile="/farm/shot.blend",
+    s = dict(frames="1-10", chunk_size=4, warmup_frames=2, history_dir="", render_output_root="farm-share/out",
+             add_path_components=0, render_output_path="farm-share/out/shot/{timestamp}/######", blendfile="farm-share/shot.blend",
              format="OPEN_EXR_MULTILAYER", scene="Scene")
     s.update(kw)
     return s
@@ -216,7 +216,7 @@ def render_frames(args) -> tuple:
 
 @pytest.mark.parametrize("frames,size,warmup", [("1-10", 4, 2), ("1-8", 4, 2), ("3, 5-10", 4, 1), ("1-5", 1, 0)])
 def test_the_flamenco_job_type_compiles_to_the_plan(frames, size, warmup):
-    rc, job = compile_job(flamenco_settings(frames=frames, chunk_size=size, warmup_frames=warmup, history_dir="/farm/hist"))
+    rc, job = compile_job(flamenco_settings(frames=frames, chunk_size=size, warmup_frames=warmup, history_dir="farm-share/hist"))
     assert rc == 0, job
     keys = [s["key"] for s in job["jobType"]["settings"]]
     for key in ("frames", "chunk_size", "render_output_root", "add_path_components", "render_output_path", "blendfile",
@@ -231,7 +231,7 @@ def test_the_flamenco_job_type_compiles_to_the_plan(frames, size, warmup):
         cmd = task["commands"][0]
         p = cmd["parameters"]
         assert cmd["name"] == "blender-render" and p["exe"] == "{blender}" and p["exeArgs"] == "{blenderArgs}"
-        assert p["blendfile"] == "/farm/shot.blend" and p["argsBefore"] == []
+        assert p["blendfile"] == "farm-share/shot.blend" and p["argsBefore"] == []
         args = p["args"]
         assert render_frames(args) == (chunk.first, chunk.last)
         assert cmd["totalStepCount"] == len(chunk.frames)
@@ -241,8 +241,8 @@ def test_the_flamenco_job_type_compiles_to_the_plan(frames, size, warmup):
         assert args.index("--python-exit-code") < args.index("--python-expr") and \
             args[args.index("--python-exit-code") + 1] == "1"
         assert args.index("--render-frame") < len(args) - 1 - args[::-1].index("--python-expr")   # CHECK after
-        assert args[args.index("--") + 1:] == [str(warmup), "/farm/hist", "", str(len(chunk.frames))]
-        assert args[args.index("--render-output") + 1] == "/farm/out/shot/2026-01-02_030405/######"
+        assert args[args.index("--") + 1:] == [str(warmup), "farm-share/hist", "", str(len(chunk.frames))]
+        assert args[args.index("--render-output") + 1] == "farm-share/out/shot/2026-01-02_030405/######"
         assert args[args.index("--render-format") + 1] == "OPEN_EXR_MULTILAYER"
         assert args[args.index("--scene") + 1] == "Scene"
         if warmup:
@@ -306,7 +306,7 @@ def test_the_boundary_measurement_sees_the_continuous_chain_and_a_cold_start(tmp
     (["farm-job", "openjd", "--frames", "5-3", "--out", "{tmp}"], "is before"),
     (["farm-job", "openjd", "missing.blend", "--out", "{tmp}"], "not a .blend file"),
     (["farm-job", "openjd", "--chunk", "0", "--out", "{tmp}"], "--chunk"),
-    (["farm-job", "openjd", "--history-dir", "/elsewhere", "--out", "{tmp}"], "inside the job folder"),
+    (["farm-job", "openjd", "--history-dir", "{tmp}/../elsewhere", "--out", "{tmp}"], "inside the job folder"),
     (["farm-job", "openjd", "--frames=-3-2", "--out", "{tmp}"], "negative frames"),
     (["blender", "-b", SCENE, "--bogus"], "unknown argument"),
     (["blender", "-b", SCENE, "-f", "5..3"], "before"),
