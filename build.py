@@ -412,25 +412,24 @@ def cmd_versions(args) -> int:
     return 1 if failed else 0
 
 
-def cmd_benchmark(args) -> int:
+def run_devtool(module: str, argv: list) -> int:
+    """Setup, then `python -m addon.devtools.<module> ARGV` in .venv."""
     rc = cmd_setup()
     if rc:
         return rc
-    return run([venv_python(), "-m", "addon.devtools.benchmark", *args.pytest_args])
+    return run([venv_python(), "-m", f"addon.devtools.{module}", *argv])
+
+
+def cmd_benchmark(args) -> int:
+    return run_devtool("benchmark", args.pytest_args)
 
 
 def cmd_study(args) -> int:
-    rc = cmd_setup()
-    if rc:
-        return rc
-    return run([venv_python(), "-m", "addon.devtools.study", *args.pytest_args])
+    return run_devtool("study", args.pytest_args)
 
 
 def cmd_acceptance(args) -> int:
-    rc = cmd_setup()
-    if rc:
-        return rc
-    return run([venv_python(), "-m", "addon.devtools.acceptance", *args.pytest_args])
+    return run_devtool("acceptance", args.pytest_args)
 
 
 def cmd_hard_cases(args) -> int:
@@ -459,18 +458,12 @@ def cmd_blender(argv: list) -> int:
 
 def cmd_farm_job(args) -> int:
     """Render-farm jobs: an OpenJD template or a Flamenco job type (addon/devtools/farm_job.py)."""
-    rc = cmd_setup()
-    if rc:
-        return rc
-    return run([venv_python(), "-m", "addon.devtools.farm_job", *args.pytest_args])
+    return run_devtool("farm_job", args.pytest_args)
 
 
 def cmd_farm_quality(args) -> int:
     """The quality at farm chunk boundaries per warm-up count (addon/devtools/farm_quality.py)."""
-    rc = cmd_setup()
-    if rc:
-        return rc
-    return run([venv_python(), "-m", "addon.devtools.farm_quality", *args.pytest_args])
+    return run_devtool("farm_quality", args.pytest_args)
 
 
 def cmd_tables(_args) -> int:

@@ -93,6 +93,13 @@ def scene_signature(geom, lights, world, instances=None) -> bytes:
     return h.digest()
 
 
+def frame_signature(ctx, scene) -> bytes:
+    """scene_signature of a frame as its render context sees it: the exported lights and instance
+    transforms (Scene.world_lights / world_instances; a new render-space origin is no change)."""
+    return scene_signature(ctx.geom, scene.world_lights if scene.world_lights is not None else scene.lights,
+                           scene.world, scene.world_instances)
+
+
 def lighting_signature(ctx, scene, strengths: bool = True) -> bytes:
     """Everything besides geometry that a path's course depends on: lights (all their parameters),
     the world, material values, the effects plan, the bounce limit and the scene radius (which sets

@@ -22,7 +22,7 @@ from . import rng as rng_mod
 from . import transparency
 from .effects import EffectsPlan
 from .film import Film
-from .history import History, lighting_signature, scene_signature
+from .history import History, frame_signature, lighting_signature
 from .lights import LightSet
 from .parallel import runner
 from .path_tracer import render_samples
@@ -151,8 +151,7 @@ def previous_context(scene: Scene, settings: RenderSettings, history: History) -
     file an earlier render of an edited scene left)."""
     scene = usable_lights(render_space.translated(scene, history.origin))
     ctx = RenderContext(scene, settings, StageTimer(), temporal_available=True)
-    sig = scene_signature(ctx.geom, scene.world_lights if scene.world_lights is not None else scene.lights,
-                          scene.world, scene.world_instances)
+    sig = frame_signature(ctx, scene)
     if sig != history.scene_signature or lighting_signature(ctx, scene) != history.lighting:
         ctx.close()
         return None

@@ -22,7 +22,7 @@ from . import rng as rng_mod
 from . import shading
 from .camera import sample_rays
 from .gbuffer import GBuffer
-from .history import ChainState, History, instance_keys, instance_maps, lighting_signature, scene_signature
+from .history import ChainState, History, frame_signature, instance_keys, instance_maps, lighting_signature
 from .parallel import concat, rows_of
 from .path_record import PathRecord, SceneChange
 from .path_tracer import SampleResult, add_denoising_features, suffix_vertices, trace_paths
@@ -302,8 +302,7 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
     inst_keys = instance_keys(scene.instances)
     cam_name = getattr(scene.camera, "name", "")
     use_hist = history is not None
-    sig = scene_signature(ctx.geom, scene.world_lights if scene.world_lights is not None else scene.lights,
-                          scene.world, scene.world_instances)
+    sig = frame_signature(ctx, scene)
     lighting = lighting_signature(ctx, scene)
     light_layout = lighting_signature(ctx, scene, strengths=False)
     # ReSTIR DI reuses light samples while the lights stay the same, or change in strength or

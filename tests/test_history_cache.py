@@ -149,6 +149,22 @@ def test_a_damaged_history_file_is_a_warning_and_a_fresh_start(tmp_path, kind):
     assert np.array_equal(r.passes["Combined"], render_frame(frame(2), s).passes["Combined"])
 
 
+def read_while_running(processes, folder, key, frames, s) -> int:
+    """Load every history file of `frames` over and over while the processes run (history_io.load
+    raises ValueError on a damaged file); checks they all succeeded; returns how many loads found one."""
+    from restir_gi_core import history_io
+    reads = 0
+    while any(p.poll() is None for p in processes):
+        for f in frames:
+            h = history_io.load(folder, key, f, s)
+            if h is not None:
+                reads += 1
+                h.close()
+    outs = [p.communicate() for p in processes]
+    assert all(p.returncode == 0 for p in processes), outs
+    return reads
+
+
 _WRITER = """
 import sys
 from restir_gi_core import history_io, RenderSettings
@@ -178,15 +194,7 @@ def test_concurrent_writers_never_leave_a_damaged_file(tmp_path):
     env = dict(os.environ, PYTHONPATH=root)
     writers = [subprocess.Popen([sys.executable, "-c", _WRITER, str(src), str(shared), "40"], env=env,
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
-    reads = 0
-    while any(w.poll() is None for w in writers):
-        h = history_io.load(str(shared), "k", 1, s)      # raises ValueError on a damaged file
-        if h is not None:
-            reads += 1
-            h.close()
-    outs = [w.communicate() for w in writers]
-    assert all(w.returncode == 0 for w in writers), outs
-    assert reads > 0
+    assert read_while_running(writers, str(shared), "k", [1], s) > 0
     assert os.listdir(shared) == [os.path.basename(history_io.path_for(str(shared), "k", 1))]
 
 
@@ -286,19 +294,7 @@ def test_concurrent_chunks_share_a_history_folder(tmp_path):
     workers = [subprocess.Popen([sys.executable, "-c", _CHUNK, str(a), str(b), str(tmp_path), os.path.join(root, "tests")],
                                 env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
                for a, b in ((1, 4), (5, 8))]
-    reads = 0
-    while any(w.poll() is None for w in workers):
-        for f in range(1, 9):
-            try:
-                h = history_io.load(str(tmp_path), "shot", f, s)     # raises ValueError on a damaged file
-            except FileNotFoundError:      # removed by its writer between the check and the read
-                continue
-            if h is not None:
-                reads += 1
-                h.close()
-    outs = [w.communicate() for w in workers]
-    assert all(w.returncode == 0 for w in workers), outs
-    assert reads > 0
+    assert read_while_running(workers, str(tmp_path), "shot", range(1, 9), s) > 0
     assert sorted(os.listdir(tmp_path)) == sorted(os.path.basename(history_io.path_for(str(tmp_path), "shot", f))
                                                   for f in (4, 8))
 
