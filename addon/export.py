@@ -188,7 +188,13 @@ def light_to_core(ob, matrix) -> tuple:
 
 
 def export_scene(depsgraph, camera_override=None, progress=None, should_cancel=None) -> "core.Scene":
-    """Build a core Scene from an evaluated depsgraph. Raises ExportCancelled if should_cancel() says so."""
+    """Build a core Scene from an evaluated depsgraph. Raises ExportCancelled if should_cancel() says so.
+    Its arrays are allocated without huge-page advice, as the renderer's are (core.memory)."""
+    with core.memory.regular_pages():
+        return _export_scene(depsgraph, camera_override, progress, should_cancel)
+
+
+def _export_scene(depsgraph, camera_override, progress, should_cancel) -> "core.Scene":
     scene = depsgraph.scene
     out = core.Scene(frame=scene.frame_current)
     warnings = []

@@ -3,7 +3,7 @@
 Import hierarchy, one layer per line, lowest first: a module imports only modules of lower layers,
 at the top of the file (tests/test_structure.py checks it).  Nothing here imports bpy.
 
-    geometry, rng, sampling, parallel, settings, effects, textures, microfacet_lut, procedural, boiling_filter, chunk_plan
+    geometry, rng, sampling, parallel, memory, settings, effects, textures, microfacet_lut, procedural, boiling_filter, chunk_plan
     nodes, microfacet, light_tree
     sheen
     closures, layering, microfacet_tables
@@ -33,7 +33,7 @@ from .scene import Camera, Instance, Light, Material, Mesh, Scene, World
 from .settings import RenderSettings
 from .renderer import FrameResult, RenderError, render_frame
 from .history_cache import HistoryCache
-from . import closures, nodes, textures  # noqa: F401  (the material inputs the add-on exports)
+from . import closures, memory, nodes, textures  # noqa: F401  (what the add-on uses besides the names below)
 
 __all__ = ["Camera", "Instance", "Light", "Material", "Mesh", "Scene", "World", "RenderSettings",
            "FrameResult", "RenderError", "render_frame", "HistoryCache"]

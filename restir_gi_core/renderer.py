@@ -16,6 +16,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from . import bsdf
+from . import memory
 from . import render_space
 from . import shading
 from . import rng as rng_mod
@@ -166,6 +167,11 @@ def render_frame(scene: Scene, settings: RenderSettings,
     history: the previous frame's ``FrameResult.history``; ReSTIR GI reuses it when it fits
     (History.usable_for).  The caller owns it: it stays valid whatever happens here, so a frame
     that raises can be rendered again with it (history_cache.HistoryCache closes it once replaced)."""
+    with memory.regular_pages():
+        return _render_frame(scene, settings, on_sample, should_cancel, history)
+
+
+def _render_frame(scene, settings, on_sample, should_cancel, history) -> FrameResult:
     settings.validate()
     if scene.camera is None:
         raise RenderError("the scene has no camera: add one or set Scene > Camera")

@@ -213,17 +213,25 @@ def main(argv=None):
                     help="only the scale benchmark: per-frame export, flatten and BVH seconds and peak memory on a "
                          "grid of this many triangles with a moving sphere (addon/devtools/scale.py)")
     ap.add_argument("--large-frames", type=int, default=4)
+    ap.add_argument("--compare-huge-pages", action="store_true",
+                    help="with --large-scene: also run each repeat with numpy's huge-page advice on (side by side)")
     ap.add_argument("--out", default=os.path.join(ROOT, "out", "benchmark.json"))
     a = ap.parse_args(argv)
     command = ("python3 build.py benchmark " + " ".join(argv if argv is not None else sys.argv[1:])).strip()
     report = {"command": command, "machine_cores": os.cpu_count()}
     if a.large_scene:
-        report["large_scene"] = scale.run(a.large_scene, a.large_frames, a.repeats)
+        report["large_scene"] = scale.run(a.large_scene, a.large_frames, a.repeats, compare_huge_pages=a.compare_huge_pages)
         ls = report["large_scene"]
         print(f"{ls['triangles']} triangles, {ls['repeats']} runs: frame 1 overhead {ls['frame_1_overhead_seconds']:.2f} s "
               f"(median), later frames {ls['median_later_overhead_seconds']:.2f} s (median; worst "
-              f"{ls['worst_later_overhead_seconds']:.2f} s), peak RSS {ls['peak_rss_gb']:.2f} GB "
+              f"{ls['worst_later_overhead_seconds']:.2f} s), peak RSS {ls['peak_rss_gb']:.2f} GB in the first run "
+              f"({ls['peak_rss_gb_all_runs']:.2f} GB over all runs) "
               f"({ls['rss_before_first_frame_gb']:.2f} GB before the first frame)")
+        if "numpy_huge_pages" in ls:
+            hp = ls["numpy_huge_pages"]
+            print(f"with numpy's huge-page advice: frame 1 overhead {hp['frame_1_overhead_seconds']:.2f} s, later "
+                  f"frames {hp['median_later_overhead_seconds']:.2f} s (worst {hp['worst_later_overhead_seconds']:.2f} s), "
+                  f"kernel THP {ls['transparent_hugepage']}")
         os.makedirs(os.path.dirname(os.path.abspath(a.out)), exist_ok=True)
         with open(a.out, "w") as f:
             json.dump(report, f, indent=1)

@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 import bpy
-from restir_gi_core import HistoryCache, RenderSettings
+from restir_gi_core import HistoryCache, RenderSettings, memory
 from restir_gi_core.scene import FLATTEN_CACHE
 from restir_gi_core.tracer import STATIC_CACHE
 
@@ -75,17 +75,54 @@ def build_scene(triangles: int):
     return sc, 2 * n * n + len(ball.data.polygons) * 2
 
 
-def run(triangles: int, frames: int = 4, repeats: int = 3, width: int = 320, height: int = 180) -> dict:
-    """`repeats` runs of `frames` frames, each on a freshly built scene; the medians over the runs."""
-    runs = [_run_once(triangles, frames, width, height) for _ in range(max(repeats, 1))]
+def _thp_settings() -> dict:
+    """The kernel's transparent-huge-page policy (what numpy's huge-page advice asks of it)."""
+    out = {}
+    for name in ("enabled", "defrag"):
+        try:
+            with open(f"/sys/kernel/mm/transparent_hugepage/{name}") as f:
+                out[name] = f.read().strip()
+        except OSError:
+            out[name] = None
+    return out
+
+
+def run(triangles: int, frames: int = 4, repeats: int = 3, width: int = 320, height: int = 180,
+        compare_huge_pages: bool = False) -> dict:
+    """`repeats` runs of `frames` frames, each on a freshly built scene; the medians over the runs.
+    compare_huge_pages: each run is followed by one with numpy's huge-page advice left on
+    (restir_gi_core.memory off), reported apart under "numpy_huge_pages"."""
+    if not compare_huge_pages:
+        return _summary([_run_once(triangles, frames, width, height) for _ in range(max(repeats, 1))])
+    ours, numpys = [], []
+    try:
+        for _ in range(max(repeats, 1)):
+            memory.ENABLED = True
+            ours.append(_run_once(triangles, frames, width, height))
+            memory.ENABLED = False
+            print("  (the same with numpy's huge-page advice)", flush=True)
+            numpys.append(_run_once(triangles, frames, width, height))
+    finally:
+        memory.ENABLED = True
+    out = _summary(ours)
+    out["numpy_huge_pages"] = _summary(numpys)   # its peak RSS is the process's, so at least ours
+    out["transparent_hugepage"] = _thp_settings()
+    return out
+
+
+def _summary(runs: list) -> dict:
     out = dict(runs[0])
     out["runs"] = runs
+    frames = len(runs[0]["frames"])
     out["frame_1_overhead_seconds"] = float(np.median([r["frame_1_overhead_seconds"] for r in runs]))
     out["median_later_overhead_seconds"] = (float(np.median([r["overhead_seconds"] for run in runs
                                                               for r in run["frames"][1:]])) if frames > 1 else None)
     out["worst_later_overhead_seconds"] = (max(r["overhead_seconds"] for run in runs for r in run["frames"][1:])
                                            if frames > 1 else None)
-    out["peak_rss_gb"] = max(r["peak_rss_gb"] for r in runs)
+    # The process's peak is cumulative: only the first run's is that of one render in a fresh
+    # process; later runs add what the earlier ones left in Blender and Python's heaps.
+    out["peak_rss_gb"] = runs[0]["peak_rss_gb"]
+    out["peak_rss_gb_all_runs"] = max(r["peak_rss_gb"] for r in runs)
     out["repeats"] = len(runs)
     return out
 
