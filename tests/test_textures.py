@@ -6,6 +6,8 @@ directly; our path tracer and Cycles render the same file and every tile must ag
 on disk (UDIM tiles, an image sequence), and textured BSDF inputs lit by a sun, which take the
 textured lobes through light sampling and bounces, with both integrators.
 """
+import fcntl
+import json
 import math
 import os
 
@@ -541,30 +543,86 @@ def render_ours_and_cycles(sc, spp, bounces):
     return ours, cycles
 
 
-@pytest.fixture(scope="module")
-def grid():
-    sc, where = build_grid(CASES)
+def render_tiles(cases):
+    """Each case's tile in our render and in Cycles' ({case: (ours, cycles)}) and the export's warnings."""
+    sc, where = build_grid(cases)
     from addon.export import export_scene
     warnings = export_scene(bpy.context.evaluated_depsgraph_get()).warnings
     ours, cycles = render_ours_and_cycles(sc, SPP, 0)
-    return where, ours, cycles, warnings
+    tiles = {case: tuple(img[r * TILE:(r + 1) * TILE, c * TILE:(c + 1) * TILE] for img in (ours, cycles))
+             for case, (r, c) in where.items()}
+    return tiles, warnings
+
+
+GRID_PARTS = 2     # the grid renders in this many parts, so two xdist workers can share the work
+
+
+@pytest.fixture(scope="module")
+def grid(tmp_path_factory):
+    """The grid's renders (about two minutes in all), made once per test session: xdist workers
+    share them through files in the session's temporary folder.  A worker renders every part no
+    other worker is rendering (each part has a lock), then waits for the rest."""
+    base = tmp_path_factory.getbasetemp()
+    shared = base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base   # the parent: this session's
+    names = list(CASES)
+    parts = [names[k::GRID_PARTS] for k in range(GRID_PARTS)]
+
+    def files(k):
+        return shared / f"texture_grid_{k}.npz", shared / f"texture_grid_{k}.json"
+
+    def render_part(k):
+        images, meta = files(k)
+        if meta.exists():
+            return
+        tiles, warnings = render_tiles({n: CASES[n] for n in parts[k]})
+        np.savez(images, **{f"{i}_{j}": tiles[n][j] for i, n in enumerate(parts[k]) for j in (0, 1)})
+        meta.write_text(json.dumps(warnings))      # written last: marks the part complete
+
+    locks = [open(shared / f"texture_grid_{k}.lock", "w") for k in range(GRID_PARTS)]
+    try:
+        for k, lock in enumerate(locks):           # the parts nobody is rendering
+            try:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                continue
+            render_part(k)
+            fcntl.flock(lock, fcntl.LOCK_UN)
+        for k, lock in enumerate(locks):           # then the others, once their renderer is done
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            render_part(k)                         # (a worker that died half-way left no json)
+            fcntl.flock(lock, fcntl.LOCK_UN)
+    finally:
+        for lock in locks:
+            lock.close()
+    tiles, warnings = {}, []
+    for k in range(GRID_PARTS):
+        images, meta = files(k)
+        warnings += json.loads(meta.read_text())
+        with np.load(images) as z:
+            tiles.update({n: (z[f"{i}_0"], z[f"{i}_1"]) for i, n in enumerate(parts[k])})
+    return tiles, warnings
 
 
 def test_no_node_of_the_grid_is_unsupported(grid):
-    assert grid[3] == []
+    assert grid[1] == []
+
+
+def grid_error(a, b):
+    """The comparison of one tile: relMSE (MSE for a black tile) of 3x3-pixel block means, and the
+    relative difference of the means.  Blocks: where a node steps (floor, compare, snap, closest
+    texels) the pixels along the step are noisy in both renders (how many of their samples fall on
+    each side)."""
+    a3, b3 = (x.reshape(TILE // 3, 3, TILE // 3, 3, 3).mean(axis=(1, 3)) for x in (a, b))
+    err = rel_mse(a3, b3) if b.mean() > 1e-4 else float(np.mean((a3 - b3) ** 2))
+    return err, abs(a.mean() - b.mean()) <= max(0.01 * b.mean(), 2e-3)
 
 
 @pytest.mark.parametrize("case", list(CASES))
 def test_node_matches_cycles(grid, case):
-    where, ours, cycles, _ = grid
-    r, c = where[case]
-    a, b = (img[r * TILE:(r + 1) * TILE, c * TILE:(c + 1) * TILE] for img in (ours, cycles))
-    # Compared in 3x3-pixel blocks: where a node steps (floor, compare, snap, closest texels) the
-    # pixels along the step are noisy in both renders (how many of their samples fall on each side).
-    a3, b3 = (x.reshape(TILE // 3, 3, TILE // 3, 3, 3).mean(axis=(1, 3)) for x in (a, b))
-    err = rel_mse(a3, b3) if b.mean() > 1e-4 else float(np.mean((a3 - b3) ** 2))
+    a, b = grid[0][case]
+    err, means_agree = grid_error(a, b)
     assert err < 2e-3, (case, err, a.mean(), b.mean())
-    assert abs(a.mean() - b.mean()) <= max(0.01 * b.mean(), 2e-3), (case, a.mean(), b.mean())
+    assert means_agree, (case, a.mean(), b.mean())
 
 
 def test_the_grid_check_sees_a_wrong_node(grid, monkeypatch):
@@ -577,12 +635,8 @@ def test_the_grid_check_sees_a_wrong_node(grid, monkeypatch):
     sc.render.engine = "RESTIR_GI"
     sc.restir_gi.integrator, sc.restir_gi.samples, sc.restir_gi.max_bounces = "PT", SPP, 0
     ours = bh.render_still(sc)["Combined"][..., :3].astype(np.float64)
-    _, _, cycles, _ = grid
-    r, c = grid[0]["gamma"]
-    b = cycles[r * TILE:(r + 1) * TILE, c * TILE:(c + 1) * TILE]
-    a = ours[:TILE, :TILE]
-    a3, b3 = (x.reshape(TILE // 3, 3, TILE // 3, 3, 3).mean(axis=(1, 3)) for x in (a, b))
-    assert rel_mse(a3, b3) > 2e-3 or abs(a.mean() - b.mean()) > max(0.01 * b.mean(), 2e-3)
+    err, means_agree = grid_error(ours[:TILE, :TILE], grid[0]["gamma"][1])
+    assert err > 2e-3 or not means_agree
 
 
 # -- textured BSDFs, lit -----------------------------------------------------------------------------
