@@ -52,7 +52,7 @@ class RestirGISceneSettings(bpy.types.PropertyGroup):
     # ReSTIR GI
     use_temporal: BoolProperty(name="Temporal Reuse", default=True,
                                description="Reuse reservoirs from the previous frame of an animation")
-    spatial_passes: IntProperty(name="Spatial Passes", default=1, min=0, max=8,
+    spatial_passes: IntProperty(name="Spatial Passes", default=2, min=0, max=8,
                                 description="Spatial resampling passes per frame")
     neighbours: IntProperty(name="Neighbours", default=5, min=0, max=32,
                             description="Neighbouring pixels resampled per spatial pass")

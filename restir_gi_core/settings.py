@@ -35,7 +35,8 @@ class RenderSettings:
     pixel_aspect: float = 1.0
     # ReSTIR GI (restir_gi.py); samples = independent reservoir chains per pixel
     restir_temporal: bool = True         # reuse across the frames of an animation
-    restir_spatial_passes: int = 1
+    # Two passes: lower error per second than one on the bundled indirect-lit scenes (README, Speed)
+    restir_spatial_passes: int = 2
     restir_neighbours: int = 5
     restir_radius: float = 0.1           # initial spatial radius, fraction of the larger image side
     restir_m_cap: int = 20               # temporal confidence cap

@@ -175,7 +175,7 @@ def test_stored_targets_match_the_targets_at_their_holders(monkeypatch, builder)
 
 @pytest.mark.slow
 def test_moving_object_matches_the_path_tracer_on_each_frame():
-    K, F = 10, 5
+    K, F = 12, 5
     refs = [img(render_frame(moving_block_box(f), RenderSettings(SIZE, SIZE, samples=REF_SPP, max_bounces=2,
                                                                  seed=50 + f))).mean() for f in range(1, F + 1)]
     rel = []

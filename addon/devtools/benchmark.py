@@ -1,7 +1,7 @@
 """``python3 build.py benchmark``: ReSTIR GI frame time per stage, and an equal-time comparison
 with the path tracer, on the bundled indirect-lit animation (blend_scenes/animation.blend).
 
-* speed:      640x360, 1 chain, temporal + 1 spatial pass of 5 neighbours, unbiased; frames 1..F;
+* speed:      640x360, 1 chain, the default reuse (temporal + 2 spatial passes of 5 neighbours, unbiased); frames 1..F;
               median frame time and median seconds per stage over frames 2..F (frame 1 has no history).
 * equal-time: at a smaller resolution, ReSTIR GI renders frames 1..F; on frame F its render time T
               and relMSE against a high-spp path-traced reference of frame F are compared with the
@@ -38,9 +38,9 @@ from .study.references import cycles_render
 
 
 def speed(scenes, width, height, repeats, direct_samples=4, restir_di=False):
-    s = RenderSettings(width, height, samples=1, max_bounces=4, integrator="restir", restir_spatial_passes=1,
-                       restir_neighbours=5, restir_unbiased=True, restir_direct_samples=direct_samples,
-                       restir_di=restir_di)
+    # The defaults (temporal + 2 spatial passes of 5 neighbours, unbiased) with 1 chain.
+    s = RenderSettings(width, height, samples=1, max_bounces=4, integrator="restir",
+                       restir_direct_samples=direct_samples, restir_di=restir_di)
     frame_times, stages, replays = [], {}, {"replays": [], "replays_skipped": []}
     for rep in range(repeats):
         hist = None
@@ -242,7 +242,7 @@ def main(argv=None):
         # The default settings, then with one direct-light path (the frame the issue's target describes:
         # one camera path, NEE, the GI bounce, reuse and shading).
         for key, direct in (("speed", a.direct_samples), ("speed_direct_1", 1)):
-            print(f"speed (640x360, 1 chain, temporal + 1 spatial pass of 5 neighbours, unbiased, "
+            print(f"speed (640x360, 1 chain, temporal + 2 spatial passes of 5 neighbours, unbiased, "
                   f"{direct} direct-light paths):", flush=True)
             report[key] = speed(frames, 640, 360, a.repeats, direct, a.restir_di)
             sp = report[key]

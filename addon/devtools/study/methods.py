@@ -87,7 +87,7 @@ def restir_variants(quick: bool) -> list:
          ("ReSTIR DI only", dict(DI, restir_temporal=False, restir_spatial_passes=0, restir_di_spatial_passes=1)),
          ("ReSTIR GI + OIDN", dict(denoising_passes=True))]
     if not quick:
-        m += [("ReSTIR GI M cap 5", dict(restir_m_cap=5)), ("ReSTIR GI 2 spatial passes", dict(restir_spatial_passes=2)),
+        m += [("ReSTIR GI M cap 5", dict(restir_m_cap=5)), ("ReSTIR GI 1 spatial pass", dict(restir_spatial_passes=1)),
               ("ReSTIR GI boiling filter", dict(restir_boiling_filter=0.2))]     # RTXDI's default strength
     return m
 
