@@ -36,6 +36,22 @@ def test_the_study_figures_are_those_of_docs_study():
     assert f"`{study['command']}`" in README
 
 
+def test_the_one_spatial_pass_figures_are_those_of_docs_study():
+    """The README's comparison of the default (2 spatial passes) with the old default, 1."""
+    import csv
+    with open(os.path.join(ROOT, "docs", "study", "equal_time.csv")) as f:
+        rows = {(r["scene"], r["method"]): r for r in csv.DictReader(f)}
+    study = load("docs", "study", "study.json")
+    text = " ".join(README.split())
+    names = {"sun_room": "the sun room", "animation": "the animation", "cornell_box": "the Cornell box",
+             "many_lights": "many lights", "features": "features"}
+    for scene, name in names.items():
+        one = float(rows[(scene, "ReSTIR GI 1 spatial pass")]["speedup_over_pt"])
+        two = study["summary"][scene]["restir_over_pt"]
+        phrase = f"{one:.2f}× on {name} (2 passes: {two:.2f}×)" if scene == "sun_room" else f"{one:.2f}× on {name} ({two:.2f}×)"
+        assert phrase in text, phrase
+
+
 def test_the_speed_figures_are_those_of_docs_benchmark():
     bench = load("docs", "benchmark.json")
     speed = [line for line in README.splitlines() if line.startswith("| ReSTIR GI frame, 640×360")]
