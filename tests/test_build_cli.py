@@ -85,8 +85,9 @@ def test_restir_render_reuses_across_frames(tmp_path):
 
 def test_render_denoise_writes_the_denoised_frames(tmp_path):
     """--denoise: each EXR holds the noisy Combined, the Denoising Data passes and the denoised
-    Composite, which is smoother (less pixel-to-pixel variation) and keeps the image's level."""
-    r = build("render", "--frames", "1-1", "--resolution", "64x36", "--samples", "1", "--denoise",
+    Composite, which is smoother (less pixel-to-pixel variation) and keeps the image's level.  The
+    path tracer at 1 spp gives it a noisy input whatever ReSTIR's defaults are."""
+    r = build("render", "--integrator", "pt", "--frames", "1-1", "--resolution", "64x36", "--samples", "1", "--denoise",
               "--out", str(tmp_path))
     assert r.returncode == 0, r.stderr
     from addon.devtools.images import read_exr
