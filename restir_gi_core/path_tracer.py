@@ -317,6 +317,8 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
         wo_l = g.to_local(wo, t, b, ns) if basis else g.dot(wo, ns)[:, None]
         if record is not None and first and basis:
             record["frame"] = (idx, surf, ng, ns, t, b, wo_l, lob)   # the G-buffer reuses the first vertex's
+        if record is not None and first:
+            record["first_lobes"] = (idx, lob)   # the rays that reached a first vertex, and its lobes
         if record is not None and camera:
             record["emitted"] = acc.L.copy()     # what the camera ray itself found (ReSTIR DI adds the rest)
         recv_n = receiver_normals(ns, lob.transmissive())

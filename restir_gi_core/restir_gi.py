@@ -74,7 +74,10 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     paths of length 0 -- the first with NEE and a BSDF ray with MIS (that ray is also the chain's
     candidate), the others NEE only (trace_paths nee_only) -- each through its own jittered pixel
     position: one camera position with several light samples left the edges of visible emitters aliased
-    (most of the remaining direct-light error of the bundled animation).  The chain's G-buffer
+    (most of the remaining direct-light error of the bundled animation).  Where such a path's
+    first surface takes nothing from reuse (reuse_weight 0: glass, mirrors) it is traced whole
+    instead (own_paths_rows): those pixels then have D path samples, not the chain's one, and
+    final shading weighs the chain's own one by 1 / D.  The chain's G-buffer
     and candidate come from the first path.  light_u0 / direct_paths = [(rays, keys, light_u0,
     light sample position (N, 2) or None)] carry stratified light choices (rng.stratum) and
     positions (rng.stratified_2d); first_u: the first path's (trace_paths).
@@ -97,11 +100,24 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
         total = direct.radiance.copy()
         for rays_j, keys_j, u0_j, u2_j in direct_paths:
             rec_j = {}
+            u2 = None if u2_j is None else {"light_sample": u2_j}
             extra = trace_paths(ctx, rays_j, keys_j, max_bounces=0, want_aovs=False, light_u0=u0_j, record=rec_j,
-                                nee_only=True, first_u=None if u2_j is None else {"light_sample": u2_j})
-            total += extra.radiance
+                                nee_only=True, first_u=u2)
             diff_direct += diffuse_direct(ctx, extra.radiance, rec_j["hits"])
             direct.nonfinite += extra.nonfinite
+            # Where the path's first surface takes nothing from reuse (glass, mirrors: reuse_weight 0),
+            # it is traced whole, so such pixels get 1 + len(direct_paths) path samples of their
+            # indirect light instead of the chain's one (final shading weighs that one by 1 / D).
+            whole = own_paths_rows(ctx, rec_j)
+            if len(whole):
+                z = rays_j.z_offset[whole] if isinstance(rays_j.z_offset, np.ndarray) else rays_j.z_offset
+                sub = type(rays_j)(rays_j.origin[whole], rays_j.dir[whole], rays_j.tmax[whole], rays_j.z_per_t[whole], z)
+                full = trace_paths(ctx, sub, keys_j[whole], want_aovs=False,
+                                   light_u0=None if u0_j is None else u0_j[whole],
+                                   first_u=None if u2_j is None else {"light_sample": u2_j[whole]})
+                extra.radiance[whole] = full.radiance
+                direct.nonfinite += full.nonfinite
+            total += extra.radiance
         direct.radiance = total / (1 + len(direct_paths))
         diff_direct /= 1 + len(direct_paths)
     gbuf = GBuffer.from_hits(ctx, rays, rec["hits"], rec.get("frame"))
@@ -164,6 +180,15 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     res.wsum[rows_h] = np.where(W > 0, p * W, 0.0)
     res.p_hat[rows_h], res.jterm[rows_h] = p, term
     return direct, gbuf, res, own, diff_direct, first_path
+
+
+def own_paths_rows(ctx, rec: dict) -> np.ndarray:
+    """Rays of a direct-light path (its trace_paths record) whose first surface has reuse_weight 0,
+    which initial_candidates traces whole; none without bounces."""
+    if ctx.settings.max_bounces == 0 or "first_lobes" not in rec:
+        return np.zeros(0, np.int64)
+    idx, lob = rec["first_lobes"]
+    return idx[reuse_weight(lob) == 0]
 
 
 def bsdf_ray_per_pixel(rec: dict, n: int) -> tuple:
@@ -426,8 +451,11 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
             only its own rows); returns the number of non-finite pixels zeroed."""
             gb = rows_of(gbuf, a, b)
             indirect = shade(ctx, gb, rows_of(res, a, b))
-            wr = reuse_weight(gb.recv.lobes)[:, None] * gb.valid[:, None]
-            mixed = wr * indirect + (1 - wr) * own[a:b]
+            wr = reuse_weight(gb.recv.lobes) * gb.valid
+            # Where reuse_weight is 0 every direct-light path was traced whole (own_paths_rows): the
+            # chain's own path is one of 1 + (D - 1) such samples.
+            own_share = np.where(wr == 0, 1.0 / D, 1.0) if ctx.settings.max_bounces > 0 else 1.0
+            mixed = wr[:, None] * indirect + ((1 - wr) * own_share)[:, None] * own[a:b]
             if settings.clamp_indirect > 0:
                 # Clamp Indirect on the pixel's whole indirect estimate (Cycles clamps each path's).
                 limit = 3 * settings.clamp_indirect      # Cycles: the limit of the sum over RGB
