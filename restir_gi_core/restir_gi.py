@@ -98,6 +98,7 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
                   bsdf_ray_per_pixel(rec, n))
     if direct_paths:
         total = direct.radiance.copy()
+        extras, whole_parts = [], []
         for rays_j, keys_j, u0_j, u2_j in direct_paths:
             rec_j = {}
             u2 = None if u2_j is None else {"light_sample": u2_j}
@@ -105,18 +106,32 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
                                 nee_only=True, first_u=u2)
             diff_direct += diffuse_direct(ctx, extra.radiance, rec_j["hits"])
             direct.nonfinite += extra.nonfinite
+            extras.append(extra)
             # Where the path's first surface takes nothing from reuse (glass, mirrors: reuse_weight 0),
             # it is traced whole, so such pixels get 1 + len(direct_paths) path samples of their
             # indirect light instead of the chain's one (final shading weighs that one by 1 / D).
             whole = own_paths_rows(ctx, rec_j)
             if len(whole):
-                z = rays_j.z_offset[whole] if isinstance(rays_j.z_offset, np.ndarray) else rays_j.z_offset
-                sub = type(rays_j)(rays_j.origin[whole], rays_j.dir[whole], rays_j.tmax[whole], rays_j.z_per_t[whole], z)
-                full = trace_paths(ctx, sub, keys_j[whole], want_aovs=False,
-                                   light_u0=None if u0_j is None else u0_j[whole],
-                                   first_u=None if u2_j is None else {"light_sample": u2_j[whole]})
-                extra.radiance[whole] = full.radiance
-                direct.nonfinite += full.nonfinite
+                z = rays_j.z_offset[whole] if isinstance(rays_j.z_offset, np.ndarray) else np.full(len(whole), rays_j.z_offset)
+                whole_parts.append((len(extras) - 1, whole, rays_j.origin[whole], rays_j.dir[whole], rays_j.tmax[whole],
+                                    rays_j.z_per_t[whole], z, keys_j[whole],
+                                    np.full(len(whole), np.nan) if u0_j is None else u0_j[whole],
+                                    np.full((len(whole), 2), np.nan) if u2_j is None else u2_j[whole]))
+        if whole_parts:
+            # One trace for the whole paths of every direct-light path (a trace's cost is mostly per
+            # bounce, not per ray, for these few rows).
+            cat = [np.concatenate([p[i] for p in whole_parts]) for i in range(2, 10)]
+            sub = type(rays)(cat[0], cat[1], cat[2], cat[3], cat[4])
+            has_u0 = direct_paths[0][2] is not None
+            has_u2 = direct_paths[0][3] is not None
+            full = trace_paths(ctx, sub, cat[5], want_aovs=False, light_u0=cat[6] if has_u0 else None,
+                               first_u={"light_sample": cat[7]} if has_u2 else None)
+            direct.nonfinite += full.nonfinite
+            start = 0
+            for j, whole, *_ in whole_parts:
+                extras[j].radiance[whole] = full.radiance[start:start + len(whole)]
+                start += len(whole)
+        for extra in extras:
             total += extra.radiance
         direct.radiance = total / (1 + len(direct_paths))
         diff_direct /= 1 + len(direct_paths)
