@@ -31,6 +31,14 @@ class Rays:
         z = self.z_offset[a:b] if isinstance(self.z_offset, np.ndarray) else self.z_offset
         return Rays(self.origin[a:b], self.dir[a:b], self.tmax[a:b], self.z_per_t[a:b], z)
 
+    @classmethod
+    def gather(cls, parts) -> "Rays":
+        """The rays idx of each (rays, idx) in parts, one batch in that order (copies)."""
+        def z(r, idx):
+            return r.z_offset[idx] if isinstance(r.z_offset, np.ndarray) else np.full(len(idx), r.z_offset)
+        return cls(*(np.concatenate([getattr(r, f)[idx] for r, idx in parts]) for f in ("origin", "dir", "tmax", "z_per_t")),
+                   np.concatenate([z(r, idx) for r, idx in parts]))
+
     def depth(self, idx: np.ndarray, t: np.ndarray) -> np.ndarray:
         """View-axis depth of the points at distance t along rays idx (Cycles' Depth pass)."""
         z = self.z_offset[idx] if isinstance(self.z_offset, np.ndarray) else self.z_offset

@@ -20,7 +20,7 @@ from . import microfacet as mf
 from . import restir_di
 from . import rng as rng_mod
 from . import shading
-from .camera import sample_rays
+from .camera import Rays, sample_rays
 from .gbuffer import GBuffer
 from .history import ChainState, History, frame_signature, instance_keys, instance_maps, lighting_signature
 from .parallel import concat, rows_of
@@ -76,7 +76,7 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     position: one camera position with several light samples left the edges of visible emitters aliased
     (most of the remaining direct-light error of the bundled animation).  Where such a path's
     first surface takes nothing from reuse (reuse_weight 0: glass, mirrors) it is traced whole
-    instead (own_paths_rows): those pixels then have D path samples, not the chain's one, and
+    instead (traced_whole): those pixels then have D path samples, not the chain's one, and
     final shading weighs the chain's own one by 1 / D.  The chain's G-buffer
     and candidate come from the first path.  light_u0 / direct_paths = [(rays, keys, light_u0,
     light sample position (N, 2) or None)] carry stratified light choices (rng.stratum) and
@@ -98,39 +98,34 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
                   bsdf_ray_per_pixel(rec, n))
     if direct_paths:
         total = direct.radiance.copy()
-        extras, whole_parts = [], []
+        extras, whole = [], []
         for rays_j, keys_j, u0_j, u2_j in direct_paths:
             rec_j = {}
-            u2 = None if u2_j is None else {"light_sample": u2_j}
             extra = trace_paths(ctx, rays_j, keys_j, max_bounces=0, want_aovs=False, light_u0=u0_j, record=rec_j,
-                                nee_only=True, first_u=u2)
+                                nee_only=True, first_u=None if u2_j is None else {"light_sample": u2_j})
             diff_direct += diffuse_direct(ctx, extra.radiance, rec_j["hits"])
             direct.nonfinite += extra.nonfinite
             extras.append(extra)
-            # Where the path's first surface takes nothing from reuse (glass, mirrors: reuse_weight 0),
-            # it is traced whole, so such pixels get 1 + len(direct_paths) path samples of their
-            # indirect light instead of the chain's one (final shading weighs that one by 1 / D).
-            whole = own_paths_rows(ctx, rec_j)
-            if len(whole):
-                z = rays_j.z_offset[whole] if isinstance(rays_j.z_offset, np.ndarray) else np.full(len(whole), rays_j.z_offset)
-                whole_parts.append((len(extras) - 1, whole, rays_j.origin[whole], rays_j.dir[whole], rays_j.tmax[whole],
-                                    rays_j.z_per_t[whole], z, keys_j[whole],
-                                    np.full(len(whole), np.nan) if u0_j is None else u0_j[whole],
-                                    np.full((len(whole), 2), np.nan) if u2_j is None else u2_j[whole]))
-        if whole_parts:
+            # Where the path's first surface takes nothing from reuse (glass, mirrors), it is traced
+            # whole, so such pixels get 1 + len(direct_paths) path samples of their indirect light
+            # instead of the chain's one (final shading weighs that one by 1 / D).
+            idx, lob = rec_j.get("first_lobes", (np.zeros(0, np.int64), None))   # none: no ray hit
+            whole.append(idx[traced_whole(ctx, reuse_weight(lob))] if len(idx) else idx)
+        if sum(len(w) for w in whole):
             # One trace for the whole paths of every direct-light path (a trace's cost is mostly per
             # bounce, not per ray, for these few rows).
-            cat = [np.concatenate([p[i] for p in whole_parts]) for i in range(2, 10)]
-            sub = type(rays)(cat[0], cat[1], cat[2], cat[3], cat[4])
-            has_u0 = direct_paths[0][2] is not None
-            has_u2 = direct_paths[0][3] is not None
-            full = trace_paths(ctx, sub, cat[5], want_aovs=False, light_u0=cat[6] if has_u0 else None,
-                               first_u={"light_sample": cat[7]} if has_u2 else None)
+            def cat(k):      # keys, light_u0 or light sample positions of the whole rows, or None
+                if direct_paths[0][k] is None:
+                    return None
+                return np.concatenate([p[k][w] for p, w in zip(direct_paths, whole)])
+            u2 = cat(3)
+            full = trace_paths(ctx, Rays.gather([(p[0], w) for p, w in zip(direct_paths, whole)]), cat(1),
+                               want_aovs=False, light_u0=cat(2), first_u=None if u2 is None else {"light_sample": u2})
             direct.nonfinite += full.nonfinite
             start = 0
-            for j, whole, *_ in whole_parts:
-                extras[j].radiance[whole] = full.radiance[start:start + len(whole)]
-                start += len(whole)
+            for extra, w in zip(extras, whole):
+                extra.radiance[w] = full.radiance[start:start + len(w)]
+                start += len(w)
         for extra in extras:
             total += extra.radiance
         direct.radiance = total / (1 + len(direct_paths))
@@ -197,13 +192,10 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     return direct, gbuf, res, own, diff_direct, first_path
 
 
-def own_paths_rows(ctx, rec: dict) -> np.ndarray:
-    """Rays of a direct-light path (its trace_paths record) whose first surface has reuse_weight 0,
-    which initial_candidates traces whole; none without bounces."""
-    if ctx.settings.max_bounces == 0 or "first_lobes" not in rec:
-        return np.zeros(0, np.int64)
-    idx, lob = rec["first_lobes"]
-    return idx[reuse_weight(lob) == 0]
+def traced_whole(ctx, wr: np.ndarray) -> np.ndarray:
+    """Where a direct-light path is traced whole (initial_candidates): its first surface takes
+    nothing from reuse (reuse_weight wr = 0); nowhere without bounces."""
+    return (wr == 0) & (ctx.settings.max_bounces > 0)
 
 
 def bsdf_ray_per_pixel(rec: dict, n: int) -> tuple:
@@ -467,9 +459,8 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
             gb = rows_of(gbuf, a, b)
             indirect = shade(ctx, gb, rows_of(res, a, b))
             wr = reuse_weight(gb.recv.lobes) * gb.valid
-            # Where reuse_weight is 0 every direct-light path was traced whole (own_paths_rows): the
-            # chain's own path is one of 1 + (D - 1) such samples.
-            own_share = np.where(wr == 0, 1.0 / D, 1.0) if ctx.settings.max_bounces > 0 else 1.0
+            # Where every direct-light path was traced whole, the chain's own path is one of D samples.
+            own_share = np.where(traced_whole(ctx, wr), 1.0 / D, 1.0)
             mixed = wr[:, None] * indirect + ((1 - wr) * own_share)[:, None] * own[a:b]
             if settings.clamp_indirect > 0:
                 # Clamp Indirect on the pixel's whole indirect estimate (Cycles clamps each path's).

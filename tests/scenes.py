@@ -94,6 +94,20 @@ def furnace_sphere(albedo=0.5, emission=0.0, point_intensity=None, subdivisions=
     return sc
 
 
+def glass_ball_in_furnace() -> Scene:
+    """The emitting furnace (emission 0.5, albedo 0.5) with a smooth glass ball filling a third of
+    the view: light reaches the glass pixels only through specular chains, evenly from all sides."""
+    from restir_gi_core.closures import Closure
+    sc = furnace_sphere(albedo=0.5, emission=0.5, subdivisions=3)
+    sc.materials.append(Material("glass", closures=(Closure("glass", params={"ior": 1.5}),)))
+    sc.meshes["ball"] = sphere_mesh(3)
+    m = np.eye(4)
+    m[:3, :3] *= 0.25
+    m[:3, 3] = 0.6 * np.array([1, 0.2, 0.1]) / np.linalg.norm([1, 0.2, 0.1])
+    sc.instances.append(Instance("ball", m, [1], "ball"))
+    return sc
+
+
 def scaled_furnace(scale, offset=0.0) -> Scene:
     """The furnace (emission 0.5, albedo 0.5) scaled by `scale` and moved `offset` along every axis,
     the camera at its centre with clip distances to match."""

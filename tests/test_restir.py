@@ -351,30 +351,15 @@ def test_camera_cut_resets_history():
     assert r.stats["reused_temporal"] == 0
 
 
-def _glass_ball_in_furnace() -> "Scene":
-    """The emitting furnace (emission 0.5, albedo 0.5) with a smooth glass ball filling a third of
-    the view: light reaches the glass pixels only through specular chains, evenly from all sides."""
-    from restir_gi_core import Instance, Material
-    from restir_gi_core.closures import Closure
-    from scenes import sphere_mesh
-    sc = furnace_sphere(albedo=0.5, emission=0.5, subdivisions=3)
-    sc.materials.append(Material("glass", closures=(Closure("glass", params={"ior": 1.5}),)))
-    sc.meshes["ball"] = sphere_mesh(3)
-    m = np.eye(4)
-    m[:3, :3] *= 0.25
-    m[:3, 3] = 0.6 * np.array([1, 0.2, 0.1]) / np.linalg.norm([1, 0.2, 0.1])
-    sc.instances.append(Instance("ball", m, [1], "ball"))
-    return sc
-
-
 @pytest.mark.slow
 def test_glass_pixels_trace_every_direct_light_path_whole():
     """Pixels whose surface takes nothing from reuse (glass: reuse_weight 0) trace each of their D
-    direct-light paths whole (restir_gi.own_paths_rows), and the chain's own path counts 1 / D: over
+    direct-light paths whole (restir_gi.traced_whole), and the chain's own path counts 1 / D: over
     those pixels the mean stays the path tracer's, and the variance over seeds falls well below the
     one-path variance (D = 4: about a quarter; at most half is required)."""
     size, seeds = 24, 12
-    sc = _glass_ball_in_furnace()
+    from scenes import glass_ball_in_furnace
+    sc = glass_ball_in_furnace()
     ref = img(render_frame(sc, RenderSettings(size, size, samples=512, max_bounces=3, seed=5)))
     first = render_frame(sc, restir(size, size, seed=0, max_bounces=3))
     glass = first.passes["Diffuse Color"][..., :3].sum(axis=2) == 0
