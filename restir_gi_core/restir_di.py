@@ -379,6 +379,13 @@ def stored_radiance(L) -> np.ndarray:
     return np.asarray(L.radiance if L.radius > 0 else L.intensity, np.float64)
 
 
+def light_entries(lights) -> tuple:
+    """Each analytic light entry's scene-light index (LightSet's `source`) and stored radiance
+    (stored_radiance), as the history keeps them for Relight."""
+    return (np.array([L.source for L in lights.analytic], np.int64),
+            np.array([stored_radiance(L) for L in lights.analytic], np.float64).reshape(-1, 3))
+
+
 class Relight:
     """Light samples reused across a change of light strength or colour, everything else about the
     lights unchanged (history.lighting_signature without strengths).  A light's radiance is linear
@@ -391,8 +398,7 @@ class Relight:
     entries are matched by their scene light (LightSet's `source`)."""
 
     def __init__(self, lights, prev_sources: np.ndarray, prev_radiance: np.ndarray):
-        cur_sources = np.array([L.source for L in lights.analytic], np.int64)
-        self.cur_radiance = np.array([stored_radiance(L) for L in lights.analytic], np.float64).reshape(-1, 3)
+        cur_sources, self.cur_radiance = light_entries(lights)
         n_prev, n_cur = len(prev_sources), len(cur_sources)
         by_source = {int(src): e for e, src in enumerate(cur_sources)}
         # previous entry -> this frame's (-1: the light is off now); emitter group and world follow

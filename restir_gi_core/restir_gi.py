@@ -497,8 +497,5 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
                        "Diffuse Indirect": diff_indirect / k, "Diffuse Color": diff_color / k})
     new_hist = History(settings.history_key(), scene.frame, scene.camera, cam_name, ctx.geom, ctx.tracer,
                        inst_keys, chains, sig, stale and not refresh, ctx, lighting, scene.origin,
-                       light_layout,
-                       np.array([L.source for L in ctx.lights.analytic], np.int64),
-                       np.array([restir_di.stored_radiance(L) for L in ctx.lights.analytic], np.float64).reshape(-1, 3)
-                       ) if chains and not cancelled else None
+                       light_layout, *restir_di.light_entries(ctx.lights)) if chains and not cancelled else None
     return new_hist, stats, cancelled
