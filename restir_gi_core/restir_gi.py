@@ -290,7 +290,15 @@ def direct_light_reuse(ctx, gbuf, keys, chain, phase, first, direct, direct_pass
     ctx.runner.map(initial, n)
     if temporal is not None:
         hist, prev, maps, relight = temporal
-        res, took = restir_di.temporal_reuse(ctx, gbuf, res, active, hist, prev, maps, keys, relight)
+
+        def temporal_chunk(a, b):
+            # Over chunks of this frame's pixels (the previous frame's buffers stay whole).  A pixel's
+            # temporal pass reads only its own fresh reservoir, so each chunk writes its rows back.
+            out, took = restir_di.temporal_reuse(ctx, rows_of(gbuf, a, b), rows_of(res, a, b), active[a:b],
+                                                 hist, prev, maps, keys[a:b], relight)
+            res.put(slice(a, b), out)
+            return took
+        took = sum(ctx.runner.map(temporal_chunk, n))
         if stats is not None:
             stats.reused_temporal_direct += took
     if s.restir_boiling_filter > 0:

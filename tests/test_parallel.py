@@ -46,6 +46,17 @@ def test_chunked_frames_equal_one_chunk(integrator):
         assert many.stats["reused_temporal"] == one.stats["reused_temporal"] > 0
 
 
+def test_chunked_restir_di_equals_one_chunk():
+    # ReSTIR DI's initial, temporal and final passes run chunk by chunk too.
+    s = RenderSettings(24, 20, samples=1, max_bounces=2, integrator="restir", seed=5, threads=2,
+                       restir_di=True, restir_direct_samples=1, restir_di_spatial_passes=1)
+    one = _render(10 ** 9, s, moving_block_box, 3)
+    many = _render(37, s, moving_block_box, 3)
+    for k in one.passes:
+        np.testing.assert_array_equal(one.passes[k], many.passes[k], err_msg=k)
+    assert many.stats["reused_temporal_direct"] == one.stats["reused_temporal_direct"] > 0
+
+
 def test_chunked_glossy_restir_equals_one_chunk():
     s = RenderSettings(20, 16, samples=1, max_bounces=2, integrator="restir", seed=1, threads=2)
     one = _render(10 ** 9, s, lambda f: glossy_box(), 2)
