@@ -67,6 +67,56 @@ def reuse_weight(lobes) -> np.ndarray:
     return np.where(lobes.transmissive() | singular, 0, 1 - share).astype(np.float32)
 
 
+def splits_specular_bounces(ctx, paths: int) -> bool:
+    """Whether light through a specular first bounce is path traced by all `paths` direct-light
+    paths (initial_candidates): only with several paths, bounces, and a material that can be
+    anything but Lambertian."""
+    return (paths > 1 and ctx.settings.max_bounces > 0 and ctx.plan.glossy
+            and any(c.kind != "diffuse" for cs in ctx.mt.closures for c in cs))
+
+
+def specular_x_s(ctx, surf) -> np.ndarray:
+    """(N,) bool: first-bounce points x_s ReSTIR GI cannot reconnect to (not rough_enough: glass,
+    mirrors, smooth gloss), from the material at the point alone (lobes seen along the normal), so
+    every path of a pixel and every frame draw the same line.  Lambertian materials are skipped."""
+    out = np.zeros(len(surf.tri), bool)
+    lambertian = np.array([all(c.kind == "diffuse" for c in cs) for cs in ctx.mt.closures], bool)
+    rows = np.flatnonzero(~lambertian[surf.material]) if len(lambertian) else np.zeros(0, np.int64)
+    if len(rows):
+        out[rows] = ~rough_enough(shading.lobes(ctx, surf.take(rows)))
+    return out
+
+
+def specular_bounce_light(ctx, rays, rec: dict, keys, skip: np.ndarray):
+    """(rows, (R, 3) light) of one direct-light path (trace_paths' record rec, with its BSDF ray):
+    where that ray's first hit is a specular_x_s, the path continued from there, weighed as the
+    chain's own path sample is (the bounce's value / pdf times the suffix's radiance, emission at
+    x_s excluded: the direct light took it, by MIS).  Paths in skip (traced whole) are left out."""
+    empty = np.zeros(0, np.int64), np.zeros((0, 3))
+    if "next_hits" not in rec or "rows" not in rec:
+        return empty
+    nh, rows = rec["next_hits"], rec["rows"]
+    hit = np.flatnonzero(nh.hit)
+    if len(skip):
+        hit = hit[~np.isin(rows[hit], skip)]
+    if len(hit) == 0:
+        return empty
+    hit = hit[specular_x_s(ctx, ctx.tracer.surface(nh, hit))]
+    if len(hit) == 0:
+        return empty
+    sub = type(rays)(rec["origin"][hit], rec["dir"][hit], np.full(len(hit), np.float32(1e30)),
+                     np.ones(len(hit), np.float32))
+    sub.z_offset = 0.0
+    first = Hits(nh.tri[hit], nh.t[hit], nh.u[hit], nh.v[hit])
+    suffix = trace_paths(ctx, sub, keys[rows[hit]], first_bounce=1, first_hits=first, skip_first_emission=True,
+                         want_aovs=False, prev_pdf=rec["pdf"][hit], prev_p=rec["vertex"][hit],
+                         prev_n=rec["normal"][hit])
+    weight = rec["bsdf_weight"][hit].astype(np.float64)
+    if "next_choice" in rec:
+        weight = weight * rec["next_weight"][hit]
+    return rows[hit], weight * suffix.radiance
+
+
 def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aovs=True, out=None, first_u=None):
     """Direct light at x_v and one BSDF-sampled reconnection candidate per pixel (paper Alg. 2).
 
@@ -77,17 +127,25 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     (most of the remaining direct-light error of the bundled animation).  Where such a path's
     first surface takes nothing from reuse (reuse_weight 0: glass, mirrors) it is traced whole
     instead (traced_whole): those pixels then have D path samples, not the chain's one, and
-    final shading weighs the chain's own one by 1 / D.  The chain's G-buffer
+    final shading weighs the chain's own one by 1 / D.  Likewise, where a path's BSDF ray at x_v
+    lands on a surface no reconnection can reach (specular_x_s: the caustics seen on a floor next to
+    a glass ball), the light through it is the mean over the D paths continued from there, and the
+    chain's candidate leaves it out (weight 0): the reservoirs estimate the light through rough x_s
+    only, the D paths the rest (splits_specular_bounces; the extra paths then keep their BSDF ray).
+    Unbiased because the split is a fixed function of the path's x_s.  The chain's G-buffer
     and candidate come from the first path.  light_u0 / direct_paths = [(rays, keys, light_u0,
     light sample position (N, 2) or None)] carry stratified light choices (rng.stratum) and
     positions (rng.stratified_2d); first_u: the first path's (trace_paths).
 
     Returns (direct SampleResult, G-buffer, initial reservoirs, own path-sample contribution,
     the Diffuse Direct pass of the direct paths, the first path's (radiance, Diffuse Direct, camera
-    emission)).  out: empty Reservoirs to fill (rows of a
+    emission), the light through specular x_s (the D paths' mean)).  out: empty Reservoirs to fill (rows of a
     frame-wide set, so chunks need no join); None: new ones.
     """
     n = len(rays.origin)
+    D = 1 + len(direct_paths)
+    split = splits_specular_bounces(ctx, D)
+    traced = np.zeros((n, 3))     # light through a specular x_s, summed over the D paths
     rec = {}
     direct = trace_paths(ctx, rays, keys, max_bounces=0, record=rec, want_aovs=want_aovs, light_u0=light_u0,
                          first_u=first_u)
@@ -101,8 +159,9 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
         extras, whole = [], []
         for rays_j, keys_j, u0_j, u2_j in direct_paths:
             rec_j = {}
+            # NEE alone saves the BSDF ray, unless the ray may find a specular x_s (split).
             extra = trace_paths(ctx, rays_j, keys_j, max_bounces=0, want_aovs=False, light_u0=u0_j, record=rec_j,
-                                nee_only=True, first_u=None if u2_j is None else {"light_sample": u2_j})
+                                nee_only=not split, first_u=None if u2_j is None else {"light_sample": u2_j})
             diff_direct += diffuse_direct(ctx, extra.radiance, rec_j["hits"])
             direct.nonfinite += extra.nonfinite
             extras.append(extra)
@@ -111,6 +170,9 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
             # instead of the chain's one (final shading weighs that one by 1 / D).
             idx, lob = rec_j.get("first_lobes", (np.zeros(0, np.int64), None))   # none: no ray hit
             whole.append(idx[traced_whole(ctx, reuse_weight(lob))] if len(idx) else idx)
+            if split:
+                rows_s, light_s = specular_bounce_light(ctx, rays_j, rec_j, keys_j, whole[-1])
+                traced[rows_s] += light_s
         if sum(len(w) for w in whole):
             # One trace for the whole paths of every direct-light path (a trace's cost is mostly per
             # bounce, not per ray, for these few rows).
@@ -137,12 +199,12 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     own = np.zeros((n, 3))
     rows = rec.get("rows", np.zeros(0, np.int64))
     if ctx.settings.max_bounces == 0 or len(rows) == 0 or "next_hits" not in rec:
-        return direct, gbuf, res, own, diff_direct, first_path
+        return direct, gbuf, res, own, diff_direct, first_path, traced / D
     nh = rec["next_hits"]
     hit = np.flatnonzero(nh.hit)
     rows_h = rows[hit]
     if len(hit) == 0:
-        return direct, gbuf, res, own, diff_direct, first_path
+        return direct, gbuf, res, own, diff_direct, first_path, traced / D
     sub_rays = type(rays)(rec["origin"][hit], rec["dir"][hit], np.full(len(hit), np.float32(1e30)),
                           np.ones(len(hit), np.float32))
     sub_rays.z_offset = 0.0
@@ -189,7 +251,15 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     res.W[rows_h] = W
     res.wsum[rows_h] = np.where(W > 0, p * W, 0.0)
     res.p_hat[rows_h], res.jterm[rows_h] = p, term
-    return direct, gbuf, res, own, diff_direct, first_path
+    if split:
+        # Light through a specular x_s is no reservoir's: the chain's own such path is one of the D
+        # paths' samples of it (where x_v takes something from reuse; elsewhere the path is whole).
+        spec = specular_x_s(ctx, surf) & (reuse_weight(gbuf.recv.lobes)[rows_h] > 0)
+        sr = rows_h[spec]
+        traced[sr] += own[sr]
+        own[sr] = 0.0
+        res.W[sr], res.wsum[sr], res.p_hat[sr] = 0.0, 0.0, 0.0
+    return direct, gbuf, res, own, diff_direct, first_path, traced / D
 
 
 def traced_whole(ctx, wr: np.ndarray) -> np.ndarray:
@@ -418,6 +488,7 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
         gbuf = concat([p[1] for p in parts], ctx.runner)
         own = np.concatenate([p[3] for p in parts])
         direct_pass = np.concatenate([p[4] for p in parts])
+        specular_bounces = np.concatenate([p[6] for p in parts])
         initial_keys = res.s_key.copy()
         tick("restir_initial", t0)
         di_history = None
@@ -469,7 +540,7 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
             wr = reuse_weight(gb.recv.lobes) * gb.valid
             # Where every direct-light path was traced whole, the chain's own path is one of D samples.
             own_share = np.where(traced_whole(ctx, wr), 1.0 / D, 1.0)
-            mixed = wr[:, None] * indirect + ((1 - wr) * own_share)[:, None] * own[a:b]
+            mixed = wr[:, None] * indirect + ((1 - wr) * own_share)[:, None] * own[a:b] + specular_bounces[a:b]
             if settings.clamp_indirect > 0:
                 # Clamp Indirect on the pixel's whole indirect estimate (Cycles clamps each path's).
                 limit = 3 * settings.clamp_indirect      # Cycles: the limit of the sum over RGB
