@@ -52,9 +52,9 @@ def test_odd_sizes_and_non_finite_weights():
     assert not out[w * 6 + 20] and out[5] and out.sum() == 1
 
 
-def _frames(builder, strength, seed, frames=5, w=48, h=36):
+def _frames(builder, strength, seed, frames=5, w=48, h=36, **kw):
     return animate(builder, RenderSettings(w, h, samples=1, max_bounces=3, integrator="restir", seed=seed,
-                                           restir_boiling_filter=strength), frames)
+                                           restir_boiling_filter=strength, **kw), frames)
 
 
 def _direct_settings(strength, seed):
@@ -64,12 +64,15 @@ def _direct_settings(strength, seed):
 
 
 def test_the_filter_removes_a_caustics_outliers_and_little_energy():
-    """The moving glass ball's caustics under ReSTIR GI: at RTXDI's strength 0.2 the brightest pixel
-    of the last frame falls (12.5 -> 4.9 over three seeds, measured) while the image mean moves by a
-    few percent (2.4 %); on the diffuse box nothing boils and the image stays as it is."""
+    """The moving glass ball's caustics in ReSTIR GI's reservoirs: at RTXDI's strength 0.2 the
+    brightest pixel of the last frame falls (10.3 -> 3.7 over three seeds, measured) while the image
+    mean moves by a few percent (2.4 %); on the diffuse box nothing boils and the image stays as it
+    is.  One direct-light path per chain: with the default four, light through the ball is path
+    traced by all of them and never enters a reservoir (restir_gi.splits_specular_bounces), and
+    the brightest pixel is 6.3 with or without the filter (measured)."""
     peak, mean, dropped = {}, {}, {}
     for s in (0.0, 0.2):
-        runs = [_frames(glass_box, s, seed) for seed in range(3)]
+        runs = [_frames(glass_box, s, seed, restir_direct_samples=1) for seed in range(3)]
         last = [r[-1].passes["Combined"][..., :3].astype(np.float64) for r in runs]
         peak[s] = np.mean([im.max() for im in last])
         mean[s] = np.mean([im.mean() for im in last])
