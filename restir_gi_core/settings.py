@@ -38,7 +38,9 @@ class RenderSettings:
     # Two passes: lower error per second than one on the bundled indirect-lit scenes (README, Speed)
     restir_spatial_passes: int = 2
     restir_neighbours: int = 5
-    restir_radius: float = 0.1           # initial spatial radius, fraction of the larger image side
+    # Initial spatial radius, a fraction of the larger image side.  0.05 (8 px at 160x90) measured a
+    # lower error than 0.1 on the directly lit scenes and the same on the others (README, Speed).
+    restir_radius: float = 0.05
     restir_m_cap: int = 20               # temporal confidence cap
     restir_max_age: int = 30             # frames a sample may live
     restir_unbiased: bool = True         # pairwise MIS + visibility rays; False = 1/M, no rays
