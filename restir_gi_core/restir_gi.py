@@ -27,7 +27,8 @@ from .parallel import concat, rows_of
 from .path_record import PathRecord, SceneChange
 from .path_tracer import SampleResult, add_denoising_features, suffix_vertices, trace_paths
 from .reservoir import Reservoirs
-from .shift import reconnection, rough_enough, target, transmittance_to, visible
+from .shift import (reconnection, rough_enough, specular_x_s, splits_specular_bounces, target, transmittance_to,
+                    visible)
 from .spatial_reuse import spatial_reuse
 from .temporal_reuse import temporal_pass
 from .tracer import Hits
@@ -67,24 +68,13 @@ def reuse_weight(lobes) -> np.ndarray:
     return np.where(lobes.transmissive() | singular, 0, 1 - share).astype(np.float32)
 
 
-def splits_specular_bounces(ctx, paths: int) -> bool:
-    """Whether light through a specular first bounce is path traced by all `paths` direct-light
-    paths (initial_candidates): only with several paths, bounces, and a material that can be
-    anything but Lambertian."""
-    return (paths > 1 and ctx.settings.max_bounces > 0 and ctx.plan.glossy
-            and any(c.kind != "diffuse" for cs in ctx.mt.closures for c in cs))
-
-
-def specular_x_s(ctx, surf) -> np.ndarray:
-    """(N,) bool: first-bounce points x_s ReSTIR GI cannot reconnect to (not rough_enough: glass,
-    mirrors, smooth gloss), from the material at the point alone (lobes seen along the normal), so
-    every path of a pixel and every frame draw the same line.  Lambertian materials are skipped."""
-    out = np.zeros(len(surf.tri), bool)
-    lambertian = np.array([all(c.kind == "diffuse" for c in cs) for cs in ctx.mt.closures], bool)
-    rows = np.flatnonzero(~lambertian[surf.material]) if len(lambertian) else np.zeros(0, np.int64)
-    if len(rows):
-        out[rows] = ~rough_enough(shading.lobes(ctx, surf.take(rows)))
-    return out
+def _camera_weighted(light, prefix, rows):
+    """light (R, 3) of paths `rows` times each path's own camera-ray weight at its x_v (trace_paths'
+    "prefix": the transparent surfaces it passed; None: 1)."""
+    if prefix is None:
+        return light
+    w = np.take(prefix, rows, axis=0)
+    return light * (w if w.ndim == 2 else w[:, None])
 
 
 def specular_bounce_light(ctx, rays, rec: dict, keys, skip: np.ndarray):
@@ -172,7 +162,7 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
             whole.append(idx[traced_whole(ctx, reuse_weight(lob))] if len(idx) else idx)
             if split:
                 rows_s, light_s = specular_bounce_light(ctx, rays_j, rec_j, keys_j, whole[-1])
-                traced[rows_s] += light_s
+                traced[rows_s] += _camera_weighted(light_s, rec_j.get("prefix"), rows_s)
         if sum(len(w) for w in whole):
             # One trace for the whole paths of every direct-light path (a trace's cost is mostly per
             # bounce, not per ray, for these few rows).
@@ -256,7 +246,7 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
         # paths' samples of it (where x_v takes something from reuse; elsewhere the path is whole).
         spec = specular_x_s(ctx, surf) & (reuse_weight(gbuf.recv.lobes)[rows_h] > 0)
         sr = rows_h[spec]
-        traced[sr] += own[sr]
+        traced[sr] += _camera_weighted(own[sr], rec.get("prefix"), sr)
         own[sr] = 0.0
         res.W[sr], res.wsum[sr], res.p_hat[sr] = 0.0, 0.0, 0.0
     return direct, gbuf, res, own, diff_direct, first_path, traced / D
@@ -540,14 +530,17 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
             wr = reuse_weight(gb.recv.lobes) * gb.valid
             # Where every direct-light path was traced whole, the chain's own path is one of D samples.
             own_share = np.where(traced_whole(ctx, wr), 1.0 / D, 1.0)
-            mixed = wr[:, None] * indirect + ((1 - wr) * own_share)[:, None] * own[a:b] + specular_bounces[a:b]
+            mixed = wr[:, None] * indirect + ((1 - wr) * own_share)[:, None] * own[a:b]
+            if gb.weight is not None:    # the camera ray's weight at x_v (transparent surfaces before it)
+                mixed = mixed * gb.weight
+            # The light through specular x_s carries each path's own camera weight already.
+            mixed = mixed + specular_bounces[a:b]
             if settings.clamp_indirect > 0:
-                # Clamp Indirect on the pixel's whole indirect estimate (Cycles clamps each path's).
+                # Clamp Indirect on the pixel's whole indirect estimate (Cycles clamps each path's,
+                # camera weight included).
                 limit = 3 * settings.clamp_indirect      # Cycles: the limit of the sum over RGB
                 total = np.abs(mixed).sum(axis=1)
                 mixed = mixed * np.where(total > limit, limit / np.where(total > 0, total, 1), 1.0)[:, None]
-            if gb.weight is not None:    # the camera ray's weight at x_v (transparent surfaces before it)
-                mixed = mixed * gb.weight
             # Cycles-style light passes: light divided by the diffuse colour (Combined = (Dir + Ind) *
             # Col + emission).  Direct: per direct-light path, with that path's own surface
             # (diffuse_direct); indirect belongs to the chain's G-buffer surface.

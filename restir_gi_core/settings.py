@@ -84,8 +84,10 @@ class RenderSettings:
 
     def history_key(self) -> tuple:
         """Settings that must match for reservoirs of one frame to be reused on the next."""
+        # restir_direct_samples: with several, light through a specular x_s stays out of the
+        # reservoirs (restir_gi.initial_candidates); with one, it is in them.
         return (self.width, self.height, self.samples, self.max_bounces, self.restir_unbiased, self.restir_target,
-                self.pixel_aspect, self.transparent_max_bounces, self.transmission_bounces)
+                self.pixel_aspect, self.transparent_max_bounces, self.transmission_bounces, self.restir_direct_samples)
 
     def as_dict(self) -> dict:
         return asdict(self)

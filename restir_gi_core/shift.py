@@ -12,6 +12,7 @@ import numpy as np
 
 from . import bsdf
 from . import geometry as g
+from . import shading
 from .geometry import luminance
 from .gbuffer import Receivers
 from .tracer import SHADOW_EPSILON
@@ -186,3 +187,23 @@ def visible(tracer, recv: Receivers, xs: np.ndarray, ns: np.ndarray, rows=None) 
     # A receiver behind the sample's side cannot see it (x_s is only offset towards its own side).
     front = g.dot(d, np.asarray(ns, np.float32)) < 0
     return clear_between(tracer, g.offset_ray_origin(xv, xv_err, ng, d), sample_origins(xs, ns), front)
+
+
+def splits_specular_bounces(ctx, paths: int) -> bool:
+    """Whether light through a specular first bounce is path traced by all `paths` direct-light
+    paths (initial_candidates): only with several paths, bounces, and a material that can be
+    anything but Lambertian."""
+    return (paths > 1 and ctx.settings.max_bounces > 0 and ctx.plan.glossy
+            and any(c.kind != "diffuse" for cs in ctx.mt.closures for c in cs))
+
+
+def specular_x_s(ctx, surf) -> np.ndarray:
+    """(N,) bool: first-bounce points x_s ReSTIR GI cannot reconnect to (not rough_enough: glass,
+    mirrors, smooth gloss), from the material at the point alone (lobes seen along the normal), so
+    every path of a pixel and every frame draw the same line.  Lambertian materials are skipped."""
+    out = np.zeros(len(surf.tri), bool)
+    lambertian = np.array([all(c.kind == "diffuse" for c in cs) for cs in ctx.mt.closures], bool)
+    rows = np.flatnonzero(~lambertian[surf.material]) if len(lambertian) else np.zeros(0, np.int64)
+    if len(rows):
+        out[rows] = ~rough_enough(shading.lobes(ctx, surf.take(rows)))
+    return out

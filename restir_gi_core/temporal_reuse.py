@@ -19,7 +19,7 @@ from .path_tracer import replay_suffix
 from .reservoir import Reservoirs
 from .resampling import combine
 from .rng import mix64
-from .shift import jacobian_from_terms, jacobian_ok, reconnection, visible
+from .shift import jacobian_from_terms, jacobian_ok, reconnection, specular_x_s, splits_specular_bounces, visible
 from .tracer import Surface, barycentric_point
 
 
@@ -140,6 +140,11 @@ def temporal_pass(ctx, gbuf, canon: Reservoirs, hist, chain_prev, maps, u, refre
     ctri = ctx.geom.flat_index(cinst, R.s_prim)
     ptri_s = pg.flat_index(R.s_inst, R.s_prim)
     movable = R.has_sample & R.s_rough & (ctri >= 0) & (ptri_s >= 0)
+    if splits_specular_bounces(ctx, s.restir_direct_samples) and movable.any():
+        # Light through a specular x_s is the direct-light paths' (restir_gi.initial_candidates):
+        # a sample whose x_s has become specular since (an animated material) carries none.
+        mv = np.flatnonzero(movable)
+        movable[mv] = ~specular_x_s(ctx, Surface.at(ctx.geom, ctri[mv], R.s_b1[mv], R.s_b2[mv]))
     ctri_safe = np.where(movable, ctri, 0)
     xs_t = np.where(movable[:, None], interpolate(ctx.geom, ctri_safe, R.s_b1, R.s_b2), R.xs)
     ns_t = np.where(movable[:, None], g.scale(np.take(ctx.geom.ng, ctri_safe, axis=0), R.s_side), R.ns)
