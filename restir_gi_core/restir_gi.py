@@ -78,11 +78,12 @@ def _camera_weighted(light, prefix, rows):
 
 
 def specular_bounce_light(ctx, rays, rec: dict, keys, skip: np.ndarray):
-    """(rows, (R, 3) light) of one direct-light path (trace_paths' record rec, with its BSDF ray):
+    """(rows, (R, 3) light, non-finite contributions zeroed) of one direct-light path (trace_paths'
+    record rec, with its BSDF ray):
     where that ray's first hit is a specular_x_s, the path continued from there, weighed as the
     chain's own path sample is (the bounce's value / pdf times the suffix's radiance, emission at
     x_s excluded: the direct light took it, by MIS).  Paths in skip (traced whole) are left out."""
-    empty = np.zeros(0, np.int64), np.zeros((0, 3))
+    empty = np.zeros(0, np.int64), np.zeros((0, 3)), 0
     if "next_hits" not in rec or "rows" not in rec:
         return empty
     nh, rows = rec["next_hits"], rec["rows"]
@@ -104,7 +105,7 @@ def specular_bounce_light(ctx, rays, rec: dict, keys, skip: np.ndarray):
     weight = rec["bsdf_weight"][hit].astype(np.float64)
     if "next_choice" in rec:
         weight = weight * rec["next_weight"][hit]
-    return rows[hit], weight * suffix.radiance
+    return rows[hit], weight * suffix.radiance, suffix.nonfinite
 
 
 def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aovs=True, out=None, first_u=None):
@@ -161,8 +162,9 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
             idx, lob = rec_j.get("first_lobes", (np.zeros(0, np.int64), None))   # none: no ray hit
             whole.append(idx[traced_whole(ctx, reuse_weight(lob))] if len(idx) else idx)
             if split:
-                rows_s, light_s = specular_bounce_light(ctx, rays_j, rec_j, keys_j, whole[-1])
+                rows_s, light_s, bad = specular_bounce_light(ctx, rays_j, rec_j, keys_j, whole[-1])
                 traced[rows_s] += _camera_weighted(light_s, rec_j.get("prefix"), rows_s)
+                direct.nonfinite += bad
         if sum(len(w) for w in whole):
             # One trace for the whole paths of every direct-light path (a trace's cost is mostly per
             # bounce, not per ray, for these few rows).
@@ -244,7 +246,8 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     if split:
         # Light through a specular x_s is no reservoir's: the chain's own such path is one of the D
         # paths' samples of it (where x_v takes something from reuse; elsewhere the path is whole).
-        spec = specular_x_s(ctx, surf) & (reuse_weight(gbuf.recv.lobes)[rows_h] > 0)
+        # The split's predicate at the point the ray hit, built as for the other paths (tracer.surface).
+        spec = specular_x_s(ctx, ctx.tracer.surface(first)) & (reuse_weight(gbuf.recv.lobes)[rows_h] > 0)
         sr = rows_h[spec]
         traced[sr] += _camera_weighted(own[sr], rec.get("prefix"), sr)
         own[sr] = 0.0
