@@ -22,7 +22,7 @@ SCENE = os.path.join(ROOT, "blend_scenes", "animation.blend")
 FLAMENCO_SCRIPT = os.path.join(ROOT, "addon", "devtools", "farm_templates", "restir_gi_render.js")
 STAND_IN = os.path.join(ROOT, "tests", "farm", "flamenco_stand_in.js")
 OPENJD = os.path.join(os.path.dirname(sys.executable), "openjd")
-# What a Flamenco worker matches in Blender's output (internal/worker/command_blender.go), Blender 5.0's
+# What a Flamenco worker matches in Blender's output (its worker's command_blender.go), Blender 5.0's
 # "render | " log prefix included.
 SAVED = re.compile(r"(?:^|(?:render\s+\|\s+))Saved: '(.*)'")
 LOCAL_BLENDER = f"{shlex.quote(sys.executable)} {shlex.quote(BUILD)} blender"
