@@ -77,6 +77,25 @@ def _camera_weighted(light, prefix, rows):
     return light * (w if w.ndim == 2 else w[:, None])
 
 
+def continue_from_x_s(ctx, rays, rec: dict, keys, hit: np.ndarray, path=None, record=None):
+    """The direct-light path of trace_paths' record rec continued from its BSDF ray's hits `hit`
+    (x_s; emission there excluded, the direct light took it by MIS): (x_s hits, suffix
+    SampleResult, the weight the path sample multiplies L_o by: the bounce's value / pdf as the
+    path took it, times the transparent surfaces it passed on the way to x_s)."""
+    nh, rows = rec["next_hits"], rec["rows"]
+    sub = type(rays)(rec["origin"][hit], rec["dir"][hit], np.full(len(hit), np.float32(1e30)),
+                     np.ones(len(hit), np.float32))
+    sub.z_offset = 0.0
+    first = Hits(nh.tri[hit], nh.t[hit], nh.u[hit], nh.v[hit])
+    suffix = trace_paths(ctx, sub, keys[rows[hit]], first_bounce=1, first_hits=first, skip_first_emission=True,
+                         want_aovs=False, prev_pdf=rec["pdf"][hit], prev_p=rec["vertex"][hit],
+                         prev_n=rec["normal"][hit], path=path, record=record)
+    weight = rec["bsdf_weight"][hit].astype(np.float64)
+    if "next_choice" in rec:
+        weight = weight * rec["next_weight"][hit]
+    return first, suffix, weight
+
+
 def specular_bounce_light(ctx, rays, rec: dict, keys, skip: np.ndarray):
     """(rows, (R, 3) light, non-finite contributions zeroed) of one direct-light path (trace_paths'
     record rec, with its BSDF ray):
@@ -95,16 +114,7 @@ def specular_bounce_light(ctx, rays, rec: dict, keys, skip: np.ndarray):
     hit = hit[specular_x_s(ctx, ctx.tracer.surface(nh, hit))]
     if len(hit) == 0:
         return empty
-    sub = type(rays)(rec["origin"][hit], rec["dir"][hit], np.full(len(hit), np.float32(1e30)),
-                     np.ones(len(hit), np.float32))
-    sub.z_offset = 0.0
-    first = Hits(nh.tri[hit], nh.t[hit], nh.u[hit], nh.v[hit])
-    suffix = trace_paths(ctx, sub, keys[rows[hit]], first_bounce=1, first_hits=first, skip_first_emission=True,
-                         want_aovs=False, prev_pdf=rec["pdf"][hit], prev_p=rec["vertex"][hit],
-                         prev_n=rec["normal"][hit])
-    weight = rec["bsdf_weight"][hit].astype(np.float64)
-    if "next_choice" in rec:
-        weight = weight * rec["next_weight"][hit]
+    _first, suffix, weight = continue_from_x_s(ctx, rays, rec, keys, hit)
     return rows[hit], weight * suffix.radiance, suffix.nonfinite
 
 
@@ -197,16 +207,12 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     rows_h = rows[hit]
     if len(hit) == 0:
         return direct, gbuf, res, own, diff_direct, first_path, traced / D
-    sub_rays = type(rays)(rec["origin"][hit], rec["dir"][hit], np.full(len(hit), np.float32(1e30)),
-                          np.ones(len(hit), np.float32))
-    sub_rays.z_offset = 0.0
-    first = Hits(nh.tri[hit], nh.t[hit], nh.u[hit], nh.v[hit])
     # The suffixes are recorded straight into the reservoirs' path fields (row rows_h[i] for path i).
     path = PathRecord(res.path_pt, res.path_kind, res.path_tri, rows=rows_h)
     rec_s = {}
-    suffix = trace_paths(ctx, sub_rays, keys[rows_h], first_bounce=1, first_hits=first, skip_first_emission=True,
-                         want_aovs=False, prev_pdf=rec["pdf"][hit], prev_p=rec["vertex"][hit],
-                         prev_n=rec["normal"][hit], path=path, record=rec_s)
+    # own_weight: the pixel's own path sample is the bounce's value / pdf as the path took it (a
+    # refraction or a singular lobe too, which the reconnection's f cos cannot express), times L_o.
+    first, suffix, own_weight = continue_from_x_s(ctx, rays, rec, keys, hit, path=path, record=rec_s)
     # x_s's surface as the suffix computed it (every first hit is a surface hit).
     if "frame" in rec_s and len(rec_s["frame"][0]) == len(hit):
         surf, lob_s = rec_s["frame"][1], rec_s["frame"][7]
@@ -220,14 +226,10 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     p, _, term = reconnection(gbuf.recv.take(rows_h, lean=not ctx.plan.glossy), surf.p,
                               Lo, ctx.plan.glossy, ctx.settings.restir_target == "radiance", ns, want_fcos=False)
     pdf = rec["pdf"][hit]
-    # The pixel's own path sample: the bounce's value / pdf as the path took it (a refraction or a
-    # singular lobe too, which the reconnection's f cos cannot express), times L_o.
-    own_weight = rec["bsdf_weight"][hit].astype(np.float64)
     if "next_choice" in rec:
         # Transparent surfaces between x_v and x_s: the candidate's pdf includes the choices that
-        # passed them and stopped at x_s; its own contribution has their weights (transparency.py).
+        # passed them and stopped at x_s (own_weight has their weights, transparency.py).
         pdf = pdf * rec["next_choice"][hit]
-        own_weight = own_weight * rec["next_weight"][hit]
     with np.errstate(divide="ignore", invalid="ignore"):
         W = np.where((p > 0) & (pdf > 0), 1.0 / np.where(pdf > 0, pdf, 1), 0.0)   # W = w/(M p_hat) = 1/pdf
     own[rows_h] = own_weight * Lo
