@@ -68,8 +68,8 @@ class RestirGISceneSettings(bpy.types.PropertyGroup):
         ("NEVER", "Never", "Keep stored radiance (the paper's behaviour; lags when lights change)", 2)))
     refresh_period: IntProperty(name="Refresh Period", default=6, min=1, max=100)
     target: EnumProperty(name="Target", default="BRDF", items=(
-        ("BRDF", "Radiance x BSDF", "lum(L_o) max(eps, f cos): best for each pixel", 0),
-        ("RADIANCE", "Radiance", "lum(L_o), the paper's Eq. 10: reuses better across different normals", 1)))
+        ("BRDF", "Radiance x BSDF", "|f cos L_o|, the norm of its RGB: best for each pixel", 0),
+        ("RADIANCE", "Radiance", "|L_o|, the paper's Eq. 10: reuses better across different normals", 1)))
     direct_samples: IntProperty(name="Direct Light Samples", default=4, min=1, max=64,
                                 description="Camera samples per chain for direct light, each with one light "
                                             "sample (ReSTIR GI resamples indirect light only)")

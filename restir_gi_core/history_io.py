@@ -29,13 +29,14 @@ from .restir_di import LightReservoirs
 from .scene import Camera, FlatGeometry
 from .tracer import Tracer
 
-FORMAT = 14  # 2: isotropic error bounds stored as (N,); 3: suffix path records and the lighting signature;
+FORMAT = 15  # 2: isotropic error bounds stored as (N,); 3: suffix path records and the lighting signature;
              # 4: each reservoir's target and Jacobian term at its holder; 5: float32 sample points and L_o;
              # 6: each receiver's BSDF lobes; 7: with their bump- and normal-mapped normals;
              # 8: Cycles' closures (microfacet lobes with sample weights); 9: sheen lobes (ltc_a, ltc_b);
              # 10: ReSTIR DI's light reservoirs; 11: the render-space origin; 12: the cache key;
              # 13: the light layout, sources and radiance (ReSTIR DI across light strength changes);
-             # 14: no reservoir holds light through a specular x_s (with several direct-light paths)
+             # 14: no reservoir holds light through a specular x_s (with several direct-light paths);
+             # 15: targets are the RGB norm of the contribution (shift.py), no longer luminance products
 _GEOM = ("v0", "v1", "v2", "ng", "area", "corner_normals", "smooth", "material", "instance", "primitive",
          "inst_tri_count", "tri_lookup")
 _GBUF = ("valid", "tri", "inst", "prim", "b1", "b2", "depth")

@@ -9,10 +9,11 @@ point light, or a direction (the sun, the world).  Its contribution at a receive
 
     F(x, y) = f(x, w_i) |cos| Le(y -> x) V(x, y)     (Cycles' eval f |cos|; Le times 1/d^2 for a delta point),
 
-measured in the solid angle of x.  The target is p_hat = lum(F) without V.  Moving a surface point
-from receiver p to receiver q changes solid angle by J = (cos_y,q / d_q^2) / (cos_y,p / d_p^2), the
-reconnection Jacobian of ReSTIR GI with x_s on the light (a delta point and a direction keep their
-measure: J = 1).  The estimator is F(x_v, y) W with W = w_sum / p_hat(y) (Eq. 6-7).
+measured in the solid angle of x.  The target is p_hat = |F| (the norm of its RGB, as in shift.py)
+without V.  Moving a surface point from receiver p to receiver q changes solid angle by
+J = (cos_y,q / d_q^2) / (cos_y,p / d_p^2), the reconnection Jacobian of ReSTIR GI with x_s on the
+light (a delta point and a direction keep their measure: J = 1).  The estimator is F(x_v, y) W
+with W = w_sum / p_hat(y) (Eq. 6-7).
 
 Where it runs (``eligible``): receivers whose reflected light a light sample alone estimates without
 unbounded weights: diffuse and rough surfaces (ReSTIR GI's rough_enough) that refract nothing and
@@ -32,10 +33,9 @@ from . import microfacet as mf
 from . import rng as rng_mod
 from . import shading
 from .gbuffer import Receivers, similar
-from .geometry import luminance
 from .lights import DELTA_HALF_ANGLE, receiver_normals
 from .resampling import combine, contribution_weight, pick, select_clean
-from .shift import jacobian_from_terms, jacobian_ok, receiver_origins, rough_enough
+from .shift import jacobian_from_terms, jacobian_ok, receiver_origins, rgb_norm, rough_enough
 from .temporal_reuse import previous_pixels
 from .tracer import RAY_TMAX, SHADOW_EPSILON, barycentric_point
 from .transparency import transmittance
@@ -154,7 +154,7 @@ def evaluate(ctx, recv: Receivers, res: LightReservoirs, want_pdf: bool = False)
     fcos, bpdf = _fcos(recv, wi.astype(np.float32), ctx.plan.glossy)
     F = fcos * Le
     F = np.where(np.isfinite(F), F, 0.0)
-    p = np.maximum(luminance(F), 0.0)
+    p = rgb_norm(F[:, 0], F[:, 1], F[:, 2])       # the norm of the RGB contribution, as ReSTIR GI's target
     jterm = np.where(p > 0, jterm, 0.0)
     if want_pdf:
         return F, p, jterm, wi, dist, np.where(kind == POINT, 0.0, bpdf)    # no BSDF ray reaches a delta light

@@ -46,7 +46,7 @@ class RenderSettings:
     restir_unbiased: bool = True         # pairwise MIS + visibility rays; False = 1/M, no rays
     restir_refresh: str = "every_frame"  # L_o of reused samples: every_frame, every_n, never
     restir_refresh_period: int = 6       # for every_n (the paper validates every 6th frame)
-    restir_target: str = "brdf"          # brdf: lum(L_o) max(eps, f cos); radiance: lum(L_o) (Eq. 10)
+    restir_target: str = "brdf"          # brdf: |f cos L_o| (RGB norm, shift.py); radiance: |L_o| (Eq. 10)
     restir_direct_samples: int = 4       # camera paths per chain for direct light (without ReSTIR DI)
     restir_boiling_filter: float = 0.0   # RTXDI's boiling filter strength, 0 = off (boiling_filter.py)
     # ReSTIR DI (restir_di.py): direct light resampled from light-sample candidates, reused spatially

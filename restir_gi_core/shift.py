@@ -13,20 +13,19 @@ import numpy as np
 from . import bsdf
 from . import geometry as g
 from . import shading
-from .geometry import luminance
 from .gbuffer import Receivers
 from .tracer import SHADOW_EPSILON
 from .transparency import transmittance
 
-# p_hat = (lum(L_o) + delta) * max(eps, lum(f cos)).  eps = 0: a floor on f cos keeps p_hat up at grazing
-# angles where the BSDF's sampling pdf (~ cos) goes to 0, so p_hat / pdf -- and W -- is unbounded there,
-# and a reused grazing sample becomes a firefly.  Without the floor p_hat / pdf = (lum(L_o) + delta) *
-# albedo is bounded, and nothing is lost: the integrand f cos L_o is 0 wherever f cos is.
-TARGET_FLOOR = 0.0
-# delta = 0: support comes from the canonical (fresh) candidate, and the temporal MIS weight uses the previous
-# frame's own radiance (replayed there when the scene changed).  A positive delta lets zero-radiance samples
-# win with W ~ sum(w) / delta, which turns into fireflies once a replay gives them radiance.
-RADIANCE_FLOOR = 0.0
+# p_hat = |f cos * L_o|, the Euclidean norm of the RGB contribution.  Among scalar pdfs for an RGB
+# integrand, the one proportional to its norm minimises the sum of the three channels' variances
+# (minimising sum_c int f_c^2 / p over pdfs p gives p ~ sqrt(sum_c f_c^2): Cauchy-Schwarz).
+# lum(L_o) * lum(f cos), the paper's Eq. 9 in luminance, weighs blue at 0.07 and red at 0.21: a
+# sample coloured away from green wins rarely and then with a large W (a red wall's light on a white
+# wall comes as red speckles), and it keeps light a receiver absorbs (green on a red wall) in p_hat.
+# No floor on either factor: p_hat > 0 wherever the contribution is, which is all unbiasedness asks
+# (a floor on f cos would make grazing samples with pdf ~ cos win with unbounded W; a floor on L_o
+# lets zero-radiance samples win, which turn into fireflies once a replay gives them radiance).
 J_MIN, J_MAX = 0.1, 10.0   # reconnection Jacobians outside this range are rejected (both directions)
 ROUGH_ENOUGH = 0.5     # x_s roughness needed to reconnect (RTXDI minSecondaryRoughness): Lambertian L_o
 
@@ -38,9 +37,10 @@ def rough_enough(lobes) -> np.ndarray:
     return lobes.roughness_at_least(ROUGH_ENOUGH) & ~lobes.transmissive()
 
 
-def radiance_term(Lo: np.ndarray) -> np.ndarray:
-    """The radiance factor of the target function, lum(L_o) + delta, from (N, 3) L_o."""
-    return np.maximum(luminance(Lo), 0) + RADIANCE_FLOOR
+def rgb_norm(c0, c1, c2) -> np.ndarray:
+    """(N,) float64 Euclidean norm of RGB given as three (N,) columns: the target's scalar (above)."""
+    c0, c1, c2 = (np.asarray(c, np.float64) for c in (c0, c1, c2))
+    return np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
 
 
 def reconnection(recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, radiance_only: bool = False,
@@ -48,8 +48,7 @@ def reconnection(recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, 
     """p_hat of samples (xs, Lo) at receivers, without visibility (see target), f*cos (RGB, zero where
     p_hat is; None unless want_fcos) and the receiver's half of the reconnection Jacobian, cos phi /
     d^2 at x_s (0 where grazing, back-facing or without ns); one connection vector serves all three.
-    f*cos is formed channel by channel: the resampling passes need only its luminance.  Lo: (N, 3)
-    RGB, or (N,) radiance_term(L_o) when the caller has it already."""
+    f*cos is formed channel by channel (the resampling passes need only p_hat).  Lo: (N, 3) RGB."""
     # float32 throughout (the difference of two float32 points is correctly rounded, so d keeps 24
     # bits relative to its own length however close the points); float64 from the Jacobian term on.
     one = np.float32(1)
@@ -79,9 +78,8 @@ def reconnection(recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, 
             term = np.where((d2_64 > 0) & (cos_s > 0), cos_s / np.where(d2_64 > 0, d2_64, 1), 0.0)
     else:
         term = np.zeros(len(d2))
-    lum_L = Lo if Lo.ndim == 1 else radiance_term(Lo)
-    p = lum_L if radiance_only else lum_L * np.maximum(
-        TARGET_FLOOR, luminance(fc).astype(np.float64))
+    Lc = [Lo[:, k] for k in range(3)]
+    p = rgb_norm(*Lc) if radiance_only else rgb_norm(*(fc[k] * Lc[k] for k in range(3)))
     p = np.where(ok & np.isfinite(p), p, 0.0)
     fcos = None
     if want_fcos:
@@ -95,9 +93,10 @@ def target(recv: Receivers, xs: np.ndarray, Lo: np.ndarray, glossy: bool, radian
            ns: np.ndarray | None = None):
     """p_hat of samples (xs, Lo) at receivers, without visibility; also returns f*cos (RGB).
 
-    Default: p_hat = (lum(L_o) + delta) * max(eps, lum(f cos)) (the paper's Eq. 9 in luminance); radiance_only gives the
-    paper's Eq. 10, p_hat = lum(L_o) + delta.  Zero outside the receiver's hemisphere, for invalid
-    rows, and (given the sample's oriented normal ns) for receivers behind x_s: L_o belongs to one side.
+    Default: p_hat = |f cos * L_o| (the paper's Eq. 9, f cos L_o, as the norm of its RGB: see the
+    module's constants); radiance_only gives the paper's Eq. 10, p_hat = |L_o|.  Zero outside the
+    receiver's hemisphere, for invalid rows, and (given the sample's oriented normal ns) for
+    receivers behind x_s: L_o belongs to one side.
     """
     p, fcos, _term = reconnection(recv, xs, Lo, glossy, radiance_only, ns)
     return p, fcos

@@ -22,7 +22,7 @@ from .gbuffer import similar
 from .parallel import concat, rows_of
 from .reservoir import Reservoirs
 from .resampling import combine, pick
-from .shift import (clear_between, jacobian_from_terms, jacobian_ok, radiance_term, receiver_origins, reconnection,
+from .shift import (clear_between, jacobian_from_terms, jacobian_ok, receiver_origins, reconnection,
                     sample_origins)
 
 MIN_RADIUS = 3.0
@@ -36,7 +36,7 @@ def spatial_reuse(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_ind
     # Each pixel's target of its own sample and its Jacobian term (the denominator of every shift of
     # that sample away from it), as the stage that gave the pixel its sample computed them.
     term_own = res.jterm
-    p_own, lum_own = np.empty(n), np.empty(n)
+    p_own = np.empty(n)
     # Both ends of every visibility ray, once per pass: a shift is tested only where its target
     # accepted the sample, so the ray leaves x_v on its normal's side and reaches x_s on its own.
     unbiased = ctx.settings.restir_unbiased
@@ -44,24 +44,23 @@ def spatial_reuse(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_ind
 
     def per_pixel(a, b):     # every chunk fills its own rows
         p_own[a:b] = res.p_hat[a:b] * (res.has_sample[a:b] & gbuf.valid[a:b])
-        lum_own[a:b] = radiance_term(res.Lo[a:b])
         if unbiased:
             ends[0][a:b] = receiver_origins(rows_of(gbuf.recv, a, b))
             ends[1][a:b] = sample_origins(res.xs[a:b], res.ns[a:b])
     ctx.runner.map(per_pixel, n)
-    parts = ctx.runner.map(lambda a, b: spatial_pass(ctx, gbuf, res, p_own, term_own, lum_own, radius, keys,
+    parts = ctx.runner.map(lambda a, b: spatial_pass(ctx, gbuf, res, p_own, term_own, radius, keys,
                                                      pass_index, a, b, ends), n)
     stats.reused_spatial += sum(reused for _, reused in parts)
     return concat([r for r, _ in parts], ctx.runner)
 
 
-def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.ndarray, lum_own: np.ndarray,
+def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.ndarray,
                  radius: np.ndarray, keys, pass_index: int, a: int, b: int, ends=None):
     """The reservoirs of pixels a..b-1 after one spatial pass, and how many took a neighbour's sample.
 
     p_own, term_own: every pixel's target of its own sample and its Jacobian term (the stored
     Reservoirs.p_hat / jterm), looked up for the neighbours: J of a shift = the destination's term /
-    the source's.  lum_own: every pixel's radiance_term of its sample's L_o; ends: every pixel's
+    the source's.  ends: every pixel's
     (receiver_origins, sample_origins), the two ends of its visibility rays (unbiased mode)."""
     s = ctx.settings
     k = s.restir_neighbours
@@ -99,10 +98,8 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
     radiance_only = s.restir_target == "radiance"
     glossy = ctx.plan.glossy
     recv_q = gbuf.recv.take(rows, lean=not glossy)
-    # Only the fields the shifts read are gathered (whole reservoirs would be 14 arrays each time);
-    # L_o only through its luminance (radiance_term, one column instead of three).
-    C_xs, C_ns = (np.take(f, rows, axis=0) for f in (res.xs, res.ns))
-    C_lum = np.take(lum_own, rows)
+    # Only the fields the shifts read are gathered (whole reservoirs would be 14 arrays each time).
+    C_xs, C_ns, C_Lo = (np.take(f, rows, axis=0) for f in (res.xs, res.ns, res.Lo))
     C_has = (np.take(res.s_inst, rows) >= 0) & (np.take(res.W, rows) > 0)
     C_shiftable = C_has & np.take(res.s_rough, rows)
     # A neighbour's target of its own sample is its canonical target: look it up by pixel.
@@ -120,7 +117,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
         W_src = np.take(res.W, src)
         cols["c_i"][j][live] = np.take(res.M, src)
         # Neighbour's sample shifted to q.
-        p, _, term = reconnection(rq, n_xs, np.take(lum_own, src), glossy, radiance_only, n_ns,
+        p, _, term = reconnection(rq, n_xs, np.take(res.Lo, src, axis=0), glossy, radiance_only, n_ns,
                                   want_fcos=False)
         J = jacobian_from_terms(term, np.take(term_own, src))
         okj = (np.take(res.s_inst, src) >= 0) & (W_src > 0) & np.take(res.s_rough, src) & jacobian_ok(J)
@@ -134,7 +131,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
             # Canonical sample shifted to the neighbour, for the canonical MIS weight.
             rn = gbuf.recv.take(src, lean=not glossy)
             c_xs, c_ns = np.take(C_xs, live, axis=0), np.take(C_ns, live, axis=0)
-            pc, _, term_c = reconnection(rn, c_xs, np.take(C_lum, live), glossy, radiance_only, c_ns,
+            pc, _, term_c = reconnection(rn, c_xs, np.take(C_Lo, live, axis=0), glossy, radiance_only, c_ns,
                                          want_fcos=False)
             Jc = jacobian_from_terms(term_c, np.take(term_q, live))
             pc *= np.take(C_shiftable, live) & jacobian_ok(Jc)

@@ -26,7 +26,7 @@ def term(xs, ns, xv):
     ng = g.safe_normalize(np.asarray(xs, np.float64) - xv).astype(np.float32)   # receivers facing x_s
     recv = Receivers(xv32, np.zeros(n, np.float32), ng, ng, None, None, np.ones((n, 1), np.float32),
                      np.zeros(n, np.int32), np.ones(n, bool), Lobes.of_materials(MT, np.zeros(n, np.int32), False))
-    return reconnection(recv, xs, np.ones(n), False, ns=np.asarray(ns, np.float32), want_fcos=False)[2]
+    return reconnection(recv, xs, np.ones((n, 3)), False, ns=np.asarray(ns, np.float32), want_fcos=False)[2]
 
 
 def jacobian(xs, ns, xv_src, xv_dst):
@@ -124,3 +124,25 @@ def test_reuse_from_neighbours_only_is_unbiased_and_needs_the_jacobian():
     for wrong in ("none", "inverted"):
         mw, sew = _neighbour_only_estimate(wrong)
         assert abs(mw - expect) > 10 * max(se, sew), wrong
+
+
+def test_target_is_the_norm_of_the_rgb_contribution():
+    """p_hat = |f cos L_o| (shift.py): light a receiver absorbs has no target (green light on a red
+    wall), light of one colour counts by its size whatever its colour (blue light on a white wall
+    as much as green), and every value is the norm of albedo/pi cos L_o computed here."""
+    mt = MaterialTable.from_materials([Material(diffuse=(0.8, 0.0, 0.0)), Material(diffuse=(0.5, 0.5, 0.5))])
+    n = 6
+    mat = np.array([0, 0, 1, 1, 1, 1], np.int32)
+    nrm = np.tile(np.float32([0, 0, 1]), (n, 1))
+    recv = Receivers(np.zeros((n, 3), np.float32), np.zeros(n, np.float32), nrm, nrm, None, None,
+                     np.ones((n, 1), np.float32), mat, np.ones(n, bool), Lobes.of_materials(mt, mat, False))
+    xs = np.float32([[0, 0, 2], [0, 0, 2], [0, 0, 2], [0, 0, 2], [1, 0, 1], [0, 3, 4]])
+    Lo = np.array([[0, 1, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [2, 1, 0.5], [0.3, 0.2, 0.1]])
+    p, fcos, _ = reconnection(recv, xs, Lo, False, ns=-xs / np.linalg.norm(xs, axis=1, keepdims=True))
+    albedo = np.array([[0.8, 0, 0], [0.5, 0.5, 0.5]])[mat]
+    cos = xs[:, 2] / np.linalg.norm(xs, axis=1)
+    expected = np.linalg.norm(albedo / np.pi * cos[:, None] * Lo, axis=1)
+    assert p[0] == 0 and p[1] > 0
+    assert p[2] == pytest.approx(p[3], rel=1e-6)
+    np.testing.assert_allclose(p, expected, rtol=1e-5)
+    np.testing.assert_allclose(fcos, albedo / np.pi * cos[:, None], rtol=1e-5)
