@@ -521,9 +521,14 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
         radius = (history.chains[c].radius.copy() if use_hist and c < len(history.chains)
                   else np.full(n, max(3.0, settings.restir_radius * max(settings.width, settings.height))))
         t0 = time.perf_counter()
+        shaded = None    # the last spatial pass's light over all its candidates (spatial_reuse.py)
         if ctx.plan.spatial_reuse:
-            for k in range(settings.restir_spatial_passes):
-                res = spatial_reuse(ctx, gbuf, res, radius, keys, k, stats)
+            passes = settings.restir_spatial_passes
+            for k in range(passes):
+                if k == passes - 1:
+                    res, shaded = spatial_reuse(ctx, gbuf, res, radius, keys, k, stats, shade_all=True)
+                else:
+                    res = spatial_reuse(ctx, gbuf, res, radius, keys, k, stats)
         tick("spatial_reuse", t0)
         t0 = time.perf_counter()
 
@@ -531,7 +536,7 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
             """Final shading of pixels a..b-1, added to the film and the passes (each chunk writes
             only its own rows); returns the number of non-finite pixels zeroed."""
             gb = rows_of(gbuf, a, b)
-            indirect = shade(ctx, gb, rows_of(res, a, b))
+            indirect = shade(ctx, gb, rows_of(res, a, b)) if shaded is None else shaded[a:b]
             wr = reuse_weight(gb.recv.lobes) * gb.valid
             # Where every direct-light path was traced whole, the chain's own path is one of D samples.
             own_share = np.where(traced_whole(ctx, wr), 1.0 / D, 1.0)

@@ -12,7 +12,16 @@ they still sum to 1 there); a hidden sample has zero integrand, so its weight is
 stored target then includes visibility, as the next pass's MIS weights need.  It only costs
 variance where neighbours' samples are often hidden from this pixel (a chosen hidden sample
 leaves the pixel without indirect light).  The chosen sample's ray doubles as the final
-visibility ray (shading casts none in unbiased mode)."""
+visibility ray (shading casts none in unbiased mode).
+
+The last pass is shaded with every candidate (shade_all): its selection picks candidate j with
+probability w_j / sum(w) and then shades f_j V_j sum(w) / p_hat_j, so the expectation of that over
+the selection, sum_j w_j f_j V_j / p_hat_j, has the same mean with none of the selection's noise
+(Rao-Blackwell).  f_j = f cos L_o of candidate j at this pixel; it costs a visibility ray to each
+candidate instead of the chosen one (k rays more per pixel than the selection's one).  A pixel's
+light then comes from up to k + 1 samples of different colour and size instead of one, which is
+most of the noise of reuse where the light arriving comes in several colours (a Cornell box's
+walls).  The pass still selects: its reservoirs give the passes (M, reused) and the stats."""
 from __future__ import annotations
 
 import numpy as np
@@ -23,15 +32,18 @@ from .parallel import concat, rows_of
 from .reservoir import Reservoirs
 from .resampling import combine, pick
 from .shift import (clear_between, jacobian_from_terms, jacobian_ok, receiver_origins, reconnection,
-                    sample_origins)
+                    sample_origins, transmittance_to, visible)
 
 MIN_RADIUS = 3.0
 SPATIAL_M_CAP = 500.0  # the paper's spatial cap
 
 
-def spatial_reuse(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_index: int, stats) -> Reservoirs:
+def spatial_reuse(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_index: int, stats,
+                  shade_all: bool = False):
     """One spatial pass over the frame, in pixel chunks on all threads (parallel.py).  Every chunk
-    reads the whole input frame; radius is updated in place (each chunk writes its own rows)."""
+    reads the whole input frame; radius is updated in place (each chunk writes its own rows).
+    Returns the reservoirs, and with shade_all the pass's indirect light of every pixel, (N, 3)
+    float64 f cos L_o W over all its candidates (module doc), which replaces restir_gi.shade."""
     n = len(res)
     # Each pixel's target of its own sample and its Jacobian term (the denominator of every shift of
     # that sample away from it), as the stage that gave the pixel its sample computed them.
@@ -49,14 +61,18 @@ def spatial_reuse(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_ind
             ends[1][a:b] = sample_origins(res.xs[a:b], res.ns[a:b])
     ctx.runner.map(per_pixel, n)
     parts = ctx.runner.map(lambda a, b: spatial_pass(ctx, gbuf, res, p_own, term_own, radius, keys,
-                                                     pass_index, a, b, ends), n)
-    stats.reused_spatial += sum(reused for _, reused in parts)
-    return concat([r for r, _ in parts], ctx.runner)
+                                                     pass_index, a, b, ends, shade_all), n)
+    stats.reused_spatial += sum(part[1] for part in parts)
+    out = concat([part[0] for part in parts], ctx.runner)
+    if not shade_all:
+        return out
+    return out, np.concatenate([part[2] for part in parts])
 
 
 def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.ndarray,
-                 radius: np.ndarray, keys, pass_index: int, a: int, b: int, ends=None):
-    """The reservoirs of pixels a..b-1 after one spatial pass, and how many took a neighbour's sample.
+                 radius: np.ndarray, keys, pass_index: int, a: int, b: int, ends=None, shade_all: bool = False):
+    """The reservoirs of pixels a..b-1 after one spatial pass, and how many took a neighbour's sample
+    (and with shade_all their indirect light over all candidates, (b - a, 3): module doc).
 
     p_own, term_own: every pixel's target of its own sample and its Jacobian term (the stored
     Reservoirs.p_hat / jterm), looked up for the neighbours: J of a shift = the destination's term /
@@ -67,8 +83,9 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
     # The spatial result is only shaded (the history keeps the temporal reservoirs): no path records.
     out = res.rows_copy(a, b, paths=False)
     rows = a + np.flatnonzero(gbuf.valid[a:b])
+    light = np.zeros((b - a, 3)) if shade_all else None
     if k == 0 or len(rows) == 0:
-        return out, 0
+        return (out, 0, light) if shade_all else (out, 0)
     W_, H_ = s.width, s.height
     n = len(rows)
     px, py = rows % W_, rows // W_
@@ -107,6 +124,8 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
     term_q = np.take(term_own, rows)
     cols = {name: [np.zeros(n) for _ in range(k)] for name in ("c_i", "p_q_yi", "W_i", "J_i", "p_i_own", "p_i_yc",
                                                                "term")}
+    fcos_i = [None] * k       # shade_all: f cos of candidate j at q, (len(live_j), 3), and its rows
+    live_i = [np.zeros(0, np.int64)] * k
     for j in range(k):
         live = np.flatnonzero(sim[j])
         if len(live) == 0:
@@ -117,8 +136,10 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
         W_src = np.take(res.W, src)
         cols["c_i"][j][live] = np.take(res.M, src)
         # Neighbour's sample shifted to q.
-        p, _, term = reconnection(rq, n_xs, np.take(res.Lo, src, axis=0), glossy, radiance_only, n_ns,
-                                  want_fcos=False)
+        p, fc, term = reconnection(rq, n_xs, np.take(res.Lo, src, axis=0), glossy, radiance_only, n_ns,
+                                   want_fcos=shade_all)
+        if shade_all:
+            fcos_i[j], live_i[j] = fc, live
         J = jacobian_from_terms(term, np.take(term_own, src))
         okj = (np.take(res.s_inst, src) >= 0) & (W_src > 0) & np.take(res.s_rough, src) & jacobian_ok(J)
         p *= okj      # without visibility: the chosen sample's ray follows the selection (module doc)
@@ -151,6 +172,9 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
         hidden = int(len(took) - seen.sum())
     else:
         hidden = 0
+    if shade_all:
+        light[rows - a] = _shade_candidates(ctx, recv_q, rows, C_xs, C_ns, C_Lo, p_c, w, nb, fcos_i, live_i,
+                                            cols["p_q_yi"], res, ends, None if s.restir_unbiased else M)
     o = rows[took] - a
     for name in res.sample_fields(paths=False):
         getattr(out, name)[o] = np.take(getattr(res, name), src, axis=0)
@@ -162,4 +186,59 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
     # Adaptive radius: halve where no neighbour could contribute, down to 3 px.
     reused_any = np.logical_or.reduce([x > 0 for x in w[1:]])
     radius[rows] = np.where(reused_any, radius[rows], np.maximum(MIN_RADIUS, radius[rows] * 0.5))
+    if shade_all:
+        return out, len(took) - hidden, light
     return out, len(took) - hidden
+
+
+def _shade_candidates(ctx, recv_q, rows, C_xs, C_ns, C_Lo, p_c, w, nb, fcos_i, live_i, p_q_yi, res, ends, M):
+    """sum_j w_j f_j V_j / p_hat_j over the canonical sample and the k shifted ones (module doc), at
+    the receivers recv_q of pixels `rows`: (len(rows), 3) float64.  w: combine's resampling weights
+    (canonical first); M: None in unbiased mode, else the 1/M normaliser of biased mode (whose
+    selection-based shading tests every sample's visibility; unbiased mode's canonical sample was
+    tested where it was made or shifted here)."""
+    glossy = ctx.plan.glossy
+    n = len(rows)
+    est = np.zeros((n, 3))
+
+    def coefficient(wj, pj, sel):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            c = np.where(pj > 0, wj / np.where(pj > 0, pj, 1), 0.0)
+            if M is not None:
+                c = c / np.where(M[sel] > 0, M[sel], 1)
+        return np.where(np.isfinite(c), c, 0.0)
+
+    def add(sel, coef, recv, xs, ns, Lo, fc, seen):
+        contrib = fc * Lo * (coef * seen)[:, None]
+        if ctx.plan.alpha:    # through transparent surfaces on the way (the target saw T > 0)
+            contrib *= transmittance_to(ctx, recv, xs, ns)
+        est[sel] += contrib
+
+    # The canonical sample.
+    c0 = coefficient(w[0], p_c, slice(None))
+    sel = np.flatnonzero(c0 > 0)
+    if len(sel):
+        rq = recv_q.take(sel, lean=not glossy)
+        xs, ns, Lo = np.take(C_xs, sel, axis=0), np.take(C_ns, sel, axis=0), np.take(C_Lo, sel, axis=0)
+        _p, fc, _t = reconnection(rq, xs, Lo, glossy, False, ns)
+        seen = np.ones(len(sel)) if M is None else visible(ctx.visibility, rq, xs, ns)
+        add(sel, c0[sel], rq, xs, ns, Lo, fc, seen)
+    # Each neighbour's sample shifted here: its visibility from this pixel.
+    for j in range(len(fcos_i)):
+        live = live_i[j]
+        if len(live) == 0:
+            continue
+        cj = coefficient(w[j + 1][live], p_q_yi[j][live], live)
+        keep = np.flatnonzero(cj > 0)
+        if len(keep) == 0:
+            continue
+        sel = live[keep]
+        src = nb[j][sel]
+        xs, ns, Lo = (np.take(f, src, axis=0) for f in (res.xs, res.ns, res.Lo))
+        rq = recv_q.take(sel, lean=not glossy)
+        if ends is not None:
+            seen = clear_between(ctx.visibility, np.take(ends[0], rows[sel], axis=0), np.take(ends[1], src, axis=0))
+        else:
+            seen = visible(ctx.visibility, rq, xs, ns)
+        add(sel, cj[keep], rq, xs, ns, Lo, fcos_i[j][keep], seen.astype(np.float64))
+    return np.where(np.isfinite(est), est, 0.0)

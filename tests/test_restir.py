@@ -125,28 +125,41 @@ def test_thin_wall_test_can_fail(monkeypatch):
     assert img(res[-1])[:, :15].max() > 0.0
 
 
-def _held_sample_visibility(monkeypatch, unbiased):
-    """Fraction of the samples reaching final shading (W > 0) that a visibility ray finds visible."""
+def _held_sample_visibility(monkeypatch, unbiased, passes):
+    """Fraction of the samples final shading takes as they are that a visibility ray finds visible:
+    those reaching shade() (no spatial pass), or the pixels' own samples entering the last spatial
+    pass (shaded over all candidates, spatial_reuse.py), W > 0."""
     import restir_gi_core.restir_gi as rg
     seen = []
-    shade = rg.shade
+    shade, spatial = rg.shade, rg.spatial_reuse
+
+    def check(ctx, gbuf, res):
+        rows = np.flatnonzero(res.has_sample & gbuf.valid & (res.W > 0))
+        seen.append(rg.visible(ctx.tracer, gbuf.recv.take(rows), res.xs[rows], res.ns[rows]))
 
     def checking_shade(ctx, gbuf, res):
-        rows = np.flatnonzero(res.has_sample & gbuf.valid)
-        recv = gbuf.recv.take(rows)
-        seen.append(rg.visible(ctx.tracer, recv, res.xs[rows], res.ns[rows]))
+        check(ctx, gbuf, res)
         return shade(ctx, gbuf, res)
+
+    def checking_spatial(ctx, gbuf, res, *a, shade_all=False):
+        if shade_all:
+            check(ctx, gbuf, res)
+        return spatial(ctx, gbuf, res, *a, shade_all=shade_all)
     monkeypatch.setattr(rg, "shade", checking_shade)
+    monkeypatch.setattr(rg, "spatial_reuse", checking_spatial)
     animate(lambda f: thin_wall(), restir(32, 32, samples=2, seed=4, restir_neighbours=8, restir_radius=0.5,
-                                          restir_unbiased=unbiased), 3)
+                                          restir_unbiased=unbiased, restir_spatial_passes=passes), 3)
+    assert len(seen) == 6
     return np.concatenate(seen).mean()
 
 
-def test_unbiased_shading_needs_no_final_visibility_ray(monkeypatch):
-    """shade() skips the final ray in unbiased mode: every held sample was traced from, or tested
-    visible from, the pixel's x_v.  The biased mode (no visibility in reuse) is the negative control."""
-    assert _held_sample_visibility(monkeypatch, True) == 1.0
-    assert _held_sample_visibility(monkeypatch, False) < 0.99
+@pytest.mark.parametrize("passes", [0, 1, 2])
+def test_unbiased_shading_needs_no_final_visibility_ray(monkeypatch, passes):
+    """Unbiased mode casts no final ray for a pixel's own sample (shade(), and the canonical sample of
+    the last spatial pass): every held sample was traced from, or tested visible from, the pixel's
+    x_v.  The biased mode (no visibility in reuse) is the negative control."""
+    assert _held_sample_visibility(monkeypatch, True, passes) == 1.0
+    assert _held_sample_visibility(monkeypatch, False, passes) < 1.0     # 0.998 with 0 or 1 pass, 0.71 with 2
 
 
 @pytest.mark.parametrize("builder", [moving_block_box, lambda f: __import__("scenes").glossy_box()])
