@@ -155,7 +155,8 @@ def write_report(out, doc_path):
               "frame's history, which `restir_temporal` gates), so *ReSTIR DI only* reuses light samples through DI's spatial",
               "pass alone.  The DI rows trace one direct-light camera path per chain (`restir_direct_samples=1`: DI replaces",
               "that path's share), the others "
-              + (f"`restir_direct_samples={st['default_direct_samples']}` (the default)." if "default_direct_samples" in st
+              + (f"`restir_direct_samples={st['default_direct_samples']}` (the default) unless the table gives another."
+                 if "default_direct_samples" in st
                  else "the default `restir_direct_samples`.")]
     L += ["", "## Summary", "",
           "Efficiency ratios of equal-error times (> 1: the first is more efficient); *equal samples*: relMSE(path tracing at",
