@@ -18,7 +18,7 @@ The last pass is shaded with every candidate (shade_all): its selection picks ca
 probability w_j / sum(w) and then shades f_j V_j sum(w) / p_hat_j, so the expectation of that over
 the selection, sum_j w_j f_j V_j / p_hat_j, has the same mean with none of the selection's noise
 (Rao-Blackwell).  f_j = f cos L_o of candidate j at this pixel; it costs a visibility ray to each
-candidate instead of the chosen one (k rays more per pixel than the selection's one).  A pixel's
+neighbour's candidate (k rays per pixel more than a pass that only selects).  A pixel's
 light then comes from up to k + 1 samples of different colour and size instead of one, which is
 most of the noise of reuse where the light arriving comes in several colours (a Cornell box's
 walls).  The pass still selects: its reservoirs give the passes (M, reused) and the stats."""
@@ -76,8 +76,8 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
 
     p_own, term_own: every pixel's target of its own sample and its Jacobian term (the stored
     Reservoirs.p_hat / jterm), looked up for the neighbours: J of a shift = the destination's term /
-    the source's.  ends: every pixel's
-    (receiver_origins, sample_origins), the two ends of its visibility rays (unbiased mode)."""
+    the source's.  ends: every pixel's (receiver_origins, sample_origins), the two ends of its
+    visibility rays (unbiased mode)."""
     s = ctx.settings
     k = s.restir_neighbours
     # The spatial result is only shaded (the history keeps the temporal reservoirs): no path records.
