@@ -18,7 +18,8 @@ The last pass is shaded with every candidate (shade_all): its selection picks ca
 probability w_j / sum(w) and then shades f_j V_j sum(w) / p_hat_j, so the expectation of that over
 the selection, sum_j w_j f_j V_j / p_hat_j, has the same mean with none of the selection's noise
 (Rao-Blackwell).  f_j = f cos L_o of candidate j at this pixel; it costs a visibility ray to each
-neighbour's candidate (k rays per pixel more than a pass that only selects).  A pixel's
+neighbour's candidate (k - 1 rays per pixel more than a pass that only selects: the chosen one's
+ray serves both).  A pixel's
 light then comes from up to k + 1 samples of different colour and size instead of one, which is
 most of the noise of reuse where the light arriving comes in several colours (a Cornell box's
 walls).  The pass still selects: its reservoirs give the passes (M, reused) and the stats."""
@@ -164,17 +165,29 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
         cols[name] for name in ("c_i", "p_q_yi", "W_i", "J_i", "p_i_own", "p_i_yc")), u, s.restir_unbiased)
     took = np.flatnonzero(choice >= 0)
     src = pick(nb, choice)[took]
+    tested = None
+    if shade_all:
+        light[rows - a], tested = _shade_candidates(ctx, recv_q, rows, C_xs, C_ns, C_Lo, p_c, w, nb, fcos_i,
+                                                    live_i, cols["p_q_yi"], res, ends,
+                                                    None if s.restir_unbiased else M)
     if s.restir_unbiased and len(took):
-        # The chosen neighbour sample's visibility from this pixel (the canonical one was tested).
-        seen = clear_between(ctx.visibility, np.take(ends[0], rows[took], axis=0), np.take(ends[1], src, axis=0))
+        # The chosen neighbour sample's visibility from this pixel (the canonical one was tested);
+        # shading over all candidates has traced it already wherever it had weight.
+        seen = np.zeros(len(took), bool)
+        todo = np.arange(len(took))
+        if tested is not None:
+            done, vis = tested
+            known = done[took, choice[took]]
+            seen[known] = vis[took[known], choice[took[known]]]
+            todo = np.flatnonzero(~known)
+        if len(todo):
+            seen[todo] = clear_between(ctx.visibility, np.take(ends[0], rows[took[todo]], axis=0),
+                                       np.take(ends[1], src[todo], axis=0))
         W[took] *= seen
         p_sel[took] *= seen
         hidden = int(len(took) - seen.sum())
     else:
         hidden = 0
-    if shade_all:
-        light[rows - a] = _shade_candidates(ctx, recv_q, rows, C_xs, C_ns, C_Lo, p_c, w, nb, fcos_i, live_i,
-                                            cols["p_q_yi"], res, ends, None if s.restir_unbiased else M)
     o = rows[took] - a
     for name in res.sample_fields(paths=False):
         getattr(out, name)[o] = np.take(getattr(res, name), src, axis=0)
@@ -196,10 +209,13 @@ def _shade_candidates(ctx, recv_q, rows, C_xs, C_ns, C_Lo, p_c, w, nb, fcos_i, l
     the receivers recv_q of pixels `rows`: (len(rows), 3) float64.  w: combine's resampling weights
     (canonical first); M: None in unbiased mode, else the 1/M normaliser of biased mode (whose
     selection-based shading tests every sample's visibility; unbiased mode's canonical sample was
-    tested where it was made or shifted here)."""
+    tested where it was made or shifted here).  Also returns, with `ends` (unbiased mode), which
+    neighbour samples' visibility it traced and what it found ((len(rows), k) bool each), else None."""
     glossy = ctx.plan.glossy
     n = len(rows)
     est = np.zeros((n, 3))
+    k = len(fcos_i)
+    tested = (np.zeros((n, k), bool), np.zeros((n, k), bool)) if ends is not None else None
 
     def coefficient(wj, pj, sel):
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -224,7 +240,7 @@ def _shade_candidates(ctx, recv_q, rows, C_xs, C_ns, C_Lo, p_c, w, nb, fcos_i, l
         seen = np.ones(len(sel)) if M is None else visible(ctx.visibility, rq, xs, ns)
         add(sel, c0[sel], rq, xs, ns, Lo, fc, seen)
     # Each neighbour's sample shifted here: its visibility from this pixel.
-    for j in range(len(fcos_i)):
+    for j in range(k):
         live = live_i[j]
         if len(live) == 0:
             continue
@@ -238,7 +254,8 @@ def _shade_candidates(ctx, recv_q, rows, C_xs, C_ns, C_Lo, p_c, w, nb, fcos_i, l
         rq = recv_q.take(sel, lean=not glossy)
         if ends is not None:
             seen = clear_between(ctx.visibility, np.take(ends[0], rows[sel], axis=0), np.take(ends[1], src, axis=0))
+            tested[0][sel, j], tested[1][sel, j] = True, seen
         else:
             seen = visible(ctx.visibility, rq, xs, ns)
         add(sel, cj[keep], rq, xs, ns, Lo, fcos_i[j][keep], seen.astype(np.float64))
-    return np.where(np.isfinite(est), est, 0.0)
+    return np.where(np.isfinite(est), est, 0.0), tested
