@@ -631,8 +631,14 @@ def spatial_reuse(ctx, gbuf, res: LightReservoirs, active: np.ndarray, keys: np.
     return out
 
 
-def shade(ctx, gbuf, res: LightReservoirs, active: np.ndarray) -> np.ndarray:
-    """(N, 3) float64: F(x_v, y) V W at the active pixels (a final visibility ray for each)."""
+def shade(ctx, gbuf, res: LightReservoirs, active: np.ndarray, tested: bool = False) -> np.ndarray:
+    """(N, 3) float64: F(x_v, y) V W at the active pixels (a final visibility ray for each).
+
+    tested: every held sample passed a visibility test from its own receiver in this frame's
+    geometry, so V = 1 wherever W > 0 and no ray is cast.  That holds in unbiased mode: the initial
+    RIS tests the chosen candidate, temporal and spatial reuse test the sample they move here, and a
+    failed test sets W = 0.  Not with transparent surfaces (V is their transmittance, the tests
+    keep only whether it is > 0), nor in biased mode (reuse casts no rays)."""
     n = len(res)
     out = np.zeros((n, 3))
     rows = np.flatnonzero(active & (res.kind != NONE) & (res.W > 0))
@@ -641,6 +647,8 @@ def shade(ctx, gbuf, res: LightReservoirs, active: np.ndarray) -> np.ndarray:
     recv = gbuf.recv.take(rows, lean=not ctx.plan.glossy)
     smp = res.take(rows)
     F, _p, _t, wi, dist = evaluate(ctx, recv, smp)
-    V = visibility(ctx, recv, smp, wi, dist)
-    out[rows] = F * V * smp.W[:, None]
+    if tested and not ctx.plan.alpha:
+        out[rows] = F * smp.W[:, None]
+    else:
+        out[rows] = F * visibility(ctx, recv, smp, wi, dist) * smp.W[:, None]
     return np.where(np.isfinite(out), out, 0.0)

@@ -380,7 +380,8 @@ def direct_light_reuse(ctx, gbuf, keys, chain, phase, first, direct, direct_pass
     light = np.zeros((n, 3))
 
     def final(a, b):
-        light[a:b] = restir_di.shade(ctx, rows_of(gbuf, a, b), res.take(np.arange(a, b)), active[a:b])
+        light[a:b] = restir_di.shade(ctx, rows_of(gbuf, a, b), res.take(np.arange(a, b)), active[a:b],
+                                     tested=s.restir_unbiased)
     ctx.runner.map(final, n)
     if s.clamp_direct > 0:
         limit = 3 * s.clamp_direct         # Cycles: the limit of the sum over RGB

@@ -170,6 +170,37 @@ def test_light_samples_are_reused_over_frames_without_bias():
     assert_unbiased(rel)
 
 
+@pytest.mark.parametrize("unbiased", [True, False])
+def test_unbiased_direct_shading_needs_no_final_visibility_ray(monkeypatch, unbiased):
+    """Final shading casts no visibility ray in unbiased mode (restir_di.shade, tested): every sample
+    it is given there is seen from its pixel, after temporal reuse (the camera moves) and a spatial
+    pass.  The check traces the ray anyway.  Biased mode, whose reuse tests nothing, is the negative
+    control: there some samples are occluded, and shading still casts its ray."""
+    from scenes import animate
+    from restir_gi_core import restir_di
+    seen, flags = [], []
+    original = restir_di.shade
+
+    def checked(ctx, gbuf, res, active, tested=False):
+        rows = np.flatnonzero(active & (res.kind != restir_di.NONE) & (res.W > 0))
+        recv, smp = gbuf.recv.take(rows), res.take(rows)
+        _F, _p, _t, wi, dist = restir_di.evaluate(ctx, recv, smp)
+        seen.append(restir_di.visibility(ctx, recv, smp, wi, dist).max(axis=1))
+        flags.append(tested)
+        return original(ctx, gbuf, res, active, tested)
+    monkeypatch.setattr(restir_di, "shade", checked)
+    s = RenderSettings(SIZE, SIZE, samples=2, max_bounces=0, seed=5, integrator="restir", restir_di=True,
+                       restir_direct_samples=1, restir_di_spatial_passes=1, restir_unbiased=unbiased)
+    res = animate(_moving_camera_box, s, 4)
+    assert res[-1].stats["reused_temporal_direct"] > 0
+    v = np.concatenate(seen)
+    assert len(v) > SIZE * SIZE and all(f == unbiased for f in flags)
+    if unbiased:
+        assert np.all(v == 1)
+    else:
+        assert np.mean(v == 0) > 0.005
+
+
 def _changing_lights(frame):
     """The several-lights box, the camera moving, and every light changing strength or colour from
     frame to frame: the small bright disk is off on frames 1-2 (so the other lights' entry numbers
