@@ -151,7 +151,7 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
                 prev_p=None, prev_n=None, skip_first_emission: bool = False, want_aovs: bool = True,
                 max_bounces: int | None = None, record: dict | None = None,
                 light_u0: np.ndarray | None = None, path=None, nee_only: bool = False,
-                first_u: dict | None = None) -> SampleResult:
+                first_u: dict | None = None, skip_first_nee=None) -> SampleResult:
     """Trace one path per ray and return per-ray radiance (and first-hit AOVs).
 
     keys: one random key per ray (rng.path_keys).  A path suffix starts with first_bounce > 0:
@@ -167,6 +167,9 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
     first_u: {"light_sample" / "bsdf": (N, 2)}: the 2D numbers of the first vertex's light sample
     position and BSDF direction, when the caller stratifies them across a pixel's samples
     (rng.stratified_2d).
+    skip_first_nee(lobes, points) -> (R,) bool: the camera ray's first vertices that take no light
+    sample (ReSTIR DI estimates their direct light instead, restir_gi.direct_light_reuse); record
+    receives them as "nee_skipped" (rows).  Their BSDF ray and its emission are traced as usual.
     path: a path_record.PathRecord of max_bounces + 2 - first_bounce vertices, filled with each
     path's vertices and shadow rays (the temporal pass skips replays that cannot differ).
     nee_only (with max_bounces = 0): direct light from the light sample alone, without MIS and
@@ -329,8 +332,22 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
                 u[:, 0] = light_u0[pix]
             if first and first_u is not None and "light_sample" in first_u:
                 u[:, 1:3] = first_u["light_sample"][pix]
-            next_event(ctx, surf, lob, ng, ns, t, b, wo_l, beta, u, acc, pix, path, depth - first_bounce,
-                       mis=True if solo is None else ~solo, passes=passes, nrm=recv_n)
+            mis = True if solo is None else ~solo
+            if first and camera and skip_first_nee is not None:
+                skip = skip_first_nee(lob, surf.p)
+                if record is not None:
+                    record["nee_skipped"] = pix[skip]
+                k = np.flatnonzero(~skip)
+                if len(k) < len(pix):
+                    def tk(a):
+                        return None if a is None else np.take(a, k, axis=0)
+                    next_event(ctx, surf.take(k), lob.take(k), tk(ng), tk(ns), tk(t), tk(b), tk(wo_l), tk(beta),
+                               tk(u), acc, pix[k], path, depth - first_bounce,
+                               mis=mis if solo is None else mis[k], passes=passes[k], nrm=tk(recv_n))
+                    mis = None
+            if mis is not None:
+                next_event(ctx, surf, lob, ng, ns, t, b, wo_l, beta, u, acc, pix, path, depth - first_bounce,
+                           mis=mis, passes=passes, nrm=recv_n)
         if solo is not None:
             if solo.all():
                 break

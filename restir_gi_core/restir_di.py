@@ -85,19 +85,20 @@ class LightReservoirs:
         return LightReservoirs(**{f.name: getattr(self, f.name).copy() for f in fields(self)})
 
 
-def eligible(ctx, recv: Receivers, bsdf_candidates: bool) -> np.ndarray:
-    """(N,) bool: receivers whose direct light ReSTIR DI estimates (module doc).  With a BSDF-sampled
-    candidate (MIS bounds every candidate's weight): every surface without a refracting or singular
-    lobe.  Without one: diffuse and rough surfaces away from area-sampled emitters."""
-    lob = recv.lobes
+def eligible(ctx, lob, xv: np.ndarray, bsdf_candidates: bool) -> np.ndarray:
+    """(R,) bool: surface points xv with BSDF lobes lob whose direct light ReSTIR DI estimates
+    (module doc).  With a BSDF-sampled candidate (MIS bounds every candidate's weight): every
+    surface without a refracting or singular lobe.  Without one: diffuse and rough surfaces away
+    from area-sampled emitters.  Asked of the camera paths' first vertices, which then take no
+    light sample of their own (path_tracer.trace_paths skip_first_nee)."""
     if bsdf_candidates:
-        ok = recv.valid & ~lob.transmissive()
+        ok = ~lob.transmissive()
         if lob.mf is not None:
             ok &= ~np.any(lob.present() & (lob.mf.alpha.astype(np.float64) ** 2 <= mf.ROUGHNESS_SQ_THRESH), axis=1)
         return ok
-    ok = recv.valid & rough_enough(lob) & ~lob.transmissive()
+    ok = rough_enough(lob) & ~lob.transmissive()
     if ok.any():
-        ok &= ~ctx.lights.near_area_emitter(recv.xv)
+        ok &= ~ctx.lights.near_area_emitter(xv)
     return ok
 
 

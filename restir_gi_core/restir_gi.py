@@ -118,7 +118,8 @@ def specular_bounce_light(ctx, rays, rec: dict, keys, skip: np.ndarray):
     return rows[hit], weight * suffix.radiance, suffix.nonfinite
 
 
-def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aovs=True, out=None, first_u=None):
+def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aovs=True, out=None, first_u=None,
+                       direct_reuse=None):
     """Direct light at x_v and one BSDF-sampled reconnection candidate per pixel (paper Alg. 2).
 
     Direct light (which ReSTIR GI does not resample) is the mean of 1 + len(direct_paths) camera
@@ -136,11 +137,14 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     Unbiased because the split is a fixed function of the path's x_s.  The chain's G-buffer
     and candidate come from the first path.  light_u0 / direct_paths = [(rays, keys, light_u0,
     light sample position (N, 2) or None)] carry stratified light choices (rng.stratum) and
-    positions (rng.stratified_2d); first_u: the first path's (trace_paths).
+    positions (rng.stratified_2d); first_u: the first path's (trace_paths).  direct_reuse: ReSTIR
+    DI's eligibility (lobes, points) -> bool, where DI will replace the first path's direct light:
+    those first vertices take no light sample (trace_paths skip_first_nee).
 
     Returns (direct SampleResult, G-buffer, initial reservoirs, own path-sample contribution,
     the Diffuse Direct pass of the direct paths, the first path's (radiance, Diffuse Direct, camera
-    emission), the light through specular x_s (the D paths' mean)).  out: empty Reservoirs to fill (rows of a
+    emission, BSDF ray (bsdf_ray_per_pixel), the pixels ReSTIR DI takes over (N,) bool), the light
+    through specular x_s (the D paths' mean)).  out: empty Reservoirs to fill (rows of a
     frame-wide set, so chunks need no join); None: new ones.
     """
     n = len(rays.origin)
@@ -149,49 +153,49 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     traced = np.zeros((n, 3))     # light through a specular x_s, summed over the D paths
     rec = {}
     direct = trace_paths(ctx, rays, keys, max_bounces=0, record=rec, want_aovs=want_aovs, light_u0=light_u0,
-                         first_u=first_u)
+                         first_u=first_u, skip_first_nee=direct_reuse)
     # The first path alone (ReSTIR DI replaces its share of the direct-light average): its radiance,
     # Diffuse Direct, and the emission its camera ray found.
     diff_direct = diffuse_direct(ctx, direct.radiance, rec["hits"])
+    di_rows = np.zeros(n, bool)
+    di_rows[rec.get("nee_skipped", np.zeros(0, np.int64))] = True
     first_path = (direct.radiance.copy(), diff_direct.copy(), rec.get("emitted", np.zeros((n, 3))).copy(),
-                  bsdf_ray_per_pixel(rec, n))
+                  bsdf_ray_per_pixel(rec, n), di_rows)
     if direct_paths:
+        # The other direct-light paths in one trace, path j's rays at rows j n .. (j + 1) n - 1 (a
+        # trace's cost at these sizes is mostly per call; every random number is keyed by ray).
+        m = len(direct_paths)
+        every = np.arange(n)
         total = direct.radiance.copy()
-        extras, whole = [], []
-        for rays_j, keys_j, u0_j, u2_j in direct_paths:
-            rec_j = {}
-            # NEE alone saves the BSDF ray, unless the ray may find a specular x_s (split).
-            extra = trace_paths(ctx, rays_j, keys_j, max_bounces=0, want_aovs=False, light_u0=u0_j, record=rec_j,
-                                nee_only=not split, first_u=None if u2_j is None else {"light_sample": u2_j})
-            diff_direct += diffuse_direct(ctx, extra.radiance, rec_j["hits"])
-            direct.nonfinite += extra.nonfinite
-            extras.append(extra)
-            # Where the path's first surface takes nothing from reuse (glass, mirrors), it is traced
-            # whole, so such pixels get 1 + len(direct_paths) path samples of their indirect light
-            # instead of the chain's one (final shading weighs that one by 1 / D).
-            idx, lob = rec_j.get("first_lobes", (np.zeros(0, np.int64), None))   # none: no ray hit
-            whole.append(idx[traced_whole(ctx, reuse_weight(lob))] if len(idx) else idx)
-            if split:
-                rows_s, light_s, bad = specular_bounce_light(ctx, rays_j, rec_j, keys_j, whole[-1])
-                traced[rows_s] += _camera_weighted(light_s, rec_j.get("prefix"), rows_s)
-                direct.nonfinite += bad
-        if sum(len(w) for w in whole):
-            # One trace for the whole paths of every direct-light path (a trace's cost is mostly per
-            # bounce, not per ray, for these few rows).
-            def cat(k):      # keys, light_u0 or light sample positions of the whole rows, or None
-                if direct_paths[0][k] is None:
-                    return None
-                return np.concatenate([p[k][w] for p, w in zip(direct_paths, whole)])
-            u2 = cat(3)
-            full = trace_paths(ctx, Rays.gather([(p[0], w) for p, w in zip(direct_paths, whole)]), cat(1),
-                               want_aovs=False, light_u0=cat(2), first_u=None if u2 is None else {"light_sample": u2})
+
+        def cat(k):      # keys, light_u0 or light sample positions of every path, or None
+            return None if direct_paths[0][k] is None else np.concatenate([p[k] for p in direct_paths])
+        rays_x, keys_x, u0_x, u2_x = Rays.gather([(p[0], every) for p in direct_paths]), cat(1), cat(2), cat(3)
+        rec_x = {}
+        # NEE alone saves the BSDF ray, unless the ray may find a specular x_s (split).
+        extra = trace_paths(ctx, rays_x, keys_x, max_bounces=0, want_aovs=False, light_u0=u0_x, record=rec_x,
+                            nee_only=not split, first_u=None if u2_x is None else {"light_sample": u2_x})
+        direct.nonfinite += extra.nonfinite
+        dd = diffuse_direct(ctx, extra.radiance, rec_x["hits"])
+        for j in range(m):
+            diff_direct += dd[j * n:(j + 1) * n]
+        # Where a path's first surface takes nothing from reuse (glass, mirrors), it is traced
+        # whole, so such pixels get 1 + len(direct_paths) path samples of their indirect light
+        # instead of the chain's one (final shading weighs that one by 1 / D).
+        idx, lob = rec_x.get("first_lobes", (np.zeros(0, np.int64), None))   # none: no ray hit
+        whole = idx[traced_whole(ctx, reuse_weight(lob))] if len(idx) else idx
+        if split:
+            rows_s, light_s, bad = specular_bounce_light(ctx, rays_x, rec_x, keys_x, whole)
+            np.add.at(traced, rows_s % n, _camera_weighted(light_s, rec_x.get("prefix"), rows_s))
+            direct.nonfinite += bad
+        if len(whole):
+            full = trace_paths(ctx, Rays.gather([(rays_x, whole)]), keys_x[whole], want_aovs=False,
+                               light_u0=None if u0_x is None else u0_x[whole],
+                               first_u=None if u2_x is None else {"light_sample": u2_x[whole]})
             direct.nonfinite += full.nonfinite
-            start = 0
-            for extra, w in zip(extras, whole):
-                extra.radiance[w] = full.radiance[start:start + len(w)]
-                start += len(w)
-        for extra in extras:
-            total += extra.radiance
+            extra.radiance[whole] = full.radiance
+        for j in range(m):
+            total += extra.radiance[j * n:(j + 1) * n]
         direct.radiance = total / (1 + len(direct_paths))
         diff_direct /= 1 + len(direct_paths)
     gbuf = GBuffer.from_hits(ctx, rays, rec["hits"], rec.get("frame"))
@@ -320,6 +324,13 @@ def drop_boiling(res: Reservoirs, settings, stats=None):
         stats.boiling_dropped += len(drop)
 
 
+def di_bsdf_candidates(ctx) -> bool:
+    """Whether ReSTIR DI takes the BSDF ray's emitter as a candidate: everywhere except behind
+    transparent surfaces (its weight there holds the choices that passed them).  Without it, DI
+    keeps to rough surfaces away from emitters (restir_di.eligible)."""
+    return not ctx.plan.alpha
+
+
 def direct_light_reuse(ctx, gbuf, keys, chain, phase, first, direct, direct_pass, temporal=None, stats=None):
     """ReSTIR DI for one chain (restir_di.py): where the first direct-light path's visible point is
     one DI can estimate, that path's share of the pixel's direct-light average becomes its camera
@@ -331,12 +342,11 @@ def direct_light_reuse(ctx, gbuf, keys, chain, phase, first, direct, direct_pass
     s = ctx.settings
     n = len(keys)
     D = s.restir_di_candidates
-    active = np.zeros(n, bool)
+    # The pixels whose first path took no light sample at x_v (restir_di.eligible there).
+    active = first[4]
     res = restir_di.LightReservoirs.empty(n)
 
-    # The BSDF ray's emitter is a candidate too, except behind transparent surfaces (its weight there
-    # holds the choices that passed them); without it, DI keeps to rough surfaces away from emitters.
-    with_bsdf = not ctx.plan.alpha
+    with_bsdf = di_bsdf_candidates(ctx)
     ray = first[3]
 
     def initial(a, b):
@@ -344,7 +354,6 @@ def direct_light_reuse(ctx, gbuf, keys, chain, phase, first, direct, direct_pass
         # Candidate j of chain c takes stratum j * chains + c: each chain's candidates spread over the
         # whole light choice (RIS needs each candidate's marginal only), the chains interleave.
         u0 = [rng_mod.stratum(phase[a:b], j * s.samples + chain, s.samples * D) for j in range(D)]
-        active[a:b] = restir_di.eligible(ctx, gb.recv, with_bsdf)
         bsdf_ray = None
         if with_bsdf:
             has, o, d, pdf, tri, t, u, v = (x[a:b] for x in ray)
@@ -447,6 +456,13 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
             timer.add(name, time.perf_counter() - t0)
 
     use_di = settings.restir_di and ctx.plan.direct_reuse and ctx.plan.next_event and not ctx.lights.empty
+    if use_di:
+        with_bsdf = di_bsdf_candidates(ctx)
+
+        def di_eligible(lob, points):
+            return restir_di.eligible(ctx, lob, points, with_bsdf)
+    else:
+        di_eligible = None
 
     for c in range(settings.samples):
         if should_cancel is not None and should_cancel():
@@ -473,7 +489,8 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
                 first_u["bsdf"] = rng_mod.stratified_2d(seed, "bsdf", 0, c, settings.samples, b, a)
             extra = [sample_rays(scene.camera, settings, seed, rng_mod.DIRECT_STREAM + c * D + j, (a, b), count=count,
                                  stratum=c * D + j)[::-1] + (u0[j], light2[j]) for j in range(1, D)]
-            out = initial_candidates(ctx, rays, keys[a:b], u0[0], extra, out=rows_of(res, a, b), first_u=first_u)
+            out = initial_candidates(ctx, rays, keys[a:b], u0[0], extra, out=rows_of(res, a, b), first_u=first_u,
+                                     direct_reuse=di_eligible)
             if settings.denoising_passes:
                 gb = out[1]
                 first = Hits(gb.tri.astype(np.int32), np.zeros(b - a, np.float32), gb.b1, gb.b2)
@@ -491,7 +508,8 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
         if use_di:
             t0 = time.perf_counter()
             first = tuple(np.concatenate([p[5][i] for p in parts]) for i in range(3)) + (
-                tuple(np.concatenate([p[5][3][i] for p in parts]) for i in range(8)),)
+                tuple(np.concatenate([p[5][3][i] for p in parts]) for i in range(8)),
+                np.concatenate([p[5][4] for p in parts]))
             # Light samples are reused over frames while the lights stay the same.
             reuse = (use_hist and c < len(history.chains) and ctx.plan.temporal_reuse
                      and (lighting == history.lighting or relight is not None)
