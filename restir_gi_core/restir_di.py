@@ -133,7 +133,7 @@ def evaluate(ctx, recv: Receivers, res: LightReservoirs, want_pdf: bool = False)
     dist = np.sqrt(g.dot(d, d))
     wi = d / np.where(dist > 0, dist, 1)[:, None]
     dist = np.where(is_dir, np.inf, dist)
-    Le = res.Le.astype(np.float64).copy()
+    Le = res.Le.astype(np.float64)      # a new array: scaled in place below
     jterm = np.ones(n)
     surf = kind == SURFACE
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -290,7 +290,7 @@ def initial_reservoirs(ctx, recv: Receivers, keys: np.ndarray, candidates: int, 
     lights = ctx.lights
     xv = r.xv.astype(np.float64)
     nrm = receiver_normals(r.ns, r.lobes.transmissive())
-    cand, w = [], []
+    cand, w, seg = [], [], []     # seg: each candidate's direction and distance from x_v
     m_b = 0.0
     if bsdf_ray is not None:
         # Rows of the BSDF ray, renumbered to the receivers taken here (r).
@@ -302,12 +302,13 @@ def initial_reservoirs(ctx, recv: Receivers, keys: np.ndarray, candidates: int, 
         h = bsdf_ray["hits"]
         ray["hits"] = type(h)(h.tri[keep], h.t[keep], h.u[keep], h.v[keep])
         c, p_b, p_l = bsdf_candidate(ctx, r, ray)
-        F, p, jt, _wi, _d = evaluate(ctx, r, c)
+        F, p, jt, wi_c, d_c = evaluate(ctx, r, c)
         den = candidates * p_l + p_b
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             wj = np.where((den > 0) & (p > 0) & (p_b > 0), p / den, 0.0)
         c.p_hat[:], c.jterm[:] = p, jt
         cand.append(c)
+        seg.append((wi_c, d_c))
         w.append(np.where(np.isfinite(wj), wj, 0.0))
         m_b = 1.0
     for j in range(candidates):
@@ -327,20 +328,24 @@ def initial_reservoirs(ctx, recv: Receivers, keys: np.ndarray, candidates: int, 
         _set_triangle(ctx, c, on_tri, ls.tri, ls.b1, ls.b2)
         c.Le[:] = ls.Le
         _fill_light_fields(lights, c, xv, ls)
-        F, p, jt, _wi, _d, p_b = evaluate(ctx, r, c, want_pdf=True)
+        F, p, jt, wi_c, d_c, p_b = evaluate(ctx, r, c, want_pdf=True)
         p_b = np.where(ls.delta, 0.0, p_b)          # no BSDF ray finds a delta light
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             wj = np.where((ls.pdf > 0) & (p > 0), p / (candidates * ls.pdf.astype(np.float64) + m_b * p_b), 0.0)
         wj = np.where(np.isfinite(wj), wj, 0.0)
         c.p_hat[:], c.jterm[:] = p, jt
         cand.append(c)
+        seg.append((wi_c, d_c))
         w.append(wj)
     u = rng_mod.uniform(keys[rows], "di_select", chain, 1)[:, 0].astype(np.float64)
     idx, wsum = select_clean(w, u)
     chosen = LightReservoirs.empty(len(rows))
+    wi = np.zeros((len(rows), 3), np.float64)
+    dist = np.zeros(len(rows))
     for j, c in enumerate(cand):
         sel = np.flatnonzero(idx == j)
         chosen.put(sel, c.take(sel))
+        wi[sel], dist[sel] = seg[j][0][sel], seg[j][1][sel]
     W = contribution_weight(wsum, chosen.p_hat)
     # Visibility reuse (Bitterli et al. Sec. 6.1): the chosen candidate is tested before it is
     # reused, so every reservoir holds a sample its pixel sees, as ReSTIR GI's do (their candidates
@@ -348,8 +353,7 @@ def initial_reservoirs(ctx, recv: Receivers, keys: np.ndarray, candidates: int, 
     # spatial reuse use visibility-tested targets throughout.
     live = np.flatnonzero(W > 0)
     if len(live):
-        _F, _p, _t, wi, dist = evaluate(ctx, r.take(live, lean=not ctx.plan.glossy), chosen.take(live))
-        seen = visibility(ctx, r.take(live, lean=True), chosen.take(live), wi, dist).max(axis=1) > 0
+        seen = visibility(ctx, r.take(live, lean=True), chosen.take(live), wi[live], dist[live]).max(axis=1) > 0
         W[live] *= seen
         chosen.p_hat[live] *= seen
     chosen.kind[~(W > 0)] = NONE

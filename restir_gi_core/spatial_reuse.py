@@ -127,20 +127,20 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
                                                                "term")}
     fcos_i = [None] * k       # shade_all: f cos of candidate j at q, (len(live_j), 3), and its rows
     live_i = [np.zeros(0, np.int64)] * k
+    samples_i = [None] * k    # shade_all: candidate j's (x_s, n_s, L_o) at those rows
     for j in range(k):
         live = np.flatnonzero(sim[j])
         if len(live) == 0:
             continue
         src = nb[j][live]
-        n_xs, n_ns = (np.take(f, src, axis=0) for f in (res.xs, res.ns))
+        n_xs, n_ns, n_Lo = (np.take(f, src, axis=0) for f in (res.xs, res.ns, res.Lo))
         rq = recv_q.take(live, lean=not glossy)
         W_src = np.take(res.W, src)
         cols["c_i"][j][live] = np.take(res.M, src)
         # Neighbour's sample shifted to q.
-        p, fc, term = reconnection(rq, n_xs, np.take(res.Lo, src, axis=0), glossy, radiance_only, n_ns,
-                                   want_fcos=shade_all)
+        p, fc, term = reconnection(rq, n_xs, n_Lo, glossy, radiance_only, n_ns, want_fcos=shade_all)
         if shade_all:
-            fcos_i[j], live_i[j] = fc, live
+            fcos_i[j], live_i[j], samples_i[j] = fc, live, (n_xs, n_ns, n_Lo)
         J = jacobian_from_terms(term, np.take(term_own, src))
         okj = (np.take(res.s_inst, src) >= 0) & (W_src > 0) & np.take(res.s_rough, src) & jacobian_ok(J)
         p *= okj      # without visibility: the chosen sample's ray follows the selection (module doc)
@@ -168,7 +168,7 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
     tested = None
     if shade_all:
         light[rows - a], tested = _shade_candidates(ctx, recv_q, rows, C_xs, C_ns, C_Lo, p_c, w, nb, fcos_i,
-                                                    live_i, cols["p_q_yi"], res, ends,
+                                                    live_i, samples_i, cols["p_q_yi"], ends,
                                                     None if s.restir_unbiased else M)
     if s.restir_unbiased and len(took):
         # The chosen neighbour sample's visibility from this pixel (the canonical one was tested);
@@ -204,9 +204,10 @@ def spatial_pass(ctx, gbuf, res: Reservoirs, p_own: np.ndarray, term_own: np.nda
     return out, len(took) - hidden
 
 
-def _shade_candidates(ctx, recv_q, rows, C_xs, C_ns, C_Lo, p_c, w, nb, fcos_i, live_i, p_q_yi, res, ends, M):
+def _shade_candidates(ctx, recv_q, rows, C_xs, C_ns, C_Lo, p_c, w, nb, fcos_i, live_i, samples_i, p_q_yi, ends, M):
     """sum_j w_j f_j V_j / p_hat_j over the canonical sample and the k shifted ones (module doc), at
-    the receivers recv_q of pixels `rows`: (len(rows), 3) float64.  w: combine's resampling weights
+    the receivers recv_q of pixels `rows`: (len(rows), 3) float64.  samples_i[j]: neighbour j's
+    (x_s, n_s, L_o) at the rows live_i[j].  w: combine's resampling weights
     (canonical first); M: None in unbiased mode, else the 1/M normaliser of biased mode (whose
     selection-based shading tests every sample's visibility; unbiased mode's canonical sample was
     tested where it was made or shifted here).  Also returns, with `ends` (unbiased mode), which
@@ -250,8 +251,10 @@ def _shade_candidates(ctx, recv_q, rows, C_xs, C_ns, C_Lo, p_c, w, nb, fcos_i, l
             continue
         sel = live[keep]
         src = nb[j][sel]
-        xs, ns, Lo = (np.take(f, src, axis=0) for f in (res.xs, res.ns, res.Lo))
-        rq = recv_q.take(sel, lean=not glossy)
+        xs, ns, Lo = (np.take(f, keep, axis=0) for f in samples_i[j])
+        # The receivers only for transmittance and biased mode's visibility (unbiased mode's rays
+        # run between the precomputed ends).
+        rq = recv_q.take(sel, lean=not glossy) if ends is None or ctx.plan.alpha else None
         if ends is not None:
             seen = clear_between(ctx.visibility, np.take(ends[0], rows[sel], axis=0), np.take(ends[1], src, axis=0))
             tested[0][sel, j], tested[1][sel, j] = True, seen
