@@ -73,6 +73,10 @@ class RestirGISceneSettings(bpy.types.PropertyGroup):
     direct_samples: IntProperty(name="Direct Light Samples", default=4, min=1, max=64,
                                 description="Camera samples per chain for direct light, each with one light "
                                             "sample (ReSTIR GI resamples indirect light only)")
+    use_adaptive_direct: BoolProperty(
+        name="Adaptive Direct Light", default=True,
+        description="Trace 2 or 4 times as many direct-light samples in the pixels where they varied most "
+                    "in the previous frame (edges of sunlit patches, lights and sharp shadows); stays unbiased")
     use_direct_reuse: BoolProperty(
         name="Resample Direct Light", default=False,
         description="ReSTIR DI: choose each pixel's light sample among several candidates by its "
@@ -115,6 +119,7 @@ def to_render_settings(props, width, height, film_transparent=False):
                                restir_m_cap=props.m_cap, restir_max_age=props.max_age, restir_unbiased=props.unbiased,
                                restir_refresh=props.refresh.lower(), restir_refresh_period=props.refresh_period,
                                restir_target=props.target.lower(), restir_direct_samples=props.direct_samples,
+                               restir_adaptive_direct=props.use_adaptive_direct,
                                restir_di=props.use_direct_reuse, restir_di_candidates=props.direct_candidates,
                                restir_di_spatial_passes=props.direct_spatial_passes,
                                restir_boiling_filter=props.boiling_filter,

@@ -68,6 +68,9 @@ class RESTIR_GI_RENDER_PT_restir(RestirGIButtonsPanel, bpy.types.Panel):
         sub.prop(p, "direct_candidates")
         sub.prop(p, "direct_spatial_passes")
         col.prop(p, "direct_samples")
+        sub = col.column()
+        sub.active = not p.use_direct_reuse
+        sub.prop(p, "use_adaptive_direct")
         col = layout.column()
         col.prop(p, "unbiased")
         col.prop(p, "boiling_filter")

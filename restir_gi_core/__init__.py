@@ -4,6 +4,7 @@ Import hierarchy, one layer per line, lowest first: a module imports only module
 at the top of the file (tests/test_structure.py checks it).  Nothing here imports bpy.
 
     geometry, rng, sampling, parallel, memory, settings, effects, textures, microfacet_lut, procedural, boiling_filter, chunk_plan
+    direct_allocation
     nodes, microfacet, light_tree
     sheen
     closures, layering, microfacet_tables

@@ -96,12 +96,16 @@ def generate_rays(cam: Camera, width: int, height: int, jitter: np.ndarray | Non
     """One ray per pixel, row-major with row 0 at the top of the image.
 
     jitter: (H*W, 2) uniforms inside each pixel (box filter of width 1), or None for pixel centres.
-    pixels: (a, b) for the rays of pixels a..b-1 only (jitter then has b - a rows).
+    pixels: (a, b) for the rays of pixels a..b-1 only (jitter then has b - a rows), or an array of
+    pixel indices.
     lens: (N, 2) uniforms of the point on the aperture, for depth of field (cam.aperture_size > 0).
     """
     xmin, xmax, ymin, ymax = view_plane(cam, width, height, pixel_aspect)
-    a, b = pixels if pixels is not None else (0, width * height)
-    flat = np.arange(a, b)
+    if isinstance(pixels, np.ndarray):
+        flat = pixels
+    else:
+        a, b = pixels if pixels is not None else (0, width * height)
+        flat = np.arange(a, b)
     ii = (flat % width).astype(np.float64)
     jj = (flat // width).astype(np.float64)
     if jitter is None:
@@ -206,4 +210,22 @@ def sample_rays(cam: Camera, settings, seed: int, sample: int, pixels: tuple | N
         jitter = rng.uniform(keys, "pixel_jitter", 0, 2)
         lens = rng.uniform(keys, "lens", 0, 2) if cam.aperture_size > 0 else None
     rays = generate_rays(cam, settings.width, settings.height, jitter, settings.pixel_aspect, (a, b), lens)
+    return keys, rays
+
+
+def sample_rays_at(cam: Camera, settings, seed: int, sample: int, pixels: tuple, rows: np.ndarray, count: int,
+                   stratum: int, point_set: int = 1):
+    """The keys and jittered camera rays of some of the pixels a..b-1 (rows, indices from a): their
+    jitter and lens position are number `stratum` of `count` (count > 1) of stratified point set
+    `point_set` (point set 0 is sample_rays'), or uniform."""
+    a, b = pixels
+    keys = rng.path_keys_at(seed, sample, a + rows)
+    if count > 1:
+        jitter = rng.stratified_2d(seed, "pixel_jitter", point_set, stratum, count, b, a, rows)
+        lens = (rng.stratified_2d(seed, "lens", point_set, stratum, count, b, a, rows) if cam.aperture_size > 0
+                else None)
+    else:
+        jitter = rng.uniform(keys, "pixel_jitter", 0, 2)
+        lens = rng.uniform(keys, "lens", 0, 2) if cam.aperture_size > 0 else None
+    rays = generate_rays(cam, settings.width, settings.height, jitter, settings.pixel_aspect, a + rows, lens)
     return keys, rays

@@ -25,6 +25,8 @@ class ChainState:
     temporal: Reservoirs
     radius: np.ndarray     # (N,) adaptive spatial radius in pixels
     direct: object = None  # restir_di.LightReservoirs after temporal reuse (ReSTIR DI), or None
+    # (N,) float32 variance of one direct-light path per pixel (direct_allocation.py), or None
+    direct_variance: object = None
 
 
 @dataclass

@@ -76,6 +76,8 @@ def save(directory: str, key, hist: History) -> str:
         for k, v in ch.temporal.arrays().items():
             arrays[f"c{c}.res.{k}"] = v
         arrays[f"c{c}.radius"] = ch.radius
+        if ch.direct_variance is not None:
+            arrays[f"c{c}.direct_variance"] = ch.direct_variance
         if ch.direct is not None:
             for f in dataclasses.fields(LightReservoirs):
                 arrays[f"c{c}.di.{f.name}"] = getattr(ch.direct, f.name)
@@ -152,6 +154,8 @@ def _check(hist: History, n: int):
             need(len(getattr(gb.recv, k)) == n, f"chain {c}: receiver {k} is not one row per pixel")
         need(np.all((gb.tri[gb.valid] >= 0) & (gb.tri[gb.valid] < t)), f"chain {c}: G-buffer triangles out of range")
         need(len(ch.radius) == n, f"chain {c}: spatial radii are not one per pixel")
+        need(ch.direct_variance is None or len(ch.direct_variance) == n,
+             f"chain {c}: direct-light variances are not one per pixel")
         res = ch.temporal
         for k, v in res.arrays().items():
             need(len(v) == n, f"chain {c}: reservoir {k} is not one row per pixel")
@@ -190,7 +194,8 @@ def _read(path: str, frame: int, settings, key_text: str):
             direct = None
             if f"c{c}.di.kind" in z.files:
                 direct = LightReservoirs(**{f.name: z[f"c{c}.di.{f.name}"] for f in dataclasses.fields(LightReservoirs)})
-            chains.append(ChainState(gb, res, z[f"c{c}.radius"], direct))
+            dvar = z[f"c{c}.direct_variance"] if f"c{c}.direct_variance" in z.files else None
+            chains.append(ChainState(gb, res, z[f"c{c}.radius"], direct, dvar))
         sources = z["lights.sources"].astype(np.int64) if "lights.sources" in z.files else None
         radiance = z["lights.radiance"].astype(np.float64) if "lights.radiance" in z.files else None
     cam = meta["camera"]

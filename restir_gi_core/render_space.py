@@ -133,7 +133,7 @@ def rebased_history(history: History, origin, threads=None) -> History:
             y = direct.y.copy()
             y[on_light] += delta
             direct = dataclasses.replace(direct, y=y)
-        chains.append(ChainState(gbuf, res, ch.radius, direct))
+        chains.append(ChainState(gbuf, res, ch.radius, direct, ch.direct_variance))
     camera = dataclasses.replace(history.camera, matrix=_moved(history.camera.matrix, delta))
     return dataclasses.replace(history, camera=camera, geom=geom, tracer=Tracer(geom, threads=threads),
                                chains=chains, context=None, origin=origin.copy())

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import direct_allocation
 from . import geometry as g
 from .boiling_filter import boiling
 from .geometry import luminance
@@ -20,7 +21,7 @@ from . import microfacet as mf
 from . import restir_di
 from . import rng as rng_mod
 from . import shading
-from .camera import Rays, sample_rays
+from .camera import Rays, sample_rays, sample_rays_at
 from .gbuffer import GBuffer
 from .history import ChainState, History, frame_signature, instance_keys, instance_maps, lighting_signature
 from .parallel import concat, rows_of
@@ -44,6 +45,7 @@ class FrameStats:
     reused_spatial: int = 0
     reused_temporal_direct: int = 0   # pixels whose ReSTIR DI sample came from the previous frame
     boiling_dropped: int = 0          # reservoirs (GI and DI) the boiling filter emptied
+    extra_direct_paths: int = 0       # direct-light paths beyond restir_direct_samples (direct_allocation)
     nonfinite: int = 0
 
 
@@ -119,7 +121,7 @@ def specular_bounce_light(ctx, rays, rec: dict, keys, skip: np.ndarray):
 
 
 def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aovs=True, out=None, first_u=None,
-                       direct_reuse=None):
+                       direct_reuse=None, want_variance=False):
     """Direct light at x_v and one BSDF-sampled reconnection candidate per pixel (paper Alg. 2).
 
     Direct light (which ReSTIR GI does not resample) is the mean of 1 + len(direct_paths) camera
@@ -161,16 +163,25 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     di_rows[rec.get("nee_skipped", np.zeros(0, np.int64))] = True
     first_path = (direct.radiance.copy(), diff_direct.copy(), rec.get("emitted", np.zeros((n, 3))).copy(),
                   bsdf_ray_per_pixel(rec, n), di_rows)
+    count = np.ones(n, np.int32)      # direct-light paths of each pixel
+    x1 = direct.radiance.sum(axis=1) if want_variance else None
+    sums = [x1, x1 * x1] if want_variance else None
     if direct_paths:
-        # The other direct-light paths in one trace, path j's rays at rows j n .. (j + 1) n - 1 (a
-        # trace's cost at these sizes is mostly per call; every random number is keyed by ray).
+        # The other direct-light paths in one trace (a trace's cost at these sizes is mostly per
+        # call; every random number is keyed by ray).  Path j covers pixels rows_j (None: all).
         m = len(direct_paths)
         every = np.arange(n)
-        total = direct.radiance.copy()
+        pix = [every if p[4] is None else p[4] for p in direct_paths]
+        bounds = np.cumsum([0] + [len(r) for r in pix])
+        pix_x = np.concatenate(pix)
+        for r in pix:
+            count[r] += 1
 
         def cat(k):      # keys, light_u0 or light sample positions of every path, or None
             return None if direct_paths[0][k] is None else np.concatenate([p[k] for p in direct_paths])
-        rays_x, keys_x, u0_x, u2_x = Rays.gather([(p[0], every) for p in direct_paths]), cat(1), cat(2), cat(3)
+        rays_x = Rays.gather([(p[0], np.arange(len(r))) for p, r in zip(direct_paths, pix)])
+        keys_x, u0_x, u2_x = cat(1), cat(2), cat(3)
+        total = direct.radiance.copy()
         rec_x = {}
         # NEE alone saves the BSDF ray, unless the ray may find a specular x_s (split).
         extra = trace_paths(ctx, rays_x, keys_x, max_bounces=0, want_aovs=False, light_u0=u0_x, record=rec_x,
@@ -178,15 +189,15 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
         direct.nonfinite += extra.nonfinite
         dd = diffuse_direct(ctx, extra.radiance, rec_x["hits"])
         for j in range(m):
-            diff_direct += dd[j * n:(j + 1) * n]
+            diff_direct[pix[j]] += dd[bounds[j]:bounds[j + 1]]
         # Where a path's first surface takes nothing from reuse (glass, mirrors), it is traced
-        # whole, so such pixels get 1 + len(direct_paths) path samples of their indirect light
-        # instead of the chain's one (final shading weighs that one by 1 / D).
+        # whole, so such pixels get their count of path samples of their indirect light instead of
+        # the chain's one (final shading weighs that one by 1 / count).
         idx, lob = rec_x.get("first_lobes", (np.zeros(0, np.int64), None))   # none: no ray hit
         whole = idx[traced_whole(ctx, reuse_weight(lob))] if len(idx) else idx
         if split:
             rows_s, light_s, bad = specular_bounce_light(ctx, rays_x, rec_x, keys_x, whole)
-            np.add.at(traced, rows_s % n, _camera_weighted(light_s, rec_x.get("prefix"), rows_s))
+            np.add.at(traced, pix_x[rows_s], _camera_weighted(light_s, rec_x.get("prefix"), rows_s))
             direct.nonfinite += bad
         if len(whole):
             full = trace_paths(ctx, Rays.gather([(rays_x, whole)]), keys_x[whole], want_aovs=False,
@@ -195,9 +206,15 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
             direct.nonfinite += full.nonfinite
             extra.radiance[whole] = full.radiance
         for j in range(m):
-            total += extra.radiance[j * n:(j + 1) * n]
-        direct.radiance = total / (1 + len(direct_paths))
-        diff_direct /= 1 + len(direct_paths)
+            part = extra.radiance[bounds[j]:bounds[j + 1]]
+            total[pix[j]] += part
+            if want_variance:
+                xj = part.sum(axis=1)
+                sums[0][pix[j]] += xj
+                sums[1][pix[j]] += xj * xj
+        direct.radiance = total / count[:, None]
+        diff_direct /= count[:, None]
+    variance = direct_allocation.path_variance(sums[0], sums[1], count) if want_variance else None
     gbuf = GBuffer.from_hits(ctx, rays, rec["hits"], rec.get("frame"))
     gbuf.weight = rec.get("prefix")
     res = Reservoirs.empty(n, suffix_vertices(ctx.settings.max_bounces)) if out is None else out
@@ -205,12 +222,12 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     own = np.zeros((n, 3))
     rows = rec.get("rows", np.zeros(0, np.int64))
     if ctx.settings.max_bounces == 0 or len(rows) == 0 or "next_hits" not in rec:
-        return direct, gbuf, res, own, diff_direct, first_path, traced / D
+        return direct, gbuf, res, own, diff_direct, first_path, traced / count[:, None], count, variance
     nh = rec["next_hits"]
     hit = np.flatnonzero(nh.hit)
     rows_h = rows[hit]
     if len(hit) == 0:
-        return direct, gbuf, res, own, diff_direct, first_path, traced / D
+        return direct, gbuf, res, own, diff_direct, first_path, traced / count[:, None], count, variance
     # The suffixes are recorded straight into the reservoirs' path fields (row rows_h[i] for path i).
     path = PathRecord(res.path_pt, res.path_kind, res.path_tri, rows=rows_h)
     rec_s = {}
@@ -258,7 +275,7 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
         traced[sr] += _camera_weighted(own[sr], rec.get("prefix"), sr)
         own[sr] = 0.0
         res.W[sr], res.wsum[sr], res.p_hat[sr] = 0.0, 0.0, 0.0
-    return direct, gbuf, res, own, diff_direct, first_path, traced / D
+    return direct, gbuf, res, own, diff_direct, first_path, traced / count[:, None], count, variance
 
 
 def traced_whole(ctx, wr: np.ndarray) -> np.ndarray:
@@ -474,6 +491,17 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
         D = settings.restir_direct_samples
 
         res = Reservoirs.empty(n, suffix_vertices(settings.max_bounces))     # filled chunk by chunk
+        # Direct-light paths per pixel: D, and more where the last frame's varied (direct_allocation).
+        # Not with ReSTIR DI: the first path's light is DI's there, and one path gives no variance.
+        adaptive = settings.restir_adaptive_direct and D >= 2 and not use_di
+        prev_var = (history.chains[c].direct_variance if adaptive and use_hist and c < len(history.chains)
+                    else None)
+        per_pixel = direct_allocation.counts(prev_var, settings.width, settings.height, D)
+
+        def extra_phase(a, rows, size):
+            # The light-choice offset of an extra set's strata, independent of the first D's.
+            return rng_mod.uniform(rng_mod.path_keys_at(seed, rng_mod.PIXEL_STREAM, a + rows), "light_strata", size,
+                                   1)[:, 0]
 
         def initial(a, b):
             # Every stage runs over pixel chunks on all threads (parallel.py); chunk results are joined.
@@ -488,9 +516,24 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
             if first_u is not None and settings.samples > 1:
                 first_u["bsdf"] = rng_mod.stratified_2d(seed, "bsdf", 0, c, settings.samples, b, a)
             extra = [sample_rays(scene.camera, settings, seed, rng_mod.DIRECT_STREAM + c * D + j, (a, b), count=count,
-                                 stratum=c * D + j)[::-1] + (u0[j], light2[j]) for j in range(1, D)]
+                                 stratum=c * D + j)[::-1] + (u0[j], light2[j], None) for j in range(1, D)]
+            # The extra paths of the pixels that take more (2 D or 4 D in all): their own stratified
+            # set of D or 3 D paths (direct_allocation.LEVELS), keyed by the set's size.  A set of
+            # its own, rather than more of the first D's, so that each pixel's paths are two whole
+            # stratified sets (a partial set would add noise where the first D are well stratified).
+            more = per_pixel[a:b] - D
+            for size in np.unique(more[more > 0]).tolist():
+                rows = np.flatnonzero(more == size)
+                k_x = settings.samples * size
+                for i in range(size):
+                    stream = rng_mod.ADAPTIVE_STREAM + (size * settings.samples + c) * size + i
+                    keys_i, rays_i = sample_rays_at(scene.camera, settings, seed, stream, (a, b), rows, k_x,
+                                                    c * size + i, point_set=size)
+                    u0_i = rng_mod.stratum(extra_phase(a, rows, size), c * size + i, k_x)
+                    u2_i = rng_mod.stratified_2d(seed, "light_sample", size, c * size + i, k_x, b, a, rows)
+                    extra.append((rays_i, keys_i, u0_i, u2_i, rows))
             out = initial_candidates(ctx, rays, keys[a:b], u0[0], extra, out=rows_of(res, a, b), first_u=first_u,
-                                     direct_reuse=di_eligible)
+                                     direct_reuse=di_eligible, want_variance=adaptive)
             if settings.denoising_passes:
                 gb = out[1]
                 first = Hits(gb.tri.astype(np.int32), np.zeros(b - a, np.float32), gb.b1, gb.b2)
@@ -502,6 +545,10 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
         own = np.concatenate([p[3] for p in parts])
         direct_pass = np.concatenate([p[4] for p in parts])
         specular_bounces = np.concatenate([p[6] for p in parts])
+        paths_of = np.concatenate([p[7] for p in parts])
+        stats.extra_direct_paths += int(paths_of.sum()) - n * D
+        direct_variance = (direct_allocation.carried(prev_var, np.concatenate([p[8] for p in parts]))
+                           if adaptive else None)
         initial_keys = res.s_key.copy()
         tick("restir_initial", t0)
         di_history = None
@@ -558,7 +605,7 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
             indirect = shade(ctx, gb, rows_of(res, a, b)) if shaded is None else shaded[a:b]
             wr = reuse_weight(gb.recv.lobes) * gb.valid
             # Where every direct-light path was traced whole, the chain's own path is one of D samples.
-            own_share = np.where(traced_whole(ctx, wr), 1.0 / D, 1.0)
+            own_share = np.where(traced_whole(ctx, wr), 1.0 / paths_of[a:b], 1.0)
             mixed = wr[:, None] * indirect + ((1 - wr) * own_share)[:, None] * own[a:b]
             if gb.weight is not None:    # the camera ray's weight at x_v (transparent surfaces before it)
                 mixed = mixed * gb.weight
@@ -590,7 +637,7 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
         # History for the next frame: the temporal reservoirs (the paper's layout).  Carrying the final,
         # spatially reused ones (as RTXDI does) would let samples migrate between pixels, which breaks
         # the per-pixel age bound.
-        chains.append(ChainState(gbuf, temporal, radius, di_history))
+        chains.append(ChainState(gbuf, temporal, radius, di_history, direct_variance))
         if on_sample is not None:
             on_sample(c + 1, film)
     k = max(len(chains), 1)

@@ -19,6 +19,7 @@ PURPOSES = {name: i for i, name in enumerate((
 # Sample indices of the key streams that are not a path of the "samples" loop.
 PIXEL_STREAM = 0xFFFFFFFF           # one key per pixel, shared by all its samples
 DIRECT_STREAM = 1 << 24             # ReSTIR GI's extra direct-light camera paths
+ADAPTIVE_STREAM = 1 << 25           # and those only some pixels trace (direct_allocation.py)
 
 _C1 = np.uint64(0xBF58476D1CE4E5B9)
 _C2 = np.uint64(0x94D049BB133111EB)
@@ -49,6 +50,13 @@ def path_keys(seed: int, sample: int, n: int, first: int = 0) -> np.ndarray:
     with np.errstate(over="ignore"):
         base = mix64(np.array([np.uint64(seed) ^ (np.uint64(sample) * _GOLDEN)], np.uint64))[0]
         return mix64(base + np.arange(first, n, dtype=np.uint64) * _GOLDEN)
+
+
+def path_keys_at(seed: int, sample: int, pixels: np.ndarray) -> np.ndarray:
+    """path_keys of the given pixels only (the same keys)."""
+    with np.errstate(over="ignore"):
+        base = mix64(np.array([np.uint64(seed) ^ (np.uint64(sample) * _GOLDEN)], np.uint64))[0]
+        return mix64(base + np.asarray(pixels).astype(np.uint64) * _GOLDEN)
 
 
 def uniform(keys: np.ndarray, purpose: str, bounce: int, dims: int) -> np.ndarray:
@@ -181,15 +189,19 @@ def release_scrambles():
     _pixel_scrambles.cache_clear()
 
 
-def stratified_2d(seed: int, purpose: str, bounce: int, index: int, count: int, n: int, first: int = 0) -> np.ndarray:
+def stratified_2d(seed: int, purpose: str, bounce: int, index: int, count: int, n: int, first: int = 0,
+                  rows: np.ndarray | None = None) -> np.ndarray:
     """(n - first, 2) float32: sample `index` of `count` of each pixel first..n-1, a 2D point set
     stratified across the pixel's samples: the first `count` points of Sobol's (0, 2)-sequence, in
     an order permuted per pixel and purpose (so that different dimensions' strata do not line up),
     each digitally shifted by a random 24-bit XOR per pixel and purpose.  The shift makes every
     value alone uniform (a cancelled, partial set of samples stays unbiased); the set of `count`
     puts one point in each elementary interval of a (0, 2)-net when count is a power of two.
-    Cycles stratifies across a pixel's samples with Sobol points the same way (its sampler)."""
+    Cycles stratifies across a pixel's samples with Sobol points the same way (its sampler).
+    rows: only these of the pixels first..n-1 (indices from first), the same values as theirs."""
     sx, sy, perm = _pixel_scrambles(int(seed), purpose, int(bounce), int(n), int(first))
+    if rows is not None:
+        sx, sy, perm = sx[rows], sy[rows], perm[rows]
     j = _permute(np.full(len(perm), int(index) % max(int(count), 1), np.uint32), int(count), perm)
     tx, ty = _sobol02_table(max(int(count), 1))
     x, y = tx[j], ty[j]

@@ -48,6 +48,9 @@ class RenderSettings:
     restir_refresh_period: int = 6       # for every_n (the paper validates every 6th frame)
     restir_target: str = "brdf"          # brdf: |f cos L_o| (RGB norm, shift.py); radiance: |L_o| (Eq. 10)
     restir_direct_samples: int = 4       # camera paths per chain for direct light (without ReSTIR DI)
+    # 2 or 4 times as many direct-light paths where they varied most in the previous frame
+    # (direct_allocation.py)
+    restir_adaptive_direct: bool = True
     restir_boiling_filter: float = 0.0   # RTXDI's boiling filter strength, 0 = off (boiling_filter.py)
     # ReSTIR DI (restir_di.py): direct light resampled from light-sample candidates, reused spatially
     restir_di: bool = False

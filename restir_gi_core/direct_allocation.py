@@ -1,0 +1,76 @@
+"""How many direct-light camera paths each pixel of a ReSTIR GI chain traces (restir_gi.initial_candidates).
+
+Every pixel traces at least ``restir_direct_samples`` (D) paths.  With ``restir_adaptive_direct``,
+pixels whose direct light varied a lot between their paths in the previous frame trace 2 D or 4 D:
+the edges of sunlit patches, of visible emitters and of sharp shadows, where the camera ray's
+position in the pixel decides between lit and unlit (pixel-coverage aliasing), and four paths leave
+most of a directly lit frame's error.
+
+The ideal count.  A frame's error is sum_p sigma_p^2 / D_p over the direct light of its pixels plus
+the rest (indirect light), E; its time is T, of which a path costs c per pixel.  Minimising E x T over
+the D_p gives D_p = sigma_p sqrt(T / (c E)) (a Lagrange multiplier).  With the direct paths taking a
+share psi of the time (c N D = psi T) and their variance a share phi of the error
+(sum sigma_p^2 / D = phi E), that is D_p = D sqrt(phi / psi) sigma_p / sigma_rms, sigma_rms the root
+mean square of sigma over the frame.  psi is about 0.3 on the bundled scenes and phi between a
+third and two thirds, so D_p = D sigma_p / sigma_rms (KAPPA = 1).  It is rounded to the nearest of
+LEVELS x D (geometrically), and never below D.
+
+The extra paths of a pixel are a stratified set of their own (D or 3 D paths: restir_gi.render_chains),
+so that each pixel's paths are two whole stratified sets; more paths drawn from a larger set would
+be a partial set, which adds noise where the first D are well stratified (measured).
+
+Unbiased: the count of a pixel depends only on the previous frame's samples, never on this frame's,
+so each path is an unbiased sample whatever the count, and so is their mean.
+
+sigma_p^2 is the sample variance of one path's direct light (the sum of its RGB) over the pixel's
+paths, as a decaying maximum over frames (max(this frame's, DECAY x the last one's)), spread over
+3 x 3 pixels at allocation: a few samples often agree by chance at an edge, and edges move.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+LEVELS = (1, 2, 4)    # the counts, in units of D
+KAPPA = 1.0           # sqrt(psi / phi) of the module doc
+DECAY = 0.5
+
+
+def counts(variance: np.ndarray | None, width: int, height: int, base: int) -> np.ndarray:
+    """(N,) int32 paths per pixel: `base` everywhere without a previous variance (the first frame),
+    else the allocation of the module doc.  variance: (N,) the previous frame's per-pixel variance
+    of one path's direct light (carried), or None."""
+    n = width * height
+    out = np.full(n, base, np.int32)
+    if variance is None or len(variance) != n:
+        return out
+    v = np.where(np.isfinite(variance) & (variance > 0), variance, 0.0).reshape(height, width)
+    spread = v.copy()
+    padded = np.pad(v, 1, mode="edge")
+    for dy in (-1, 0, 1):        # 3 x 3 maximum (edge rows and columns repeat)
+        for dx in (-1, 0, 1):
+            if dx or dy:
+                np.maximum(spread, padded[1 + dy:1 + dy + height, 1 + dx:1 + dx + width], out=spread)
+    rms = np.sqrt(spread.mean())
+    if not rms > 0:
+        return out
+    ideal = base * np.sqrt(spread.ravel()) / (KAPPA * rms)
+    for k in LEVELS[1:]:         # the nearest level, geometrically
+        out[ideal >= np.sqrt(k * (k // 2)) * base] = k * base
+    return out
+
+
+def path_variance(total: np.ndarray, total_sq: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """(N,) sample variance of one path's value from the sums of the values and their squares over
+    `count` paths (0 where count < 2)."""
+    c = count.astype(np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        var = (total_sq - total * total / c) / (c - 1)
+    return np.where((count >= 2) & np.isfinite(var), np.maximum(var, 0.0), 0.0)
+
+
+def carried(previous: np.ndarray | None, current: np.ndarray) -> np.ndarray:
+    """The variance a frame leaves for the next: the decaying maximum of the module doc, as float32
+    (clipped to its largest finite value: a light of extreme strength)."""
+    if previous is not None and len(previous) == len(current):
+        current = np.maximum(current, DECAY * previous.astype(np.float64))
+    return np.minimum(current, np.finfo(np.float32).max).astype(np.float32)

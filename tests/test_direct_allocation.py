@@ -1,0 +1,99 @@
+"""Adaptive direct-light paths (restir_gi_core/direct_allocation.py): the counts follow the written
+rule, the images stay unbiased whatever the counts, and the extra paths at shadow edges lower the
+error against the same render with D paths everywhere."""
+import numpy as np
+import pytest
+
+from restir_gi_core import Light, RenderSettings, render_frame
+from restir_gi_core import direct_allocation as da
+from scenes import animate, cornell_box, look_at
+from stats_helpers import assert_unbiased
+
+SIZE = 32
+
+
+def sun_box(frame=1):
+    """The Cornell box lit by a small sun through its open front: sharp shadows of the blocks on
+    the floor and the walls, the case the extra paths are for."""
+    sc = cornell_box("area")
+    sc.lights.clear()
+    sc.lights.append(Light("SUN", (3, 3, 3), look_at((0, -3, 3), (0, 0, 0)), angle=0.02))
+    return sc
+
+
+def test_counts_follow_the_rule():
+    """No history: D everywhere.  A variance the same everywhere: every ideal count is D.  One hot
+    pixel in a 30 x 30 frame: its 3 x 3 spread holds all the variance, so their ideal count is
+    D sqrt(900 / 9) = 10 D, which rounds to the top level 4 D; the rest keep D."""
+    w = h = 30
+    assert np.all(da.counts(None, w, h, 4) == 4)
+    assert np.all(da.counts(np.full(w * h, 2.5), w, h, 4) == 4)
+    v = np.zeros(w * h)
+    v[10 * w + 20] = 7.0
+    c = da.counts(v, w, h, 4).reshape(h, w)
+    assert np.all(c[9:12, 19:22] == 16)
+    c[9:12, 19:22] = 4
+    assert np.all(c == 4)
+    # Four hot pixels far apart: the ideal count is D sqrt(900 / 36) = 5 D, still the top level; 25
+    # of them (225 pixels of spread) give D sqrt(4) = 2 D.
+    v = np.zeros((h, w))
+    v[3::6, 3::6] = 1.0
+    assert set(np.unique(da.counts(v.ravel(), w, h, 4)).tolist()) == {4, 8}
+
+
+def test_path_variance_is_the_sample_variance():
+    vals = np.array([[1.0, 3.0, 2.0, 6.0], [5.0, 5.0, 5.0, 5.0]])
+    got = da.path_variance(vals.sum(axis=1), (vals ** 2).sum(axis=1), np.array([4, 4]))
+    assert np.allclose(got, vals.var(axis=1, ddof=1))
+    assert da.path_variance(np.array([2.0]), np.array([4.0]), np.array([1]))[0] == 0.0
+    # The carried variance decays: half of the last frame's, unless this frame's is larger.
+    assert np.allclose(da.carried(np.array([4.0, 1.0]), np.array([1.0, 3.0])), [2.0, 3.0])
+
+
+def _frames(sc_builder, seed, adaptive, frames=3, bounces=1):
+    s = RenderSettings(SIZE, SIZE, samples=1, max_bounces=bounces, seed=seed, integrator="restir",
+                       restir_adaptive_direct=adaptive)
+    return animate(sc_builder, s, frames)
+
+
+@pytest.mark.parametrize("builder, bounces", [(sun_box, 1), (lambda f: cornell_box("area"), 0)], ids=["sun", "area"])
+def test_adaptive_direct_light_is_unbiased(builder, bounces):
+    """The per-seed mean over 3 frames matches the path tracer's, with extra paths from frame 2 on
+    (none on frame 1, which has no history).  The area-lit box without bounces: its indirect light
+    would cost the test its power."""
+    ref = render_frame(builder(1), RenderSettings(SIZE, SIZE, samples=2048, max_bounces=bounces, seed=999)).passes[
+        "Combined"][..., :3].astype(np.float64).mean()
+    rel = []
+    for k in range(16):
+        res = _frames(builder, 300 + k, True, bounces=bounces)
+        assert res[0].stats["extra_direct_paths"] == 0 and res[-1].stats["extra_direct_paths"] > 0
+        assert all(r.stats["nonfinite"] == 0 for r in res)
+        rel.append(np.mean([r.passes["Combined"][..., :3].astype(np.float64).mean() for r in res]) / ref - 1)
+    assert_unbiased(rel)
+
+
+def test_extra_paths_lower_the_error_at_shadow_edges():
+    """Frame 3 of the sun box's direct light (no bounces) against a 4096-spp path-traced reference,
+    over 6 seeds: the mean squared error with adaptive paths is well below that with D paths
+    everywhere."""
+    ref = render_frame(sun_box(), RenderSettings(SIZE, SIZE, samples=4096, max_bounces=0, seed=998)).passes[
+        "Combined"][..., :3].astype(np.float64)
+    err = {True: [], False: []}
+    for k in range(6):
+        for adaptive in (True, False):
+            img = _frames(sun_box, 400 + k, adaptive, bounces=0)[-1].passes["Combined"][..., :3].astype(np.float64)
+            err[adaptive].append(np.mean((img - ref) ** 2))
+    ratio = np.mean(err[True]) / np.mean(err[False])
+    print("adaptive / uniform error", ratio)
+    assert ratio < 0.8, ratio
+
+
+def test_the_variance_survives_the_disk_cache(tmp_path):
+    from restir_gi_core import history_io
+    s = RenderSettings(16, 16, samples=1, max_bounces=0, integrator="restir", seed=5)
+    r = render_frame(sun_box(), s)
+    v = r.history.chains[0].direct_variance
+    assert v is not None and v.max() > 0
+    history_io.save(str(tmp_path), ("k",), r.history)
+    back = history_io.load(str(tmp_path), ("k",), r.history.frame, s)
+    assert np.array_equal(back.chains[0].direct_variance, v)
