@@ -99,7 +99,7 @@ def test_openjd_parameters_reach_blender_as_they_are(tmp_path):
     through a shell: nothing is run, nothing is expanded."""
     job = write_job(tmp_path, "--frames", "1-2", "--chunk", "2")
     marker = tmp_path / "PWNED"
-    weird = f"{tmp_path}/it's $HOME; touch {marker}; 'q"
+    weird = f"{tmp_path}/it's $NOT_EXPANDED; touch {marker}; 'q"   # an unset variable: expanded, it would vanish
     argv_dump = tmp_path / "argv.py"
     argv_dump.write_text("import json, sys\nprint('ARGV ' + json.dumps(sys.argv[1:]))\n")
     dumper = tmp_path / "blender"
