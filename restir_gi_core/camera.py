@@ -201,23 +201,15 @@ def sample_rays(cam: Camera, settings, seed: int, sample: int, pixels: tuple | N
     count > 1: the jitter and the lens position are number `stratum` (default: sample) of `count`
     stratified across the pixel's camera paths (rng.stratified_2d)."""
     a, b = pixels if pixels is not None else (0, settings.width * settings.height)
-    keys = rng.path_keys(seed, sample, b, first=a)
-    if count > 1:
-        k = sample if stratum is None else stratum
-        jitter = rng.stratified_2d(seed, "pixel_jitter", 0, k, count, b, a)
-        lens = rng.stratified_2d(seed, "lens", 0, k, count, b, a) if cam.aperture_size > 0 else None
-    else:
-        jitter = rng.uniform(keys, "pixel_jitter", 0, 2)
-        lens = rng.uniform(keys, "lens", 0, 2) if cam.aperture_size > 0 else None
-    rays = generate_rays(cam, settings.width, settings.height, jitter, settings.pixel_aspect, (a, b), lens)
-    return keys, rays
+    return sample_rays_at(cam, settings, seed, sample, (a, b), np.arange(b - a), count,
+                          sample if stratum is None else stratum, point_set=0)
 
 
 def sample_rays_at(cam: Camera, settings, seed: int, sample: int, pixels: tuple, rows: np.ndarray, count: int,
                    stratum: int, point_set: int = 1):
-    """The keys and jittered camera rays of some of the pixels a..b-1 (rows, indices from a): their
-    jitter and lens position are number `stratum` of `count` (count > 1) of stratified point set
-    `point_set` (point set 0 is sample_rays'), or uniform."""
+    """sample_rays for some of the pixels a..b-1 (rows, indices from a): their jitter and lens
+    position are number `stratum` of `count` (count > 1) of stratified point set `point_set`
+    (point set 0 is sample_rays'), or uniform."""
     a, b = pixels
     keys = rng.path_keys_at(seed, sample, a + rows)
     if count > 1:

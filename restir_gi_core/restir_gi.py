@@ -138,7 +138,8 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     only, the D paths the rest (splits_specular_bounces; the extra paths then keep their BSDF ray).
     Unbiased because the split is a fixed function of the path's x_s.  The chain's G-buffer
     and candidate come from the first path.  light_u0 / direct_paths = [(rays, keys, light_u0,
-    light sample position (N, 2) or None)] carry stratified light choices (rng.stratum) and
+    light sample position (R, 2) or None, the R pixels of the path or None: all)] carry stratified
+    light choices (rng.stratum) and
     positions (rng.stratified_2d); first_u: the first path's (trace_paths).  direct_reuse: ReSTIR
     DI's eligibility (lobes, points) -> bool, where DI will replace the first path's direct light:
     those first vertices take no light sample (trace_paths skip_first_nee).
@@ -146,8 +147,9 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     Returns (direct SampleResult, G-buffer, initial reservoirs, own path-sample contribution,
     the Diffuse Direct pass of the direct paths, the first path's (radiance, Diffuse Direct, camera
     emission, BSDF ray (bsdf_ray_per_pixel), the pixels ReSTIR DI takes over (N,) bool), the light
-    through specular x_s (the D paths' mean)).  out: empty Reservoirs to fill (rows of a
-    frame-wide set, so chunks need no join); None: new ones.
+    through specular x_s (the mean over the pixel's paths), and with want_variance the sample
+    variance of one path's direct light per pixel (direct_allocation.path_variance), else None).
+    out: empty Reservoirs to fill (rows of a frame-wide set, so chunks need no join); None: new ones.
     """
     n = len(rays.origin)
     D = 1 + len(direct_paths)
@@ -222,12 +224,12 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     own = np.zeros((n, 3))
     rows = rec.get("rows", np.zeros(0, np.int64))
     if ctx.settings.max_bounces == 0 or len(rows) == 0 or "next_hits" not in rec:
-        return direct, gbuf, res, own, diff_direct, first_path, traced / count[:, None], count, variance
+        return direct, gbuf, res, own, diff_direct, first_path, traced / count[:, None], variance
     nh = rec["next_hits"]
     hit = np.flatnonzero(nh.hit)
     rows_h = rows[hit]
     if len(hit) == 0:
-        return direct, gbuf, res, own, diff_direct, first_path, traced / count[:, None], count, variance
+        return direct, gbuf, res, own, diff_direct, first_path, traced / count[:, None], variance
     # The suffixes are recorded straight into the reservoirs' path fields (row rows_h[i] for path i).
     path = PathRecord(res.path_pt, res.path_kind, res.path_tri, rows=rows_h)
     rec_s = {}
@@ -275,7 +277,7 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
         traced[sr] += _camera_weighted(own[sr], rec.get("prefix"), sr)
         own[sr] = 0.0
         res.W[sr], res.wsum[sr], res.p_hat[sr] = 0.0, 0.0, 0.0
-    return direct, gbuf, res, own, diff_direct, first_path, traced / count[:, None], count, variance
+    return direct, gbuf, res, own, diff_direct, first_path, traced / count[:, None], variance
 
 
 def traced_whole(ctx, wr: np.ndarray) -> np.ndarray:
@@ -525,11 +527,12 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
             for size in np.unique(more[more > 0]).tolist():
                 rows = np.flatnonzero(more == size)
                 k_x = settings.samples * size
+                phase_x = extra_phase(a, rows, size)
                 for i in range(size):
                     stream = rng_mod.ADAPTIVE_STREAM + (size * settings.samples + c) * size + i
                     keys_i, rays_i = sample_rays_at(scene.camera, settings, seed, stream, (a, b), rows, k_x,
                                                     c * size + i, point_set=size)
-                    u0_i = rng_mod.stratum(extra_phase(a, rows, size), c * size + i, k_x)
+                    u0_i = rng_mod.stratum(phase_x, c * size + i, k_x)
                     u2_i = rng_mod.stratified_2d(seed, "light_sample", size, c * size + i, k_x, b, a, rows)
                     extra.append((rays_i, keys_i, u0_i, u2_i, rows))
             out = initial_candidates(ctx, rays, keys[a:b], u0[0], extra, out=rows_of(res, a, b), first_u=first_u,
@@ -545,9 +548,8 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
         own = np.concatenate([p[3] for p in parts])
         direct_pass = np.concatenate([p[4] for p in parts])
         specular_bounces = np.concatenate([p[6] for p in parts])
-        paths_of = np.concatenate([p[7] for p in parts])
-        stats.extra_direct_paths += int(paths_of.sum()) - n * D
-        direct_variance = (direct_allocation.carried(prev_var, np.concatenate([p[8] for p in parts]))
+        stats.extra_direct_paths += int(per_pixel.sum()) - n * D
+        direct_variance = (direct_allocation.carried(prev_var, np.concatenate([p[7] for p in parts]))
                            if adaptive else None)
         initial_keys = res.s_key.copy()
         tick("restir_initial", t0)
@@ -605,7 +607,7 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
             indirect = shade(ctx, gb, rows_of(res, a, b)) if shaded is None else shaded[a:b]
             wr = reuse_weight(gb.recv.lobes) * gb.valid
             # Where every direct-light path was traced whole, the chain's own path is one of D samples.
-            own_share = np.where(traced_whole(ctx, wr), 1.0 / paths_of[a:b], 1.0)
+            own_share = np.where(traced_whole(ctx, wr), 1.0 / per_pixel[a:b], 1.0)
             mixed = wr[:, None] * indirect + ((1 - wr) * own_share)[:, None] * own[a:b]
             if gb.weight is not None:    # the camera ray's weight at x_v (transparent surfaces before it)
                 mixed = mixed * gb.weight

@@ -47,13 +47,11 @@ def frame_seed(seed: int, frame: int, animated: bool) -> int:
 
 def path_keys(seed: int, sample: int, n: int, first: int = 0) -> np.ndarray:
     """One 64-bit key per path: hash(seed, sample, pixel), for pixels first..n-1."""
-    with np.errstate(over="ignore"):
-        base = mix64(np.array([np.uint64(seed) ^ (np.uint64(sample) * _GOLDEN)], np.uint64))[0]
-        return mix64(base + np.arange(first, n, dtype=np.uint64) * _GOLDEN)
+    return path_keys_at(seed, sample, np.arange(first, n, dtype=np.uint64))
 
 
 def path_keys_at(seed: int, sample: int, pixels: np.ndarray) -> np.ndarray:
-    """path_keys of the given pixels only (the same keys)."""
+    """path_keys of the given pixels only."""
     with np.errstate(over="ignore"):
         base = mix64(np.array([np.uint64(seed) ^ (np.uint64(sample) * _GOLDEN)], np.uint64))[0]
         return mix64(base + np.asarray(pixels).astype(np.uint64) * _GOLDEN)
