@@ -1,21 +1,28 @@
 """How many direct-light camera paths each pixel of a ReSTIR GI chain traces (restir_gi.initial_candidates).
 
-Every pixel traces at least ``restir_direct_samples`` (D) paths.  With ``restir_adaptive_direct``,
-pixels whose direct light varied a lot between their paths in the previous frame trace 2 D or 4 D:
-the edges of sunlit patches, of visible emitters and of sharp shadows, where the camera ray's
-position in the pixel decides between lit and unlit (pixel-coverage aliasing), and four paths leave
-most of a directly lit frame's error.
+Every pixel traces ``restir_direct_samples`` (D) paths on a chain's first frame.  With
+``restir_adaptive_direct``, pixels whose direct light varied a lot between their paths in the
+previous frame trace 2 D or 4 D -- the edges of sunlit patches, of visible emitters and of sharp
+shadows, where the camera ray's position in the pixel decides between lit and unlit (pixel-coverage
+aliasing), and D paths leave most of a directly lit frame's error -- and quiet pixels D / 2.
 
 The ideal count.  A frame's error is sum_p sigma_p^2 / D_p over the direct light of its pixels plus
 the rest (indirect light), E; its time is T, of which a path costs c per pixel.  Minimising E x T over
 the D_p gives D_p = sigma_p sqrt(T / (c E)) (a Lagrange multiplier).  With the direct paths taking a
 share psi of the time (c N D = psi T) and their variance a share phi of the error
 (sum sigma_p^2 / D = phi E), that is D_p = D sqrt(phi / psi) sigma_p / sigma_rms, sigma_rms the root
-mean square of sigma over the frame.  psi is about 0.3 on the bundled scenes and phi between a
-third and two thirds, so D_p = D sigma_p / sigma_rms (KAPPA = 1).  It is rounded to the nearest of
-LEVELS x D (geometrically), and never below D.
+mean square of sigma over the frame; we take sqrt(phi / psi) = 1 (KAPPA).  It is rounded to the
+nearest of LEVELS x D, geometrically, except that a pixel takes D / 2 (FEWER) only where the ideal
+is D / 2 or fewer, and only where D / 2 is at least two paths (one path gives no variance for the
+next frame).  The rule leans to more paths there because a quiet pixel's variance comes from few
+paths, so its estimate is often too low, and because phi / psi varies: rounding down from
+D / sqrt 2 already lost on the many-lights scene, where direct light is most of the error (relMSE
++11 % for 6 % less time), while on the Cornell box the direct light at D = 4 holds a tenth of the
+error (relMSE 0.0296 with D = 4 everywhere, 0.0273 with 32) for over a third of the time.
 
-The extra paths of a pixel are a stratified set of their own (D or 3 D paths: restir_gi.render_chains),
+Quiet pixels trace the first D / 2 paths of their stratified set of D: a partial set, each of whose
+paths stays uniform over the pixel and the light choice (rng.stratified_2d, rng.stratum).  The extra
+paths of busy pixels are a stratified set of their own (D or 3 D paths: restir_gi.render_chains),
 so that each pixel's paths are two whole stratified sets; more paths drawn from a larger set would
 be a partial set, which adds noise where the first D are well stratified (measured).
 
@@ -23,8 +30,12 @@ Unbiased: the count of a pixel depends only on the previous frame's samples, nev
 so each path is an unbiased sample whatever the count, and so is their mean.
 
 sigma_p^2 is the sample variance of one path's direct light (the sum of its RGB) over the pixel's
-paths, as a decaying maximum over frames (max(this frame's, DECAY x the last one's)), spread over
-3 x 3 pixels at allocation: a few samples often agree by chance at an edge, and edges move.
+paths, as a decaying maximum over frames (max(this frame's, DECAY x the last one's)).  The next
+frame moves it to its own pixels (reprojected: the visible points through its camera), since with
+a moving camera the edges move across the pixels, and a pixel that was quiet where an edge arrives
+would trace D / 2 paths at an edge; pixels no point lands on (disocclusions, the frame's new
+border) take D.  It is spread over 3 x 3 pixels at allocation: a few samples often agree by chance
+at an edge, and edges move with the objects too.
 """
 from __future__ import annotations
 
@@ -33,17 +44,34 @@ import numpy as np
 LEVELS = (1, 2, 4)    # the counts, in units of D
 KAPPA = 1.0           # sqrt(psi / phi) of the module doc
 DECAY = 0.5
+FEWER = 2             # quiet pixels trace D // FEWER paths (when that is at least 2)
+
+
+def reprojected(variance: np.ndarray, pixels: np.ndarray, col: np.ndarray, row: np.ndarray, depth: np.ndarray,
+                width: int, height: int) -> np.ndarray:
+    """The previous frame's carried variance moved to this frame's pixels: its visible points x_v
+    (of its pixels `pixels`) land at (col, row) with view depth `depth` in this frame's camera
+    (camera.project), and each pixel keeps the largest variance landing on it.  NaN where none
+    landed (disocclusions, the background, the frame's new border): unknown, so D paths there."""
+    n = width * height
+    ok = np.isfinite(col) & np.isfinite(row) & (depth > 0) & (col >= 0) & (col < width) & (row >= 0) & (row < height)
+    out = np.full(n, -np.inf)
+    at = row[ok].astype(np.int64) * width + col[ok].astype(np.int64)
+    np.maximum.at(out, at, np.asarray(variance, np.float64)[pixels[ok]])
+    out[out == -np.inf] = np.nan
+    return out
 
 
 def counts(variance: np.ndarray | None, width: int, height: int, base: int) -> np.ndarray:
     """(N,) int32 paths per pixel: `base` everywhere without a previous variance (the first frame),
     else the allocation of the module doc.  variance: (N,) the previous frame's per-pixel variance
-    of one path's direct light (carried), or None."""
+    of one path's direct light (carried, reprojected), NaN where unknown, or None."""
     n = width * height
     out = np.full(n, base, np.int32)
     if variance is None or len(variance) != n:
         return out
-    v = np.where(np.isfinite(variance) & (variance > 0), variance, 0.0).reshape(height, width)
+    known = np.isfinite(variance)
+    v = np.where(known & (variance > 0), variance, 0.0).reshape(height, width)
     spread = v.copy()
     padded = np.pad(v, 1, mode="edge")
     for dy in (-1, 0, 1):        # 3 x 3 maximum (edge rows and columns repeat)
@@ -54,6 +82,9 @@ def counts(variance: np.ndarray | None, width: int, height: int, base: int) -> n
     if not rms > 0:
         return out
     ideal = base * np.sqrt(spread.ravel()) / (KAPPA * rms)
+    low = base // FEWER
+    if low >= 2:                 # two paths at least: one gives no variance for the next frame
+        out[(ideal <= low) & known] = low
     for k in LEVELS[1:]:         # the nearest level, geometrically
         out[ideal >= np.sqrt(k * (k // 2)) * base] = k * base
     return out
@@ -70,7 +101,8 @@ def path_variance(total: np.ndarray, total_sq: np.ndarray, count: np.ndarray) ->
 
 def carried(previous: np.ndarray | None, current: np.ndarray) -> np.ndarray:
     """The variance a frame leaves for the next: the decaying maximum of the module doc, as float32
-    (clipped to its largest finite value: a light of extreme strength)."""
+    (clipped to its largest finite value: a light of extreme strength).  previous: the last frame's,
+    reprojected (NaN where unknown: this frame's alone)."""
     if previous is not None and len(previous) == len(current):
-        current = np.maximum(current, DECAY * previous.astype(np.float64))
+        current = np.fmax(current, DECAY * previous.astype(np.float64))
     return np.minimum(current, np.finfo(np.float32).max).astype(np.float32)

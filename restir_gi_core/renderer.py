@@ -205,6 +205,7 @@ def _render_frame(scene, settings, on_sample, should_cancel, history) -> FrameRe
             stats_extra = {"reused_temporal": rstats.reused_temporal, "reused_spatial": rstats.reused_spatial,
                            "reused_temporal_direct": rstats.reused_temporal_direct,
                            "boiling_dropped": rstats.boiling_dropped, "extra_direct_paths": rstats.extra_direct_paths,
+                           "fewer_direct_paths": rstats.fewer_direct_paths,
                            "replays": rstats.replays, "replays_skipped": rstats.replays_skipped}
         else:
             nonfinite, cancelled = render_samples(ctx, scene.camera, film, seed, on_sample, should_cancel, timer)

@@ -21,7 +21,7 @@ from . import microfacet as mf
 from . import restir_di
 from . import rng as rng_mod
 from . import shading
-from .camera import Rays, sample_rays, sample_rays_at
+from .camera import Rays, project, sample_rays, sample_rays_at
 from .gbuffer import GBuffer
 from .history import ChainState, History, frame_signature, instance_keys, instance_maps, lighting_signature
 from .parallel import concat, rows_of
@@ -46,6 +46,7 @@ class FrameStats:
     reused_temporal_direct: int = 0   # pixels whose ReSTIR DI sample came from the previous frame
     boiling_dropped: int = 0          # reservoirs (GI and DI) the boiling filter emptied
     extra_direct_paths: int = 0       # direct-light paths beyond restir_direct_samples (direct_allocation)
+    fewer_direct_paths: int = 0       # and those quiet pixels left out (direct_allocation.FEWER)
     nonfinite: int = 0
 
 
@@ -498,6 +499,15 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
         adaptive = settings.restir_adaptive_direct and D >= 2 and not use_di
         prev_var = (history.chains[c].direct_variance if adaptive and use_hist and c < len(history.chains)
                     else None)
+        if prev_var is not None and len(prev_var) == n and len(history.chains[c].gbuf.valid) == n:
+            # Moved to this frame's pixels: the last frame's visible points through this camera.
+            hist_g = history.chains[c].gbuf
+            seen = np.flatnonzero(hist_g.valid)
+            col, row, depth = project(scene.camera, settings.width, settings.height, hist_g.recv.xv[seen],
+                                      settings.pixel_aspect)
+            prev_var = direct_allocation.reprojected(prev_var, seen, col, row, depth, settings.width, settings.height)
+        else:
+            prev_var = None
         per_pixel = direct_allocation.counts(prev_var, settings.width, settings.height, D)
 
         def extra_phase(a, rows, size):
@@ -517,8 +527,20 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
             first_u = None if count <= 1 else {"light_sample": light2[0]}
             if first_u is not None and settings.samples > 1:
                 first_u["bsdf"] = rng_mod.stratified_2d(seed, "bsdf", 0, c, settings.samples, b, a)
-            extra = [sample_rays(scene.camera, settings, seed, rng_mod.DIRECT_STREAM + c * D + j, (a, b), count=count,
-                                 stratum=c * D + j)[::-1] + (u0[j], light2[j], None) for j in range(1, D)]
+            # Quiet pixels trace only the first D / 2 paths of the set (direct_allocation.FEWER): a
+            # partial set, each of whose paths stays uniform over the pixel and the light choice.
+            extra = []
+            for j in range(1, D):
+                stream, stratum_j = rng_mod.DIRECT_STREAM + c * D + j, c * D + j
+                if per_pixel[a:b].min() > j:
+                    extra.append(sample_rays(scene.camera, settings, seed, stream, (a, b), count=count,
+                                             stratum=stratum_j)[::-1] + (u0[j], light2[j], None))
+                else:
+                    rows_j = np.flatnonzero(per_pixel[a:b] > j)
+                    keys_j, rays_j = sample_rays_at(scene.camera, settings, seed, stream, (a, b), rows_j, count,
+                                                    stratum_j, point_set=0)
+                    extra.append((rays_j, keys_j, u0[j][rows_j], None if light2[j] is None else light2[j][rows_j],
+                                  rows_j))
             # The extra paths of the pixels that take more (2 D or 4 D in all): their own stratified
             # set of D or 3 D paths (direct_allocation.LEVELS), keyed by the set's size.  A set of
             # its own, rather than more of the first D's, so that each pixel's paths are two whole
@@ -548,7 +570,8 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
         own = np.concatenate([p[3] for p in parts])
         direct_pass = np.concatenate([p[4] for p in parts])
         specular_bounces = np.concatenate([p[6] for p in parts])
-        stats.extra_direct_paths += int(per_pixel.sum()) - n * D
+        stats.extra_direct_paths += int(np.maximum(per_pixel - D, 0).sum())
+        stats.fewer_direct_paths += int(np.maximum(D - per_pixel, 0).sum())
         direct_variance = (direct_allocation.carried(prev_var, np.concatenate([p[7] for p in parts]))
                            if adaptive else None)
         initial_keys = res.s_key.copy()

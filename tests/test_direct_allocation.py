@@ -24,21 +24,67 @@ def sun_box(frame=1):
 def test_counts_follow_the_rule():
     """No history: D everywhere.  A variance the same everywhere: every ideal count is D.  One hot
     pixel in a 30 x 30 frame: its 3 x 3 spread holds all the variance, so their ideal count is
-    D sqrt(900 / 9) = 10 D, which rounds to the top level 4 D; the rest keep D."""
+    D sqrt(900 / 9) = 10 D, which rounds to the top level 4 D; the rest, quiet (ideal 0 <= D / 2),
+    take D / 2, except where the variance is unknown (NaN: nothing reprojected there), which keeps D."""
     w = h = 30
     assert np.all(da.counts(None, w, h, 4) == 4)
     assert np.all(da.counts(np.full(w * h, 2.5), w, h, 4) == 4)
     v = np.zeros(w * h)
     v[10 * w + 20] = 7.0
+    v[0] = np.nan
     c = da.counts(v, w, h, 4).reshape(h, w)
     assert np.all(c[9:12, 19:22] == 16)
-    c[9:12, 19:22] = 4
-    assert np.all(c == 4)
+    assert c[0, 0] == 4
+    c[9:12, 19:22] = 2
+    c[0, 0] = 2
+    assert np.all(c == 2)
     # Four hot pixels far apart: the ideal count is D sqrt(900 / 36) = 5 D, still the top level; 25
     # of them (225 pixels of spread) give D sqrt(4) = 2 D.
     v = np.zeros((h, w))
     v[3::6, 3::6] = 1.0
-    assert set(np.unique(da.counts(v.ravel(), w, h, 4)).tolist()) == {4, 8}
+    assert set(np.unique(da.counts(v.ravel(), w, h, 4)).tolist()) == {2, 8}
+    # A third of the frame at variance a, the rest at 1 (the 3 x 3 spread takes column 9 to 1):
+    # a = 0.35 gives those pixels the ideal 4 sqrt(0.35 / 0.805) = 2.6 paths, between D / 2 and D,
+    # so D; a = 0.15 gives 4 sqrt(0.15 / 0.745) = 1.8 <= D / 2.  The rest (ideal 4.6) keep D.
+    for a, quiet in ((0.35, 4), (0.15, 2)):
+        v = np.ones((h, w))
+        v[:, :10] = a
+        c = da.counts(v.ravel(), w, h, 4).reshape(h, w)
+        assert np.all(c[:, :9] == quiet) and np.all(c[:, 9:] == 4)
+    # Never below two paths: with D = 2 or 3 a quiet pixel keeps D (one path gives no variance).
+    v = np.zeros(w * h)
+    v[10 * w + 20] = 7.0
+    for d in (2, 3):
+        assert da.counts(v, w, h, d).min() == d
+
+
+def test_the_variance_moves_with_the_camera():
+    """reprojected: the previous frame's visible points (the centres of its pixels, at several
+    depths, made by generate_rays) through this frame's camera (camera.project).  The same camera:
+    every pixel keeps its variance.  The camera moved one pixel to the right (orthographic): the
+    variance moves one pixel left, and the right column, where no point lands, is unknown (NaN);
+    so is the pixel that saw nothing."""
+    from restir_gi_core.camera import Camera, generate_rays, project
+    w, h = 12, 8
+    cam = Camera(matrix=look_at((0, -5, 0), (0, 0, 0)), type="ORTHO", ortho_scale=3.0, clip_start=0.01)
+    n = w * h
+    rays = generate_rays(cam, w, h, np.full((n, 2), 0.5, np.float32), 1.0, np.arange(n))
+    depth = 1.0 + (np.arange(n) % 5).astype(np.float32)
+    xv = (rays.origin + rays.dir * depth[:, None]).astype(np.float32)
+    seen = np.delete(np.arange(n), 7)
+    var = np.arange(n, dtype=np.float32) + 1.0
+
+    def moved(camera):
+        return da.reprojected(var, seen, *project(camera, w, h, xv[seen]), w, h)
+    same = moved(cam)
+    assert np.isnan(same[7]) and np.array_equal(np.delete(same, 7), np.delete(var, 7))
+    shifted = Camera(matrix=cam.matrix.copy(), type="ORTHO", ortho_scale=3.0, clip_start=0.01)
+    shifted.matrix[:3, 3] += shifted.matrix[:3, 0] * (3.0 / w)      # one pixel along the camera's x
+    got = moved(shifted).reshape(h, w)
+    expect = var.reshape(h, w).astype(np.float64).copy()
+    expect[0, 7] = np.nan
+    assert np.all(np.isnan(got[:, -1]))
+    assert np.array_equal(got[:, :-1], expect[:, 1:], equal_nan=True)
 
 
 def test_path_variance_is_the_sample_variance():
@@ -48,6 +94,8 @@ def test_path_variance_is_the_sample_variance():
     assert da.path_variance(np.array([2.0]), np.array([4.0]), np.array([1]))[0] == 0.0
     # The carried variance decays: half of the last frame's, unless this frame's is larger.
     assert np.allclose(da.carried(np.array([4.0, 1.0]), np.array([1.0, 3.0])), [2.0, 3.0])
+    # Where the last frame's is unknown (nothing reprojected there), this frame's alone.
+    assert np.allclose(da.carried(np.array([np.nan, 4.0]), np.array([1.0, 1.0])), [1.0, 2.0])
 
 
 def _frames(sc_builder, seed, adaptive, frames=3, bounces=1):
@@ -67,6 +115,7 @@ def test_adaptive_direct_light_is_unbiased(builder, bounces):
     for k in range(16):
         res = _frames(builder, 300 + k, True, bounces=bounces)
         assert res[0].stats["extra_direct_paths"] == 0 and res[-1].stats["extra_direct_paths"] > 0
+        assert res[0].stats["fewer_direct_paths"] == 0 and res[-1].stats["fewer_direct_paths"] > 0
         assert all(r.stats["nonfinite"] == 0 for r in res)
         rel.append(np.mean([r.passes["Combined"][..., :3].astype(np.float64).mean() for r in res]) / ref - 1)
     assert_unbiased(rel)
