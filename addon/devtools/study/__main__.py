@@ -17,7 +17,7 @@ from ..harness import ROOT
 from ..images import rel_mse
 from . import plots
 from .denoise import oidn
-from .methods import (DENOISED, DI, EXPORT_SECONDS, SCENES, chains, export_frames, path_trace, pt_budgets, restir_sequence,
+from .methods import (DENOISED, DI, EXPORT_SECONDS, SCENES, TIMING_REPEATS, chains, export_frames, path_trace, pt_budgets, restir_sequence,
                       restir_variants, scene_path)
 from .metrics import method_row
 from .references import cycles_render, reference
@@ -30,6 +30,7 @@ def study_scene(path, a, out, rows, frame_rows, progress):
     """Every method on one scene; appends to rows / frame_rows, returns the scene's reference facts."""
     name = os.path.splitext(os.path.basename(path))[0]
     w, h, bounces = a.width, a.height, 4
+    repeats = 1 if a.quick else TIMING_REPEATS      # renders of each timed frame (methods._timed)
     frames = export_frames(path, range(a.frames[0], a.frames[1] + 1))
     last = frames[-1]
     results = {}            # (label, budget) -> list over seeds of (image, seconds, extra)
@@ -39,7 +40,7 @@ def study_scene(path, a, out, rows, frame_rows, progress):
 
     for spp in pt_budgets(a.quick):
         for k in range(a.seeds):
-            r = path_trace(last, w, h, spp, 1000 + 17 * k + spp, bounces)
+            r = path_trace(last, w, h, spp, 1000 + 17 * k + spp, bounces, repeats)
             add("Path tracing", f"{spp} spp", r.passes["Combined"][..., :3], r.stats["render_seconds"],
                 {"stages": r.stats["stages"]})
             progress.step(f"{name}: path tracing {spp} spp")
@@ -48,7 +49,7 @@ def study_scene(path, a, out, rows, frame_rows, progress):
     for label, kw in restir_variants(a.quick):
         n_chains[label] = chains(kw)
         for k in range(a.seeds):
-            seq = restir_sequence(frames, w, h, 2000 + 31 * k, bounces, **kw)
+            seq = restir_sequence(frames, w, h, 2000 + 31 * k, bounces, repeats, **kw)
             r = seq[-1]
             img, secs = r.passes["Combined"][..., :3], r.stats["render_seconds"]
             extra = {"stages": r.stats["stages"], "effects": r.stats["effects"]}
@@ -204,7 +205,8 @@ def main(argv=None):
                                       "settings": {"resolution": f"{a.width}x{a.height}", "frames": list(a.frames),
                                                    "seeds": a.seeds, "bounces": 4,
                                                    "variants": dict(restir_variants(a.quick)),
-                                                   "default_direct_samples": RenderSettings().restir_direct_samples}}
+                                                   "default_direct_samples": RenderSettings().restir_direct_samples,
+                                                   "timing_repeats": 1 if a.quick else TIMING_REPEATS}}
     t0 = time.perf_counter()
     for path, name in zip(paths, names):
         meta["references"][name] = study_scene(path, a, a.out, rows, frame_rows, progress)

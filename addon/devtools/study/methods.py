@@ -47,16 +47,39 @@ def pt_budgets(quick: bool) -> list:
     return [1, 2, 4, 8] if quick else [1, 2, 4, 8, 16]
 
 
-def path_trace(scene, w, h, spp, seed, bounces):
-    return render_frame(scene, RenderSettings(w, h, samples=spp, max_bounces=bounces, seed=seed))
+# Renders of the measured frame whose median render_seconds the study reports: the same image each
+# time (the same seed and history), so the repeats only take the machine's timing noise out (one
+# render of the first ReSTIR row measured up to 1.7x the time of another row of the same cost).
+TIMING_REPEATS = 3
 
 
-def restir_sequence(frames, w, h, seed, bounces, **kw) -> list:
-    """ReSTIR GI over consecutive frames (history carried); returns the FrameResults."""
+def _timed(render, repeats: int):
+    """The first of `repeats` renders, its render_seconds the median of all of theirs."""
+    r = render()
+    secs = [r.stats["render_seconds"]]
+    for _ in range(repeats - 1):
+        again = render()
+        secs.append(again.stats["render_seconds"])
+        if again.history is not None:
+            again.history.close()
+    r.stats["render_seconds_runs"] = secs
+    r.stats["render_seconds"] = float(np.median(secs))
+    return r
+
+
+def path_trace(scene, w, h, spp, seed, bounces, repeats=1):
+    return _timed(lambda: render_frame(scene, RenderSettings(w, h, samples=spp, max_bounces=bounces, seed=seed)),
+                  repeats)
+
+
+def restir_sequence(frames, w, h, seed, bounces, repeats=1, **kw) -> list:
+    """ReSTIR GI over consecutive frames (history carried); returns the FrameResults.  repeats: the
+    last frame rendered that many times from the same history (_timed)."""
     s = RenderSettings(w, h, samples=kw.pop("samples", 1), max_bounces=bounces, integrator="restir", seed=seed, **kw)
     out, hist = [], None
-    for sc in frames:
-        r = render_frame(sc, s, history=hist)
+    for i, sc in enumerate(frames):
+        last = i == len(frames) - 1
+        r = _timed(lambda: render_frame(sc, s, history=hist), repeats if last else 1)
         if hist is not None:
             hist.close()
         hist = r.history

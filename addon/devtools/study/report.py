@@ -135,7 +135,8 @@ def write_report(out, doc_path):
          "Render time excludes export and BVH build, which are listed apart (per frame, medians):"
          + "".join(f" {sc}: export {r.get('export_seconds', 0):.4f} s, BVH {r.get('bvh_seconds', 0):.4f} s;"
                    for sc, r in refs.items())
-         + " Cycles' time is its `time_limit` (which excludes synchronisation).",
+         + " Our seconds are the median of " + str(st.get("timing_repeats", 1)) + " renders of the measured frame"
+         " (the same image each time); Cycles' time is its `time_limit` (which excludes synchronisation).",
          "relMSE := mean((img − ref)²) / mean(ref²) over pixels and RGB; the reference is our path tracer at high spp."]
     if denoised:
         L += ["The denoised rows (*+ OIDN*) count the denoiser in their seconds (the *of which denoise* column): OIDN",
