@@ -20,6 +20,13 @@ D / sqrt 2 already lost on the many-lights scene, where direct light is most of 
 +11 % for 6 % less time), while on the Cornell box the direct light at D = 4 holds a tenth of the
 error (relMSE 0.0296 with D = 4 everywhere, 0.0273 with 32) for over a third of the time.
 
+The quiet test takes sigma_rms over the typical pixels only: those whose (spread) variance is at
+or below the frame's 99th percentile (TYPICAL).  A few extreme pixels -- glints and caustics seen
+through glass -- raise sigma_rms over the whole frame so far that most pixels would count as quiet
+and the budget would shrink where nothing was learnt (one-off pilot on the features scene at
+160 x 90, frame 8, 3 seeds: 74 % of pixels at D / 2 and relMSE 0.118; with the typical scale 6 %
+and 0.075).  The extra levels keep the whole frame's sigma_rms: those are the extreme pixels.
+
 Quiet pixels trace the first D / 2 paths of their stratified set of D: a partial set, each of whose
 paths stays uniform over the pixel and the light choice (rng.stratified_2d, rng.stratum).  The extra
 paths of busy pixels are a stratified set of their own (D or 3 D paths: restir_gi.render_chains),
@@ -45,6 +52,7 @@ LEVELS = (1, 2, 4)    # the counts, in units of D
 KAPPA = 1.0           # sqrt(psi / phi) of the module doc
 DECAY = 0.5
 FEWER = 2             # quiet pixels trace D // FEWER paths (when that is at least 2)
+TYPICAL = 99.0        # percentile of the spread variance below which the quiet test's scale is taken
 
 
 def reprojected(variance: np.ndarray, pixels: np.ndarray, col: np.ndarray, row: np.ndarray, depth: np.ndarray,
@@ -81,10 +89,14 @@ def counts(variance: np.ndarray | None, width: int, height: int, base: int) -> n
     rms = np.sqrt(spread.mean())
     if not rms > 0:
         return out
-    ideal = base * np.sqrt(spread.ravel()) / (KAPPA * rms)
+    sp = spread.ravel()
+    ideal = base * np.sqrt(sp) / (KAPPA * rms)
     low = base // FEWER
     if low >= 2:                 # two paths at least: one gives no variance for the next frame
-        out[(ideal <= low) & known] = low
+        # Quiet against the typical pixel (the module doc): the rms of the spread at or below its
+        # 99th percentile; multiplied out, since that rms is 0 where almost every pixel has none.
+        typical = np.sqrt(sp[sp <= np.percentile(sp, TYPICAL)].mean())
+        out[(base * np.sqrt(sp) <= low * KAPPA * typical) & known] = low
     for k in LEVELS[1:]:         # the nearest level, geometrically
         out[ideal >= np.sqrt(k * (k // 2)) * base] = k * base
     return out

@@ -531,16 +531,13 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
             # partial set, each of whose paths stays uniform over the pixel and the light choice.
             extra = []
             for j in range(1, D):
-                stream, stratum_j = rng_mod.DIRECT_STREAM + c * D + j, c * D + j
-                if per_pixel[a:b].min() > j:
-                    extra.append(sample_rays(scene.camera, settings, seed, stream, (a, b), count=count,
-                                             stratum=stratum_j)[::-1] + (u0[j], light2[j], None))
-                else:
-                    rows_j = np.flatnonzero(per_pixel[a:b] > j)
-                    keys_j, rays_j = sample_rays_at(scene.camera, settings, seed, stream, (a, b), rows_j, count,
-                                                    stratum_j, point_set=0)
-                    extra.append((rays_j, keys_j, u0[j][rows_j], None if light2[j] is None else light2[j][rows_j],
-                                  rows_j))
+                rows_j = np.flatnonzero(per_pixel[a:b] > j)
+                keys_j, rays_j = sample_rays_at(scene.camera, settings, seed, rng_mod.DIRECT_STREAM + c * D + j,
+                                                (a, b), rows_j, count, c * D + j, point_set=0)
+                if len(rows_j) == b - a:
+                    rows_j = None        # every pixel: initial_candidates' cheaper whole-chunk path
+                pick = (lambda x: x) if rows_j is None else (lambda x: None if x is None else x[rows_j])
+                extra.append((rays_j, keys_j, pick(u0[j]), pick(light2[j]), rows_j))
             # The extra paths of the pixels that take more (2 D or 4 D in all): their own stratified
             # set of D or 3 D paths (direct_allocation.LEVELS), keyed by the set's size.  A set of
             # its own, rather than more of the first D's, so that each pixel's paths are two whole

@@ -58,6 +58,29 @@ def test_counts_follow_the_rule():
         assert da.counts(v, w, h, d).min() == d
 
 
+def test_a_few_extreme_pixels_leave_the_rest_at_d():
+    """A glint: one pixel of a 40 x 40 frame at variance 1e4, the rest at 1.  Its 3 x 3 spread (9
+    pixels, under 1 %) raises the frame's rms to sqrt((1591 + 9e4) / 1600) = 7.6, so against it every
+    other pixel would be quiet (ideal 4 / 7.6 = 0.5 paths <= D / 2).  The quiet test takes the rms of
+    the pixels at or below the 99th percentile (1), so they keep D; the glint's ideal count
+    4 x 100 / 7.6 = 53 takes the top level, 4 D, against the whole frame's rms."""
+    w = h = 40
+    v = np.ones((h, w))
+    v[20, 30] = 1e4
+    c = da.counts(v.ravel(), w, h, 4).reshape(h, w)
+    assert np.all(c[19:22, 29:32] == 16)
+    c[19:22, 29:32] = 4
+    assert np.all(c == 4)
+    # Columns 0-18 at 0.05 (the spread takes column 19 to 1): the typical rms is
+    # sqrt((760 x 0.05 + 831) / 1591) = 0.74, and 4 sqrt(0.05) = 0.89 <= 2 x 0.74, so those are quiet.
+    v[:, :20] = 0.05
+    c = da.counts(v.ravel(), w, h, 4).reshape(h, w)
+    assert np.all(c[:, :19] == 2) and np.all(c[19:22, 29:32] == 16)
+    c[:, :19] = 4
+    c[19:22, 29:32] = 4
+    assert np.all(c == 4)
+
+
 def test_the_variance_moves_with_the_camera():
     """reprojected: the previous frame's visible points (the centres of its pixels, at several
     depths, made by generate_rays) through this frame's camera (camera.project).  The same camera:
