@@ -23,9 +23,10 @@ error (relMSE 0.0296 with D = 4 everywhere, 0.0273 with 32) for over a third of 
 The quiet test takes sigma_rms over the typical pixels only: those whose (spread) variance is at
 or below the frame's 99th percentile (TYPICAL).  A few extreme pixels -- glints and caustics seen
 through glass -- raise sigma_rms over the whole frame so far that most pixels would count as quiet
-and the budget would shrink where nothing was learnt (one-off pilot on the features scene at
-160 x 90, frame 8, 3 seeds: 74 % of pixels at D / 2 and relMSE 0.118; with the typical scale 6 %
-and 0.075).  The extra levels keep the whole frame's sigma_rms: those are the extreme pixels.
+and the budget would shrink where nothing was learnt (``build.py acceptance``, the features scene
+with 4 chains against Cycles: relMSE 0.0946 against the whole frame's sigma_rms, 0.0738 with the
+typical scale; a one-off count put 74 % of one of its frames' pixels at D / 2, 6 % with the typical
+scale).  The extra levels keep the whole frame's sigma_rms: those are the extreme pixels.
 
 Quiet pixels trace the first D / 2 paths of their stratified set of D: a partial set, each of whose
 paths stays uniform over the pixel and the light choice (rng.stratified_2d, rng.stratum).  The extra
