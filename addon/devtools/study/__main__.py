@@ -18,7 +18,7 @@ from ..images import rel_mse
 from . import plots
 from .denoise import oidn
 from .methods import (DENOISED, DI, EXPORT_SECONDS, SCENES, TIMING_REPEATS, chains, export_frames, path_trace, pt_budgets, restir_sequence,
-                      restir_variants, scene_path)
+                      restir_variants, scene_path, timing_rounds)
 from .metrics import method_row
 from .references import cycles_render, reference
 from .report import write_report, write_tables
@@ -30,37 +30,45 @@ def study_scene(path, a, out, rows, frame_rows, progress):
     """Every method on one scene; appends to rows / frame_rows, returns the scene's reference facts."""
     name = os.path.splitext(os.path.basename(path))[0]
     w, h, bounces = a.width, a.height, 4
-    repeats = 1 if a.quick else TIMING_REPEATS      # renders of each timed frame (methods._timed)
+    repeats = 1 if a.quick else TIMING_REPEATS      # renders of each timed frame (methods.timing_rounds)
     frames = export_frames(path, range(a.frames[0], a.frames[1] + 1))
     last = frames[-1]
     results = {}            # (label, budget) -> list over seeds of (image, seconds, extra)
+    timed = []              # ((label, budget), seed index, first render's seconds, Rerender)
 
-    def add(label, budget, img, seconds, extra=None):
-        results.setdefault((label, budget), []).append((img, seconds, extra or {}))
+    def add(label, budget, img, seconds, extra=None, again=None):
+        runs = results.setdefault((label, budget), [])
+        if again is not None:
+            timed.append(((label, budget), len(runs), seconds, again))
+        runs.append((img, seconds, extra or {}))
 
     for spp in pt_budgets(a.quick):
         for k in range(a.seeds):
-            r = path_trace(last, w, h, spp, 1000 + 17 * k + spp, bounces, repeats)
+            r, again = path_trace(last, w, h, spp, 1000 + 17 * k + spp, bounces, again=True)
             add("Path tracing", f"{spp} spp", r.passes["Combined"][..., :3], r.stats["render_seconds"],
-                {"stages": r.stats["stages"]})
+                {"stages": r.stats["stages"]}, again)
             progress.step(f"{name}: path tracing {spp} spp")
     per_frame = {}
     n_chains = {}
     for label, kw in restir_variants(a.quick):
         n_chains[label] = chains(kw)
         for k in range(a.seeds):
-            seq = restir_sequence(frames, w, h, 2000 + 31 * k, bounces, repeats, **kw)
+            seq, again = restir_sequence(frames, w, h, 2000 + 31 * k, bounces, again=True, **kw)
             r = seq[-1]
             img, secs = r.passes["Combined"][..., :3], r.stats["render_seconds"]
             extra = {"stages": r.stats["stages"], "effects": r.stats["effects"]}
             if label in DENOISED:     # OIDN on our Denoising Albedo / Normal; its time is added to the render's
                 img, extra["denoise_seconds"] = oidn(img, r.passes["Denoising Albedo"], r.passes["Denoising Normal"])
-                secs += extra["denoise_seconds"]
-            add(label, f"frame {last.frame}", img, secs, extra)
+            add(label, f"frame {last.frame}", img, secs, extra, again)
             if label == "ReSTIR GI":
                 per_frame[k] = [(fr.frame, res.passes["Combined"][..., :3], res.stats["render_seconds"])
                                 for fr, res in zip(frames, seq) if fr.frame in error_frames(a.frames)]
             progress.step(f"{name}: {label}")
+    # The timing repeats, in rounds over every row; then the denoise time is added to the render's.
+    medians = timing_rounds([(secs, again) for _, _, secs, again in timed], repeats - 1)
+    for (key, i, _, _), secs in zip(timed, medians):
+        img, _, extra = results[key][i]
+        results[key][i] = (img, secs + extra.get("denoise_seconds", 0.0), extra)
     # Cycles at ReSTIR GI's time.
     restir_t = float(np.median([s for _, s, _ in results[("ReSTIR GI", f"frame {last.frame}")]]))
     limit = max(restir_t, 0.01)

@@ -48,45 +48,69 @@ def pt_budgets(quick: bool) -> list:
 
 
 # Renders of the measured frame whose median render_seconds the study reports: the same image each
-# time (the same seed and history), so the repeats only take the machine's timing noise out (one
-# render of the first ReSTIR row measured up to 1.7x the time of another row of the same cost).
+# time (the same seed and history), so the repeats only take the machine's timing noise out.  They
+# run in rounds over all of a scene's rows (timing_rounds), not back to back: a slow spell of this
+# shared machine lasts up to minutes, and three renders in a row all fell in it (rows of the same
+# cost measured up to 1.7x apart with single renders, and up to 1.5x with three in a row).
 TIMING_REPEATS = 3
 
 
-def _timed(render, repeats: int):
-    """The first of `repeats` renders, its render_seconds the median of all of theirs."""
-    r = render()
-    secs = [r.stats["render_seconds"]]
-    for _ in range(repeats - 1):
-        again = render()
-        secs.append(again.stats["render_seconds"])
-        if again.history is not None:
-            again.history.close()
-    r.stats["render_seconds_runs"] = secs
-    r.stats["render_seconds"] = float(np.median(secs))
-    return r
+class Rerender:
+    """One row's measured frame, to render again for its timing (the same seed, settings and
+    history, so the same image); holds that history open until close()."""
+
+    def __init__(self, render, history=None):
+        self._render, self._history = render, history
+
+    def seconds(self) -> float:
+        r = self._render()
+        if r.history is not None:
+            r.history.close()
+        return r.stats["render_seconds"]
+
+    def close(self):
+        if self._history is not None:
+            self._history.close()
+            self._history = None
 
 
-def path_trace(scene, w, h, spp, seed, bounces, repeats=1):
-    return _timed(lambda: render_frame(scene, RenderSettings(w, h, samples=spp, max_bounces=bounces, seed=seed)),
-                  repeats)
+def timing_rounds(timed: list, rounds: int) -> list:
+    """timed: [(first render's seconds, Rerender)]; renders each one again once per round, the order
+    reversed every other round (so a trend in the machine's speed falls on every row alike), and
+    returns each one's median seconds over all its renders.  Closes the Rerenders."""
+    secs = [[first] for first, _ in timed]
+    order = list(range(len(timed)))
+    for k in range(rounds):
+        for i in (order[::-1] if k % 2 == 0 else order):
+            secs[i].append(timed[i][1].seconds())
+    for _, again in timed:
+        again.close()
+    return [float(np.median(s)) for s in secs]
 
 
-def restir_sequence(frames, w, h, seed, bounces, repeats=1, **kw) -> list:
-    """ReSTIR GI over consecutive frames (history carried); returns the FrameResults.  repeats: the
-    last frame rendered that many times from the same history (_timed)."""
+def path_trace(scene, w, h, spp, seed, bounces, again=False):
+    """Our path tracer's frame; again: (frame, Rerender of it)."""
+    s = RenderSettings(w, h, samples=spp, max_bounces=bounces, seed=seed)
+    r = render_frame(scene, s)
+    return (r, Rerender(lambda: render_frame(scene, s))) if again else r
+
+
+def restir_sequence(frames, w, h, seed, bounces, again=False, **kw):
+    """ReSTIR GI over consecutive frames (history carried); returns the FrameResults, and with again
+    also a Rerender of the last frame (from the same history)."""
     s = RenderSettings(w, h, samples=kw.pop("samples", 1), max_bounces=bounces, integrator="restir", seed=seed, **kw)
-    out, hist = [], None
+    out, hist, rerender = [], None, None
     for i, sc in enumerate(frames):
-        last = i == len(frames) - 1
-        r = _timed(lambda: render_frame(sc, s, history=hist), repeats if last else 1)
-        if hist is not None:
+        r = render_frame(sc, s, history=hist)
+        if again and i == len(frames) - 1:
+            rerender = Rerender(lambda sc=sc, prev=hist: render_frame(sc, s, history=prev), hist)
+        elif hist is not None:
             hist.close()
         hist = r.history
         out.append(r)
     if hist is not None:
         hist.close()
-    return out
+    return (out, rerender) if again else out
 
 
 # ReSTIR DI replaces the share of the first direct-light camera path only, so its rows keep that one.

@@ -136,7 +136,10 @@ def write_report(out, doc_path):
          + "".join(f" {sc}: export {r.get('export_seconds', 0):.4f} s, BVH {r.get('bvh_seconds', 0):.4f} s;"
                    for sc, r in refs.items())
          + " Our seconds are the median of " + str(st.get("timing_repeats", 1)) + " renders of the measured frame"
-         " (the same image each time); Cycles' time is its `time_limit` (which excludes synchronisation).",
+         " (the same image each time)"
+         + (", the repeats in rounds over all of a scene's rows (the order reversed every other round) so that a"
+            " slow spell of the machine falls on every row alike" if st.get("timing_repeats", 1) > 1 else "")
+         + "; Cycles' time is its `time_limit` (which excludes synchronisation).",
          "relMSE := mean((img − ref)²) / mean(ref²) over pixels and RGB; the reference is our path tracer at high spp."]
     if denoised:
         L += ["The denoised rows (*+ OIDN*) count the denoiser in their seconds (the *of which denoise* column): OIDN",
