@@ -20,7 +20,7 @@ BUILD = os.path.join(ROOT, "build.py")
 SCENE = os.path.join(ROOT, "blend_scenes", "animation.blend")
 FLAMENCO_SCRIPT = os.path.join(ROOT, "addon", "devtools", "farm_templates", "restir_gi_render.js")
 STAND_IN = os.path.join(ROOT, "tests", "farm", "flamenco_stand_in.js")
-OPENJD = os.path.join(os.path.dirname(sys.executable), "openjd")
+OPENJD = [sys.executable, "-m", "openjd"]     # the CLI through this interpreter: no assumed bin/ layout
 # What a Flamenco worker matches in Blender's output (its worker's command_blender.go), Blender 5.0's
 # "render | " log prefix included.
 SAVED = re.compile(r"(?:^|(?:render\s+\|\s+))Saved: '(.*)'")
@@ -71,7 +71,7 @@ def write_job(out, *args):
 
 
 def openjd_run(job, *params, timeout=900):
-    args = [OPENJD, "run", job, "--step", "Render"]
+    args = [*OPENJD, "run", job, "--step", "Render"]
     for p in params:
         args += ["-p", p]
     return subprocess.run(args, capture_output=True, text=True, timeout=timeout, cwd=os.path.dirname(job))
@@ -81,7 +81,7 @@ def test_the_openjd_template_is_valid_and_its_chunks_are_the_plan(tmp_path):
     """`openjd check` accepts the template; with `echo` as the Blender command each task prints the
     command line it would run, and its --render-frame ranges are the plan's chunks."""
     job = write_job(tmp_path, "--frames", "1..8", "--chunk", "4", "--warmup", "2")
-    check = subprocess.run([OPENJD, "check", job], capture_output=True, text=True, timeout=120)
+    check = subprocess.run([*OPENJD, "check", job], capture_output=True, text=True, timeout=120)
     assert check.returncode == 0 and "passes validation" in check.stdout, check.stdout + check.stderr
     text = open(job).read()
     assert text == open(os.path.join(str(tmp_path), "template.yaml")).read()
