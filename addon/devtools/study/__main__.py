@@ -34,12 +34,12 @@ def study_scene(path, a, out, rows, frame_rows, progress):
     frames = export_frames(path, range(a.frames[0], a.frames[1] + 1))
     last = frames[-1]
     results = {}            # (label, budget) -> list over seeds of (image, seconds, extra)
-    timed = []              # ((label, budget), seed index, first render's seconds, Rerender)
+    timed = []              # ((label, budget), seed index, Rerender)
 
     def add(label, budget, img, seconds, extra=None, again=None):
         runs = results.setdefault((label, budget), [])
         if again is not None:
-            timed.append(((label, budget), len(runs), seconds, again))
+            timed.append(((label, budget), len(runs), again))
         runs.append((img, seconds, extra or {}))
 
     for spp in pt_budgets(a.quick):
@@ -65,8 +65,8 @@ def study_scene(path, a, out, rows, frame_rows, progress):
                                 for fr, res in zip(frames, seq) if fr.frame in error_frames(a.frames)]
             progress.step(f"{name}: {label}")
     # The timing repeats, in rounds over every row; then the denoise time is added to the render's.
-    medians = timing_rounds([(secs, again) for _, _, secs, again in timed], repeats - 1)
-    for (key, i, _, _), secs in zip(timed, medians):
+    medians = timing_rounds([(results[key][i][1], again) for key, i, again in timed], repeats - 1)
+    for (key, i, _), secs in zip(timed, medians):
         img, _, extra = results[key][i]
         results[key][i] = (img, secs + extra.get("denoise_seconds", 0.0), extra)
     # Cycles at ReSTIR GI's time.

@@ -49,9 +49,11 @@ def pt_budgets(quick: bool) -> list:
 
 # Renders of the measured frame whose median render_seconds the study reports: the same image each
 # time (the same seed and history), so the repeats only take the machine's timing noise out.  They
-# run in rounds over all of a scene's rows (timing_rounds), not back to back: a slow spell of this
-# shared machine lasts up to minutes, and three renders in a row all fell in it (rows of the same
-# cost measured up to 1.7x apart with single renders, and up to 1.5x with three in a row).
+# run in rounds over all of a scene's rows (timing_rounds), not back to back, so that each row's
+# renders are spread over the scene's whole timing instead of falling in one slow spell together.
+# The noise stays large: this shared machine switches between fast and slow spells of a few seconds
+# (a one-off run of one frame 21 times: 0.135-0.226 s), and rows of the same cost still measured up to
+# 1.5x apart with 3 renders each.
 TIMING_REPEATS = 3
 
 
