@@ -1,6 +1,6 @@
 """The study's timing repeats (addon/devtools/study/methods.timing_rounds): every row's measured
-frame is rendered again once per round over all the rows, the order reversed every other round,
-and each row's seconds are the median of its renders."""
+frame is rendered again once per round over all the rows, each round in its own seeded random
+order, and each row's seconds are the median of its renders."""
 import pytest
 
 pytestmark = pytest.mark.bpy     # the study's modules import bpy
@@ -24,11 +24,25 @@ def test_the_repeats_run_in_rounds_over_every_row():
     rows = [FakeRerender("a", [5.0, 2.0], log), FakeRerender("b", [1.0, 1.0], log),
             FakeRerender("c", [9.0, 0.5], log)]
     medians = timing_rounds([(1.0, rows[0]), (3.0, rows[1]), (2.0, rows[2])], 2)
-    # Round 1 in reverse (the first renders ran forwards), round 2 forwards: never one row's
-    # renders back to back, except at the turn.
-    assert log == ["c", "b", "a", "a", "b", "c"]
+    # Every row once per round.
+    assert sorted(log[:3]) == sorted(log[3:]) == ["a", "b", "c"]
     assert medians == [2.0, 1.0, 2.0]        # of (1, 5, 2), (3, 1, 1), (2, 9, 0.5)
     assert all(r.closed for r in rows)
     # No rounds (--quick): the first render's seconds, and the held histories are released.
     more = [FakeRerender("d", [], log)]
     assert timing_rounds([(0.25, more[0])], 0) == [0.25] and more[0].closed
+
+
+def test_the_rounds_take_different_orders_and_the_same_schedule_every_run():
+    from addon.devtools.study.methods import timing_rounds
+
+    def schedule(seed):
+        log = []
+        rows = [FakeRerender(str(i), [1.0] * 6, log) for i in range(12)]
+        timing_rounds([(1.0, r) for r in rows], 6, seed)
+        return [log[12 * k:12 * (k + 1)] for k in range(6)]
+    rounds = schedule(0)
+    assert all(sorted(r, key=int) == [str(i) for i in range(12)] for r in rounds)
+    # A fixed order (forwards, or alternating with its reverse) would repeat within six rounds.
+    assert len({tuple(r) for r in rounds}) == 6
+    assert rounds == schedule(0) and rounds != schedule(1)

@@ -49,12 +49,12 @@ def pt_budgets(quick: bool) -> list:
 
 # Renders of the measured frame whose median render_seconds the study reports: the same image each
 # time (the same seed and history), so the repeats only take the machine's timing noise out.  They
-# run in rounds over all of a scene's rows (timing_rounds), not back to back, so that each row's
-# renders are spread over the scene's whole timing instead of falling in one slow spell together.
-# The noise stays large: this shared machine switches between fast and slow spells of a few seconds
-# (a one-off run of one frame 21 times: 0.135-0.226 s), and rows of the same cost still measured up to
-# 1.5x apart with 3 renders each.
-TIMING_REPEATS = 3
+# run in rounds over all of a scene's timed renders (every row and seed), each round in its own
+# random order (timing_rounds), so that a row's renders land at scattered moments of the scene's
+# timing instead of side by side.  The noise is large: this shared machine switches between fast
+# and slow spells of a few seconds (a one-off run of one frame 21 times: 0.135-0.226 s); with 3
+# renders in two fixed-order rounds, rows of the same cost still measured up to 1.5x apart.
+TIMING_REPEATS = 5
 
 
 class Rerender:
@@ -76,14 +76,15 @@ class Rerender:
             self._history = None
 
 
-def timing_rounds(timed: list, rounds: int) -> list:
-    """timed: [(first render's seconds, Rerender)]; renders each one again once per round, the order
-    reversed every other round (so a trend in the machine's speed falls on every row alike), and
-    returns each one's median seconds over all its renders.  Closes the Rerenders."""
+def timing_rounds(timed: list, rounds: int, seed: int = 0) -> list:
+    """timed: [(first render's seconds, Rerender)]; renders each one again once per round, every
+    round in a new random order (seeded: the same schedule every run), and returns each one's median
+    seconds over all its renders.  A fixed order would render neighbours in the list (a row's seeds)
+    close together in every round, so one slow spell would reach all of them.  Closes the Rerenders."""
     secs = [[first] for first, _ in timed]
-    order = list(range(len(timed)))
-    for k in range(rounds):
-        for i in (order[::-1] if k % 2 == 0 else order):
+    order = np.random.default_rng(seed)
+    for _ in range(rounds):
+        for i in order.permutation(len(timed)).tolist():
             secs[i].append(timed[i][1].seconds())
     for _, again in timed:
         again.close()

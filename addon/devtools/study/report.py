@@ -137,9 +137,9 @@ def write_report(out, doc_path):
                    for sc, r in refs.items())
          + " Our seconds are the median of " + str(st.get("timing_repeats", 1)) + " renders of the measured frame"
          " (the same image each time)"
-         + (", the repeats in rounds over all of a scene's rows (the order reversed every other round), so that"
-            " a row's renders do not fall in one slow spell of the machine together" if st.get("timing_repeats", 1) > 1
-            else "")
+         + (", the repeats in rounds over all of a scene's timed renders, each round in a new random order, so that"
+            " a row's renders fall at scattered moments; the machine's timing noise still moves rows of the same cost"
+            " apart" if st.get("timing_repeats", 1) > 1 else "")
          + "; Cycles' time is its `time_limit` (which excludes synchronisation).",
          "relMSE := mean((img − ref)²) / mean(ref²) over pixels and RGB; the reference is our path tracer at high spp."]
     if denoised:
