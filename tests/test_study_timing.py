@@ -1,6 +1,7 @@
 """The study's timing repeats (addon/devtools/study/methods.timing_rounds): every row's measured
 frame is rendered again once per round over all the rows, each round in its own seeded random
-order, and each row's seconds are the median of its renders."""
+order, and each row's seconds are the median of its renders; Cycles' repeats at a time limit keep
+the render of median error (methods.median_run)."""
 import pytest
 
 pytestmark = pytest.mark.bpy     # the study's modules import bpy
@@ -46,3 +47,11 @@ def test_the_rounds_take_different_orders_and_the_same_schedule_every_run():
     # A fixed order (forwards, or alternating with its reverse) would repeat within six rounds.
     assert len({tuple(r) for r in rounds}) == 6
     assert rounds == schedule(0) and rounds != schedule(1)
+
+
+def test_cycles_keeps_the_render_of_median_error():
+    from addon.devtools.study.methods import median_run
+    runs = [("a", 0.30), ("b", 0.10), ("c", 0.20), ("d", 0.50), ("e", 0.40)]
+    assert median_run(runs, lambda r: r[1]) == ("c", 0.20)
+    assert median_run(runs[:4], lambda r: r[1]) == ("a", 0.30)     # of 0.1, 0.2, 0.3, 0.5: the upper middle
+    assert median_run(runs[:1], lambda r: r[1]) == ("a", 0.30)

@@ -17,7 +17,7 @@ from ..harness import ROOT
 from ..images import rel_mse
 from . import plots
 from .denoise import oidn
-from .methods import (DENOISED, DI, EXPORT_SECONDS, SCENES, TIMING_REPEATS, chains, export_frames, path_trace, pt_budgets, restir_sequence,
+from .methods import (DENOISED, DI, EXPORT_SECONDS, SCENES, TIMING_REPEATS, chains, export_frames, median_run, path_trace, pt_budgets, restir_sequence,
                       restir_variants, scene_path, timing_rounds)
 from .metrics import method_row
 from .references import cycles_render, reference
@@ -73,18 +73,21 @@ def study_scene(path, a, out, rows, frame_rows, progress):
     restir_t = float(np.median([s for _, s, _ in results[("ReSTIR GI", f"frame {last.frame}")]]))
     limit = max(restir_t, 0.01)
     oidn_check = []
-    for k in range(a.seeds):
-        # One render gives both rows: Cycles' noisy image and its own OIDN denoiser's output of the
-        # same samples.  The denoise time is that of the same filter on the same inputs through the
-        # compositor (denoise.py), measured as for ours; the two images must agree.
-        p, t = cycles_render(path, last.frame, w, h, bounces, time_limit=limit, seed=50 + k, denoise=True)
-        dn, dn_t = oidn(p["Noisy Image"], p["Denoising Albedo"], p["Denoising Normal"])
-        oidn_check.append(rel_mse(dn, p["Combined"]))
-        # Cycles' render time is its time limit (it excludes synchronisation, like our export and BVH).
-        add("Cycles (equal time)", f"{limit:.3f} s limit", p["Noisy Image"], limit, {"wall_seconds_with_sync": t})
-        add("Cycles + OIDN (equal time)", f"{limit:.3f} s limit", p["Combined"], limit + dn_t,
-            {"wall_seconds_with_sync": t, "denoise_seconds": dn_t})
-        progress.step(f"{name}: Cycles equal time")
+    # Cycles is timed as ours is: `repeats` renders at the limit for each seed, of which the study
+    # keeps the one of median error once the reference is known (the same seed, so the renders
+    # differ only in how many samples the machine's speed let into the limit).
+    cycles_runs = [[] for _ in range(a.seeds)]   # per seed: [(noisy image, its OIDN output, denoise s, wall s)]
+    for rep in range(repeats):       # in rounds over the seeds, as ours are over the rows
+        for k in range(a.seeds):
+            # One render gives both rows: Cycles' noisy image and its own OIDN denoiser's output of
+            # the same samples.  The denoise time is that of the same filter on the same inputs
+            # through the compositor (denoise.py), measured as for ours; the two images must agree.
+            p, t = cycles_render(path, last.frame, w, h, bounces, time_limit=limit, seed=50 + k, denoise=True)
+            dn, dn_t = oidn(p["Noisy Image"], p["Denoising Albedo"], p["Denoising Normal"])
+            oidn_check.append(rel_mse(dn, p["Combined"]))
+            cycles_runs[k].append((p["Noisy Image"], p["Combined"], dn_t, t))
+            if rep == repeats - 1:
+                progress.step(f"{name}: Cycles equal time")
     # Our reference gets more samples until its standard error is <= 1/10 of the smallest RMSE reported.
     cache = os.path.join(out, "cache")
     # Denoised images are left out: their error is mostly OIDN's blur, far below what a reference
@@ -92,13 +95,20 @@ def study_scene(path, a, out, rows, frame_rows, progress):
     ref, spp_used, se = reference(cache, name, last, w, h, bounces, a.reference_spp)
 
     def errors():
-        return [rel_mse(img, ref) for (label, _), v in results.items() if label not in DENOISED for img, _, _ in v]
+        return ([rel_mse(img, ref) for (label, _), v in results.items() if label not in DENOISED for img, _, _ in v]
+                + [rel_mse(run[0], ref) for runs in cycles_runs for run in runs])
     errs = errors()
     while se > 0.1 * math.sqrt(min(errs)) and spp_used < a.max_reference_spp:
         need = int(spp_used * (se / (0.1 * math.sqrt(min(errs)))) ** 2 * 1.1) + 1   # SE ~ 1/sqrt(spp)
         ref, spp_used, se = reference(cache, name, last, w, h, bounces, min(max(need, spp_used * 2), a.max_reference_spp))
         errs = errors()
     progress.step(f"{name}: reference {spp_used} spp")
+    for runs in cycles_runs:
+        noisy, denoised, dn_t, t = median_run(runs, lambda run: rel_mse(run[0], ref))
+        # Cycles' render time is its time limit (it excludes synchronisation, like our export and BVH).
+        add("Cycles (equal time)", f"{limit:.3f} s limit", noisy, limit, {"wall_seconds_with_sync": t})
+        add("Cycles + OIDN (equal time)", f"{limit:.3f} s limit", denoised, limit + dn_t,
+            {"wall_seconds_with_sync": t, "denoise_seconds": dn_t})
     # Cycles at high spp: the check of ours.
     cyc_ref, cyc_ref_t = cycles_render(path, last.frame, w, h, bounces, samples=a.cycles_reference_spp, seed=7)
     check = rel_mse(cyc_ref, ref)

@@ -91,6 +91,12 @@ def timing_rounds(timed: list, rounds: int, seed: int = 0) -> list:
     return [float(np.median(s)) for s in secs]
 
 
+def median_run(runs: list, error):
+    """The run of median error(run) among repeats of one render (the upper one of the middle two
+    for an even count): how the study keeps one of Cycles' renders at a time limit."""
+    return sorted(runs, key=error)[len(runs) // 2]
+
+
 def path_trace(scene, w, h, spp, seed, bounces, again=False):
     """Our path tracer's frame; again: (frame, Rerender of it)."""
     s = RenderSettings(w, h, samples=spp, max_bounces=bounces, seed=seed)

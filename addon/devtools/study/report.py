@@ -140,7 +140,10 @@ def write_report(out, doc_path):
          + (", the repeats in rounds over all of a scene's timed renders, each round in a new random order, so that"
             " a row's renders fall at scattered moments; the machine's timing noise still moves rows of the same cost"
             " apart" if st.get("timing_repeats", 1) > 1 else "")
-         + "; Cycles' time is its `time_limit` (which excludes synchronisation).",
+         + "; Cycles' time is its `time_limit` (which excludes synchronisation)"
+         + (", and its image, for each seed, the one of median error of " + str(st.get("timing_repeats", 1))
+            + " renders at that limit (the same seed: they differ in how many samples fit in)"
+            if st.get("timing_repeats", 1) > 1 else "") + ".",
          "relMSE := mean((img − ref)²) / mean(ref²) over pixels and RGB; the reference is our path tracer at high spp."]
     if denoised:
         L += ["The denoised rows (*+ OIDN*) count the denoiser in their seconds (the *of which denoise* column): OIDN",
