@@ -52,6 +52,6 @@ def test_the_rounds_take_different_orders_and_the_same_schedule_every_run():
 def test_cycles_keeps_the_render_of_median_error():
     from addon.devtools.study.methods import median_run
     runs = [("a", 0.30), ("b", 0.10), ("c", 0.20), ("d", 0.50), ("e", 0.40)]
-    assert median_run(runs, lambda r: r[1]) == ("c", 0.20)
-    assert median_run(runs[:4], lambda r: r[1]) == ("a", 0.30)     # of 0.1, 0.2, 0.3, 0.5: the upper middle
+    assert median_run(runs, lambda r: r[1]) == ("a", 0.30)
+    assert median_run(runs[1:], lambda r: r[1]) == ("e", 0.40)     # of 0.1, 0.2, 0.4, 0.5: the upper middle
     assert median_run(runs[:1], lambda r: r[1]) == ("a", 0.30)
