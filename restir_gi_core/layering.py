@@ -196,11 +196,12 @@ def _principled(v, w, alpha, cos_v, back, out: Built, multi, reflective, refract
         c_tint = np.maximum(_col(v["coat_tint"], n), 0)
         lobe = _lobe(n, mf.REFLECT, c_rough * c_rough, c_ior, mf.FRESNEL_DIELECTRIC)
         wc = coat[:, None] * w
-        sw = wc.mean(axis=1) * mf.estimate_albedo(lobe, cos_v).mean(axis=1)
+        albedo = mf.estimate_albedo(lobe, cos_v)     # (the energy scale set below does not enter it)
+        sw = wc.mean(axis=1) * albedo.mean(axis=1)
         wc, sw = _with_energy(lobe, cos_v, np.repeat(mf.fresnel_dielectric_fss(c_ior)[:, None], 3, axis=1), wc, sw)
         if reflective:
             out.add(lobe, wc, sw)
-            w = _layer(w, wc * mf.estimate_albedo(lobe, cos_v))
+            w = _layer(w, wc * albedo)
         # Coat tint: Beer's law along the refracted view ray, by the coat weight.
         cos_t = np.sqrt(np.maximum(1 - (1 / c_ior) ** 2 * (1 - cos_v ** 2), 1e-12))
         w = w * (1 + (np.power(np.maximum(c_tint, 1e-12), (1 / cos_t)[:, None]) - 1) * np.minimum(coat, 1)[:, None])
@@ -241,7 +242,8 @@ def _principled(v, w, alpha, cos_v, back, out: Built, multi, reflective, refract
         lobe = _lobe(n, mf.REFLECT, alpha, eta, mf.FRESNEL_GENERALIZED_SCHLICK, f0=f0[:, None] * tint, exponent=-eta)
         lobe.kind = np.where(has, lobe.kind, 0).astype(np.int8)
         ws = w * has[:, None]
-        sw = ws.mean(axis=1) * mf.estimate_albedo(lobe, cos_v).mean(axis=1)
+        albedo = mf.estimate_albedo(lobe, cos_v)     # (the energy scale set below does not enter it)
+        sw = ws.mean(axis=1) * albedo.mean(axis=1)
         if multi:
             f0r, fss = mf.f0_from_ior(eta), mf.fresnel_dielectric_fss(eta)
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -249,6 +251,6 @@ def _principled(v, w, alpha, cos_v, back, out: Built, multi, reflective, refract
             fss_c = lobe.f0.astype(np.float64) + (1 - lobe.f0.astype(np.float64)) * s[:, None]
             ws, sw = _with_energy(lobe, cos_v, fss_c, ws, sw)
         out.add(lobe, ws, sw)
-        w = np.where(has[:, None], _layer(w, ws * mf.estimate_albedo(lobe, cos_v)), w)
+        w = np.where(has[:, None], _layer(w, ws * albedo), w)
     # Diffuse (and subsurface, rendered as diffuse).
     out.diffuse += base * w
