@@ -10,8 +10,9 @@ with the path tracer, on the bundled indirect-lit animation (blend_scenes/animat
 * per-sample: ``--per-sample``, on every bundled scene with a Cycles reference (tests/references, at
               its size, frame and bounces): our path tracer and Cycles at the same spp, both against
               that 16384-spp Cycles reference (relMSE over seeds: the per-sample error); then samples
-              per second of both at 160x90, side by side.  Cycles' time per sample is the difference
-              of two renders (4N and N spp) over 3N, which cancels its fixed synchronisation cost.
+              per second of both at 160x90, side by side (medians of SPEED_ROUNDS interleaved rounds).
+              Cycles' time per sample is the difference of two renders (4N and N spp) over 3N, which
+              cancels its fixed synchronisation cost.
 * scale:      ``--large-scene N``: only per-frame overhead and memory on an N-triangle scene
               (addon/devtools/scale.py).
 * profile:    ``--profile MD``: cProfile of one frame of the path tracer, ReSTIR GI and ReSTIR DI + GI at
@@ -103,6 +104,9 @@ def equal_time(scenes, width, height, seeds, ref_spp, direct_samples=4, restir_d
             "median_pt_relmse": statistics.median(r["pt_relmse"] for r in rows)}
 
 
+SPEED_ROUNDS = 5     # per_sample: timed renders of ours and pairs of Cycles' per scene
+
+
 def per_sample(spp, seeds, speed_spp=4):
     """Per-sample error and samples per second, ours (path tracer, light tree on) against Cycles."""
     ref_dir = os.path.join(ROOT, "tests", "references")
@@ -120,15 +124,19 @@ def per_sample(spp, seeds, speed_spp=4):
             ours.append(rel_mse(r.passes["Combined"][..., :3], ref))
             img, _ = cycles_render(path, frame, w, h, bounces, samples=spp, seed=400 + k)
             cyc.append(rel_mse(img, ref))
-        # Samples per second at 160x90 (the same frame), medians of three.
+        # Samples per second at 160x90 (the same frame): after one untimed render of ours (its first
+        # render of the scene), SPEED_ROUNDS rounds of one render of ours and one pair of Cycles',
+        # interleaved so that a slow spell of the machine reaches both; the medians.
         sc = export_frames(path, [frame])[0]
-        t_ours = statistics.median(render_frame(sc, RenderSettings(160, 90, samples=speed_spp, max_bounces=bounces,
-                                                                   seed=k)).stats["render_seconds"] for k in range(3))
-        t_c = []
-        for k in range(3):
+        st = RenderSettings(160, 90, samples=speed_spp, max_bounces=bounces, seed=0)
+        render_frame(sc, st)
+        t_ours, t_c = [], []
+        for k in range(SPEED_ROUNDS):
+            t_ours.append(render_frame(sc, st).stats["render_seconds"])
             _, a = cycles_render(path, frame, 160, 90, bounces, samples=speed_spp, seed=k)
             _, b = cycles_render(path, frame, 160, 90, bounces, samples=4 * speed_spp, seed=k)
             t_c.append(max(b - a, 1e-6) / (3 * speed_spp))
+        t_ours = statistics.median(t_ours)
         row = {"size": f"{w}x{h}", "frame": frame, "max_bounces": bounces,
                "ours_relmse": statistics.median(ours), "cycles_relmse": statistics.median(cyc),
                "ours_samples_per_second_160x90": 160 * 90 * speed_spp / t_ours,
