@@ -20,7 +20,7 @@ BUILD = os.path.join(ROOT, "build.py")
 SCENE = os.path.join(ROOT, "blend_scenes", "animation.blend")
 FLAMENCO_SCRIPT = os.path.join(ROOT, "addon", "devtools", "farm_templates", "restir_gi_render.js")
 STAND_IN = os.path.join(ROOT, "tests", "farm", "flamenco_stand_in.js")
-OPENJD = [sys.executable, "-m", "openjd"]     # the CLI through this interpreter: no assumed bin/ layout
+OPENJD = [sys.executable, "-m", "openjd"]     # the CLI run as a module of this interpreter, wherever it lives
 # What a Flamenco worker matches in Blender's output (its worker's command_blender.go), Blender 5.0's
 # "render | " log prefix included.
 SAVED = re.compile(r"(?:^|(?:render\s+\|\s+))Saved: '(.*)'")
