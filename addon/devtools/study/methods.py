@@ -82,9 +82,9 @@ def timing_rounds(timed: list, rounds: int, seed: int = 0) -> list:
     seconds over all its renders.  A fixed order would render neighbours in the list (a row's seeds)
     close together in every round, so one slow spell would reach all of them.  Closes the Rerenders."""
     secs = [[first] for first, _ in timed]
-    order = np.random.default_rng(seed)
+    rng = np.random.default_rng(seed)
     for _ in range(rounds):
-        for i in order.permutation(len(timed)).tolist():
+        for i in rng.permutation(len(timed)).tolist():
             secs[i].append(timed[i][1].seconds())
     for _, again in timed:
         again.close()
