@@ -15,7 +15,7 @@ import numpy as np
 
 from ._core import core
 from .export import ExportCancelled, export_scene
-from .passes import register_passes
+from .passes import light_passes, register_passes
 from .properties import to_render_settings
 
 # Per-frame statistics of renders in this session, read by the batch renderer for stats.json.
@@ -75,7 +75,8 @@ class RestirGIRenderEngine(bpy.types.RenderEngine):
         for msg in cs.warnings:
             self.report({"WARNING"}, msg)
         try:
-            settings = to_render_settings(scene.restir_gi, w, h, film_transparent=scene.render.film_transparent)
+            settings = to_render_settings(scene.restir_gi, w, h, film_transparent=scene.render.film_transparent,
+                                          light_passes=bool(light_passes(depsgraph.view_layer)))
             settings.validate()
         except ValueError as e:
             self._fail(str(e))

@@ -103,8 +103,9 @@ class RestirGISceneSettings(bpy.types.PropertyGroup):
 
 
 
-def to_render_settings(props, width, height, film_transparent=False):
-    """The core's RenderSettings from scene.restir_gi (the only place the two are mapped)."""
+def to_render_settings(props, width, height, film_transparent=False, light_passes=False):
+    """The core's RenderSettings from scene.restir_gi (the only place the two are mapped);
+    light_passes: the view layer enables a Diffuse Light pass (passes.light_passes)."""
     return core.RenderSettings(width=width, height=height, samples=props.samples, seed=props.seed,
                                animated_seed=props.use_animated_seed, max_bounces=props.max_bounces,
                                transparent_max_bounces=props.transparent_max_bounces,
@@ -123,7 +124,7 @@ def to_render_settings(props, width, height, film_transparent=False):
                                restir_di=props.use_direct_reuse, restir_di_candidates=props.direct_candidates,
                                restir_di_spatial_passes=props.direct_spatial_passes,
                                restir_boiling_filter=props.boiling_filter,
-                               denoising_passes=props.use_denoising_passes)
+                               denoising_passes=props.use_denoising_passes, light_passes=light_passes)
 
 
 classes = (RestirGISceneSettings,)

@@ -138,6 +138,19 @@ class RESTIR_GI_VIEW_LAYER_PT_passes_data(RestirGIButtonsPanel, bpy.types.Panel)
         self.split_layout().prop(context.scene.restir_gi, "use_denoising_passes")
 
 
+class RESTIR_GI_VIEW_LAYER_PT_passes_light(RestirGIButtonsPanel, bpy.types.Panel):
+    """View Layer > Passes > Light, as Cycles draws its Diffuse row (ReSTIR GI writes these)."""
+    bl_label = "Light"
+    bl_context = "view_layer"
+
+    def draw(self, context):
+        col = self.split_layout().column(heading="Diffuse", align=True)
+        view_layer = context.view_layer
+        col.prop(view_layer, "use_pass_diffuse_direct", text="Direct")
+        col.prop(view_layer, "use_pass_diffuse_indirect", text="Indirect")
+        col.prop(view_layer, "use_pass_diffuse_color", text="Color")
+
+
 class RESTIR_GI_RENDER_PT_debug(RestirGIButtonsPanel, bpy.types.Panel):
     bl_label = "Debug"
     bl_options = {"DEFAULT_CLOSED"}
@@ -189,8 +202,8 @@ class RESTIR_GI_WORLD_PT_surface(RestirGISurfacePanel, bpy.types.Panel):
 classes = (RESTIR_GI_RENDER_PT_sampling, RESTIR_GI_RENDER_PT_restir, RESTIR_GI_RENDER_PT_sampling_lights,
            RESTIR_GI_RENDER_PT_light_paths,
            RESTIR_GI_RENDER_PT_light_paths_clamping, RESTIR_GI_RENDER_PT_light_paths_caustics,
-           RESTIR_GI_VIEW_LAYER_PT_passes_data, RESTIR_GI_RENDER_PT_debug, RESTIR_GI_MATERIAL_PT_surface,
-           RESTIR_GI_WORLD_PT_surface)
+           RESTIR_GI_VIEW_LAYER_PT_passes_data, RESTIR_GI_VIEW_LAYER_PT_passes_light, RESTIR_GI_RENDER_PT_debug,
+           RESTIR_GI_MATERIAL_PT_surface, RESTIR_GI_WORLD_PT_surface)
 
 
 def stock_panels():

@@ -161,7 +161,8 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
                          first_u=first_u, skip_first_nee=direct_reuse)
     # The first path alone (ReSTIR DI replaces its share of the direct-light average): its radiance,
     # Diffuse Direct, and the emission its camera ray found.
-    diff_direct = diffuse_direct(ctx, direct.radiance, rec["hits"])
+    passes = ctx.settings.light_passes
+    diff_direct = diffuse_direct(ctx, direct.radiance, rec["hits"]) if passes else np.zeros((n, 3))
     di_rows = np.zeros(n, bool)
     di_rows[rec.get("nee_skipped", np.zeros(0, np.int64))] = True
     first_path = (direct.radiance.copy(), diff_direct.copy(), rec.get("emitted", np.zeros((n, 3))).copy(),
@@ -190,9 +191,10 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
         extra = trace_paths(ctx, rays_x, keys_x, max_bounces=0, want_aovs=False, light_u0=u0_x, record=rec_x,
                             nee_only=not split, first_u=None if u2_x is None else {"light_sample": u2_x})
         direct.nonfinite += extra.nonfinite
-        dd = diffuse_direct(ctx, extra.radiance, rec_x["hits"])
-        for j in range(m):
-            diff_direct[pix[j]] += dd[bounds[j]:bounds[j + 1]]
+        if passes:
+            dd = diffuse_direct(ctx, extra.radiance, rec_x["hits"])
+            for j in range(m):
+                diff_direct[pix[j]] += dd[bounds[j]:bounds[j + 1]]
         # Where a path's first surface takes nothing from reuse (glass, mirrors), it is traced
         # whole, so such pixels get their count of path samples of their indirect light instead of
         # the chain's one (final shading weighs that one by 1 / count).
@@ -422,8 +424,9 @@ def direct_light_reuse(ctx, gbuf, keys, chain, phase, first, direct, direct_pass
     radiance, diff, emitted = (a[rows] for a in first[:3])
     paths = s.restir_direct_samples
     direct.radiance[rows] += (emitted + light[rows] - radiance) / paths
-    _col, _em, inv = shading.colour(ctx, gbuf.tri[rows], gbuf.b1[rows], gbuf.b2[rows])
-    direct_pass[rows] += (light[rows] * inv - diff) / paths
+    if s.light_passes:
+        _col, _em, inv = shading.colour(ctx, gbuf.tri[rows], gbuf.b1[rows], gbuf.b2[rows])
+        direct_pass[rows] += (light[rows] * inv - diff) / paths
     return history
 
 
@@ -642,16 +645,17 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
             # Cycles-style light passes: light divided by the diffuse colour (Combined = (Dir + Ind) *
             # Col + emission).  Direct: per direct-light path, with that path's own surface
             # (diffuse_direct); indirect belongs to the chain's G-buffer surface.
-            col, _emitted, inv = shading.colour(ctx, gb.tri, gb.b1, gb.b2)
             radiance = direct.radiance[a:b] + mixed
             bad = ~np.isfinite(radiance[:, 0] + radiance[:, 1] + radiance[:, 2])
             radiance[bad] = 0
             film.add_rows(a, b, radiance, direct.alpha[a:b], direct.depth[a:b], direct.normal[a:b])
             m_pass[a:b] += res.M[a:b]
             reused[a:b] += res.has_sample[a:b] & (res.s_key[a:b] != initial_keys[a:b])
-            diff_direct[a:b] += direct_pass[a:b]
-            diff_indirect[a:b] += mixed * inv
-            diff_color[a:b] += col
+            if settings.light_passes:
+                col, _emitted, inv = shading.colour(ctx, gb.tri, gb.b1, gb.b2)
+                diff_direct[a:b] += direct_pass[a:b]
+                diff_indirect[a:b] += mixed * inv
+                diff_color[a:b] += col
             return int(bad.sum())
         stats.nonfinite += sum(ctx.runner.map(final, n))
         film.end_sample()
@@ -663,8 +667,10 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
         if on_sample is not None:
             on_sample(c + 1, film)
     k = max(len(chains), 1)
-    film.extra.update({"ReSTIR M": m_pass / k, "ReSTIR Reused": reused / k, "Diffuse Direct": diff_direct / k,
-                       "Diffuse Indirect": diff_indirect / k, "Diffuse Color": diff_color / k})
+    film.extra.update({"ReSTIR M": m_pass / k, "ReSTIR Reused": reused / k})
+    if settings.light_passes:
+        film.extra.update({"Diffuse Direct": diff_direct / k, "Diffuse Indirect": diff_indirect / k,
+                           "Diffuse Color": diff_color / k})
     new_hist = History(settings.history_key(), scene.frame, scene.camera, cam_name, ctx.geom, ctx.tracer,
                        inst_keys, chains, sig, stale and not refresh, ctx, lighting, scene.origin,
                        light_layout, *restir_di.light_entries(ctx.lights)) if chains and not cancelled else None

@@ -32,6 +32,10 @@ class RenderSettings:
     force_effects: tuple = ()       # names of single effects to force on (the study's per-effect costs)
     film_transparent: bool = False
     denoising_passes: bool = False  # Denoising Normal and Denoising Albedo (denoising.py), for the Denoise node
+    # Diffuse Direct, Diffuse Indirect and Diffuse Color (ReSTIR only; Cycles' View Layer > Passes >
+    # Light > Diffuse).  Off, as in Cycles, they cost nothing: their colour rebuilds the BSDF at every
+    # direct-light path's first hit.
+    light_passes: bool = False
     pixel_aspect: float = 1.0
     # ReSTIR GI (restir_gi.py); samples = independent reservoir chains per pixel
     restir_temporal: bool = True         # reuse across the frames of an animation

@@ -349,6 +349,8 @@ def _restir_animation(frames=(1, 3), **props):
 def test_restir_history_carries_across_animation_frames(tmp_path, persistent):
     sc, engine = _restir_animation()
     sc.render.use_persistent_data = persistent
+    vl = sc.view_layers[0]
+    vl.use_pass_diffuse_direct = vl.use_pass_diffuse_indirect = vl.use_pass_diffuse_color = True
     bh.configure_output(sc, str(tmp_path / "f_"))
     bpy.ops.render.render(animation=True)
     reused = [f["reused_temporal"] for f in engine.FRAME_STATS]
@@ -356,6 +358,22 @@ def test_restir_history_carries_across_animation_frames(tmp_path, persistent):
     passes = read_exr(str(tmp_path / "f_0003.exr"))
     assert {"Diffuse Direct", "Diffuse Indirect", "Diffuse Color", "ReSTIR M", "ReSTIR Reused"} <= set(passes)
     assert passes["ReSTIR M"].max() > 1 and all(np.isfinite(v).all() for v in passes.values())
+
+
+def test_diffuse_light_passes_follow_the_view_layers_flags():
+    """As in Cycles, the Diffuse Light passes exist only where the view layer enables them, each on
+    its own; the image is the same with or without them (they cost time only when enabled)."""
+    sc, engine = _restir_animation(frames=(1, 1))
+    vl = sc.view_layers[0]
+    vl.use_pass_diffuse_direct = vl.use_pass_diffuse_indirect = vl.use_pass_diffuse_color = False
+    off = bh.render_still(sc, 1)
+    assert not {"Diffuse Direct", "Diffuse Indirect", "Diffuse Color"} & set(off)
+    vl.use_pass_diffuse_direct = vl.use_pass_diffuse_color = True
+    engine.HISTORY.clear()
+    on = bh.render_still(sc, 1)
+    assert {"Diffuse Direct", "Diffuse Color"} <= set(on) and "Diffuse Indirect" not in on
+    assert on["Diffuse Color"].max() > 0
+    assert np.array_equal(off["Combined"], on["Combined"])
 
 
 def test_restir_history_resumes_from_disk(tmp_path):

@@ -68,6 +68,23 @@ def test_frame_averaged_restir_converges_to_the_path_tracer(cornell_reference, s
     assert_unbiased(np.array(means) / cornell_reference.mean() - 1)
 
 
+@pytest.mark.parametrize("di", [False, True])
+def test_light_passes_change_no_pixel_of_the_image(di):
+    """The Diffuse Light passes are written only with light_passes (the view layer's flags in the
+    add-on), and computing them changes nothing else: frames 1-2 of the glass box (direct-light
+    paths traced whole on glass, light through specular x_s, temporal reuse), with and without DI."""
+    from scenes import glass_box
+    runs = {}
+    for passes in (False, True):
+        s = restir(24, 24, max_bounces=3, seed=3, restir_di=di, light_passes=passes)
+        runs[passes] = animate(glass_box, s, 2)
+    assert not {"Diffuse Direct", "Diffuse Indirect", "Diffuse Color"} & set(runs[False][-1].passes)
+    assert {"Diffuse Direct", "Diffuse Indirect", "Diffuse Color"} <= set(runs[True][-1].passes)
+    assert runs[True][-1].passes["Diffuse Direct"].max() > 0
+    for a, b in zip(runs[False], runs[True]):
+        assert np.array_equal(a.passes["Combined"], b.passes["Combined"])
+
+
 def test_diffuse_direct_pass_has_the_same_expectation_for_any_number_of_direct_paths():
     """Each direct-light path splits its own light by its own surface's colour; several paths per
     chain must average to the same Diffuse Direct as one.  The scene puts many pixels on the edge of
@@ -76,7 +93,7 @@ def test_diffuse_direct_pass_has_the_same_expectation_for_any_number_of_direct_p
 
     def mean_pass(direct, seed):
         s = restir(48, 48, max_bounces=0, restir_temporal=False, restir_spatial_passes=0, seed=seed,
-                   restir_direct_samples=direct)
+                   restir_direct_samples=direct, light_passes=True)
         return render_frame(panel_before_a_wall(), s).passes["Diffuse Direct"][..., :3].astype(np.float64).mean()
     one = [mean_pass(1, 300 + k) for k in range(24)]
     four = [mean_pass(4, 400 + k) for k in range(24)]
@@ -376,7 +393,7 @@ def test_light_through_specular_first_bounces_is_path_traced_by_every_direct_lig
     size = 24
     sc = glass_box(1)
     ref = img(render_frame(sc, RenderSettings(size, size, samples=512, max_bounces=3, seed=5)))
-    first = render_frame(sc, restir(size, size, seed=0, max_bounces=3))
+    first = render_frame(sc, restir(size, size, seed=0, max_bounces=3, light_passes=True))
     diffuse = first.passes["Diffuse Color"][..., :3].sum(axis=2) > 0
     assert diffuse.sum() > 150
 
@@ -400,7 +417,7 @@ def test_glass_pixels_trace_every_direct_light_path_whole():
     from scenes import glass_ball_in_furnace
     sc = glass_ball_in_furnace()
     ref = img(render_frame(sc, RenderSettings(size, size, samples=512, max_bounces=3, seed=5)))
-    first = render_frame(sc, restir(size, size, seed=0, max_bounces=3))
+    first = render_frame(sc, restir(size, size, seed=0, max_bounces=3, light_passes=True))
     glass = first.passes["Diffuse Color"][..., :3].sum(axis=2) == 0
     assert glass.sum() > 60                      # the ball covers enough pixels
     runs = {d: np.stack([img(render_frame(sc, restir(size, size, seed=700 + k, max_bounces=3,

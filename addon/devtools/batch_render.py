@@ -20,6 +20,7 @@ import bpy
 import numpy as np
 
 from .. import engine
+from ..passes import light_passes
 from ..properties import to_render_settings
 from .harness import ensure_addon, use_compositor_denoise
 
@@ -65,7 +66,7 @@ def main(job: dict) -> int:
     r.use_file_extension = True
     w = r.resolution_x * r.resolution_percentage // 100
     h = r.resolution_y * r.resolution_percentage // 100
-    settings = to_render_settings(props, w, h).as_dict()
+    settings = to_render_settings(props, w, h, light_passes=bool(light_passes(bpy.context.view_layer))).as_dict()
     settings.update(scene=job["scene"], frame_start=sc.frame_start, frame_end=sc.frame_end)
     engine.FRAME_STATS.clear()
     engine.LAST_ERRORS.clear()
