@@ -37,12 +37,21 @@ be a partial set, which adds noise where the first D are well stratified (measur
 Unbiased: the count of a pixel depends only on the previous frame's samples, never on this frame's,
 so each path is an unbiased sample whatever the count, and so is their mean.
 
-sigma_p^2 is the sample variance of one path's direct light (the sum of its RGB) over the pixel's
-paths, as a decaying maximum over frames (max(this frame's, DECAY x the last one's)).  The next
-frame moves it to its own pixels (reprojected: the visible points through its camera), since with
+sigma_p^2 is the sample variance of one path's value (the sum of its RGB) over the pixel's paths:
+of everything the D paths estimate -- their direct light, the light through a specular x_s (the
+caustics seen on a floor) and, where a path is traced whole (glass, mirrors), all of its light.
+The scales (sigma_rms and the typical one) come from the variance of the paths' direct light
+alone: light through glass adds to a pixel's share of the error phi and to sigma_rms alike, so
+with the scale taken from it the quiet pixels would trace fewer paths wherever glass is in view
+and the light through glass would take paths from the rest of the frame.  One-off, the study's
+features scene (160 x 90, frame 8, mean relMSE of seeds 16-39): 0.335 with the direct light
+alone for both (the caustics beside the glass ball 0.104 of it, the rest of the frame outside the
+ball 0.115), 0.309 with the whole value for both (0.029, 0.147), 0.233 as here (0.020, 0.099).
+Both variances are kept as a decaying maximum over frames (max(this frame's, DECAY x the last
+one's)).  The next frame moves them to its own pixels (reprojected: the visible points through its camera), since with
 a moving camera the edges move across the pixels, and a pixel that was quiet where an edge arrives
 would trace D / 2 paths at an edge; pixels no point lands on (disocclusions, the frame's new
-border) take D.  It is spread over 3 x 3 pixels at allocation: a few samples often agree by chance
+border) take D.  They are spread over 3 x 3 pixels at allocation: a few samples often agree by chance
 at an edge, and edges move with the objects too.
 """
 from __future__ import annotations
@@ -60,11 +69,12 @@ def reprojected(variance: np.ndarray, pixels: np.ndarray, col: np.ndarray, row: 
                 width: int, height: int) -> np.ndarray:
     """The previous frame's carried variance moved to this frame's pixels: its visible points x_v
     (of its pixels `pixels`) land at (col, row) with view depth `depth` in this frame's camera
-    (camera.project), and each pixel keeps the largest variance landing on it.  NaN where none
+    (camera.project), and each pixel keeps the largest variance landing on it (per column of an
+    (N, 2) variance).  NaN where none
     landed (disocclusions, the background, the frame's new border): unknown, so D paths there."""
     n = width * height
     ok = np.isfinite(col) & np.isfinite(row) & (depth > 0) & (col >= 0) & (col < width) & (row >= 0) & (row < height)
-    out = np.full(n, -np.inf)
+    out = np.full((n,) + np.shape(variance)[1:], -np.inf)
     at = row[ok].astype(np.int64) * width + col[ok].astype(np.int64)
     np.maximum.at(out, at, np.asarray(variance, np.float64)[pixels[ok]])
     out[out == -np.inf] = np.nan
@@ -73,30 +83,34 @@ def reprojected(variance: np.ndarray, pixels: np.ndarray, col: np.ndarray, row: 
 
 def counts(variance: np.ndarray | None, width: int, height: int, base: int) -> np.ndarray:
     """(N,) int32 paths per pixel: `base` everywhere without a previous variance (the first frame),
-    else the allocation of the module doc.  variance: (N,) the previous frame's per-pixel variance
-    of one path's direct light (carried, reprojected), NaN where unknown, or None."""
+    else the allocation of the module doc.  variance: the previous frame's per-pixel variances
+    (carried, reprojected), NaN where unknown, or None: (N, 2), of one path's whole value and of its
+    direct light alone (the scale, module doc), or (N,) for both."""
     n = width * height
     out = np.full(n, base, np.int32)
     if variance is None or len(variance) != n:
         return out
-    known = np.isfinite(variance)
-    v = np.where(known & (variance > 0), variance, 0.0).reshape(height, width)
+    variance = np.asarray(variance, np.float64)
+    if variance.ndim == 1:
+        variance = variance[:, None]
+    known = np.isfinite(variance[:, 0])
+    v = np.where(np.isfinite(variance) & (variance > 0), variance, 0.0).reshape(height, width, -1)
     spread = v.copy()
-    padded = np.pad(v, 1, mode="edge")
+    padded = np.pad(v, ((1, 1), (1, 1), (0, 0)), mode="edge")
     for dy in (-1, 0, 1):        # 3 x 3 maximum (edge rows and columns repeat)
         for dx in (-1, 0, 1):
             if dx or dy:
                 np.maximum(spread, padded[1 + dy:1 + dy + height, 1 + dx:1 + dx + width], out=spread)
-    rms = np.sqrt(spread.mean())
+    sp, sd = spread.reshape(n, -1)[:, 0], spread.reshape(n, -1)[:, -1]
+    rms = np.sqrt(sd.mean())
     if not rms > 0:
         return out
-    sp = spread.ravel()
     ideal = base * np.sqrt(sp) / (KAPPA * rms)
     low = base // FEWER
     if low >= 2:                 # two paths at least: one gives no variance for the next frame
         # Quiet against the typical pixel (the module doc): the rms of the spread at or below its
         # 99th percentile; multiplied out, since that rms is 0 where almost every pixel has none.
-        typical = np.sqrt(sp[sp <= np.percentile(sp, TYPICAL)].mean())
+        typical = np.sqrt(sd[sd <= np.percentile(sd, TYPICAL)].mean())
         out[(base * np.sqrt(sp) <= low * KAPPA * typical) & known] = low
     for k in LEVELS[1:]:         # the nearest level, geometrically
         out[ideal >= np.sqrt(k * (k // 2)) * base] = k * base
@@ -117,5 +131,8 @@ def carried(previous: np.ndarray | None, current: np.ndarray) -> np.ndarray:
     (clipped to its largest finite value: a light of extreme strength).  previous: the last frame's,
     reprojected (NaN where unknown: this frame's alone)."""
     if previous is not None and len(previous) == len(current):
-        current = np.fmax(current, DECAY * previous.astype(np.float64))
+        previous = previous.astype(np.float64)
+        if previous.ndim < current.ndim:      # a one-column variance (an older history file): both columns
+            previous = previous[:, None]
+        current = np.fmax(current, DECAY * previous)
     return np.minimum(current, np.finfo(np.float32).max).astype(np.float32)

@@ -168,8 +168,12 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     first_path = (direct.radiance.copy(), diff_direct.copy(), rec.get("emitted", np.zeros((n, 3))).copy(),
                   bsdf_ray_per_pixel(rec, n), di_rows)
     count = np.ones(n, np.int32)      # direct-light paths of each pixel
+    # Two variances per pixel (direct_allocation.counts): of everything the D paths estimate (each
+    # path's direct light, its light through a specular x_s and, where it is traced whole, all of its
+    # light; the first path's share past x_v is known at the end), and of their direct light alone.
     x1 = direct.radiance.sum(axis=1) if want_variance else None
-    sums = [x1, x1 * x1] if want_variance else None
+    # Sums of the values and their squares, full then direct, from the first path's direct light.
+    sums = [x1.copy(), x1 * x1, x1.copy(), x1 * x1] if want_variance else None
     if direct_paths:
         # The other direct-light paths in one trace (a trace's cost at these sizes is mostly per
         # call; every random number is keyed by ray).  Path j covers pixels rows_j (None: all).
@@ -199,10 +203,15 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
         # whole, so such pixels get their count of path samples of their indirect light instead of
         # the chain's one (final shading weighs that one by 1 / count).
         idx, lob = rec_x.get("first_lobes", (np.zeros(0, np.int64), None))   # none: no ray hit
+        direct_x = extra.radiance.sum(axis=1) if want_variance else None
         whole = idx[traced_whole(ctx, reuse_weight(lob))] if len(idx) else idx
+        spec_x = np.zeros(len(pix_x)) if want_variance else None    # each path's light through specular x_s
         if split:
             rows_s, light_s, bad = specular_bounce_light(ctx, rays_x, rec_x, keys_x, whole)
-            np.add.at(traced, pix_x[rows_s], _camera_weighted(light_s, rec_x.get("prefix"), rows_s))
+            light_s = _camera_weighted(light_s, rec_x.get("prefix"), rows_s)
+            np.add.at(traced, pix_x[rows_s], light_s)
+            if want_variance:
+                spec_x[rows_s] += light_s.sum(axis=1)
             direct.nonfinite += bad
         if len(whole):
             full = trace_paths(ctx, Rays.gather([(rays_x, whole)]), keys_x[whole], want_aovs=False,
@@ -214,12 +223,23 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
             part = extra.radiance[bounds[j]:bounds[j + 1]]
             total[pix[j]] += part
             if want_variance:
-                xj = part.sum(axis=1)
-                sums[0][pix[j]] += xj
-                sums[1][pix[j]] += xj * xj
+                xj = part.sum(axis=1) + spec_x[bounds[j]:bounds[j + 1]]
+                dj = direct_x[bounds[j]:bounds[j + 1]]
+                for k, v in enumerate((xj, xj * xj, dj, dj * dj)):
+                    sums[k][pix[j]] += v
         direct.radiance = total / count[:, None]
         diff_direct /= count[:, None]
-    variance = direct_allocation.path_variance(sums[0], sums[1], count) if want_variance else None
+
+    def variance(more=None):
+        """(N, 2): the variances of the full and the direct-only value of one path; more: the
+        first path's light past x_v (None: none)."""
+        if not want_variance:
+            return None
+        s0, s1 = sums[0], sums[1]
+        if more is not None:      # the first path's value is x1 + more: (x1 + more)^2 = x1^2 + more (2 x1 + more)
+            s0, s1 = s0 + more, s1 + more * (2 * x1 + more)
+        return np.stack([direct_allocation.path_variance(s0, s1, count),
+                         direct_allocation.path_variance(sums[2], sums[3], count)], axis=1)
     gbuf = GBuffer.from_hits(ctx, rays, rec["hits"], rec.get("frame"))
     gbuf.weight = rec.get("prefix")
     res = Reservoirs.empty(n, suffix_vertices(ctx.settings.max_bounces)) if out is None else out
@@ -227,12 +247,12 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     own = np.zeros((n, 3))
     rows = rec.get("rows", np.zeros(0, np.int64))
     if ctx.settings.max_bounces == 0 or len(rows) == 0 or "next_hits" not in rec:
-        return direct, gbuf, res, own, diff_direct, first_path, traced / count[:, None], variance
+        return direct, gbuf, res, own, diff_direct, first_path, traced / count[:, None], variance()
     nh = rec["next_hits"]
     hit = np.flatnonzero(nh.hit)
     rows_h = rows[hit]
     if len(hit) == 0:
-        return direct, gbuf, res, own, diff_direct, first_path, traced / count[:, None], variance
+        return direct, gbuf, res, own, diff_direct, first_path, traced / count[:, None], variance()
     # The suffixes are recorded straight into the reservoirs' path fields (row rows_h[i] for path i).
     path = PathRecord(res.path_pt, res.path_kind, res.path_tri, rows=rows_h)
     rec_s = {}
@@ -259,6 +279,12 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
     with np.errstate(divide="ignore", invalid="ignore"):
         W = np.where((p > 0) & (pdf > 0), 1.0 / np.where(pdf > 0, pdf, 1), 0.0)   # W = w/(M p_hat) = 1/pdf
     own[rows_h] = own_weight * Lo
+    more = None
+    if want_variance:
+        # The first path's light past x_v where that path is traced whole (the chain's own sample).
+        more = np.zeros(n)
+        wh = rows_h[traced_whole(ctx, reuse_weight(gbuf.recv.lobes)[rows_h])]
+        more[wh] = _camera_weighted(own[wh], rec.get("prefix"), wh).sum(axis=1)
     g.put_rows(res.xs, rows_h, surf.p)
     g.put_rows(res.ns, rows_h, ns)
     res.s_side[rows_h] = side
@@ -277,10 +303,13 @@ def initial_candidates(ctx, rays, keys, light_u0=None, direct_paths=(), want_aov
         # The split's predicate at the point the ray hit, built as for the other paths (tracer.surface).
         spec = specular_x_s(ctx, ctx.tracer.surface(first)) & (reuse_weight(gbuf.recv.lobes)[rows_h] > 0)
         sr = rows_h[spec]
-        traced[sr] += _camera_weighted(own[sr], rec.get("prefix"), sr)
+        light_sr = _camera_weighted(own[sr], rec.get("prefix"), sr)
+        traced[sr] += light_sr
+        if want_variance:
+            more[sr] += light_sr.sum(axis=1)
         own[sr] = 0.0
         res.W[sr], res.wsum[sr], res.p_hat[sr] = 0.0, 0.0, 0.0
-    return direct, gbuf, res, own, diff_direct, first_path, traced / count[:, None], variance
+    return direct, gbuf, res, own, diff_direct, first_path, traced / count[:, None], variance(more)
 
 
 def traced_whole(ctx, wr: np.ndarray) -> np.ndarray:

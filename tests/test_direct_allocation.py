@@ -6,7 +6,7 @@ import pytest
 
 from restir_gi_core import Light, RenderSettings, render_frame
 from restir_gi_core import direct_allocation as da
-from scenes import animate, cornell_box, look_at
+from scenes import animate, cornell_box, glass_box, look_at
 from stats_helpers import assert_unbiased
 
 SIZE = 32
@@ -81,6 +81,39 @@ def test_a_few_extreme_pixels_leave_the_rest_at_d():
     assert np.all(c == 4)
 
 
+def test_the_scale_comes_from_the_direct_light_alone():
+    """(N, 2) variances: of the paths' whole value (column 0) and of their direct light (column 1).
+    Light through glass in a 3 x 3 block of a 30 x 30 frame (whole-value variance 400 there, 1
+    elsewhere; direct light 1 everywhere): the block and its spread (5 x 5) take the top level, 4 D,
+    against the direct light's scale, and every other pixel keeps D.  With the whole value as the
+    scale too, its rms, sqrt((875 + 25 x 400) / 900) = 3.5 (the block is over 1 % of the frame, so
+    the typical one is the same), would make every other pixel quiet (4 x 1 <= D / 2 x 3.5)."""
+    w = h = 30
+    full = np.ones((h, w))
+    full[10:13, 20:23] = 400.0
+    v = np.stack([full.ravel(), np.ones(w * h)], axis=1)
+    c = da.counts(v, w, h, 4).reshape(h, w)
+    assert np.all(c[9:14, 19:24] == 16)
+    c[9:14, 19:24] = 4
+    assert np.all(c == 4)
+    both = da.counts(full.ravel(), w, h, 4).reshape(h, w)
+    assert np.all(both[9:14, 19:24] == 16) and np.sum(both == 2) == w * h - 25
+
+
+def test_the_variance_holds_the_light_through_glass():
+    """Frame 1 of the glass box (smooth glass ball, frosted block, caustics on the floor): the
+    whole-value variance differs from the direct light's only where a path took light past x_v that
+    no reservoir holds -- the pixels that see glass (traced whole) and those whose BSDF ray found a
+    specular x_s -- and is larger there on the whole; elsewhere the two are the same numbers."""
+    s = RenderSettings(SIZE, SIZE, samples=1, max_bounces=3, seed=11, integrator="restir")
+    r = render_frame(glass_box(1), s)
+    v = r.history.chains[0].direct_variance.astype(np.float64)
+    assert v.shape == (SIZE * SIZE, 2)
+    differs = v[:, 0] != v[:, 1]
+    assert 30 < differs.sum() < 0.6 * SIZE * SIZE
+    assert v[differs, 0].sum() > 2 * v[differs, 1].sum()
+
+
 def test_the_variance_moves_with_the_camera():
     """reprojected: the previous frame's visible points (the centres of its pixels, at several
     depths, made by generate_rays) through this frame's camera (camera.project).  The same camera:
@@ -119,6 +152,8 @@ def test_path_variance_is_the_sample_variance():
     assert np.allclose(da.carried(np.array([4.0, 1.0]), np.array([1.0, 3.0])), [2.0, 3.0])
     # Where the last frame's is unknown (nothing reprojected there), this frame's alone.
     assert np.allclose(da.carried(np.array([np.nan, 4.0]), np.array([1.0, 1.0])), [1.0, 2.0])
+    # Two columns (whole value, direct light) after a one-column history (an older cache file).
+    assert np.allclose(da.carried(np.array([4.0, 1.0]), np.array([[1.0, 1.0], [3.0, 0.0]])), [[2.0, 2.0], [3.0, 0.5]])
 
 
 def _frames(sc_builder, seed, adaptive, frames=3, bounces=1):
@@ -142,6 +177,26 @@ def test_adaptive_direct_light_is_unbiased(builder, bounces):
         assert all(r.stats["nonfinite"] == 0 for r in res)
         rel.append(np.mean([r.passes["Combined"][..., :3].astype(np.float64).mean() for r in res]) / ref - 1)
     assert_unbiased(rel)
+
+
+def test_adaptive_direct_light_is_unbiased_with_glass():
+    """The glass box (its ball moving; caustics, glass traced whole): counts from the light through
+    glass too.  Against the same seeds with D paths everywhere (unbiased: the tests above and
+    test_restir's), the per-seed difference of the 3 frames' mean has mean 0; the two share most of
+    their paths, so the difference has a fifth of either's spread (measured 0.008 against 0.039
+    over 8 seeds), which gives the test its power at 16 seeds."""
+    scale = render_frame(glass_box(1), RenderSettings(SIZE, SIZE, samples=64, max_bounces=3, seed=999)).passes[
+        "Combined"][..., :3].astype(np.float64).mean()
+    diff = []
+    for k in range(16):
+        mean = {}
+        for adaptive in (True, False):
+            res = _frames(glass_box, 300 + k, adaptive, bounces=3)
+            if adaptive:
+                assert res[-1].stats["extra_direct_paths"] > 0 and all(r.stats["nonfinite"] == 0 for r in res)
+            mean[adaptive] = np.mean([r.passes["Combined"][..., :3].astype(np.float64).mean() for r in res])
+        diff.append((mean[True] - mean[False]) / scale)
+    assert_unbiased(diff)
 
 
 def test_extra_paths_lower_the_error_at_shadow_edges():
