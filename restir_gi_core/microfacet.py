@@ -342,7 +342,11 @@ class MicrofacetLobe:
 
     def take(self, idx) -> "MicrofacetLobe":
         """The rows idx (an index array or boolean mask)."""
-        return MicrofacetLobe(**{f.name: np.asarray(getattr(self, f.name))[idx] for f in fields(self)})
+        idx = np.asarray(idx)
+        if idx.dtype == bool:
+            idx = np.flatnonzero(idx)
+        # np.take: faster than fancy indexing on the strided (N, 3) views of Lobes.slot.
+        return MicrofacetLobe(*(np.take(getattr(self, f), idx, axis=0) for f in _LOBE_FIELDS))
 
     @classmethod
     def make(cls, n: int, kind=REFLECT, alpha=0.25, ior=1.5, beckmann=False, fresnel=FRESNEL_NONE,
@@ -360,6 +364,9 @@ class MicrofacetLobe:
                    row(fresnel, np.int8), rgb(f0), rgb(f90), row(exponent, np.float32), rgb(b),
                    rgb(refl_tint), rgb(trans_tint), row(energy_scale, np.float32), row(ltc_a, np.float32),
                    row(ltc_b, np.float32))
+
+
+_LOBE_FIELDS = tuple(f.name for f in fields(MicrofacetLobe))
 
 
 def _has_reflection_transmission(kind: np.ndarray):
@@ -393,32 +400,46 @@ def fresnel_terms(lobe: MicrofacetLobe, cos_hi):
 
     m = ftype == FRESNEL_GENERALIZED_SCHLICK
     if m.any():
-        c, eta = cos[m], ior[m]
-        f0, f90 = _f64(lobe.f0[m]), _f64(lobe.f90[m])
-        expo = _f64(lobe.exponent[m])
+        every = bool(m.all())      # the common case (one Principled layer): no gathers or scatters
+
+        def sel(x):
+            return x if every else x[m]
+        c, eta = sel(cos), sel(ior)
+        f0, f90 = _f64(sel(lobe.f0)), _f64(sel(lobe.f90))
+        expo = _f64(sel(lobe.exponent))
         neg = expo < 0
-        # exponent < 0: the real Fresnel curve decides the F0..F90 interpolation.
-        F0_real = f0_from_ior(eta)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s_real = np.clip(np.nan_to_num((F_d[m] - F0_real) / (1.0 - F0_real)), 0.0, 1.0)
-        # Regular generalised Schlick: (1 - cos)^exponent, at the transmitted angle if ior < 1.
-        cts = 1.0 - (1.0 - c * c) / (eta * eta)
-        tir = ~neg & (cts <= 0)
-        ct = np.sqrt(np.maximum(cts, 0.0))
-        angle = np.where(eta < 1.0, ct, c)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s_reg = np.maximum(1.0 - angle, 0.0) ** np.where(neg, 1.0, expo)
-        s = np.where(neg, s_real, s_reg)[:, None]
+        all_neg = bool(neg.all())
+        if neg.any():
+            # exponent < 0: the real Fresnel curve decides the F0..F90 interpolation.
+            F0_real = f0_from_ior(eta)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                s_real = np.clip(np.nan_to_num((sel(F_d) - F0_real) / (1.0 - F0_real)), 0.0, 1.0)
+        if all_neg:
+            s = s_real[:, None]
+        else:
+            # Regular generalised Schlick: (1 - cos)^exponent, at the transmitted angle if ior < 1.
+            cts = 1.0 - (1.0 - c * c) / (eta * eta)
+            tir = ~neg & (cts <= 0)
+            ct = np.sqrt(np.maximum(cts, 0.0))
+            angle = np.where(eta < 1.0, ct, c)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                s_reg = np.maximum(1.0 - angle, 0.0) ** np.where(neg, 1.0, expo)
+            s = (s_reg if not neg.any() else np.where(neg, s_real, s_reg))[:, None]
         F = f0 + (f90 - f0) * s
-        Rm = F * lobe.refl_tint[m]
-        Tm = (1.0 - F) * lobe.trans_tint[m]
-        # TIR: the reflection tint alone, no transmission.
-        Rm[tir] = lobe.refl_tint[m][tir]
-        Tm[tir] = 0.0
-        R[m] = Rm
-        T[m] = Tm
-        # Cycles sets cos_theta_t = +sqrt(...) in the regular case (note: positive).
-        cos_ho[np.flatnonzero(m)[~neg]] = ct[~neg]
+        refl_tint = sel(lobe.refl_tint)
+        Rm = F * refl_tint
+        Tm = (1.0 - F) * sel(lobe.trans_tint)
+        if not all_neg:
+            # TIR: the reflection tint alone, no transmission.
+            Rm[tir] = refl_tint[tir]
+            Tm[tir] = 0.0
+            # Cycles sets cos_theta_t = +sqrt(...) in the regular case (note: positive).
+            cos_ho[np.flatnonzero(m)[~neg]] = ct[~neg]
+        if every:
+            R, T = Rm, Tm
+        else:
+            R[m] = Rm
+            T[m] = Tm
 
     m = (ftype == FRESNEL_NONE) & has_t & (F_d == 1.0)
     T[m] = 0.0          # no Fresnel: exclude total internal reflection only
@@ -430,9 +451,11 @@ def fresnel_terms(lobe: MicrofacetLobe, cos_hi):
 
 def _pdf_reflect(R: np.ndarray, T: np.ndarray) -> np.ndarray:
     """Cycles: average(reflectance) / average(reflectance + transmittance)."""
-    tot = (R + T).sum(axis=1)
+    # Sums over RGB as column adds: numpy's reduction over a length-3 axis costs more than 2 adds.
+    RT = R + T
+    tot = RT[:, 0] + RT[:, 1] + RT[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(tot > 0, R.sum(axis=1) / np.where(tot > 0, tot, 1.0), 0.0)
+        return np.where(tot > 0, (R[:, 0] + R[:, 1] + R[:, 2]) / np.where(tot > 0, tot, 1.0), 0.0)
 
 
 def evaluate(lobe: MicrofacetLobe, v, l):
@@ -466,7 +489,7 @@ def evaluate(lobe: MicrofacetLobe, v, l):
     h *= inv_len[:, None]
     cos_hi = _dot(h, v)
     R, T, _ = fresnel_terms(sub, cos_hi)
-    nonzero = (R != 0).any(axis=1) | (T != 0).any(axis=1)
+    nonzero = ((R != 0) | (T != 0)).any(axis=1)
     d = D(alpha, h[:, 2], beck)
     lam_i = lambda_(alpha, cos_ni, beck)
     lam_o = lambda_(alpha, cos_no, beck)
@@ -476,7 +499,7 @@ def evaluate(lobe: MicrofacetLobe, v, l):
         lobe_pdf = np.where(is_t, 1.0 - pr, pr)
         p = common * lobe_pdf / (1.0 + lam_i)
         val = np.where(is_t[:, None], T, R) * (common / (1.0 + lam_i + lam_o) * _f64(sub.energy_scale))[:, None]
-    good = nonzero & np.isfinite(p) & np.isfinite(val).all(axis=1)
+    good = nonzero & np.isfinite(p) & np.isfinite(val[:, 0]) & np.isfinite(val[:, 1]) & np.isfinite(val[:, 2])
     value[idx] = np.where(good[:, None], val, 0.0)
     pdf[idx] = np.where(good, p, 0.0)
     return value, pdf
