@@ -267,7 +267,10 @@ def _in_frame(v, frame):
     if frame is None:
         return v
     t, b, nrm = frame
-    return np.stack([(v * t).sum(axis=1), (v * b).sum(axis=1), (v * nrm).sum(axis=1)], axis=1).astype(F32)
+    out = np.empty((len(v), 3), F32)
+    for k, axis in enumerate((t, b, nrm)):    # column adds: a reduction over a length-3 axis costs more
+        out[:, k] = v[:, 0] * axis[:, 0] + v[:, 1] * axis[:, 1] + v[:, 2] * axis[:, 2]
+    return out
 
 
 def _from_frame(v, frame):
