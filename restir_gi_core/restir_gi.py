@@ -671,9 +671,6 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
                 limit = 3 * settings.clamp_indirect      # Cycles: the limit of the sum over RGB
                 total = np.abs(mixed).sum(axis=1)
                 mixed = mixed * np.where(total > limit, limit / np.where(total > 0, total, 1), 1.0)[:, None]
-            # Cycles-style light passes: light divided by the diffuse colour (Combined = (Dir + Ind) *
-            # Col + emission).  Direct: per direct-light path, with that path's own surface
-            # (diffuse_direct); indirect belongs to the chain's G-buffer surface.
             radiance = direct.radiance[a:b] + mixed
             bad = ~np.isfinite(radiance[:, 0] + radiance[:, 1] + radiance[:, 2])
             radiance[bad] = 0
@@ -681,6 +678,9 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
             m_pass[a:b] += res.M[a:b]
             reused[a:b] += res.has_sample[a:b] & (res.s_key[a:b] != initial_keys[a:b])
             if settings.light_passes:
+                # Cycles-style light passes: light divided by the diffuse colour (Combined = (Dir + Ind) *
+                # Col + emission).  Direct: per direct-light path, with that path's own surface
+                # (diffuse_direct); indirect belongs to the chain's G-buffer surface.
                 col, _emitted, inv = shading.colour(ctx, gb.tri, gb.b1, gb.b2)
                 diff_direct[a:b] += direct_pass[a:b]
                 diff_indirect[a:b] += mixed * inv
