@@ -25,7 +25,7 @@ from . import microfacet as mf
 from . import nodes
 from . import sampling as s
 from . import sheen
-from .geometry import orthonormal_basis, put_rows, scale, to_local
+from .geometry import dot, orthonormal_basis, put_rows, scale, to_local
 from .nodes import Expr
 
 F32 = np.float32
@@ -268,8 +268,8 @@ def _in_frame(v, frame):
         return v
     t, b, nrm = frame
     out = np.empty((len(v), 3), F32)
-    for k, axis in enumerate((t, b, nrm)):    # column adds: a reduction over a length-3 axis costs more
-        out[:, k] = v[:, 0] * axis[:, 0] + v[:, 1] * axis[:, 1] + v[:, 2] * axis[:, 2]
+    for k, axis in enumerate((t, b, nrm)):
+        out[:, k] = dot(v, axis)
     return out
 
 

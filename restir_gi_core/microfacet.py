@@ -408,8 +408,8 @@ def fresnel_terms(lobe: MicrofacetLobe, cos_hi):
         f0, f90 = _f64(sel(lobe.f0)), _f64(sel(lobe.f90))
         expo = _f64(sel(lobe.exponent))
         neg = expo < 0
-        all_neg = bool(neg.all())
-        if neg.any():
+        any_neg, all_neg = bool(neg.any()), bool(neg.all())
+        if any_neg:
             # exponent < 0: the real Fresnel curve decides the F0..F90 interpolation.
             F0_real = f0_from_ior(eta)
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -424,7 +424,7 @@ def fresnel_terms(lobe: MicrofacetLobe, cos_hi):
             angle = np.where(eta < 1.0, ct, c)
             with np.errstate(divide="ignore", invalid="ignore"):
                 s_reg = np.maximum(1.0 - angle, 0.0) ** np.where(neg, 1.0, expo)
-            s = (s_reg if not neg.any() else np.where(neg, s_real, s_reg))[:, None]
+            s = (np.where(neg, s_real, s_reg) if any_neg else s_reg)[:, None]
         F = f0 + (f90 - f0) * s
         refl_tint = sel(lobe.refl_tint)
         Rm = F * refl_tint

@@ -104,7 +104,7 @@ def test_openjd_parameters_reach_blender_as_they_are(tmp_path):
     argv_dump.write_text("import json, sys\nprint('ARGV ' + json.dumps(sys.argv[1:]))\n")
     dumper = tmp_path / "blender"
     # No interpreter line: the job's bash script runs it, and bash runs a text file without one as a
-    # shell script (its ENOEXEC fallback), so the test names no path of this machine's layout.
+    # shell script (its ENOEXEC fallback); the one program it names is this test's own interpreter.
     dumper.write_text(f"exec {shlex.quote(sys.executable)} {shlex.quote(str(argv_dump))} \"$@\"\n")
     dumper.chmod(0o755)
     r = openjd_run(job, f"BlenderCommand={dumper}", f"BlenderFile={weird}.blend", f"HistoryDir={weird}",
