@@ -75,7 +75,7 @@ class RestirGISceneSettings(bpy.types.PropertyGroup):
                                             "sample (ReSTIR GI resamples indirect light only)")
     use_adaptive_direct: BoolProperty(
         name="Adaptive Direct Light", default=True,
-        description="Trace 2 or 4 times as many direct-light samples in the pixels where they varied most "
+        description="Trace 2 to 16 times as many direct-light samples in the pixels where they varied most "
                     "in the previous frame (edges of sunlit patches, lights and sharp shadows); stays unbiased")
     use_direct_reuse: BoolProperty(
         name="Resample Direct Light", default=False,

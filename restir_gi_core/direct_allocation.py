@@ -2,7 +2,7 @@
 
 Every pixel traces ``restir_direct_samples`` (D) paths on a chain's first frame.  With
 ``restir_adaptive_direct``, pixels whose direct light varied a lot between their paths in the
-previous frame trace 2 D or 4 D -- the edges of sunlit patches, of visible emitters and of sharp
+previous frame trace 2 D, 4 D, 8 D or 16 D -- the edges of sunlit patches, of visible emitters and of sharp
 shadows, where the camera ray's position in the pixel decides between lit and unlit (pixel-coverage
 aliasing), and D paths leave most of a directly lit frame's error -- and quiet pixels D / 2.
 
@@ -12,7 +12,11 @@ the D_p gives D_p = sigma_p sqrt(T / (c E)) (a Lagrange multiplier).  With the d
 share psi of the time (c N D = psi T) and their variance a share phi of the error
 (sum sigma_p^2 / D = phi E), that is D_p = D sqrt(phi / psi) sigma_p / sigma_rms, sigma_rms the root
 mean square of sigma over the frame; we take sqrt(phi / psi) = 1 (KAPPA).  It is rounded to the
-nearest of LEVELS x D, geometrically, except that a pixel takes D / 2 (FEWER) only where the ideal
+nearest of LEVELS x D, geometrically (up to 16 D: glass traced whole and caustics want far more
+than 4 D; one-off, the study's scenes at 160 x 90, frame 8: the top level 16 D against 4 D cut
+features' mean relMSE over seeds 16-27 from 0.222 to 0.185 (8 D: 0.200; 32 D: 0.181) for about
+4 % more time, the sun room's and the animation's over seeds 0-7 by a tenth for 5-8 % more,
+and left the Cornell box's unchanged), except that a pixel takes D / 2 (FEWER) only where the ideal
 is D / 2 or fewer, and only where D / 2 is at least two paths (one path gives no variance for the
 next frame).  The rule leans to more paths there because a quiet pixel's variance comes from few
 paths, so its estimate is often too low, and because phi / psi varies: rounding down from
@@ -30,7 +34,7 @@ scale).  The extra levels keep the whole frame's sigma_rms: those are the extrem
 
 Quiet pixels trace the first D / 2 paths of their stratified set of D: a partial set, each of whose
 paths stays uniform over the pixel and the light choice (rng.stratified_2d, rng.stratum).  The extra
-paths of busy pixels are a stratified set of their own (D or 3 D paths: restir_gi.render_chains),
+paths of busy pixels are a stratified set of their own (D, 3 D, 7 D or 15 D paths: restir_gi.render_chains),
 so that each pixel's paths are two whole stratified sets; more paths drawn from a larger set would
 be a partial set, which adds noise where the first D are well stratified (measured).
 
@@ -58,7 +62,7 @@ from __future__ import annotations
 
 import numpy as np
 
-LEVELS = (1, 2, 4)    # the counts, in units of D
+LEVELS = (1, 2, 4, 8, 16)    # the counts, in units of D
 KAPPA = 1.0           # sqrt(psi / phi) of the module doc
 DECAY = 0.5
 FEWER = 2             # quiet pixels trace D // FEWER paths (when that is at least 2)

@@ -42,9 +42,10 @@ class RenderSettings:
     # Two passes: lower error per second than one on the bundled indirect-lit scenes (README, Speed)
     restir_spatial_passes: int = 2
     restir_neighbours: int = 5
-    # Initial spatial radius, a fraction of the larger image side.  0.05 (8 px at 160x90) measured a
-    # lower error than 0.1 on the directly lit scenes and the same on the others (README, Speed).
-    restir_radius: float = 0.05
+    # Initial spatial radius, a fraction of the larger image side.  0.025 (4 px at 160x90) measured a
+    # lower error than 0.05 on the Cornell box and many lights at the same time, and the same on the
+    # other scenes, at 160x90 and 320x180; 0.05 beat 0.1 (README: the study's "radius 0.05" row).
+    restir_radius: float = 0.025
     restir_m_cap: int = 20               # temporal confidence cap
     restir_max_age: int = 30             # frames a sample may live
     restir_unbiased: bool = True         # pairwise MIS + visibility rays; False = 1/M, no rays
@@ -52,7 +53,7 @@ class RenderSettings:
     restir_refresh_period: int = 6       # for every_n (the paper validates every 6th frame)
     restir_target: str = "brdf"          # brdf: |f cos L_o| (RGB norm, shift.py); radiance: |L_o| (Eq. 10)
     restir_direct_samples: int = 4       # camera paths per chain for direct light (without ReSTIR DI)
-    # 2 or 4 times as many direct-light paths where they varied most in the previous frame
+    # 2 to 16 times as many direct-light paths where they varied most in the previous frame
     # (direct_allocation.py)
     restir_adaptive_direct: bool = True
     restir_boiling_filter: float = 0.0   # RTXDI's boiling filter strength, 0 = off (boiling_filter.py)

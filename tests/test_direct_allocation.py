@@ -24,7 +24,7 @@ def sun_box(frame=1):
 def test_counts_follow_the_rule():
     """No history: D everywhere.  A variance the same everywhere: every ideal count is D.  One hot
     pixel in a 30 x 30 frame: its 3 x 3 spread holds all the variance, so their ideal count is
-    D sqrt(900 / 9) = 10 D, which rounds to the top level 4 D; the rest, quiet (ideal 0 <= D / 2),
+    D sqrt(900 / 9) = 10 D, which rounds to 8 D (from 5.66 D to 11.3 D, geometrically); the rest, quiet (ideal 0 <= D / 2),
     take D / 2, except where the variance is unknown (NaN: nothing reprojected there), which keeps D."""
     w = h = 30
     assert np.all(da.counts(None, w, h, 4) == 4)
@@ -33,12 +33,12 @@ def test_counts_follow_the_rule():
     v[10 * w + 20] = 7.0
     v[0] = np.nan
     c = da.counts(v, w, h, 4).reshape(h, w)
-    assert np.all(c[9:12, 19:22] == 16)
+    assert np.all(c[9:12, 19:22] == 32)
     assert c[0, 0] == 4
     c[9:12, 19:22] = 2
     c[0, 0] = 2
     assert np.all(c == 2)
-    # Four hot pixels far apart: the ideal count is D sqrt(900 / 36) = 5 D, still the top level; 25
+    # Four hot pixels far apart: the ideal count is D sqrt(900 / 36) = 5 D, so 4 D; 25
     # of them (225 pixels of spread) give D sqrt(4) = 2 D.
     v = np.zeros((h, w))
     v[3::6, 3::6] = 1.0
@@ -63,19 +63,19 @@ def test_a_few_extreme_pixels_leave_the_rest_at_d():
     pixels, under 1 %) raises the frame's rms to sqrt((1591 + 9e4) / 1600) = 7.6, so against it every
     other pixel would be quiet (ideal 4 / 7.6 = 0.5 paths <= D / 2).  The quiet test takes the rms of
     the pixels at or below the 99th percentile (1), so they keep D; the glint's ideal count
-    4 x 100 / 7.6 = 53 takes the top level, 4 D, against the whole frame's rms."""
+    4 x 100 / 7.6 = 53 paths (13 D) takes the top level, 16 D, against the whole frame's rms."""
     w = h = 40
     v = np.ones((h, w))
     v[20, 30] = 1e4
     c = da.counts(v.ravel(), w, h, 4).reshape(h, w)
-    assert np.all(c[19:22, 29:32] == 16)
+    assert np.all(c[19:22, 29:32] == 64)
     c[19:22, 29:32] = 4
     assert np.all(c == 4)
     # Columns 0-18 at 0.05 (the spread takes column 19 to 1): the typical rms is
     # sqrt((760 x 0.05 + 831) / 1591) = 0.74, and 4 sqrt(0.05) = 0.89 <= 2 x 0.74, so those are quiet.
     v[:, :20] = 0.05
     c = da.counts(v.ravel(), w, h, 4).reshape(h, w)
-    assert np.all(c[:, :19] == 2) and np.all(c[19:22, 29:32] == 16)
+    assert np.all(c[:, :19] == 2) and np.all(c[19:22, 29:32] == 64)
     c[:, :19] = 4
     c[19:22, 29:32] = 4
     assert np.all(c == 4)
@@ -84,20 +84,21 @@ def test_a_few_extreme_pixels_leave_the_rest_at_d():
 def test_the_scale_comes_from_the_direct_light_alone():
     """(N, 2) variances: of the paths' whole value (column 0) and of their direct light (column 1).
     Light through glass in a 3 x 3 block of a 30 x 30 frame (whole-value variance 400 there, 1
-    elsewhere; direct light 1 everywhere): the block and its spread (5 x 5) take the top level, 4 D,
-    against the direct light's scale, and every other pixel keeps D.  With the whole value as the
+    elsewhere; direct light 1 everywhere): the block and its spread (5 x 5), ideal 20 D, take the top
+    level, 16 D, against the direct light's scale, and every other pixel keeps D.  With the whole value as the
     scale too, its rms, sqrt((875 + 25 x 400) / 900) = 3.5 (the block is over 1 % of the frame, so
-    the typical one is the same), would make every other pixel quiet (4 x 1 <= D / 2 x 3.5)."""
+    the typical one is the same), would make every other pixel quiet (4 x 1 <= D / 2 x 3.5) and give
+    the block 20 / 3.5 = 5.75 D, so 8 D."""
     w = h = 30
     full = np.ones((h, w))
     full[10:13, 20:23] = 400.0
     v = np.stack([full.ravel(), np.ones(w * h)], axis=1)
     c = da.counts(v, w, h, 4).reshape(h, w)
-    assert np.all(c[9:14, 19:24] == 16)
+    assert np.all(c[9:14, 19:24] == 64)
     c[9:14, 19:24] = 4
     assert np.all(c == 4)
     both = da.counts(full.ravel(), w, h, 4).reshape(h, w)
-    assert np.all(both[9:14, 19:24] == 16) and np.sum(both == 2) == w * h - 25
+    assert np.all(both[9:14, 19:24] == 32) and np.sum(both == 2) == w * h - 25
 
 
 def test_the_variance_holds_the_light_through_glass():
