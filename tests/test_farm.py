@@ -190,8 +190,8 @@ def test_openjd_chunks_with_a_shared_history_folder_render_the_continuous_animat
 
 # -- Flamenco ------------------------------------------------------------------------------------
 def flamenco_settings(**kw):
-    s = dict(frames="1-10", chunk_size=4, warmup_frames=2, history_dir="", render_output_root="farm-share/out",
-             add_path_components=0, render_output_path="farm-share/out/shot/{timestamp}/######", blendfile="farm-share/shot.blend",
+    s = dict(frames="1-10", chunk_size=4, warmup_frames=2, history_dir="", render_output_root="jobroot/out",
+             add_path_components=0, render_output_path="jobroot/out/shot/{timestamp}/######", blendfile="jobroot/shot.blend",
              format="OPEN_EXR_MULTILAYER", scene="Scene")
     s.update(kw)
     return s
@@ -218,7 +218,7 @@ def render_frames(args) -> tuple:
 
 @pytest.mark.parametrize("frames,size,warmup", [("1-10", 4, 2), ("1-8", 4, 2), ("3, 5-10", 4, 1), ("1-5", 1, 0)])
 def test_the_flamenco_job_type_compiles_to_the_plan(frames, size, warmup):
-    rc, job = compile_job(flamenco_settings(frames=frames, chunk_size=size, warmup_frames=warmup, history_dir="farm-share/hist"))
+    rc, job = compile_job(flamenco_settings(frames=frames, chunk_size=size, warmup_frames=warmup, history_dir="jobroot/hist"))
     assert rc == 0, job
     keys = [s["key"] for s in job["jobType"]["settings"]]
     for key in ("frames", "chunk_size", "render_output_root", "add_path_components", "render_output_path", "blendfile",
@@ -233,7 +233,7 @@ def test_the_flamenco_job_type_compiles_to_the_plan(frames, size, warmup):
         cmd = task["commands"][0]
         p = cmd["parameters"]
         assert cmd["name"] == "blender-render" and p["exe"] == "{blender}" and p["exeArgs"] == "{blenderArgs}"
-        assert p["blendfile"] == "farm-share/shot.blend" and p["argsBefore"] == []
+        assert p["blendfile"] == "jobroot/shot.blend" and p["argsBefore"] == []
         args = p["args"]
         assert render_frames(args) == (chunk.first, chunk.last)
         assert cmd["totalStepCount"] == len(chunk.frames)
@@ -243,8 +243,8 @@ def test_the_flamenco_job_type_compiles_to_the_plan(frames, size, warmup):
         assert args.index("--python-exit-code") < args.index("--python-expr") and \
             args[args.index("--python-exit-code") + 1] == "1"
         assert args.index("--render-frame") < len(args) - 1 - args[::-1].index("--python-expr")   # CHECK after
-        assert args[args.index("--") + 1:] == [str(warmup), "farm-share/hist", "", str(len(chunk.frames))]
-        assert args[args.index("--render-output") + 1] == "farm-share/out/shot/2026-01-02_030405/######"
+        assert args[args.index("--") + 1:] == [str(warmup), "jobroot/hist", "", str(len(chunk.frames))]
+        assert args[args.index("--render-output") + 1] == "jobroot/out/shot/2026-01-02_030405/######"
         assert args[args.index("--render-format") + 1] == "OPEN_EXR_MULTILAYER"
         assert args[args.index("--scene") + 1] == "Scene"
         if warmup:
