@@ -205,11 +205,12 @@ def sample_rays(cam: Camera, settings, seed: int, sample: int, pixels: tuple | N
                           sample if stratum is None else stratum, point_set=0)
 
 
-def sample_rays_at(cam: Camera, settings, seed: int, sample: int, pixels: tuple, rows: np.ndarray, count: int,
-                   stratum: int, point_set: int = 1):
+def sample_rays_at(cam: Camera, settings, seed: int, sample, pixels: tuple, rows: np.ndarray, count: int,
+                   stratum, point_set: int = 1):
     """sample_rays for some of the pixels a..b-1 (rows, indices from a): their jitter and lens
     position are number `stratum` of `count` (count > 1) of stratified point set `point_set`
-    (point set 0 is sample_rays'), or uniform."""
+    (point set 0 is sample_rays'), or uniform.  sample and stratum: one number, or one per row
+    (rows may then repeat: several samples of a pixel in one call)."""
     a, b = pixels
     keys = rng.path_keys_at(seed, sample, a + rows)
     if count > 1:

@@ -570,22 +570,27 @@ def render_chains(ctx, scene, film, seed, history, on_sample=None, should_cancel
                     rows_j = None        # every pixel: initial_candidates' cheaper whole-chunk path
                 pick = (lambda x: x) if rows_j is None else (lambda x: None if x is None else x[rows_j])
                 extra.append((rays_j, keys_j, pick(u0[j]), pick(light2[j]), rows_j))
-            # The extra paths of the pixels that take more (2 D or 4 D in all): their own stratified
-            # set of D or 3 D paths (direct_allocation.LEVELS), keyed by the set's size.  A set of
+            # The extra paths of the pixels that take more (2 D to 16 D in all): their own stratified
+            # set of D, 3 D, 7 D or 15 D paths (direct_allocation.LEVELS), keyed by the set's size.  A set of
             # its own, rather than more of the first D's, so that each pixel's paths are two whole
             # stratified sets (a partial set would add noise where the first D are well stratified).
+            # The set's `size` paths are drawn in one call (the costs of a call dominate for the few
+            # busiest pixels) and passed on path by path: the same numbers as one call per path.
             more = per_pixel[a:b] - D
             for size in np.unique(more[more > 0]).tolist():
                 rows = np.flatnonzero(more == size)
                 k_x = settings.samples * size
-                phase_x = extra_phase(a, rows, size)
-                for i in range(size):
-                    stream = rng_mod.ADAPTIVE_STREAM + (size * settings.samples + c) * size + i
-                    keys_i, rays_i = sample_rays_at(scene.camera, settings, seed, stream, (a, b), rows, k_x,
-                                                    c * size + i, point_set=size)
-                    u0_i = rng_mod.stratum(phase_x, c * size + i, k_x)
-                    u2_i = rng_mod.stratified_2d(seed, "light_sample", size, c * size + i, k_x, b, a, rows)
-                    extra.append((rays_i, keys_i, u0_i, u2_i, rows))
+                r = len(rows)
+                i = np.repeat(np.arange(size), r)          # path i of the set, row by row
+                rows_all, index = np.tile(rows, size), c * size + i
+                stream = rng_mod.ADAPTIVE_STREAM + (size * settings.samples + c) * size + i
+                keys_x, rays_x = sample_rays_at(scene.camera, settings, seed, stream, (a, b), rows_all, k_x,
+                                                index, point_set=size)
+                u0_x = rng_mod.stratum(np.tile(extra_phase(a, rows, size), size), index, k_x)
+                u2_x = rng_mod.stratified_2d(seed, "light_sample", size, index, k_x, b, a, rows_all)
+                for j in range(size):
+                    at = slice(j * r, (j + 1) * r)
+                    extra.append((rays_x.rows(at.start, at.stop), keys_x[at], u0_x[at], u2_x[at], rows))
             out = initial_candidates(ctx, rays, keys[a:b], u0[0], extra, out=rows_of(res, a, b), first_u=first_u,
                                      direct_reuse=di_eligible, want_variance=adaptive)
             if settings.denoising_passes:

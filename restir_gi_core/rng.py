@@ -50,10 +50,12 @@ def path_keys(seed: int, sample: int, n: int, first: int = 0) -> np.ndarray:
     return path_keys_at(seed, sample, np.arange(first, n, dtype=np.uint64))
 
 
-def path_keys_at(seed: int, sample: int, pixels: np.ndarray) -> np.ndarray:
-    """path_keys of the given pixels only."""
+def path_keys_at(seed: int, sample, pixels: np.ndarray) -> np.ndarray:
+    """path_keys of the given pixels only; sample: one number, or one per pixel."""
     with np.errstate(over="ignore"):
-        base = mix64(np.array([np.uint64(seed) ^ (np.uint64(sample) * _GOLDEN)], np.uint64))[0]
+        base = mix64(np.uint64(seed) ^ (np.atleast_1d(np.asarray(sample).astype(np.uint64)) * _GOLDEN))
+        if np.ndim(sample) == 0:
+            base = base[0]
         return mix64(base + np.asarray(pixels).astype(np.uint64) * _GOLDEN)
 
 
@@ -86,11 +88,11 @@ def pixel_phase(seed: int, n: int) -> np.ndarray:
     return uniform(path_keys(seed, PIXEL_STREAM, n), "light_strata", 0, 1)[:, 0]
 
 
-def stratum(phase: np.ndarray, index: int, count: int) -> np.ndarray:
+def stratum(phase: np.ndarray, index, count: int) -> np.ndarray:
     """Sample `index` of `count` per pixel, stratified: frac(phase + index / count) (a Cranley-Patterson
     rotated grid).  Each value alone is uniform -- a partial (cancelled) set stays unbiased -- and the
-    set of `count` values puts exactly one in each stratum."""
-    x = phase + np.float32(index / count)
+    set of `count` values puts exactly one in each stratum.  index: one number, or one per pixel."""
+    x = phase + (np.asarray(index) / count).astype(np.float32)
     return np.where(x >= 1, x - 1, x).astype(np.float32)
 
 
@@ -196,11 +198,13 @@ def stratified_2d(seed: int, purpose: str, bounce: int, index: int, count: int, 
     value alone uniform (a cancelled, partial set of samples stays unbiased); the set of `count`
     puts one point in each elementary interval of a (0, 2)-net when count is a power of two.
     Cycles stratifies across a pixel's samples with Sobol points the same way (its sampler).
-    rows: only these of the pixels first..n-1 (indices from first), the same values as theirs."""
+    rows: only these of the pixels first..n-1 (indices from first), the same values as theirs.
+    index: one number, or one per pixel (of rows)."""
     sx, sy, perm = _pixel_scrambles(int(seed), purpose, int(bounce), int(n), int(first))
     if rows is not None:
         sx, sy, perm = sx[rows], sy[rows], perm[rows]
-    j = _permute(np.full(len(perm), int(index) % max(int(count), 1), np.uint32), int(count), perm)
+    j = _permute(np.broadcast_to(np.asarray(index, np.int64) % max(int(count), 1), (len(perm),)).astype(np.uint32),
+                 int(count), perm)
     tx, ty = _sobol02_table(max(int(count), 1))
     x, y = tx[j], ty[j]
     bx = (x >> np.uint32(8)) ^ sx

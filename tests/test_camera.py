@@ -108,3 +108,28 @@ def test_a_closed_aperture_is_the_pinhole():
     a = generate_rays(cam, 4, 3, jitter)
     b = generate_rays(cam, 4, 3, jitter, lens=_lens_uniforms(12))
     assert np.array_equal(a.origin, b.origin) and np.array_equal(a.dir, b.dir)
+
+
+def test_several_samples_of_a_pixel_in_one_call_are_the_ones_of_a_call_each():
+    """sample_rays_at with a sample and a stratum per row (rows repeating: the adaptive direct
+    light's extra paths of a pixel, restir_gi.render_chains) gives each row the keys and the ray of
+    its own call, bit for bit, lens and stratified point set included."""
+    from types import SimpleNamespace
+    from restir_gi_core.camera import sample_rays_at
+    cam = Camera(lens=35, aperture_size=0.05, focus_distance=3.0)
+    settings = SimpleNamespace(width=16, height=9, pixel_aspect=1.0)
+    rows = np.array([0, 5, 17, 60, 143])
+    size, count = 3, 6
+    one = [sample_rays_at(cam, settings, 11, 900 + i, (0, 144), rows, count, 3 + i, point_set=size)
+           for i in range(size)]
+    i = np.repeat(np.arange(size), len(rows))
+    keys, rays = sample_rays_at(cam, settings, 11, 900 + i, (0, 144), np.tile(rows, size), count, 3 + i,
+                                point_set=size)
+    assert np.array_equal(keys, np.concatenate([k for k, _ in one]))
+    for f in ("origin", "dir", "tmax", "z_per_t", "z_offset"):
+        assert np.array_equal(getattr(rays, f), np.concatenate([getattr(r, f) for _, r in one])), f
+    assert len(np.unique(rays.origin, axis=0)) == len(rays.origin)    # every path its own lens point
+    from restir_gi_core import rng
+    phase = np.random.default_rng(2).uniform(size=len(rows)).astype(np.float32)
+    assert np.array_equal(rng.stratum(np.tile(phase, size), 3 + i, count),
+                          np.concatenate([rng.stratum(phase, 3 + j, count) for j in range(size)]))
