@@ -20,8 +20,9 @@ from . import shading
 from .shading import shading_frame
 from . import denoising
 from . import transparency
-from .camera import Rays, sample_rays
+from .camera import Rays, sample_rays, sample_rays_at
 from .lights import receiver_normals
+from .parallel import concat, rows_of
 from .path_record import PathRecord
 from .tracer import RAY_TMAX, SHADOW_EPSILON, Hits, Surface
 
@@ -404,44 +405,87 @@ def trace_paths(ctx, rays, keys: np.ndarray, first_bounce: int = 0, first_hits=N
     return SampleResult(acc.L, alpha, depth_aov, normal_aov, acc.nonfinite)
 
 
+# Rows (pixel samples) of one trace_paths call at most, when several samples of a small frame go in
+# one call: a frame of few pixels pays each numpy call's fixed cost per sample (160 x 90: 14 400 rows
+# a call), so its samples are traced together, up to the chunk size a thread works in.
+def samples_per_call(n: int, samples: int, runner) -> int:
+    """How many of a frame's samples one pass of trace_paths takes: as many as fill the runner's
+    chunks (runner.chunk rows, one per thread), at least 1."""
+    return max(1, min(samples, (runner.chunk * runner.threads) // max(n, 1)))
+
+
 def render_samples(ctx, camera, film, seed: int, on_sample=None, should_cancel=None, timer=None):
     """The path tracer's samples of one frame, added to `film`: ``settings.samples`` paths per pixel,
-    each sample traced over pixel chunks on all threads (parallel.py).  The first vertex's light
+    traced over pixel chunks on all threads (parallel.py), several samples per pass on small frames
+    (samples_per_call; the same image: every number is keyed by pixel and sample, and the film adds
+    the samples in order).  The first vertex's light
     choice is stratified over the pixel's samples (rng.stratum), and so are the pixel jitter (and
     lens position), its light sample's position and its BSDF direction (rng.stratified_2d).  should_cancel() is polled before
-    every sample, on_sample(k, film) runs after each.  Returns (non-finite contributions zeroed,
+    every pass, on_sample(k, film) runs after each sample.  Returns (non-finite contributions zeroed,
     cancelled)."""
     s = ctx.settings
     n = s.width * s.height
     phase = rng_mod.pixel_phase(seed, n)
     nonfinite = 0
-    for k in range(s.samples):
+    per_call = samples_per_call(n, s.samples, ctx.runner)
+    k = 0
+    while k < s.samples:
         if should_cancel is not None and should_cancel():
             return nonfinite, True
         t0 = time.perf_counter()
-        keys, rays = sample_rays(camera, s, seed, k, count=s.samples)
-        u0 = rng_mod.stratum(phase, k, s.samples)
+        m = min(per_call, s.samples - k)
+        if m == 1:
+            keys, rays = sample_rays(camera, s, seed, k, count=s.samples)
+            u0 = rng_mod.stratum(phase, k, s.samples)
+            index, pix = k, None
+        else:
+            # Rows sample-major: row j * n + p is pixel p's sample k + j.
+            index, pix = np.repeat(np.arange(k, k + m), n), np.tile(np.arange(n), m)
+            keys, rays = sample_rays_at(camera, s, seed, index, (0, n), pix, s.samples, index, point_set=0)
+            u0 = rng_mod.stratum(np.tile(phase, m), index, s.samples)
         # The first vertex's light sample and BSDF direction, stratified over the pixel's samples too.
-        strata = {p: rng_mod.stratified_2d(seed, p, 0, k, s.samples, n) for p in ("light_sample", "bsdf")} \
+        strata = {p: rng_mod.stratified_2d(seed, p, 0, index, s.samples, n, 0, pix) for p in ("light_sample", "bsdf")} \
             if s.samples > 1 else None
         if timer is not None:
             timer.add("camera_rays", time.perf_counter() - t0)
         t0 = time.perf_counter()
 
-        def sample_rows(a, b):
+        def trace_rows(a, b):
             rec = {} if s.denoising_passes else None
             r = trace_paths(ctx, rays.rows(a, b), keys[a:b], light_u0=u0[a:b], record=rec,
                             first_u=None if strata is None else {p: v[a:b] for p, v in strata.items()})
+            if m > 1:
+                return r, rec
             film.add_rows(a, b, r.radiance, r.alpha, r.depth, r.normal)
             if rec is not None:
                 add_denoising_features(ctx, film, a, b, rays.rows(a, b), keys[a:b], rec["hits"], camera)
             return r.nonfinite
-        nonfinite += sum(ctx.runner.map(sample_rows, n))
-        film.end_sample()
-        if timer is not None:
-            timer.add("path_tracing", time.perf_counter() - t0)
-        if on_sample is not None:
-            on_sample(k + 1, film)
+        parts = ctx.runner.map(trace_rows, m * n)
+        if m == 1:
+            nonfinite += sum(parts)
+            film.end_sample()
+            if timer is not None:
+                timer.add("path_tracing", time.perf_counter() - t0)
+            if on_sample is not None:
+                on_sample(k + 1, film)
+        else:
+            # The film takes the samples one by one, in order, from this thread (chunks may hold
+            # rows of the same pixel); on_sample sees it after each.
+            r = SampleResult.concat([p for p, _ in parts])
+            hits = concat([rec["hits"] for _, rec in parts]) if s.denoising_passes else None
+            nonfinite += r.nonfinite
+            for j in range(m):
+                a, b = j * n, (j + 1) * n
+                film.add_rows(0, n, r.radiance[a:b], r.alpha[a:b], r.depth[a:b], r.normal[a:b])
+                if hits is not None:
+                    add_denoising_features(ctx, film, 0, n, rays.rows(a, b), keys[a:b], rows_of(hits, a, b), camera)
+                film.end_sample()
+                if timer is not None:
+                    timer.add("path_tracing", time.perf_counter() - t0)
+                if on_sample is not None:
+                    on_sample(k + j + 1, film)
+                t0 = time.perf_counter()
+        k += m
     return nonfinite, False
 
 

@@ -315,7 +315,11 @@ def test_nan_and_zero_area_faces_render(empty_scene):
 
 
 def test_cancel_keeps_a_valid_partial_image(empty_scene, monkeypatch):
+    # The engine's should_cancel reaches the core, polled before each sample here (one per pass;
+    # several samples per pass on small frames: test_robustness's cancel test).
     from addon import engine
+    from restir_gi_core import path_tracer
+    monkeypatch.setattr(path_tracer, "samples_per_call", lambda n, samples, runner: 1)
     sc = empty_scene
     add_camera(sc)
     add_mesh(sc, "Quad", [(-3, 0, -3), (3, 0, -3), (3, 0, 3), (-3, 0, 3)], [(0, 1, 2, 3)])

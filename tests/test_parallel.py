@@ -148,3 +148,31 @@ def test_moving_chunk_edges_leave_the_image_unchanged(monkeypatch):
     assert len(seen) > 10
     for k in one.passes:
         np.testing.assert_array_equal(one.passes[k], moved.passes[k], err_msg=k)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_samples_traced_together_equal_one_sample_per_pass(monkeypatch, threads):
+    """A small frame's path-traced samples go through trace_paths several at a time
+    (path_tracer.samples_per_call): every pass bit for bit as one sample per pass, depth of field
+    and the Denoising Data passes included, and on_sample sees the film after each sample."""
+    import dataclasses
+    from restir_gi_core import path_tracer
+    sc = moving_block_box(1)
+    sc.camera = dataclasses.replace(sc.camera, aperture_size=0.05, focus_distance=3.0)
+    s = RenderSettings(20, 12, samples=7, max_bounces=3, seed=9, threads=threads, denoising_passes=True)
+    assert path_tracer.samples_per_call(20 * 12, 7, parallel.runner(threads)) == 7
+
+    def render(per_call):
+        monkeypatch.setattr(path_tracer, "samples_per_call", lambda n, samples, runner: per_call)
+        seen = []
+        r = render_frame(sc, s, on_sample=lambda k, film: seen.append((k, film.samples, film.radiance.copy())))
+        return r, seen
+    one, seen_one = render(1)
+    for per_call in (3, 7):     # passes of 3, 3 and 1 samples; one pass of all 7
+        r, seen = render(per_call)
+        for k in one.passes:
+            np.testing.assert_array_equal(one.passes[k], r.passes[k], err_msg=f"{per_call} {k}")
+        assert [(k, m) for k, m, _ in seen] == [(k, k) for k in range(1, 8)]
+        for (_, _, a), (_, _, b) in zip(seen_one, seen):
+            np.testing.assert_array_equal(a, b)
+    assert "Denoising Albedo" in one.passes

@@ -121,11 +121,17 @@ def test_nonfinite_contributions_are_zeroed_and_counted():
     assert acc.nonfinite == 2 and np.array_equal(acc.L, [[1, 1, 1], [0, 0, 0], [0, 0, 0]])
 
 
-def test_cancel_keeps_a_valid_partial_result():
+@pytest.mark.parametrize("per_call", [1, 2, 3])
+def test_cancel_keeps_a_valid_partial_result(monkeypatch, per_call):
+    """should_cancel is polled before each pass of the path tracer (per_call samples each on a
+    small frame, path_tracer.samples_per_call): cancelled on the 4th poll, the film holds the three
+    passes' whole samples."""
+    from restir_gi_core import path_tracer
+    monkeypatch.setattr(path_tracer, "samples_per_call", lambda n, samples, runner: per_call)
     calls = []
     r = render_frame(cornell_box(), RenderSettings(16, 16, samples=10),
                      should_cancel=lambda: (calls.append(1), len(calls) > 3)[1])
-    assert r.cancelled and r.film.samples == 3 and finite(r)
+    assert r.cancelled and r.film.samples == 3 * per_call and finite(r)
     assert r.passes["Combined"][..., :3].mean() > 0
 
 
