@@ -163,7 +163,8 @@ def render_frame(scene: Scene, settings: RenderSettings,
                  on_sample: Optional[Callable[[int, Film], None]] = None,
                  should_cancel: Optional[Callable[[], bool]] = None, history: Optional[History] = None) -> FrameResult:
     """Render one frame. on_sample(k, film) runs after every sample (progress, partial results);
-    should_cancel() is polled between samples: a cancelled frame keeps the samples done so far.
+    should_cancel() is polled between samples (between passes of several samples on small path-traced
+    frames: path_tracer.samples_per_call): a cancelled frame keeps the samples done so far.
     history: the previous frame's ``FrameResult.history``; ReSTIR GI reuses it when it fits
     (History.usable_for).  The caller owns it: it stays valid whatever happens here, so a frame
     that raises can be rendered again with it (history_cache.HistoryCache closes it once replaced)."""

@@ -161,6 +161,15 @@ def test_samples_traced_together_equal_one_sample_per_pass(monkeypatch, threads)
     sc.camera = dataclasses.replace(sc.camera, aperture_size=0.05, focus_distance=3.0)
     s = RenderSettings(20, 12, samples=7, max_bounces=3, seed=9, threads=threads, denoising_passes=True)
     assert path_tracer.samples_per_call(20 * 12, 7, parallel.runner(threads)) == 7
+    # Passes fill the runner's chunks: 160x90 takes 4 samples a pass on one thread (65 536 rows),
+    # 18 on two (2 x 131 072); a frame larger than that, one.
+    one_thread, two = parallel.ChunkRunner(1), parallel.ChunkRunner(2)
+    try:
+        assert path_tracer.samples_per_call(160 * 90, 64, one_thread) == 4
+        assert path_tracer.samples_per_call(160 * 90, 64, two) == 18
+        assert path_tracer.samples_per_call(640 * 360, 16, two) == 1
+    finally:
+        two.close()
 
     def render(per_call):
         monkeypatch.setattr(path_tracer, "samples_per_call", lambda n, samples, runner: per_call)
