@@ -1,7 +1,7 @@
 """Render farms: the chunk plan (restir_gi_core/chunk_plan.py), the OpenJD template and the Flamenco
 job type (addon/devtools/farm_job.py, farm_templates/), run end to end -- `openjd run` on the
 bundled animation, the Flamenco script's compileJob under node against a stand-in for Flamenco's job
-compiler (tests/farm/flamenco_stand_in.js), and one compiled task run as a worker runs it."""
+compiler (flamenco_stand_in.js, in the tests' farm folder), and one compiled task run as a worker runs it."""
 import json
 import os
 import re
@@ -190,8 +190,8 @@ def test_openjd_chunks_with_a_shared_history_folder_render_the_continuous_animat
 
 # -- Flamenco ------------------------------------------------------------------------------------
 def flamenco_settings(**kw):
-    s = dict(frames="1-10", chunk_size=4, warmup_frames=2, history_dir="", render_output_root="jobroot/out",
-             add_path_components=0, render_output_path="jobroot/out/shot/{timestamp}/######", blendfile="jobroot/shot.blend",
+    s = dict(frames="1-10", chunk_size=4, warmup_frames=2, history_dir="", render_output_root="jobroot/renders",
+             add_path_components=0, render_output_path="jobroot/renders/shot/{timestamp}/######", blendfile="jobroot/shot.blend",
              format="OPEN_EXR_MULTILAYER", scene="Scene")
     s.update(kw)
     return s
@@ -244,7 +244,7 @@ def test_the_flamenco_job_type_compiles_to_the_plan(frames, size, warmup):
             args[args.index("--python-exit-code") + 1] == "1"
         assert args.index("--render-frame") < len(args) - 1 - args[::-1].index("--python-expr")   # CHECK after
         assert args[args.index("--") + 1:] == [str(warmup), "jobroot/hist", "", str(len(chunk.frames))]
-        assert args[args.index("--render-output") + 1] == "jobroot/out/shot/2026-01-02_030405/######"
+        assert args[args.index("--render-output") + 1] == "jobroot/renders/shot/2026-01-02_030405/######"
         assert args[args.index("--render-format") + 1] == "OPEN_EXR_MULTILAYER"
         assert args[args.index("--scene") + 1] == "Scene"
         if warmup:
