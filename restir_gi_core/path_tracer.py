@@ -462,29 +462,25 @@ def render_samples(ctx, camera, film, seed: int, on_sample=None, should_cancel=N
             return r.nonfinite
         parts = ctx.runner.map(trace_rows, m * n)
         if m == 1:
-            nonfinite += sum(parts)
-            film.end_sample()
-            if timer is not None:
-                timer.add("path_tracing", time.perf_counter() - t0)
-            if on_sample is not None:
-                on_sample(k + 1, film)
+            nonfinite += sum(parts)       # the chunks added their rows of the sample themselves
         else:
             # The film takes the samples one by one, in order, from this thread (chunks may hold
             # rows of the same pixel); on_sample sees it after each.
             r = SampleResult.concat([p for p, _ in parts])
             hits = concat([rec["hits"] for _, rec in parts]) if s.denoising_passes else None
             nonfinite += r.nonfinite
-            for j in range(m):
+        for j in range(m):
+            if m > 1:
                 a, b = j * n, (j + 1) * n
                 film.add_rows(0, n, r.radiance[a:b], r.alpha[a:b], r.depth[a:b], r.normal[a:b])
                 if hits is not None:
                     add_denoising_features(ctx, film, 0, n, rays.rows(a, b), keys[a:b], rows_of(hits, a, b), camera)
-                film.end_sample()
-                if timer is not None:
-                    timer.add("path_tracing", time.perf_counter() - t0)
-                if on_sample is not None:
-                    on_sample(k + j + 1, film)
-                t0 = time.perf_counter()
+            film.end_sample()
+            if timer is not None:
+                timer.add("path_tracing", time.perf_counter() - t0)
+            if on_sample is not None:
+                on_sample(k + j + 1, film)
+            t0 = time.perf_counter()
         k += m
     return nonfinite, False
 
