@@ -9,8 +9,9 @@ point light, or a direction (the sun, the world).  Its contribution at a receive
 
     F(x, y) = f(x, w_i) |cos| Le(y -> x) V(x, y)     (Cycles' eval f |cos|; Le times 1/d^2 for a delta point),
 
-measured in the solid angle of x.  The target is p_hat = |F| (the norm of its RGB, as in shift.py)
-without V.  Moving a surface point from receiver p to receiver q changes solid angle by
+measured in the solid angle of x.  The target is p_hat = |F| (the norm of its RGB, as in shift.py);
+the initial RIS tests every candidate's V and takes p_hat V (so a reservoir only ever holds a
+sample its pixel sees), reuse resamples without V and tests the sample it chose.  Moving a surface point from receiver p to receiver q changes solid angle by
 J = (cos_y,q / d_q^2) / (cos_y,p / d_p^2), the reconnection Jacobian of ReSTIR GI with x_s on the
 light (a delta point and a direction keep their measure: J = 1).  The estimator is F(x_v, y) W
 with W = w_sum / p_hat(y) (Eq. 6-7).
@@ -277,8 +278,8 @@ def initial_reservoirs(ctx, recv: Receivers, keys: np.ndarray, candidates: int, 
                        light_u0=None, bsdf_ray=None) -> LightReservoirs:
     """RIS over `candidates` light samples per receiver and, given the pixel's BSDF ray (bsdf_ray,
     see bsdf_candidate), the emitter it found (Bitterli et al. Alg. 1-2 with two source pdfs, by
-    the balance heuristic): w_j = p_hat(y_j) / (M_L p_L(y_j) + M_B p_B(y_j)), one chosen by its
-    weight, W = sum(w) / p_hat(y).  M = 1 per pixel and frame (the confidence of one fresh
+    the balance heuristic): w_j = p_hat(y_j) V(y_j) / (M_L p_L(y_j) + M_B p_B(y_j)), one chosen by
+    its weight, W = sum(w) / p_hat(y).  M = 1 per pixel and frame (the confidence of one fresh
     reservoir).  light_u0: one (N,) light choice per candidate, stratified over the pixel's chains
     (rng.stratum), or None."""
     n = len(recv.xv)
@@ -337,30 +338,46 @@ def initial_reservoirs(ctx, recv: Receivers, keys: np.ndarray, candidates: int, 
         cand.append(c)
         seg.append((wi_c, d_c))
         w.append(wj)
+    # Visibility in the target (every candidate's ray in one query): a hidden candidate gets weight
+    # 0, so a pixel in a light's shadow resamples among the lights it sees instead of choosing the
+    # hidden bright one and losing its light to the test after the choice.  Every reservoir then
+    # holds a sample its pixel sees (Bitterli et al.'s visibility reuse, Sec. 6.1, done before the
+    # choice): neighbours reuse only lit samples, and the pairwise MIS weights of reuse use
+    # visibility-tested targets throughout.
+    _test_candidates(ctx, r, cand, seg, w)
     u = rng_mod.uniform(keys[rows], "di_select", chain, 1)[:, 0].astype(np.float64)
     idx, wsum = select_clean(w, u)
     chosen = LightReservoirs.empty(len(rows))
-    wi = np.zeros((len(rows), 3), np.float64)
-    dist = np.zeros(len(rows))
     for j, c in enumerate(cand):
         sel = np.flatnonzero(idx == j)
         chosen.put(sel, c.take(sel))
-        wi[sel], dist[sel] = seg[j][0][sel], seg[j][1][sel]
     W = contribution_weight(wsum, chosen.p_hat)
-    # Visibility reuse (Bitterli et al. Sec. 6.1): the chosen candidate is tested before it is
-    # reused, so every reservoir holds a sample its pixel sees, as ReSTIR GI's do (their candidates
-    # are traced paths).  Neighbours then reuse only lit samples, and the pairwise MIS weights of
-    # spatial reuse use visibility-tested targets throughout.
-    live = np.flatnonzero(W > 0)
-    if len(live):
-        seen = visibility(ctx, r.take(live, lean=True), chosen.take(live), wi[live], dist[live]).max(axis=1) > 0
-        W[live] *= seen
-        chosen.p_hat[live] *= seen
     chosen.kind[~(W > 0)] = NONE
     chosen.W = W
     chosen.M = np.ones(len(rows))
     out.put(rows, chosen)
     return out
+
+
+def _test_candidates(ctx, r: Receivers, cand: list, seg: list, w: list):
+    """Zero the RIS weight w_j and target p_hat_j of every candidate j hidden from its receiver r
+    (seg: each candidate's direction and distance from x_v), in one ray query."""
+    parts = []
+    for j, (c, (wi, dist), wj) in enumerate(zip(cand, seg, w)):
+        live = np.flatnonzero(wj > 0)
+        if len(live):
+            parts.append((j, live, _segment_ends(r.take(live, lean=True), c.take(live), wi[live], dist[live])))
+    if not parts:
+        return
+    o, d, t = (np.concatenate([p[2][i] for p in parts]) for i in range(3))
+    # Through transparent surfaces a candidate counts as seen where some of its light passes.
+    seen = transmittance(ctx, o, d, t).max(axis=1) > 0 if ctx.plan.alpha else ~ctx.tracer.occluded(o, d, t)
+    at = 0
+    for j, live, _ends in parts:
+        sj = seen[at:at + len(live)]
+        at += len(live)
+        w[j][live] *= sj
+        cand[j].p_hat[live] *= sj
 
 
 def _set_triangle(ctx, c: LightReservoirs, rows, tri, b1, b2):

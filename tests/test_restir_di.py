@@ -286,6 +286,32 @@ def test_temporal_reuse_lowers_the_error_of_a_still_scene():
     assert with_history < 0.75 * without, (with_history, without)
 
 
+def test_a_pixel_in_a_bright_lights_shadow_keeps_the_dim_light_it_sees():
+    """Visibility is in the initial target (restir_di.initial_reservoirs): on the floor behind the
+    thin wall (tests/scenes.py), hidden from a bright point light and lit by a dim one, every
+    reservoir holds the dim light.  With the bright light's candidate chosen before its test (the
+    target without V), most of those pixels would be left black; here (one frame, no reuse) every
+    pixel the dim light reaches keeps some light, and the half's mean matches the path tracer."""
+    from scenes import thin_wall
+
+    def scene():
+        sc = thin_wall()
+        sc.lights.append(Light("POINT", (3, 3, 3), translate(-1.0, 0, 1.0)))
+        return sc
+    s = dict(samples=1, max_bounces=0, integrator="restir", restir_di=True, restir_direct_samples=1,
+             restir_di_candidates=4)
+    dark = slice(None), slice(2, SIZE // 2 - 2)        # the -x floor, away from the wall's pixels
+    r = render_frame(scene(), RenderSettings(SIZE, SIZE, seed=11, **s))
+    assert "direct_reuse" in r.stats["effects"]
+    lum = r.passes["Combined"][dark][..., :3].sum(axis=-1)
+    assert np.mean(lum > 0) > 0.99, np.mean(lum > 0)
+    ref = render_frame(scene(), RenderSettings(SIZE, SIZE, samples=256, max_bounces=0, seed=999)).passes[
+        "Combined"][dark][..., :3].astype(np.float64).mean()
+    rel = [render_frame(scene(), RenderSettings(SIZE, SIZE, seed=20 + k, **s)).passes["Combined"][dark][..., :3]
+           .astype(np.float64).mean() / ref - 1 for k in range(SEEDS)]
+    assert_unbiased(rel)
+
+
 def test_light_reservoirs_survive_the_disk_cache(tmp_path):
     from restir_gi_core import history_io
     s = RenderSettings(16, 16, samples=1, max_bounces=0, integrator="restir", restir_di=True, seed=5)
