@@ -49,11 +49,13 @@ class ChunkRunner:
         self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
         self._last = {}     # call site -> (n, bounds, seconds per chunk) of its last threaded run
 
-    def bounds(self, n: int, site=None) -> list[tuple[int, int]]:
+    def bounds(self, n: int, site=None, min_split: int = MIN_SPLIT_PIXELS) -> list[tuple[int, int]]:
         """The chunks of 0..n: at most self.chunk pixels; on several threads, a multiple of the
         thread count of them (one each on mid-sized frames), so no thread idles at the end, and
-        balanced by the cost the same call site measured per chunk last time (balanced_bounds)."""
-        if self._pool is None or n < MIN_SPLIT_PIXELS:
+        balanced by the cost the same call site measured per chunk last time (balanced_bounds).
+        min_split: the smallest n split between threads (a stage whose work runs beside itself
+        well may split smaller frames than MIN_SPLIT_PIXELS)."""
+        if self._pool is None or n < min_split:
             return chunk_bounds(n, self.chunk)
         parts = self.threads * max(1, -(-n // (self.threads * self.chunk)))
         last = self._last.get(site) if site is not None else None
@@ -62,9 +64,9 @@ class ChunkRunner:
         edges = np.linspace(0, n, parts + 1).astype(int)
         return list(zip(edges[:-1].tolist(), edges[1:].tolist()))
 
-    def map(self, fn, n: int) -> list:
+    def map(self, fn, n: int, min_split: int = MIN_SPLIT_PIXELS) -> list:
         site = getattr(fn, "__code__", None)   # the same stage of every frame shares its code object
-        bounds = self.bounds(n, site)
+        bounds = self.bounds(n, site, min_split)
         if self._pool is None or len(bounds) == 1 or in_worker():
             return [fn(a, b) for a, b in bounds]
         seconds = [0.0] * len(bounds)

@@ -37,6 +37,13 @@ from .shift import (clear_between, jacobian_from_terms, jacobian_ok, receiver_or
 
 MIN_RADIUS = 3.0
 SPATIAL_M_CAP = 500.0  # the paper's spatial cap
+# The spatial passes split frames from this size between the threads, below parallel's
+# MIN_SPLIT_PIXELS: their work is mostly long array operations and ray queries, which run beside
+# each other.  One-off A/B at 160x90 on two threads (frame 8, 6 interleaved rounds, the same image):
+# the passes took 0.090 -> 0.076 s on the sun room, 0.091 -> 0.075 s on many lights, 0.108 ->
+# 0.099 s on the animation, 0.076 -> 0.070 s on the Cornell box, 0.304 -> 0.293 s on features.
+# The temporal pass split the same way was slower (the animation 0.071 -> 0.105 s).
+SPLIT_MIN_PIXELS = 4096
 
 
 def spatial_reuse(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_index: int, stats,
@@ -62,7 +69,7 @@ def spatial_reuse(ctx, gbuf, res: Reservoirs, radius: np.ndarray, keys, pass_ind
             ends[1][a:b] = sample_origins(res.xs[a:b], res.ns[a:b])
     ctx.runner.map(per_pixel, n)
     parts = ctx.runner.map(lambda a, b: spatial_pass(ctx, gbuf, res, p_own, term_own, radius, keys,
-                                                     pass_index, a, b, ends, shade_all), n)
+                                                     pass_index, a, b, ends, shade_all), n, min_split=SPLIT_MIN_PIXELS)
     stats.reused_spatial += sum(part[1] for part in parts)
     out = concat([part[0] for part in parts], ctx.runner)
     if not shade_all:

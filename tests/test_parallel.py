@@ -132,8 +132,8 @@ def test_moving_chunk_edges_leave_the_image_unchanged(monkeypatch):
     rng = np.random.default_rng(5)
     seen = set()
 
-    def random_bounds(n, site=None):
-        if n < MIN_SPLIT_PIXELS:
+    def random_bounds(n, site=None, min_split=MIN_SPLIT_PIXELS):
+        if n < min_split:
             return [(0, n)]
         parts = int(rng.integers(2, 5))
         edges = [0, *sorted(rng.choice(np.arange(1, n), parts - 1, replace=False).tolist()), n]
@@ -143,7 +143,7 @@ def test_moving_chunk_edges_leave_the_image_unchanged(monkeypatch):
         m.setattr(r, "bounds", random_bounds)
         moved = _render(r.chunk, s, moving_block_box, 4)
     with monkeypatch.context() as m:
-        m.setattr(r, "bounds", lambda n, site=None: [(0, n)])
+        m.setattr(r, "bounds", lambda n, site=None, min_split=None: [(0, n)])
         one = _render(r.chunk, s, moving_block_box, 4)
     assert len(seen) > 10
     for k in one.passes:
@@ -185,3 +185,38 @@ def test_samples_traced_together_equal_one_sample_per_pass(monkeypatch, threads)
         for (_, _, a), (_, _, b) in zip(seen_one, seen):
             np.testing.assert_array_equal(a, b)
     assert "Denoising Albedo" in one.passes
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_small_frames_split_their_spatial_passes_between_threads(monkeypatch, threads):
+    """A frame of at least spatial_reuse.SPLIT_MIN_PIXELS (but below MIN_SPLIT_PIXELS) runs its
+    spatial passes in one chunk per thread; the image is the one thread's.  Two frames of two
+    passes each: every pass index is seen once per frame."""
+    from restir_gi_core import parallel as par, spatial_reuse
+    assert spatial_reuse.SPLIT_MIN_PIXELS < par.MIN_SPLIT_PIXELS
+    w, h = 80, 60
+    assert spatial_reuse.SPLIT_MIN_PIXELS <= w * h < par.MIN_SPLIT_PIXELS
+    calls = []
+    original = spatial_reuse.spatial_pass
+
+    def recorded(ctx, gbuf, res, p_own, term_own, radius, keys, pass_index, a, b, *rest):
+        calls.append((pass_index, a, b))
+        return original(ctx, gbuf, res, p_own, term_own, radius, keys, pass_index, a, b, *rest)
+    monkeypatch.setattr(spatial_reuse, "spatial_pass", recorded)
+
+    def render(t):
+        s = RenderSettings(w, h, samples=1, max_bounces=2, integrator="restir", seed=6, threads=t)
+        return _render(10 ** 9, s, moving_block_box, 2)
+    one = render(1)
+    calls.clear()
+    out = render(threads)
+    per_pass = {}
+    for k, a, b in calls:
+        per_pass.setdefault(k, []).append((a, b))
+    assert sorted(per_pass) == [0, 1] and all(len(v) == 2 * threads for v in per_pass.values())
+    for v in per_pass.values():
+        for frame in (v[:threads], v[threads:]):
+            assert frame[0][0] == 0 and frame[-1][1] == w * h
+            assert all(x[1] == y[0] for x, y in zip(frame[:-1], frame[1:]))
+    for k in one.passes:
+        np.testing.assert_array_equal(one.passes[k], out.passes[k], err_msg=k)
