@@ -22,8 +22,8 @@ Defaults: 160x90, frames 1-8, 3 seeds, path tracing 1-16 spp, all five bundled s
 is set by the references (our reference needs ~100x the samples of the most accurate run), so to
 keep the full study near 45-50 minutes on two cores (measured at 160x90 with one seed and 256-spp
 per-frame references: cornell_box 240 s, many_lights 684 s, 60 % of it the reference) the spp sweep stops at 16, of the M cap /
-neighbour / spatial-pass / chain sweeps only M cap 5, 1 spatial pass (the default is 2), 8 direct-light paths (the
-default is 4) and the spatial radius 0.05 (the default is 0.025) remain, the per-frame
+neighbour / spatial-pass / chain sweeps only M cap 5, 1 spatial pass (the default is 2), 8 and 1 direct-light paths (the
+default is 4; 1 is the control of ReSTIR DI + GI) and the spatial radius 0.05 (the default is 0.025) remain, the per-frame
 errors take the 1st, 2nd, 4th, ... and last frame against 128-spp references, and the Cycles
 check uses 1024 spp.  ``--quick`` (what the test suite runs) is 48x27, frames 1-4, 1-8 spp, the
 Cornell box and the animation, every ReSTIR row but the sweeps.

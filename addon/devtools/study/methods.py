@@ -146,6 +146,8 @@ def restir_variants(quick: bool) -> list:
         m += [("ReSTIR GI M cap 5", dict(restir_m_cap=5)), ("ReSTIR GI 1 spatial pass", dict(restir_spatial_passes=1)),
               ("ReSTIR GI boiling filter", dict(restir_boiling_filter=0.2)),     # RTXDI's default strength
               ("ReSTIR GI 8 direct-light paths", dict(restir_direct_samples=8)),
+              # The control of "ReSTIR DI + GI": its one direct-light path, without DI.
+              ("ReSTIR GI 1 direct-light path", dict(restir_direct_samples=1)),
               ("ReSTIR GI uniform direct light", dict(restir_adaptive_direct=False)),
               ("ReSTIR GI radius 0.05", dict(restir_radius=0.05))]               # the default before 0.025
     return m
