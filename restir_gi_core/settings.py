@@ -60,7 +60,7 @@ class RenderSettings:
     # ReSTIR DI (restir_di.py): direct light resampled from light-sample candidates, reused spatially
     restir_di: bool = False
     restir_di_candidates: int = 4        # light samples per pixel and chain (4 vs 8: README, ReSTIR DI)
-    restir_di_spatial_passes: int = 0     # measured to add error on the bundled scenes (README)
+    restir_di_spatial_passes: int = 0     # measured to add error on the bundled scenes, or nothing (README)
     # Skip the temporal replays that cannot differ (path_record.py); off replays every suffix (for tests).
     restir_skip_unchanged_replays: bool = True
 
