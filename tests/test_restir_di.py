@@ -312,6 +312,16 @@ def test_a_pixel_in_a_bright_lights_shadow_keeps_the_dim_light_it_sees():
     assert_unbiased(rel)
 
 
+def test_resampled_direct_light_through_transparent_surfaces_is_unbiased():
+    """A cut-out and a tinted half-transparent sheet in the box (tests/scenes.py screened_box): a
+    light candidate behind either counts as seen where some of its light passes (the initial
+    target's visibility), and shading weighs it by the transmittance."""
+    from scenes import screened_box
+    ref = reference_mean(screened_box(1))
+    rel = [direct_mean(screened_box(1), 600 + k) / ref - 1 for k in range(SEEDS)]
+    assert_unbiased(rel)
+
+
 def test_light_reservoirs_survive_the_disk_cache(tmp_path):
     from restir_gi_core import history_io
     s = RenderSettings(16, 16, samples=1, max_bounces=0, integrator="restir", restir_di=True, seed=5)
