@@ -11,7 +11,8 @@ point light, or a direction (the sun, the world).  Its contribution at a receive
 
 measured in the solid angle of x.  The target is p_hat = |F| (the norm of its RGB, as in shift.py);
 the initial RIS tests every candidate's V and takes p_hat V (so a reservoir only ever holds a
-sample its pixel sees), reuse resamples without V and tests the sample it chose.  Moving a surface point from receiver p to receiver q changes solid angle by
+sample its pixel sees), reuse resamples without V and tests the sample it chose.  Moving a
+surface point from receiver p to receiver q changes solid angle by
 J = (cos_y,q / d_q^2) / (cos_y,p / d_p^2), the reconnection Jacobian of ReSTIR GI with x_s on the
 light (a delta point and a direction keep their measure: J = 1).  The estimator is F(x_v, y) W
 with W = w_sum / p_hat(y) (Eq. 6-7).
@@ -195,14 +196,18 @@ def visibility(ctx, recv: Receivers, res: LightReservoirs, wi, dist, tracer=None
     rows = np.flatnonzero(res.kind != NONE)
     if len(rows) == 0:
         return out
-    o, dirs, tmax = _segment_ends(recv.take(rows, lean=True), res.take(rows), wi[rows], dist[rows])
-    if tracer is not None:
-        out[rows] = (~tracer.occluded(o, dirs, tmax)).astype(np.float64)[:, None]
-    elif ctx.plan.alpha:
-        out[rows] = transmittance(ctx, o, dirs, tmax)
-    else:
-        out[rows] = (~ctx.tracer.occluded(o, dirs, tmax)).astype(np.float64)[:, None]
+    out[rows] = _passing(ctx, *_segment_ends(recv.take(rows, lean=True), res.take(rows), wi[rows], dist[rows]),
+                         tracer)
     return out
+
+
+def _passing(ctx, o, dirs, tmax, tracer=None) -> np.ndarray:
+    """(R, 3) float64: the fraction of light passing each visibility segment (visibility)."""
+    if tracer is not None:
+        return (~tracer.occluded(o, dirs, tmax)).astype(np.float64)[:, None]
+    if ctx.plan.alpha:
+        return transmittance(ctx, o, dirs, tmax)
+    return (~ctx.tracer.occluded(o, dirs, tmax)).astype(np.float64)[:, None]
 
 
 # -- initial candidates ----------------------------------------------------------------------------
@@ -369,9 +374,8 @@ def _test_candidates(ctx, r: Receivers, cand: list, seg: list, w: list):
             parts.append((j, live, _segment_ends(r.take(live, lean=True), c.take(live), wi[live], dist[live])))
     if not parts:
         return
-    o, d, t = (np.concatenate([p[2][i] for p in parts]) for i in range(3))
     # Through transparent surfaces a candidate counts as seen where some of its light passes.
-    seen = transmittance(ctx, o, d, t).max(axis=1) > 0 if ctx.plan.alpha else ~ctx.tracer.occluded(o, d, t)
+    seen = _passing(ctx, *(np.concatenate([p[2][i] for p in parts]) for i in range(3))).max(axis=1) > 0
     at = 0
     for j, live, _ends in parts:
         sj = seen[at:at + len(live)]
